@@ -1,0 +1,1 @@
+"""Command-line front ends (scripts/ holds thin wrappers around these)."""

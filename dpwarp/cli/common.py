@@ -1,0 +1,105 @@
+"""Shared command-line plumbing: argument groups, parameter building and clean errors."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Callable
+
+from ..devices import DeviceError
+from ..kernels.integrators import INTEGRATORS
+from ..kernels.models import MODELS
+from ..output import OutputError
+from ..params import PRECISIONS, TIME_UNITS, ParamError, RunParams
+
+EXIT_USAGE = 2
+
+
+class CleanParser(argparse.ArgumentParser):
+    """argparse that reports a bad argument in one line and exits 2 (no usage dump)."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def finite_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return x
+
+
+def pair(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) == 1:
+        v = finite_float(parts[0])
+        return (v, v)
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected A or A,B, got {text!r}")
+    return (finite_float(parts[0]), finite_float(parts[1]))
+
+
+def add_physics(p: argparse.ArgumentParser, default_model: str = "rod") -> None:
+    g = p.add_argument_group("physics (masses in any unit, lengths in metres, g in m/s²)")
+    g.add_argument("--model", choices=sorted(MODELS), default=default_model,
+                   help="rod: two uniform rods (Wikipedia's image); point: point masses on massless rods (the paper). Default %(default)s")
+    g.add_argument("--m1", type=finite_float, default=1.0, help="mass of arm 1 (default 1)")
+    g.add_argument("--m2", type=finite_float, default=1.0, help="mass of arm 2 (default 1)")
+    g.add_argument("--l1", type=finite_float, default=1.0, help="length of arm 1 (default 1)")
+    g.add_argument("--l2", type=finite_float, default=1.0, help="length of arm 2 (default 1)")
+    g.add_argument("--g", type=finite_float, default=9.81, help="gravity (default 9.81); with --time-unit natural only l2/l1 and m2/m1 matter")
+    g.add_argument("--omega1", type=finite_float, default=0.0, help="initial angular velocity of arm 1, rad per time unit (default 0)")
+    g.add_argument("--omega2", type=finite_float, default=0.0, help="initial angular velocity of arm 2, rad per time unit (default 0)")
+
+
+def add_window(p: argparse.ArgumentParser, default_res: int = 1024) -> None:
+    g = p.add_argument_group("window (radians; θ1 left→right, θ2 bottom→top; must stay inside (−π, π))")
+    g.add_argument("--res", type=int, default=default_res, help="image size in pixels, res × res (default %(default)s)")
+    g.add_argument("--center", type=pair, default=(0.0, 0.0), metavar="C or C1,C2", help="window centre (θ1, θ2) in rad (default 0,0)")
+    g.add_argument("--span", type=pair, default=(3.0, 3.0), metavar="S or S1,S2",
+                   help="half-width of the window in rad: θ ∈ [C − S, C + S] (default 3, Wikipedia's [−3, 3])")
+
+
+def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) -> None:
+    g = p.add_argument_group("integration (times in the time unit: natural = √(l1/g), seconds = s)")
+    g.add_argument("--t-max", type=finite_float, default=default_t_max, help="longest time integrated (default %(default)s)")
+    g.add_argument("--dt", type=finite_float, default=0.01, help="largest step; the run uses t_max/ceil(t_max/dt) (default %(default)s)")
+    g.add_argument("--time-unit", choices=TIME_UNITS, default="natural", help="default %(default)s")
+    g.add_argument("--integrator", choices=sorted(INTEGRATORS), default="rk4",
+                   help="; ".join(f"{k}: {v.description}" for k, v in INTEGRATORS.items()) + " (default %(default)s)")
+    g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
+    g.add_argument("--device", default="auto", help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N (default auto)")
+    g.add_argument("--tile", type=int, default=None, help="tile edge in pixels (default 2048 on CUDA, 128 on CPU)")
+
+
+def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
+    return RunParams(
+        model=a.model, m1=a.m1, m2=a.m2, l1=a.l1, l2=a.l2, g=a.g, omega1=a.omega1, omega2=a.omega2,
+        center1=a.center[0], center2=a.center[1], span1=a.span[0], span2=a.span[1],
+        res=a.res, t_max=a.t_max, dt=a.dt, integrator=a.integrator, precision=a.precision,
+        time_unit=a.time_unit, **extra,
+    )
+
+
+def check_tile(a: argparse.Namespace) -> None:
+    if a.tile is not None and not 1 <= a.tile <= 16384:
+        raise ParamError("--tile", f"must be between 1 and 16384, got {a.tile}")
+
+
+def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
+    """Run ``main`` and turn expected failures into one error line and exit code 2."""
+    try:
+        return main(argv)
+    except ParamError as e:
+        print(f"{prog}: error: {e.option}: {e.message}", file=sys.stderr)
+    except (DeviceError, OutputError) as e:
+        opt = "--device" if isinstance(e, DeviceError) else "--out"
+        print(f"{prog}: error: {opt}: {e}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; no output written", file=sys.stderr)
+        return 130
+    return EXIT_USAGE

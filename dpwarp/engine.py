@@ -1,0 +1,201 @@
+"""Tile scheduler: deals tiles of the pixel grid to devices and advances them in bounded launches.
+
+A *tile job* owns one tile's state on one device (like the small classes of Warp's
+examples: arrays in ``__init__``, a ``step()``), and exposes:
+
+``start()``             fill the initial states;
+``step(n) -> int``      advance every unfinished pixel by at most ``n`` steps, return
+                        how many pixels are still unfinished (this synchronises);
+``steps_done -> int``   global steps already taken by the tile (0 … ``n_total``);
+``result() -> TileResult``.
+
+:func:`run_map` keeps state on the device between launches, sizes launches so each
+takes about ``launch_seconds`` (a long run shows progress and never trips a GPU
+watchdog), stops a tile as soon as all its pixels are finished, and assembles the
+full map.  On the CPU it runs one worker thread per core (Warp releases the GIL
+during CPU launches); on CUDA one worker per device.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import queue
+import threading
+import time
+from typing import Callable, Protocol
+
+import numpy as np
+import warp as wp
+
+from . import devices as devmod
+from .grid import Tile, tiles
+from .params import RunParams
+from .progress import Progress
+
+
+@dataclasses.dataclass
+class TileResult:
+    """One tile's maps: ``values`` float64 (rows, cols), ``status`` int32 (rows, cols)
+    with :class:`~dpwarp.kernels.status.Status` codes, ``steps`` = pendulum-steps taken."""
+
+    values: np.ndarray
+    status: np.ndarray
+    steps: int
+
+
+class TileJob(Protocol):
+    n_total: int
+
+    def start(self) -> None: ...
+
+    def step(self, n: int) -> int: ...
+
+    @property
+    def steps_done(self) -> int: ...
+
+    def result(self) -> TileResult: ...
+
+
+JobFactory = Callable[[RunParams, Tile, str], TileJob]
+
+
+@dataclasses.dataclass
+class MapResult:
+    """A whole map: ``values`` float64 (res, res), ``status`` int32 (res, res)."""
+
+    params: RunParams
+    values: np.ndarray
+    status: np.ndarray
+    pendulum_steps: int
+    elapsed_s: float
+    devices: list[str]
+    tile_size: int
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.pendulum_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+
+def default_tile_size(device: str, res: int) -> int:
+    """CUDA: large tiles that fill the GPU (2048² pendulums, ~200 MB of state);
+    CPU: 128² so that every core gets tiles to balance."""
+    return min(res, 2048 if device.startswith("cuda") else 128)
+
+
+def workers_per_device(device: str) -> int:
+    return 1 if device.startswith("cuda") else max(1, os.cpu_count() or 1)
+
+
+class _Cancelled(Exception):
+    pass
+
+
+def run_tile(job: TileJob, chunk: list[int], launch_seconds: float, max_chunk: int, on_launch, stop) -> TileResult:
+    """Drive one job to completion; ``chunk`` is a one-item list the worker keeps between tiles."""
+    job.start()
+    while job.steps_done < job.n_total:
+        if stop.is_set():
+            raise _Cancelled()
+        n = min(chunk[0], job.n_total - job.steps_done)
+        t0 = time.perf_counter()
+        before = job.steps_done
+        active = job.step(n)
+        dt = time.perf_counter() - t0
+        on_launch(job.steps_done - before)
+        if active == 0:
+            on_launch(job.n_total - job.steps_done)
+            break
+        # aim each launch at about launch_seconds, growing at most 4× at a time
+        scale = min(4.0, launch_seconds / max(dt, 1e-6))
+        chunk[0] = int(max(1, min(max_chunk, chunk[0] * scale)))
+    return job.result()
+
+
+def run_map(
+    params: RunParams,
+    job_factory: JobFactory,
+    device: str | None = "auto",
+    *,
+    tile_size: int | None = None,
+    launch_seconds: float = 0.25,
+    max_chunk: int = 1 << 20,
+    progress: bool | Progress = False,
+    workers: int | None = None,
+    description: str = "map",
+) -> MapResult:
+    """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
+
+    ``device``: as :func:`dpwarp.devices.resolve` (``auto``, ``cpu``, ``cuda:N``, ``all``,
+    comma list).  ``workers``: threads per device (default: one per CPU core on
+    ``cpu``, one per CUDA device).  ``progress``: True for a progress bar on stderr.
+    """
+    devs = devmod.resolve(device)
+    res = params.res
+    ts = tile_size or default_tile_size(devs[0], res)
+    all_tiles = tiles(res, ts)
+    values = np.full((res, res), np.nan, dtype=np.float64)
+    status = np.zeros((res, res), dtype=np.int32)
+    n_total = params.n_steps
+    bar = progress if isinstance(progress, Progress) else Progress(len(all_tiles) * n_total, description, enabled=bool(progress))
+
+    todo: queue.Queue[Tile] = queue.Queue()
+    for t in all_tiles:
+        todo.put(t)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+    steps_total = [0]
+    lock = threading.Lock()
+
+    # compile and load every kernel once, before threads race to do it
+    for d in devs:
+        warm = job_factory(params, Tile(0, 0, 0, 1, 1), d)
+        warm.start()
+        warm.step(1)
+
+    def worker(dev: str):
+        chunk = [16]
+        try:
+            with wp.ScopedDevice(dev):
+                while not stop.is_set():
+                    try:
+                        t = todo.get_nowait()
+                    except queue.Empty:
+                        return
+                    job = job_factory(params, t, dev)
+                    r = run_tile(job, chunk, launch_seconds, max_chunk, bar.update, stop)
+                    rs, cs = t.slices
+                    values[rs, cs] = r.values
+                    status[rs, cs] = r.status
+                    with lock:
+                        steps_total[0] += r.steps
+        except _Cancelled:
+            return
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            errors.append(e)
+            stop.set()
+
+    per = workers or None
+    threads = [
+        threading.Thread(target=worker, args=(d,), name=f"dpwarp-{d}-{k}", daemon=True)
+        for d in devs
+        for k in range(per or workers_per_device(d))
+    ]
+    t0 = time.perf_counter()
+    try:
+        for th in threads:
+            th.start()
+        for th in threads:
+            while th.is_alive():
+                th.join(0.2)
+    except BaseException:
+        stop.set()
+        for th in threads:
+            th.join()
+        bar.close()
+        raise
+    elapsed = time.perf_counter() - t0
+    bar.close()
+    if errors:
+        raise errors[0]
+    return MapResult(params, values, status, steps_total[0], elapsed, devs, ts)

@@ -1,0 +1,210 @@
+"""Time integrators as values: a frozen, validated Butcher tableau and a device step built from it.
+
+An integrator turns a model's right-hand side ``rhs(y, p) -> dy/dt`` (see
+:mod:`dpwarp.kernels.models`) into a ``@wp.func step(y, h, p) -> y_next`` that
+advances one pendulum by one step of ``h`` time units.  The step is generic in the
+scalar type (float32 / float64): one source for both.
+
+* :class:`ExplicitRK` unrolls an explicit tableau at code-generation time
+  (``wp.static``), dropping zero coefficients, so classic RK4 compiles to the
+  same arithmetic as a hand-written RK4.
+* :class:`GaussLegendre` is the implicit, symplectic s-stage Gauss–Legendre
+  collocation method (order 2s); its stage equations are solved by a fixed number
+  of fixed-point sweeps (converges for ``h · ‖∂f/∂y‖ < 1``).
+
+To add an integrator, add an instance to :data:`INTEGRATORS` (for an explicit or
+Gauss method, its tableau is all it takes).
+"""
+
+
+import dataclasses
+import functools
+import math
+from typing import Any
+
+import warp as wp
+
+_TOL = 1e-14
+
+
+@dataclasses.dataclass(frozen=True)
+class ButcherTableau:
+    """Runge–Kutta coefficients ``(a, b, c)`` for ``s`` stages, checked on creation.
+
+    ``a`` is s×s, ``b`` and ``c`` have length s.  Checks: consistent shapes,
+    ``Σ b = 1`` and ``c_i = Σ_j a_ij`` (to 1e-14), and for ``explicit=True`` a
+    strictly lower-triangular ``a``.
+    """
+
+    a: tuple[tuple[float, ...], ...]
+    b: tuple[float, ...]
+    c: tuple[float, ...]
+    order: int
+    explicit: bool = True
+
+    def __post_init__(self):
+        s = len(self.b)
+        if s == 0 or len(self.c) != s or len(self.a) != s or any(len(row) != s for row in self.a):
+            raise ValueError(f"tableau shapes disagree: a is {len(self.a)} rows, b has {s}, c has {len(self.c)}")
+        if abs(math.fsum(self.b) - 1.0) > _TOL:
+            raise ValueError(f"tableau weights sum to {math.fsum(self.b)!r}, not 1")
+        for i, (row, ci) in enumerate(zip(self.a, self.c)):
+            if abs(math.fsum(row) - ci) > _TOL:
+                raise ValueError(f"tableau row {i} sums to {math.fsum(row)!r}, but c[{i}] = {ci!r}")
+            if self.explicit and any(row[j] != 0.0 for j in range(i, s)):
+                raise ValueError(f"explicit tableau has a nonzero a[{i}][j] with j >= {i}")
+        if self.order < 1:
+            raise ValueError("order must be at least 1")
+
+    @property
+    def stages(self) -> int:
+        return len(self.b)
+
+
+RK4_TABLEAU = ButcherTableau(
+    a=((0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 0.0), (0.0, 0.5, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0)),
+    b=(1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0),
+    c=(0.0, 0.5, 0.5, 1.0),
+    order=4,
+)
+
+# Dormand & Prince (1980), the fifth-order solution of RK5(4)7M; the seventh (FSAL)
+# stage only feeds the embedded error estimate, so a fixed step evaluates six.
+DOPRI5_TABLEAU = ButcherTableau(
+    a=(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (1 / 5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (3 / 40, 9 / 40, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (44 / 45, -56 / 15, 32 / 9, 0.0, 0.0, 0.0, 0.0),
+        (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0, 0.0, 0.0),
+        (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0.0, 0.0),
+        (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0),
+    ),
+    b=(35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0),
+    c=(0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0),
+    order=5,
+)
+
+_R3 = math.sqrt(3.0)
+GAUSS4_TABLEAU = ButcherTableau(
+    a=((0.25, 0.25 - _R3 / 6.0), (0.25 + _R3 / 6.0, 0.25)),
+    b=(0.5, 0.5),
+    c=(0.5 - _R3 / 6.0, 0.5 + _R3 / 6.0),
+    order=4,
+    explicit=False,
+)
+
+
+def _needed_stages(tab: ButcherTableau) -> tuple[bool, ...]:
+    """Stage i is needed if its slope enters the result or a later stage that is needed."""
+    s = tab.stages
+    need = [False] * s
+    for i in reversed(range(s)):
+        need[i] = tab.b[i] != 0.0 or any(need[j] and tab.a[j][i] != 0.0 for j in range(i + 1, s))
+    return tuple(need)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExplicitRK:
+    """Explicit Runge–Kutta method given by its tableau (fixed step)."""
+
+    name: str
+    tableau: ButcherTableau
+    description: str = ""
+
+    @property
+    def order(self) -> int:
+        return self.tableau.order
+
+    @property
+    def rhs_evaluations(self) -> int:
+        """Right-hand-side evaluations per step (pendulum-step cost unit)."""
+        return sum(_needed_stages(self.tableau))
+
+    def build(self, rhs):
+        """``@wp.func step(y, h, p)`` for the model right-hand side ``rhs``."""
+        return _build_explicit(self.tableau, rhs)
+
+
+@dataclasses.dataclass(frozen=True)
+class GaussLegendre:
+    """Implicit Gauss–Legendre collocation (symplectic, order 2s), fixed-point stage solve."""
+
+    name: str
+    tableau: ButcherTableau
+    iterations: int = 10
+    description: str = ""
+
+    def __post_init__(self):
+        if self.iterations < 1:
+            raise ValueError("iterations must be at least 1")
+
+    @property
+    def order(self) -> int:
+        return self.tableau.order
+
+    @property
+    def rhs_evaluations(self) -> int:
+        return self.tableau.stages * (self.iterations + 1)
+
+    def build(self, rhs):
+        return _build_gauss(self.tableau, self.iterations, rhs)
+
+
+@functools.lru_cache(maxsize=None)
+def _build_explicit(tab: ButcherTableau, rhs):
+    s = tab.stages
+    need = _needed_stages(tab)
+    a, b = tab.a, tab.b
+
+    @wp.func
+    def explicit_rk_step(y: Any, h: Any, p: Any):
+        k = wp.matrix(shape=(s, 4), dtype=type(h))
+        for i in range(wp.static(s)):
+            if wp.static(need[i]):
+                yi = y
+                for j in range(wp.static(i)):
+                    if wp.static(a[i][j] != 0.0):
+                        yi = yi + (h * type(h)(wp.static(a[i][j]))) * k[j]
+                k[i] = rhs(yi, p)
+        out = y
+        for i in range(wp.static(s)):
+            if wp.static(b[i] != 0.0):
+                out = out + (h * type(h)(wp.static(b[i]))) * k[i]
+        return out
+
+    return explicit_rk_step
+
+
+@functools.lru_cache(maxsize=None)
+def _build_gauss(tab: ButcherTableau, iterations: int, rhs):
+    s = tab.stages
+    a, b = tab.a, tab.b
+
+    @wp.func
+    def gauss_legendre_step(y: Any, h: Any, p: Any):
+        k = wp.matrix(shape=(s, 4), dtype=type(h))
+        f0 = rhs(y, p)
+        for i in range(wp.static(s)):
+            k[i] = f0
+        for _it in range(wp.static(iterations)):
+            knew = wp.matrix(shape=(s, 4), dtype=type(h))
+            for i in range(wp.static(s)):
+                yi = y
+                for j in range(wp.static(s)):
+                    yi = yi + (h * type(h)(wp.static(a[i][j]))) * k[j]
+                knew[i] = rhs(yi, p)
+            k = knew
+        out = y
+        for i in range(wp.static(s)):
+            out = out + (h * type(h)(wp.static(b[i]))) * k[i]
+        return out
+
+    return gauss_legendre_step
+
+
+RK4 = ExplicitRK("rk4", RK4_TABLEAU, "classic fourth-order Runge–Kutta (the paper's method)")
+DOPRI5 = ExplicitRK("dopri5", DOPRI5_TABLEAU, "Dormand–Prince fifth-order, fixed step (6 slopes)")
+GAUSS4 = GaussLegendre("gauss4", GAUSS4_TABLEAU, 10, "2-stage Gauss–Legendre, symplectic, order 4")
+
+INTEGRATORS: dict[str, ExplicitRK | GaussLegendre] = {m.name: m for m in (RK4, DOPRI5, GAUSS4)}
