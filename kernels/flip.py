@@ -53,7 +53,7 @@ def hermite_crossing(th0: Any, th1: Any, d0: Any, d1: Any, target: Any):
         else:
             hi = s
         sn = s - f / df
-        if df == zero or sn <= lo or sn >= hi:
+        if df == zero or sn < lo or sn > hi:
             sn = type(th0)(0.5) * (lo + hi)
         s = sn
     return s

@@ -112,7 +112,7 @@ def rod_coefficients(p: PendulumParams, like: Any):
     l1 = type(like)(p.l1)
     l2 = type(like)(p.l2)
     g = type(like)(p.g)
-    third = type(like)(1.0 / 3.0)
+    third = type(like)(1.0) / type(like)(3.0)  # not a literal 1/3: that would be float32
     half = type(like)(0.5)
     return (
         (m1 * third + m2) * l1 * l1,

@@ -1,0 +1,78 @@
+"""Array-in, array-out physics: derivatives, energies and trajectories of many pendulums.
+
+States are NumPy arrays of shape (N, 4) holding ``(θ1, θ2, ω1, ω2)`` in radians and
+radians per time unit.  ``constants`` is ``(m1, m2, l1, l2, g)`` in the units of
+the integration (see :meth:`dpwarp.params.RunParams.physical_constants`).
+Results come back as float64 arrays whatever the precision used on the device.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from . import devices
+from .kernels.ensemble import make_advance_kernel, make_energy_kernel, make_rhs_kernel
+from .kernels.integrators import INTEGRATORS
+from .kernels.models import MODELS, PendulumParams
+
+SCALARS = {"float32": wp.float32, "float64": wp.float64}
+DEFAULT_CONSTANTS = (1.0, 1.0, 1.0, 1.0, 9.81)
+
+
+def _params(constants) -> PendulumParams:
+    p = PendulumParams()
+    p.m1, p.m2, p.l1, p.l2, p.g = (float(c) for c in constants)
+    return p
+
+
+def _states(y, scalar, device):
+    y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+    if y.ndim != 2 or y.shape[1] != 4:
+        raise ValueError(f"states must have shape (N, 4), got {y.shape}")
+    vec = wp.types.vector(4, scalar)
+    return wp.array(y.astype(np.float32 if scalar is wp.float32 else np.float64), dtype=vec, device=device)
+
+
+def derivatives(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64", device="cpu") -> np.ndarray:
+    """``dy/dt`` (N, 4) of states ``y`` (N, 4) for ``model`` (``point`` or ``rod``)."""
+    devices.init()
+    scalar = SCALARS[precision]
+    ys = _states(y, scalar, device)
+    out = wp.empty_like(ys)
+    wp.launch(make_rhs_kernel(MODELS[model], scalar), dim=ys.shape[0], inputs=[_params(constants), ys], outputs=[out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+def energies(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64", device="cpu") -> np.ndarray:
+    """Total energy T + V (N,) of states ``y`` (N, 4); zero of V at the pivot."""
+    devices.init()
+    scalar = SCALARS[precision]
+    ys = _states(y, scalar, device)
+    out = wp.empty(ys.shape[0], dtype=scalar, device=device)
+    wp.launch(make_energy_kernel(MODELS[model], scalar), dim=ys.shape[0], inputs=[_params(constants), ys], outputs=[out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+def integrate(
+    model: str,
+    y0,
+    t: float,
+    dt: float,
+    constants=DEFAULT_CONSTANTS,
+    integrator: str = "rk4",
+    precision: str = "float64",
+    device: str = "cpu",
+) -> np.ndarray:
+    """States (N, 4) after time ``t`` from ``y0`` (N, 4), in equal steps no longer than ``dt``."""
+    devices.init()
+    if not (t >= 0 and dt > 0):
+        raise ValueError("need t >= 0 and dt > 0")
+    n = int(np.ceil(t / dt - 1e-9)) if t > 0 else 0
+    scalar = SCALARS[precision]
+    ys = _states(y0, scalar, device)
+    if n:
+        h = scalar(t / n)
+        kernel = make_advance_kernel(MODELS[model], INTEGRATORS[integrator], scalar)
+        wp.launch(kernel, dim=ys.shape[0], inputs=[_params(constants), h, n, ys], device=device)
+    return ys.numpy().astype(np.float64)

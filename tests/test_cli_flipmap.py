@@ -1,0 +1,128 @@
+"""scripts/flipmap.py end to end: files, image shape, metadata, and every kind of bad input."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from dpwarp.cli.flipmap import entry
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["--res", "16", "--t-max", "5", "--dt", "0.02", "--quiet"]
+
+
+def run_script(*args, cwd=None):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "flipmap.py"), *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_end_to_end(tmp_path):
+    out = tmp_path / "map"
+    r = run_script("--res", "20", "--t-max", "6", "--dt", "0.02", "--device", "cpu", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "cpu" in r.stderr and "%" in r.stderr  # says the device, shows progress
+    img = cv2.imread(str(out) + ".png", cv2.IMREAD_UNCHANGED)
+    assert img.shape == (20, 20, 3) and img.dtype == np.uint8
+    t = np.load(str(out) + ".npy")
+    assert t.shape == (20, 20) and t.dtype == np.float64
+    assert np.isnan(t).any() and np.isfinite(t).any() and np.nanmax(t) <= 6.0
+    meta = json.loads(Path(str(out) + ".json").read_text())
+    assert meta["params"]["res"] == 20 and meta["params"]["model"] == "rod" and meta["params"]["t_max"] == 6.0
+    assert meta["time_unit"] == "sqrt(l1/g)" and meta["dtype"] == "float64" and meta["device"].startswith("cpu")
+    assert meta["pendulum_steps"] > 0 and meta["pendulum_steps_per_s"] > 0 and meta["elapsed_s"] > 0
+    assert meta["dpwarp_version"] and meta["warp_version"]
+    assert sum(meta["status_counts"].values()) == 400
+    assert meta["status_counts"]["flipped"] == int(np.isfinite(t).sum())
+    # never-flipping starts get the never colour (black in log mode)
+    assert (img[np.isnan(t)] == 0).all()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.json", "map.npy", "map.png"]
+
+
+def test_bands_render_and_reproducibility(tmp_path):
+    args = [*SMALL, "--model", "point", "--m2", "2", "--render", "bands", "--precision", "float32"]
+    assert entry([*args, "--out", str(tmp_path / "a")]) == 0
+    assert entry([*args, "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "b.npy"))
+    img = cv2.imread(str(tmp_path / "a.png"))
+    t = np.load(tmp_path / "a.npy")
+    assert (img[np.isnan(t)] == 255).all()  # white: never flips
+    assert (img[np.isfinite(t)] == (0, 200, 0)).all()  # all flips within t_max = 5 < 10: green
+    meta = json.loads((tmp_path / "a.json").read_text())
+    assert meta["params"]["m2"] == 2.0 and meta["dtype"] == "float32" and meta["render"]["mode"] == "bands"
+
+
+BAD = [
+    (["--res", "0"], "--res"),
+    (["--res", "-3"], "--res"),
+    (["--res", "1000000000"], "--res"),
+    (["--res", "abc"], "--res"),
+    (["--dt", "0"], "--dt"),
+    (["--dt", "-0.1"], "--dt"),
+    (["--dt", "nan"], "--dt"),
+    (["--t-max", "0"], "--t-max"),
+    (["--t-max", "-5"], "--t-max"),
+    (["--t-max", "inf"], "--t-max"),
+    (["--m1", "nan"], "--m1"),
+    (["--l2", "0"], "--l2"),
+    (["--model", "triple"], "--model"),
+    (["--integrator", "euler9"], "--integrator"),
+    (["--precision", "half"], "--precision"),
+    (["--device", "tpu"], "--device"),
+    (["--device", "cuda:7"], "--device"),
+    (["--span", "3.2"], "--span"),
+    (["--center", "1,0", "--span", "2.5"], "--span1"),
+    (["--never-color", "#12"], "--never-color"),
+    (["--tile", "0"], "--tile"),
+]
+
+
+@pytest.mark.parametrize("args, option", BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_input_is_one_line_exit_2_no_files(args, option, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        sys.exit(entry([*SMALL, *args, "--out", str(tmp_path / "x")]))
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and option in err and "error" in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("where", ["missing/dir/x", "afile/x"])
+def test_unwritable_output_is_refused_before_computing(where, tmp_path, capsys):
+    (tmp_path / "afile").write_text("not a folder")
+    before = sorted(tmp_path.iterdir())
+    assert entry([*SMALL, "--out", str(tmp_path / where)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err
+    assert sorted(tmp_path.iterdir()) == before
+
+
+def test_script_reports_bad_input_without_traceback(tmp_path):
+    r = run_script(*SMALL, "--dt", "-1", "--out", str(tmp_path / "x"), cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()] and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_help_explains_units():
+    r = run_script("--help")
+    assert r.returncode == 0
+    for word in ("rad", "√(l1/g)", "--t-max", "--integrator", "--render"):
+        assert word in r.stdout
+
+
+def test_failed_write_leaves_no_file(tmp_path, monkeypatch):
+    """A failure while writing (here: the PNG encoder) leaves none of the three files."""
+    import dpwarp.output as output
+
+    def boom(image):
+        raise output.OutputError("simulated encoder failure")
+
+    monkeypatch.setattr(output, "encode_png", boom)
+    assert entry([*SMALL, "--out", str(tmp_path / "x")]) == 2
+    assert list(tmp_path.iterdir()) == []  # not even a temporary file
