@@ -62,15 +62,23 @@ JobFactory = Callable[[RunParams, Tile, str], TileJob]
 
 @dataclasses.dataclass
 class MapResult:
-    """A whole map: ``values`` float64 (res, res), ``status`` int32 (res, res)."""
+    """A whole map: ``values`` float64 (res, res), ``status`` int32 (res, res).
+
+    ``values``/``status`` are None when the run was asked not to keep the map in memory
+    (``keep_map=False``: the tiles are in a :class:`~dpwarp.tilestore.TileStore`).
+    ``pendulum_steps`` and ``elapsed_s`` count this call's work only (``tiles_computed``
+    tiles); ``tiles_reused`` tiles came from the store.
+    """
 
     params: RunParams
-    values: np.ndarray
-    status: np.ndarray
+    values: np.ndarray | None
+    status: np.ndarray | None
     pendulum_steps: int
     elapsed_s: float
     devices: list[str]
     tile_size: int
+    tiles_computed: int = 0
+    tiles_reused: int = 0
 
     @property
     def steps_per_second(self) -> float:
@@ -112,10 +120,27 @@ def run_tile(job: TileJob, chunk: list[int], launch_seconds: float, max_chunk: i
     return job.result()
 
 
+def resolve_devices(device: str | list[str] | tuple[str, ...] | None) -> list[str]:
+    """Device names for a :func:`dpwarp.devices.resolve` spec, or for a list of such specs."""
+    if isinstance(device, (list, tuple)):
+        out: list[str] = []
+        for d in device:
+            out.extend(devmod.resolve(d))
+        return out
+    return devmod.resolve(device)
+
+
+def warm_up(job_factory: JobFactory, params: RunParams, device: str) -> None:
+    """Compile and load ``job_factory``'s kernels on ``device`` with a one-pixel tile."""
+    warm = job_factory(params, Tile(0, 0, 0, 1, 1), device)
+    warm.start()
+    warm.step(1)
+
+
 def run_map(
     params: RunParams,
     job_factory: JobFactory,
-    device: str | None = "auto",
+    device: str | list[str] | None = "auto",
     *,
     tile_size: int | None = None,
     launch_seconds: float = 0.25,
@@ -123,35 +148,65 @@ def run_map(
     progress: bool | Progress = False,
     workers: int | None = None,
     description: str = "map",
+    store=None,
+    keep_map: bool = True,
+    on_tile: Callable[[Tile, TileResult, str], None] | None = None,
 ) -> MapResult:
     """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
 
     ``device``: as :func:`dpwarp.devices.resolve` (``auto``, ``cpu``, ``cuda:N``, ``all``,
-    comma list).  ``workers``: threads per device (default: one per CPU core on
+    comma list), or a list of such names.  Tiles are dealt dynamically: each worker
+    thread takes the next unstarted tile when it finishes one, so faster devices do
+    more tiles.  ``workers``: threads per device (default: one per CPU core on
     ``cpu``, one per CUDA device).  ``progress``: True for a progress bar on stderr.
+
+    ``store``: a :class:`~dpwarp.tilestore.TileStore`; tiles it already holds are not
+    computed again, each finished tile is saved to it (from the worker thread, as soon
+    as the tile is done), and its tiling overrides ``tile_size``.  ``keep_map=False``
+    does not assemble the map in memory (``values``/``status`` None), so host memory
+    stays bounded by the tiles in flight whatever ``res`` is.  ``on_tile(tile, result,
+    device)`` is called in the worker thread after each computed tile.
     """
-    devs = devmod.resolve(device)
+    devs = resolve_devices(device)
     res = params.res
-    ts = tile_size or default_tile_size(devs[0], res)
-    all_tiles = tiles(res, ts)
-    values = np.full((res, res), np.nan, dtype=np.float64)
-    status = np.zeros((res, res), dtype=np.int32)
+    if store is not None:
+        if store.res != res:
+            raise ValueError(f"store is for res {store.res}, params have res {res}")
+        if tile_size is not None and tile_size != store.tile_size:
+            raise ValueError(f"store has tile size {store.tile_size}, asked for {tile_size}")
+        ts = store.tile_size
+        all_tiles = store.tiles
+        pending = store.missing()
+    else:
+        ts = tile_size or default_tile_size(devs[0], res)
+        all_tiles = tiles(res, ts)
+        pending = all_tiles
+    values = status = None
+    if keep_map:
+        values = np.full((res, res), np.nan, dtype=np.float64)
+        status = np.zeros((res, res), dtype=np.int32)
+        if store is not None:
+            todo_idx = {t.index for t in pending}
+            for t in all_tiles:
+                if t.index not in todo_idx:
+                    rs, cs = t.slices
+                    values[rs, cs], status[rs, cs], _ = store.load(t.index)
     n_total = params.n_steps
-    bar = progress if isinstance(progress, Progress) else Progress(len(all_tiles) * n_total, description, enabled=bool(progress))
+    bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description, enabled=bool(progress))
 
     todo: queue.Queue[Tile] = queue.Queue()
-    for t in all_tiles:
+    for t in pending:
         todo.put(t)
     stop = threading.Event()
     errors: list[BaseException] = []
     steps_total = [0]
+    done = [0]
     lock = threading.Lock()
 
     # compile and load every kernel once, before threads race to do it
-    for d in devs:
-        warm = job_factory(params, Tile(0, 0, 0, 1, 1), d)
-        warm.start()
-        warm.step(1)
+    if pending:
+        for d in devs:
+            warm_up(job_factory, params, d)
 
     def worker(dev: str):
         chunk = [16]
@@ -164,11 +219,18 @@ def run_map(
                         return
                     job = job_factory(params, t, dev)
                     r = run_tile(job, chunk, launch_seconds, max_chunk, bar.update, stop)
-                    rs, cs = t.slices
-                    values[rs, cs] = r.values
-                    status[rs, cs] = r.status
+                    del job
+                    if store is not None:
+                        store.save(t, r.values, r.status, r.steps, dev)
+                    if keep_map:
+                        rs, cs = t.slices
+                        values[rs, cs] = r.values
+                        status[rs, cs] = r.status
                     with lock:
                         steps_total[0] += r.steps
+                        done[0] += 1
+                    if on_tile is not None:
+                        on_tile(t, r, dev)
         except _Cancelled:
             return
         except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
@@ -180,7 +242,7 @@ def run_map(
         threading.Thread(target=worker, args=(d,), name=f"dpwarp-{d}-{k}", daemon=True)
         for d in devs
         for k in range(per or workers_per_device(d))
-    ]
+    ] if pending else []
     t0 = time.perf_counter()
     try:
         for th in threads:
@@ -198,4 +260,5 @@ def run_map(
     bar.close()
     if errors:
         raise errors[0]
-    return MapResult(params, values, status, steps_total[0], elapsed, devs, ts)
+    return MapResult(params, values, status, steps_total[0], elapsed, devs, ts,
+                     tiles_computed=done[0], tiles_reused=len(all_tiles) - len(pending))

@@ -1,0 +1,579 @@
+"""Tile store: the work folder ``NAME.tiles/`` that lets a killed map run resume.
+
+Layout::
+
+    NAME.tiles/
+        manifest.json     what the run computes (its *key*: map kind + RunParams) and the tiling
+        lock              held (flock) by the one run using the folder; the OS drops it on SIGKILL
+        tiles/000017.tile one file per finished tile
+
+A tile file is self-describing and checksummed::
+
+    b"DPWTILE1" | uint32 LE header length | 32-byte SHA-256 of the header | header (JSON)
+    | zero padding to a multiple of 64 bytes | values | status
+
+``values`` are the tile's map values, float64 little-endian (rows, cols) row-major;
+``status`` the per-pixel status codes (rows, cols), int8 when they fit, else int32.
+The header holds the store key's hash, the tile geometry, SHA-256 of ``values`` and
+of ``status``, the pendulum-steps taken and summary statistics (finite min/max/count,
+status counts) that let an image be coloured before any pixel is read.
+
+Every file is written to a temporary name in ``tiles/`` and renamed into place, so a
+file under its final name is complete unless the disk lost it afterwards; that, a
+truncation or any flipped bit is caught by the sizes and checksums (header on open,
+payload when the tile is read), and such a tile is deleted and computed again.  No
+``fsync`` per tile: a SIGKILL cannot lose renamed data, and a power cut can only
+produce tiles the checks reject.
+
+A run is identified by its *key*, a JSON-able dict given by the caller (for flipmap:
+map kind and all :class:`~dpwarp.params.RunParams` fields).  Opening a folder whose
+manifest has another key is refused with a :class:`StoreError` that names the
+differences (or, with ``force=True``, the old tiles are deleted).  Device, worker
+count and rendering options are not part of the key: a run started on a GPU can be
+finished on the CPU, and re-colouring a finished run recomputes nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime
+import errno
+import fcntl
+import hashlib
+import json
+import os
+import re
+import struct
+import tempfile
+import threading
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from .grid import Tile, tiles
+from .params import ParamError
+
+FORMAT = "dpwarp-tiles"
+VERSION = 1
+MAGIC = b"DPWTILE1"
+_PREFIX = struct.Struct("<8sI32s")
+_ALIGN = 64
+_MAX_HEADER = 1 << 20
+_TILE_RE = re.compile(r"^(\d{6,})\.tile$")
+
+
+class StoreError(ParamError):
+    """The work folder cannot be used as asked (``option`` names the option to change).
+
+    A :class:`~dpwarp.params.ParamError`, so the command-line tools report it in one line
+    and exit 2."""
+
+
+class CorruptTile(Exception):
+    """A tile file failed its checksum while being read; it has been deleted."""
+
+    def __init__(self, index: int, path: Path, why: str):
+        super().__init__(f"tile {index} ({path}) is damaged: {why}; it was deleted and will be recomputed")
+        self.index = index
+
+
+def key_hash(key: dict) -> str:
+    """SHA-256 (hex) of the canonical JSON of ``key``."""
+    return hashlib.sha256(_canonical(key)).hexdigest()
+
+
+def _canonical(obj) -> bytes:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+@dataclasses.dataclass(frozen=True)
+class TileRecord:
+    """What a tile file's header says (verified against its SHA-256)."""
+
+    index: int
+    row0: int
+    col0: int
+    rows: int
+    cols: int
+    steps: int
+    device: str
+    values_dtype: str
+    status_dtype: str
+    payload_offset: int
+    values_sha256: str
+    status_sha256: str
+    finite_min: float | None
+    finite_max: float | None
+    finite_count: int
+    status_counts: dict  # {code (int): pixels}
+
+    @property
+    def values_bytes(self) -> int:
+        return self.rows * self.cols * np.dtype(self.values_dtype).itemsize
+
+    @property
+    def status_bytes(self) -> int:
+        return self.rows * self.cols * np.dtype(self.status_dtype).itemsize
+
+    @property
+    def file_size(self) -> int:
+        return self.payload_offset + self.values_bytes + self.status_bytes
+
+
+@dataclasses.dataclass(frozen=True)
+class StoreStats:
+    """Totals over the finished tiles: ``finite_min``/``finite_max`` of the values (None
+    when no value is finite), ``finite_count``, ``status_counts`` {code: pixels},
+    ``steps`` (pendulum-steps), ``tiles_done``."""
+
+    finite_min: float | None
+    finite_max: float | None
+    finite_count: int
+    status_counts: dict
+    steps: int
+    tiles_done: int
+
+
+class TileStore:
+    """An open work folder (see the module docstring).  Use :meth:`open`; close it (or use
+    it as a context manager) to release the lock.  :meth:`save` may be called from several
+    threads at once."""
+
+    def __init__(self, folder: Path, key: dict, res: int, tile_size: int, lock_fd: int, log: Callable[[str], None]):
+        self.folder = folder
+        self.key = key
+        self.key_sha256 = key_hash(key)
+        self.res = res
+        self.tile_size = tile_size
+        self.tiles: list[Tile] = tiles(res, tile_size)
+        self.records: dict[int, TileRecord] = {}
+        self._lock_fd = lock_fd
+        self._mutex = threading.Lock()
+        self._log = log
+        self.tile_dir = folder / "tiles"
+
+    # opening -------------------------------------------------------------------------
+
+    @classmethod
+    def open(
+        cls,
+        folder: str | os.PathLike,
+        key: dict,
+        res: int,
+        tile_size: int | None = None,
+        default_tile_size: int = 128,
+        force: bool = False,
+        log: Callable[[str], None] | None = None,
+    ) -> "TileStore":
+        """Open (creating if needed) the work folder ``folder`` for a run with ``key``.
+
+        ``tile_size`` None: keep the folder's tiling, or ``default_tile_size`` for a new
+        folder.  A folder holding another key, another tiling or a damaged manifest is
+        refused (:class:`StoreError`) unless ``force``, which deletes its tiles first.
+        A folder that another live process holds is always refused.
+        """
+        folder = Path(folder)
+        log = log or (lambda msg: None)
+        _canonical(key)  # must be JSON-able, finite
+        try:
+            folder.mkdir(exist_ok=True)
+        except FileExistsError:
+            raise StoreError("--out", f"{folder} exists and is not a folder; pick another --out") from None
+        except OSError as e:
+            raise StoreError("--out", f"cannot create {folder}: {e.strerror or e}") from None
+        if not folder.is_dir():
+            raise StoreError("--out", f"{folder} exists and is not a folder; pick another --out")
+        lock_fd = _lock(folder)
+        try:
+            store = cls._open_locked(folder, key, res, tile_size, default_tile_size, force, log, lock_fd)
+        except BaseException:
+            os.close(lock_fd)
+            raise
+        return store
+
+    @classmethod
+    def _open_locked(cls, folder, key, res, tile_size, default_tile_size, force, log, lock_fd):
+        manifest_path = folder / "manifest.json"
+        tile_dir = folder / "tiles"
+        manifest = None
+        if manifest_path.exists():
+            try:
+                manifest = json.loads(manifest_path.read_text())
+                if manifest.get("format") != FORMAT or not isinstance(manifest.get("key"), dict):
+                    raise ValueError("not a dpwarp tile manifest")
+                if manifest.get("version") != VERSION:
+                    raise ValueError(f"tile format version {manifest.get('version')} (this dpwarp reads {VERSION})")
+                int(manifest["tile_size"])
+            except (OSError, ValueError, KeyError, TypeError) as e:
+                if not force:
+                    raise StoreError(
+                        "--out", f"{manifest_path} is unreadable ({e}); use --force to start {folder} afresh"
+                    ) from None
+                manifest = None
+        else:
+            extra = sorted(p.name for p in folder.iterdir() if p.name not in ("lock", "tiles", "manifest.json"))
+            if extra:
+                raise StoreError("--out", f"{folder} is not a dpwarp tile folder (it holds {extra[0]!r}); pick another --out")
+
+        fresh = manifest is None or force
+        if manifest is not None and not force:
+            if manifest["key"] != key:
+                raise StoreError("--out", f"{folder} holds a run with other parameters ({_diff(manifest['key'], key)}); "
+                                 "use --force to overwrite it, or another --out")
+            if tile_size is not None and int(manifest["tile_size"]) != tile_size:
+                raise StoreError("--tile", f"{folder} was started with --tile {manifest['tile_size']}; "
+                                 "leave --tile out to resume it, or use --force to start afresh")
+        if fresh:
+            ts = tile_size or min(res, default_tile_size)
+        else:
+            ts = int(manifest["tile_size"])
+        if not 1 <= ts <= max(res, 1):
+            ts = max(1, min(ts, res))
+        store = cls(folder, key, res, ts, lock_fd, log)
+        tile_dir.mkdir(exist_ok=True)
+        if fresh:
+            removed = store._wipe()
+            if removed and manifest is not None:
+                log(f"{folder}: deleted {removed} tiles of the earlier run (--force)")
+            store._write_manifest()
+        store._scan()
+        return store
+
+    def _write_manifest(self) -> None:
+        from . import __version__
+
+        m = {
+            "format": FORMAT,
+            "version": VERSION,
+            "key": self.key,
+            "key_sha256": self.key_sha256,
+            "res": self.res,
+            "tile_size": self.tile_size,
+            "n_tiles": len(self.tiles),
+            "tile_files": "tiles/NNNNNN.tile, row-major tile index; see dpwarp/tilestore.py",
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "dpwarp_version": __version__,
+        }
+        data = (json.dumps(m, indent=2, sort_keys=True) + "\n").encode()
+        _write_atomic(self.folder / "manifest.json", data, fsync=True)
+
+    def _wipe(self) -> int:
+        """Delete every tile file (and leftover temporary) in ``tiles/``; return how many tiles."""
+        n = 0
+        for p in self.tile_dir.iterdir():
+            if _TILE_RE.match(p.name) or (p.name.startswith(".") and p.name.endswith(".tmp")):
+                n += bool(_TILE_RE.match(p.name))
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
+        return n
+
+    def _scan(self) -> None:
+        """Record every tile file whose header checks out; delete the rest."""
+        bad = 0
+        by_index = {t.index: t for t in self.tiles}
+        for p in self.tile_dir.iterdir():
+            if p.name.startswith(".") and p.name.endswith(".tmp"):  # a write cut short by a kill
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
+                continue
+            m = _TILE_RE.match(p.name)
+            if not m:
+                continue
+            idx = int(m.group(1))
+            try:
+                if idx not in by_index:
+                    raise ValueError("no such tile in this tiling")
+                rec = self._read_header(p, by_index[idx])
+            except (OSError, ValueError) as e:
+                bad += 1
+                self._log(f"{p}: damaged ({e}); it will be recomputed")
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
+                continue
+            self.records[idx] = rec
+
+    def _read_header(self, path: Path, tile: Tile) -> TileRecord:
+        with open(path, "rb") as f:
+            head = f.read(_PREFIX.size)
+            if len(head) < _PREFIX.size:
+                raise ValueError("truncated header")
+            magic, hlen, digest = _PREFIX.unpack(head)
+            if magic != MAGIC:
+                raise ValueError("not a dpwarp tile file")
+            if hlen > _MAX_HEADER:
+                raise ValueError("implausible header length")
+            hbytes = f.read(hlen)
+            size = os.fstat(f.fileno()).st_size
+        if len(hbytes) != hlen or hashlib.sha256(hbytes).digest() != digest:
+            raise ValueError("header checksum mismatch")
+        h = json.loads(hbytes)
+        if h.get("key_sha256") != self.key_sha256:
+            raise ValueError("tile of another run")
+        rec = TileRecord(
+            index=int(h["index"]), row0=int(h["row0"]), col0=int(h["col0"]), rows=int(h["rows"]), cols=int(h["cols"]),
+            steps=int(h["steps"]), device=str(h["device"]), values_dtype=str(h["values_dtype"]),
+            status_dtype=str(h["status_dtype"]), payload_offset=int(h["payload_offset"]),
+            values_sha256=str(h["values_sha256"]), status_sha256=str(h["status_sha256"]),
+            finite_min=h["finite_min"], finite_max=h["finite_max"], finite_count=int(h["finite_count"]),
+            status_counts={int(k): int(v) for k, v in h["status_counts"].items()},
+        )
+        if (rec.index, rec.row0, rec.col0, rec.rows, rec.cols) != (tile.index, tile.row0, tile.col0, tile.rows, tile.cols):
+            raise ValueError("tile geometry does not match the manifest")
+        if rec.values_dtype != "<f8" or rec.status_dtype not in ("|i1", "<i4"):
+            raise ValueError("unexpected dtypes")
+        if size != rec.file_size:
+            raise ValueError(f"size {size} bytes, expected {rec.file_size} (truncated?)")
+        return rec
+
+    # state ---------------------------------------------------------------------------
+
+    def missing(self) -> list[Tile]:
+        """Tiles without a (header-valid) file, in row-major order."""
+        with self._mutex:
+            return [t for t in self.tiles if t.index not in self.records]
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing()
+
+    def path(self, index: int) -> Path:
+        return self.tile_dir / f"{index:06d}.tile"
+
+    def stats(self) -> StoreStats:
+        with self._mutex:
+            recs = list(self.records.values())
+        mins = [r.finite_min for r in recs if r.finite_min is not None]
+        maxs = [r.finite_max for r in recs if r.finite_max is not None]
+        counts: dict[int, int] = {}
+        for r in recs:
+            for k, v in r.status_counts.items():
+                counts[k] = counts.get(k, 0) + v
+        return StoreStats(
+            finite_min=min(mins) if mins else None,
+            finite_max=max(maxs) if maxs else None,
+            finite_count=sum(r.finite_count for r in recs),
+            status_counts=counts,
+            steps=sum(r.steps for r in recs),
+            tiles_done=len(recs),
+        )
+
+    # writing -------------------------------------------------------------------------
+
+    def save(self, tile: Tile, values: np.ndarray, status: np.ndarray, steps: int, device: str = "") -> TileRecord:
+        """Write one finished tile: ``values`` float64 (rows, cols), ``status`` integer codes
+        (rows, cols), ``steps`` pendulum-steps taken; atomically (temporary file + rename)."""
+        shape = (tile.rows, tile.cols)
+        v = np.ascontiguousarray(values, dtype="<f8")
+        s = np.asarray(status)
+        if v.shape != shape or s.shape != shape:
+            raise ValueError(f"tile {tile.index}: arrays {v.shape}/{s.shape}, expected {shape}")
+        small = s.size == 0 or (int(s.min()) >= -128 and int(s.max()) <= 127)
+        s = np.ascontiguousarray(s, dtype="|i1" if small else "<i4")
+        finite = np.isfinite(v)
+        n_fin = int(finite.sum())
+        codes, counts = np.unique(s, return_counts=True)
+        vb, sb = v.tobytes(), s.tobytes()
+        header = {
+            "key_sha256": self.key_sha256,
+            "index": tile.index, "row0": tile.row0, "col0": tile.col0, "rows": tile.rows, "cols": tile.cols,
+            "steps": int(steps), "device": str(device),
+            "values_dtype": "<f8", "status_dtype": s.dtype.str,
+            "values_sha256": hashlib.sha256(vb).hexdigest(), "status_sha256": hashlib.sha256(sb).hexdigest(),
+            "finite_min": float(v[finite].min()) if n_fin else None,
+            "finite_max": float(v[finite].max()) if n_fin else None,
+            "finite_count": n_fin,
+            "status_counts": {str(int(c)): int(n) for c, n in zip(codes, counts)},
+        }
+        # the payload offset depends on the header length, which depends on the offset's digits
+        header["payload_offset"] = 0
+        for _ in range(3):
+            hb = json.dumps(header, sort_keys=True).encode()
+            off = -(-(_PREFIX.size + len(hb)) // _ALIGN) * _ALIGN
+            if header["payload_offset"] == off:
+                break
+            header["payload_offset"] = off
+        hb = json.dumps(header, sort_keys=True).encode()
+        prefix = _PREFIX.pack(MAGIC, len(hb), hashlib.sha256(hb).digest())
+        pad = b"\0" * (header["payload_offset"] - _PREFIX.size - len(hb))
+        path = self.path(tile.index)
+        _write_atomic(path, [prefix, hb, pad, vb, sb], fsync=False)
+        rec = self._read_header(path, tile)
+        with self._mutex:
+            self.records[tile.index] = rec
+        return rec
+
+    def discard(self, index: int) -> None:
+        """Forget and delete one tile (it will be recomputed)."""
+        with self._mutex:
+            self.records.pop(index, None)
+        with contextlib.suppress(FileNotFoundError):
+            self.path(index).unlink()
+
+    # reading -------------------------------------------------------------------------
+
+    def load(self, index: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(values float64 (rows, cols), status int32 (rows, cols), steps)`` of a finished
+        tile, checksums verified (raises :class:`CorruptTile` after deleting a bad file)."""
+        rec = self.records[index]
+        path = self.path(index)
+        try:
+            with open(path, "rb") as f:
+                f.seek(rec.payload_offset)
+                vb = f.read(rec.values_bytes)
+                sb = f.read(rec.status_bytes)
+        except OSError as e:
+            self.discard(index)
+            raise CorruptTile(index, path, str(e)) from None
+        why = _check(rec, vb, sb)
+        if why:
+            self.discard(index)
+            raise CorruptTile(index, path, why)
+        shape = (rec.rows, rec.cols)
+        return (np.frombuffer(vb, "<f8").reshape(shape).copy(),
+                np.frombuffer(sb, rec.status_dtype).reshape(shape).astype(np.int32), rec.steps)
+
+    def iter_slabs(self, max_bytes: int = 32 << 20) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """Stream the finished map top to bottom in slabs of whole image rows.
+
+        Yields ``(row0, values float64 (n, res), status int32 (n, res))`` with about
+        ``max_bytes`` of values per slab (at least one row), so memory stays bounded
+        whatever the resolution.  Every tile's checksums are verified before the last
+        slab holding its rows is yielded; a damaged tile raises :class:`CorruptTile`
+        (its file deleted) and the caller should recompute and start again.
+        """
+        if not self.complete:
+            raise RuntimeError(f"{len(self.missing())} tiles are not finished")
+        res = self.res
+        slab_rows = max(1, int(max_bytes) // (res * 8))
+        by_row: dict[int, list[Tile]] = {}
+        for t in self.tiles:
+            by_row.setdefault(t.row0, []).append(t)
+        for row0 in sorted(by_row):
+            band = by_row[row0]
+            recs = [self.records[t.index] for t in band]
+            files = []
+            try:
+                for t in band:
+                    try:
+                        files.append(open(self.path(t.index), "rb"))
+                    except OSError as e:
+                        self.discard(t.index)
+                        raise CorruptTile(t.index, self.path(t.index), str(e)) from None
+                hv = [hashlib.sha256() for _ in band]
+                hs = [hashlib.sha256() for _ in band]
+                band_rows = band[0].rows
+                for s0 in range(0, band_rows, slab_rows):
+                    n = min(slab_rows, band_rows - s0)
+                    values = np.empty((n, res), dtype=np.float64)
+                    status = np.empty((n, res), dtype=np.int32)
+                    for k, (t, rec, f) in enumerate(zip(band, recs, files)):
+                        cs = slice(t.col0, t.col0 + t.cols)
+                        vsz = np.dtype(rec.values_dtype).itemsize
+                        ssz = np.dtype(rec.status_dtype).itemsize
+                        f.seek(rec.payload_offset + s0 * t.cols * vsz)
+                        vb = f.read(n * t.cols * vsz)
+                        f.seek(rec.payload_offset + rec.values_bytes + s0 * t.cols * ssz)
+                        sb = f.read(n * t.cols * ssz)
+                        if len(vb) != n * t.cols * vsz or len(sb) != n * t.cols * ssz:
+                            self.discard(t.index)
+                            raise CorruptTile(t.index, self.path(t.index), "file shorter than its header says")
+                        hv[k].update(vb)
+                        hs[k].update(sb)
+                        values[:, cs] = np.frombuffer(vb, "<f8").reshape(n, t.cols)
+                        status[:, cs] = np.frombuffer(sb, rec.status_dtype).reshape(n, t.cols)
+                    if s0 + n >= band_rows:
+                        for k, (t, rec) in enumerate(zip(band, recs)):
+                            if hv[k].hexdigest() != rec.values_sha256 or hs[k].hexdigest() != rec.status_sha256:
+                                self.discard(t.index)
+                                raise CorruptTile(t.index, self.path(t.index), "checksum mismatch")
+                    yield row0 + s0, values, status
+            finally:
+                for f in files:
+                    f.close()
+
+    # closing -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def remove(self) -> None:
+        """Delete the whole work folder (its tiles, manifest and lock) and close the store."""
+        self._wipe()
+        with contextlib.suppress(OSError):
+            self.tile_dir.rmdir()
+        for name in ("manifest.json", "lock"):
+            with contextlib.suppress(FileNotFoundError):
+                (self.folder / name).unlink()
+        self.close()
+        with contextlib.suppress(OSError):
+            self.folder.rmdir()
+
+    def __enter__(self) -> "TileStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _check(rec: TileRecord, vb: bytes, sb: bytes) -> str | None:
+    if len(vb) != rec.values_bytes or len(sb) != rec.status_bytes:
+        return "file shorter than its header says"
+    if hashlib.sha256(vb).hexdigest() != rec.values_sha256 or hashlib.sha256(sb).hexdigest() != rec.status_sha256:
+        return "checksum mismatch"
+    return None
+
+
+def _lock(folder: Path) -> int:
+    fd = os.open(folder / "lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        os.close(fd)
+        if e.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            raise StoreError("--out", f"{folder} is in use by another running job; wait for it or pick another --out") from None
+        raise
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd
+
+
+def _write_atomic(path: Path, data, fsync: bool) -> None:
+    """Write ``data`` (bytes or a list of bytes) to a temporary file beside ``path``, then rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            for part in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                f.write(part)
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _diff(old: dict, new: dict, prefix: str = "") -> str:
+    """Short human description of how two keys differ: ``t_max 100 there, 50 here; …``."""
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k, "<unset>"), new.get(k, "<unset>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            sub = _diff(a, b, prefix + k + ".")
+            if sub:
+                out.append(sub)
+        elif a != b:
+            out.append(f"{prefix}{k} {a!r} there, {b!r} here")
+    return "; ".join(out[:4]) + ("; …" if len(out) > 4 else "")

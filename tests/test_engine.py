@@ -1,0 +1,121 @@
+"""run_map: dynamic dealing of tiles to several workers, the tile store, callbacks."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from dpwarp.engine import run_map
+from dpwarp.flipmap import FlipTile
+from dpwarp.params import RunParams
+from dpwarp.tilestore import TileStore
+
+P = RunParams(res=48, t_max=4.0, dt=0.05)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """One worker thread, no store: the map every other way of running must reproduce bitwise."""
+    return run_map(P, FlipTile, "cpu", tile_size=12, workers=1)
+
+
+def same(a, b):
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.status, b.status)
+    assert a.pendulum_steps == b.pendulum_steps
+
+
+class Rendezvous:
+    """A real FlipTile whose first ``n`` jobs wait in ``start()`` until ``n`` are started at
+    once: the run can only finish if ``n`` workers each took a tile concurrently."""
+
+    def __init__(self, n):
+        self.barrier = threading.Barrier(n, timeout=60)
+        self.count = 0
+        self.lock = threading.Lock()
+
+    def __call__(self, params, tile, device):
+        job = FlipTile(params, tile, device)
+        if tile.rows == 1 and tile.cols == 1:  # run_map's warm-up job
+            return job
+        with self.lock:
+            self.count += 1
+            wait = self.count <= self.barrier.parties
+        if wait:
+            start = job.start
+
+            def start_then_wait():
+                start()
+                self.barrier.wait()
+
+            job.start = start_then_wait
+        return job
+
+
+def test_several_workers_deal_tiles_dynamically(reference):
+    n = 4
+    seen = []
+    lock = threading.Lock()
+
+    def on_tile(tile, result, device):
+        with lock:
+            seen.append((tile.index, threading.current_thread().name, device))
+
+    r = run_map(P, Rendezvous(n), "cpu", tile_size=12, workers=n, on_tile=on_tile)
+    same(r, reference)
+    assert sorted(i for i, _, _ in seen) == list(range(16))  # every tile exactly once
+    assert len({name for _, name, _ in seen}) == n  # all four workers got tiles
+    assert {d for _, _, d in seen} == {"cpu"} and r.tiles_computed == 16 and r.tiles_reused == 0
+
+
+def test_device_list_is_accepted(reference):
+    r = run_map(P, FlipTile, ["cpu"], tile_size=12, workers=3)
+    same(r, reference)
+    assert r.devices == ["cpu"]
+
+
+def test_tile_size_does_not_change_the_map(reference):
+    same(run_map(P, FlipTile, "cpu", tile_size=7, workers=2), reference)
+
+
+def test_store_skips_finished_tiles(tmp_path, reference):
+    key = {"map": "flip", "params": P.to_dict()}
+    computed = []
+    with TileStore.open(tmp_path / "m.tiles", key, P.res, tile_size=12) as st:
+        r = run_map(P, FlipTile, "cpu", store=st, keep_map=False, workers=2)
+        assert r.values is None and r.status is None and r.tiles_computed == 16
+        assert st.complete and st.stats().steps == reference.pendulum_steps
+        st.discard(5)
+        st.discard(11)
+        r = run_map(P, FlipTile, "cpu", store=st, on_tile=lambda t, res, d: computed.append(t.index))
+    assert sorted(computed) == [5, 11] and r.tiles_computed == 2 and r.tiles_reused == 14
+    np.testing.assert_array_equal(r.values, reference.values)
+    np.testing.assert_array_equal(r.status, reference.status)
+    with TileStore.open(tmp_path / "m.tiles", key, P.res) as st:
+        r = run_map(P, FlipTile, "cpu", store=st)
+        assert r.tiles_computed == 0 and r.pendulum_steps == 0
+        np.testing.assert_array_equal(r.values, reference.values)
+
+
+def test_store_tiling_wins(tmp_path):
+    key = {"map": "flip", "params": P.to_dict()}
+    with TileStore.open(tmp_path / "m.tiles", key, P.res, tile_size=12) as st:
+        with pytest.raises(ValueError):
+            run_map(P, FlipTile, "cpu", store=st, tile_size=16)
+
+
+def test_a_failing_tile_stops_the_run_and_keeps_finished_tiles(tmp_path):
+    key = {"map": "flip", "params": P.to_dict()}
+
+    def factory(params, tile, device):
+        if tile.index == 9:
+            raise RuntimeError("tile 9 exploded")
+        return FlipTile(params, tile, device)
+
+    with TileStore.open(tmp_path / "m.tiles", key, P.res, tile_size=12) as st:
+        with pytest.raises(RuntimeError, match="tile 9"):
+            run_map(P, factory, "cpu", store=st, workers=1)
+        assert 9 not in st.records and 0 < len(st.records) < 16
+        # a rerun computes what is missing
+        r = run_map(P, FlipTile, "cpu", store=st, keep_map=False)
+        assert st.complete and r.tiles_computed == 16 - r.tiles_reused
