@@ -40,7 +40,8 @@ def test_end_to_end(tmp_path):
     assert meta["status_counts"]["flipped"] == int(np.isfinite(t).sum())
     # never-flipping starts get the never colour (black in log mode)
     assert (img[np.isnan(t)] == 0).all()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.json", "map.npy", "map.png"]
+    # plus the work folder of finished tiles (resume, re-render): docs/scale.md
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.json", "map.npy", "map.png", "map.tiles"]
 
 
 def test_bands_render_and_reproducibility(tmp_path):
@@ -117,12 +118,14 @@ def test_help_explains_units():
 
 
 def test_failed_write_leaves_no_file(tmp_path, monkeypatch):
-    """A failure while writing (here: the PNG encoder) leaves none of the three files."""
+    """A failure while writing (here: the PNG encoder) leaves none of the three files
+    (only the finished tiles, kept for a rerun)."""
     import dpwarp.output as output
+    import dpwarp.pyramid as pyramid
 
-    def boom(image):
+    def boom(self):
         raise output.OutputError("simulated encoder failure")
 
-    monkeypatch.setattr(output, "encode_png", boom)
+    monkeypatch.setattr(pyramid.PngStreamWriter, "close", boom)
     assert entry([*SMALL, "--out", str(tmp_path / "x")]) == 2
-    assert list(tmp_path.iterdir()) == []  # not even a temporary file
+    assert [p.name for p in tmp_path.iterdir()] == ["x.tiles"]  # not even a temporary file

@@ -72,8 +72,34 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
     g.add_argument("--integrator", choices=sorted(INTEGRATORS), default="rk4",
                    help="; ".join(f"{k}: {v.description}" for k, v in INTEGRATORS.items()) + " (default %(default)s)")
     g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
-    g.add_argument("--device", default="auto", help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N (default auto)")
-    g.add_argument("--tile", type=int, default=None, help="tile edge in pixels (default 2048 on CUDA, 128 on CPU)")
+    g.add_argument("--device", default="auto",
+                   help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N, all (every CUDA device), or a comma "
+                   "list such as cuda:0,cuda:1: tiles are dealt to every listed device (default auto)")
+    g.add_argument("--tile", type=int, default=None,
+                   help="tile edge in pixels (default 2048 on CUDA, 128 on CPU; a resumed run keeps its own)")
+
+
+def add_scale(p: argparse.ArgumentParser) -> None:
+    """Options of tiled runs: resume, Dask clusters, pyramids (see docs/scale.md)."""
+    g = p.add_argument_group("scale (tiles are kept in OUT.tiles/: rerun the same command to resume after a kill)")
+    g.add_argument("--force", action="store_true",
+                   help="discard OUT.tiles/ and start afresh (needed when it holds a run with other parameters)")
+    g.add_argument("--discard-tiles", action="store_true", help="delete OUT.tiles/ once the outputs are written")
+    g.add_argument("--pyramid", choices=("auto", "on", "off"), default="auto",
+                   help="also write a Deep Zoom pyramid OUT.dzi + OUT_files/ + viewer OUT.html; auto: above 16384² "
+                   "(always above 32768², where no PNG is written). Default %(default)s")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the tiles as tasks on a running Dask cluster (tcp://host:8786 or a scheduler JSON "
+                   "file); --device then applies on each worker. Needs pip install 'dpwarp[dask]'")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run the tiles on a local Dask cluster of N worker processes")
+
+
+def check_scale(a: argparse.Namespace) -> None:
+    if a.workers is not None and a.scheduler:
+        raise ParamError("--workers", "give either --workers (a local Dask cluster) or --scheduler, not both")
+    if a.workers is not None and not 1 <= a.workers <= 4096:
+        raise ParamError("--workers", f"must be between 1 and 4096, got {a.workers}")
 
 
 def params_from_args(a: argparse.Namespace, **extra) -> RunParams:

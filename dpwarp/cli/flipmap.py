@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+import json
 import platform
 import sys
 
@@ -10,12 +11,14 @@ import numpy as np
 import warp as wp
 
 from .. import __version__, devices
-from ..flipmap import compute_flip_map
+from ..cluster import TiledRun
+from ..flipmap import FlipTile
 from ..kernels.status import Status
-from ..output import check_writable, write_json, write_npy, write_outputs, write_png
+from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
-from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli
+from .common import (CleanParser, add_integration, add_physics, add_scale, add_window, check_scale, check_tile,
+                     params_from_args, run_cli)
 
 PROG = "flipmap"
 
@@ -42,6 +45,7 @@ def build_parser() -> CleanParser:
                    help="integrate even the starts whose energy is too low to ever flip (for checking)")
     g.add_argument("--out", default="flipmap", help="output prefix: writes OUT.png, OUT.npy, OUT.json (default %(default)s)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_scale(p)
     return p
 
 
@@ -49,24 +53,38 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     params = params_from_args(a, energy_skip=not a.no_energy_skip)
     check_tile(a)
+    check_scale(a)
     try:
         never = parse_color(a.never_color or ("#ffffff" if a.render == "bands" else "#000000"))
     except ValueError as e:
         raise ParamError("--never-color", str(e)) from None
     prefix = check_writable(a.out)
-    devs = devices.resolve(a.device)
-    dev = devs[0]
+    log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
+    # tiles go to OUT.tiles/ (resumable); the outputs are assembled from them (docs/scale.md)
+    run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, FlipTile,
+                             description="flip map", log=log)
+    with run:
+        return _compute_and_write(a, argv, params, never, prefix, run)
+
+
+def _compute_and_write(a, argv, params, never, prefix, run) -> int:
     if not a.quiet:
         print(f"{PROG}: {params.res}×{params.res} {params.model} model, t_max {params.t_max:g} "
-              f"{params.time_unit_label}, {params.integrator} {params.precision}, on {devices.describe(dev)}",
+              f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}",
               file=sys.stderr)
-    r = compute_flip_map(params, dev, tile_size=a.tile, progress=not a.quiet)
+    r = run.compute()
+    st = run.store.stats()
 
     if a.render == "bands":
-        image = flip_bands_image(r.values, never_color=never)
+        def render(v, s):
+            return flip_bands_image(v, never_color=never)
     else:
-        image = flip_time_image(r.values, params.t_max, a.colormap, never_color=never)
-    counts = {s.name.lower(): int((r.status == s).sum()) for s in Status}
+        # the colour scale's lower end is the whole map's smallest flip time, as flip_time_image takes it
+        t_min = st.finite_min if st.finite_min is not None else params.t_max * 1e-4
+
+        def render(v, s):
+            return flip_time_image(v, params.t_max, a.colormap, never_color=never, t_min=t_min)
+    counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in Status}
     meta = {
         "program": PROG,
         "dpwarp_version": __version__,
@@ -85,25 +103,25 @@ def main(argv: list[str] | None = None) -> int:
         "theta1_range": list(params.theta1_edges()),
         "theta2_range": list(params.theta2_edges()),
         "render": {"mode": a.render, "colormap": a.colormap, "never_color_bgr": list(never)},
-        "device": devices.describe(dev),
+        "device": ", ".join(devices.describe(d) for d in run.devices) if run.client is None else run.where(),
         "dtype": params.precision,
         "tile_size": r.tile_size,
-        "elapsed_s": r.elapsed_s,
-        "pendulum_steps": r.pendulum_steps,
-        "pendulum_steps_per_s": r.steps_per_second,
+        "elapsed_s": run.elapsed_s,
+        "pendulum_steps": st.steps,
+        "pendulum_steps_per_s": run.steps_computed / run.elapsed_s if run.elapsed_s > 0 else None,
+        "tiles": run.tiles_meta(),
         "status_counts": counts,
         "host": platform.node(),
         "python": platform.python_version(),
     }
-    written = write_outputs(prefix, {
-        ".npy": lambda p: write_npy(p, r.values),
-        ".png": lambda p: write_png(p, image),
-        ".json": lambda p: write_json(p, meta),
-    })
+    axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
+    written = run.write(render, {".json": (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()}, axes)
     if not a.quiet:
         flipped = counts["flipped"]
-        print(f"{PROG}: {flipped} of {params.res ** 2} starts flipped; {r.pendulum_steps:.3e} pendulum-steps in "
-              f"{r.elapsed_s:.2f} s = {r.steps_per_second:.3e} steps/s", file=sys.stderr)
+        rate = f"{run.steps_computed / run.elapsed_s:.3e}" if run.steps_computed else "-"
+        print(f"{PROG}: {flipped} of {params.res ** 2} starts flipped; {run.tiles_computed} of {len(run.store.tiles)} "
+              f"tiles computed now, {run.steps_computed:.3e} pendulum-steps in {run.elapsed_s:.2f} s = {rate} steps/s",
+              file=sys.stderr)
         print(f"{PROG}: wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
     return 0
 

@@ -1,0 +1,441 @@
+"""Large outputs, built slab by slab from a tile store in bounded memory.
+
+* ``NAME.npy``: the map's values, float64 (res, res), written as a standard ``.npy``
+  header (:func:`numpy.lib.format.write_array_header_1_0`, the same bytes
+  :func:`numpy.save` writes) followed by the rows streamed from the tiles.
+* ``NAME.png``: 8-bit RGB PNG, streamed: each row filtered (PNG filter chosen per row
+  among None/Sub/Up/Paeth by the usual minimum-sum-of-absolute-differences rule) and
+  fed to zlib, so no full image is ever in memory.  Written for images up to
+  :data:`PNG_MAX_PIXELS` = 2³⁰ pixels (32768²), the largest image OpenCV reads back
+  (its ``CV_IO_MAX_IMAGE_PIXELS``); beyond that only the pyramid is written.
+* ``NAME.dzi`` + ``NAME_files/LEVEL/COL_ROW.png``: a Deep Zoom image pyramid (the
+  format OpenSeadragon and other zoomable viewers open), 256-pixel tiles, no overlap.
+  Level ``L`` (0 … ``max_level`` = ⌈log2(res)⌉) is ⌈res / 2^(max_level − L)⌉ pixels
+  wide; each level is the 2×2 box average (rounded, edge pixel repeated at odd
+  sizes) of the one above.  ``NAME.html`` beside it is a dependency-free viewer
+  (drag to pan, wheel to zoom, θ1/θ2 under the cursor) that works from ``file://``.
+
+Every output is written under a temporary name and renamed into place only when all
+of them are complete, so a kill at any moment leaves either the previous outputs or
+the new ones, never a partial file under a final name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import json
+import math
+import os
+import shutil
+import struct
+import tempfile
+import zlib
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from .output import write_bytes
+
+PNG_MAX_PIXELS = 1 << 30
+#: ``pyramid="auto"`` writes a pyramid for images above this many pixels (16384²).
+PYRAMID_AUTO_PIXELS = 1 << 28
+DZI_TILE = 256
+
+Render = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+# PNG -------------------------------------------------------------------------------
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+class PngStreamWriter:
+    """Write an 8-bit RGB PNG of ``width`` × ``height`` to the binary file ``f`` row band by
+    row band (:meth:`write_rows` with BGR uint8 (n, width, 3) arrays, top to bottom),
+    then :meth:`close`.  Memory: a few copies of the rows passed in."""
+
+    ROWS_PER_BATCH = 16
+
+    def __init__(self, f, width: int, height: int, level: int = 6):
+        if not (1 <= width < 2**31 and 1 <= height < 2**31):
+            raise ValueError(f"PNG size {width}×{height} out of range")
+        self.f, self.width, self.height = f, width, height
+        self.rows_written = 0
+        self._z = zlib.compressobj(level, zlib.DEFLATED, 15, 9)
+        self._prev = np.zeros(width * 3, dtype=np.int16)
+        self._out = bytearray()
+        f.write(b"\x89PNG\r\n\x1a\n")
+        f.write(_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)))
+
+    def write_rows(self, bgr: np.ndarray) -> None:
+        if bgr.ndim != 3 or bgr.shape[1:] != (self.width, 3) or bgr.dtype != np.uint8:
+            raise ValueError(f"expected uint8 (n, {self.width}, 3), got {bgr.dtype} {bgr.shape}")
+        if self.rows_written + bgr.shape[0] > self.height:
+            raise ValueError("more rows than the PNG's height")
+        for r0 in range(0, bgr.shape[0], self.ROWS_PER_BATCH):
+            rows = bgr[r0 : r0 + self.ROWS_PER_BATCH, :, ::-1].reshape(-1, self.width * 3)
+            self._out += self._z.compress(self._filter(rows).tobytes())
+            if len(self._out) >= 1 << 20:
+                self.f.write(_chunk(b"IDAT", bytes(self._out)))
+                self._out.clear()
+        self.rows_written += bgr.shape[0]
+
+    def _filter(self, rows: np.ndarray) -> np.ndarray:
+        x = rows.astype(np.int16)
+        up = np.concatenate([self._prev[None], x[:-1]])
+        left = np.zeros_like(x)
+        left[:, 3:] = x[:, :-3]
+        upleft = np.zeros_like(x)
+        upleft[:, 3:] = up[:, :-3]
+        pa = np.abs(up - upleft)  # |p − left| with p = left + up − upleft
+        pb = np.abs(left - upleft)
+        pc = np.abs(left + up - 2 * upleft)
+        paeth = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, upleft))
+        cands = np.stack([x, x - left, x - up, x - paeth]).astype(np.uint8)  # filter types 0, 1, 2, 4
+        score = np.abs(cands.view(np.int8).astype(np.int32)).sum(axis=2)
+        best = np.argmin(score, axis=0)
+        out = np.empty((x.shape[0], x.shape[1] + 1), dtype=np.uint8)
+        out[:, 0] = np.array([0, 1, 2, 4], dtype=np.uint8)[best]
+        out[:, 1:] = cands[best, np.arange(x.shape[0])]
+        self._prev = x[-1]
+        return out
+
+    def close(self) -> None:
+        if self.rows_written != self.height:
+            raise ValueError(f"PNG got {self.rows_written} of {self.height} rows")
+        self._out += self._z.flush()
+        self.f.write(_chunk(b"IDAT", bytes(self._out)))
+        self._out.clear()
+        self.f.write(_chunk(b"IEND", b""))
+
+
+# Deep Zoom -------------------------------------------------------------------------
+
+
+def dzi_levels(width: int, height: int) -> list[tuple[int, int]]:
+    """``[(width, height)]`` of Deep Zoom levels 0 … max (level 0 is 1×1, the last is full size)."""
+    top = max(0, math.ceil(math.log2(max(width, height))))
+    return [(-(-width // 2 ** (top - L)), -(-height // 2 ** (top - L))) for L in range(top + 1)]
+
+
+def _halve(rows: np.ndarray) -> np.ndarray:
+    """2×2 box average of (2k, w, 3) uint8 rows → (k, ⌈w/2⌉, 3), rounding half up."""
+    if rows.shape[1] % 2:
+        rows = np.concatenate([rows, rows[:, -1:]], axis=1)
+    k, w = rows.shape[0] // 2, rows.shape[1] // 2
+    s = rows.reshape(k, 2, w, 2, 3).astype(np.uint16).sum(axis=(1, 3))
+    return ((s + 2) // 4).astype(np.uint8)
+
+
+class DeepZoomWriter:
+    """Build a Deep Zoom tile pyramid in ``folder`` (the ``NAME_files`` folder) from BGR
+    uint8 rows fed top to bottom (:meth:`write_rows`), then :meth:`close`.
+
+    Each level keeps at most one tile-row band (``tile`` rows) plus one pending row, so
+    memory is about ``2 · tile · width · 3`` bytes for the whole pyramid."""
+
+    def __init__(self, folder: Path, width: int, height: int, tile: int = DZI_TILE):
+        self.folder = Path(folder)
+        self.width, self.height, self.tile = width, height, tile
+        self.levels = dzi_levels(width, height)
+        self.max_level = len(self.levels) - 1
+        self._buf: list[list[np.ndarray]] = [[] for _ in self.levels]
+        self._nbuf = [0] * len(self.levels)
+        self._band = [0] * len(self.levels)  # tile rows already written per level
+        self._pending: list[np.ndarray | None] = [None] * len(self.levels)
+        self._rows_in = [0] * len(self.levels)
+        self.files = 0
+
+    def write_rows(self, bgr: np.ndarray) -> None:
+        if bgr.ndim != 3 or bgr.shape[1:] != (self.width, 3) or bgr.dtype != np.uint8:
+            raise ValueError(f"expected uint8 (n, {self.width}, 3), got {bgr.dtype} {bgr.shape}")
+        self._feed(self.max_level, bgr)
+
+    def _feed(self, L: int, rows: np.ndarray) -> None:
+        if rows.shape[0] == 0:
+            return
+        self._rows_in[L] += rows.shape[0]
+        if L > 0:
+            both = rows if self._pending[L] is None else np.concatenate([self._pending[L], rows])
+            k = both.shape[0] // 2 * 2
+            self._pending[L] = both[k:] if both.shape[0] > k else None
+            if k:
+                self._feed(L - 1, _halve(both[:k]))
+        self._buf[L].append(rows)
+        self._nbuf[L] += rows.shape[0]
+        while self._nbuf[L] >= self.tile:
+            self._emit(L, self.tile)
+
+    def _emit(self, L: int, n: int) -> None:
+        band = np.concatenate(self._buf[L]) if len(self._buf[L]) > 1 else self._buf[L][0]
+        out, rest = band[:n], band[n:]
+        self._buf[L] = [rest] if rest.shape[0] else []
+        self._nbuf[L] = rest.shape[0]
+        d = self.folder / str(L)
+        d.mkdir(parents=True, exist_ok=True)
+        r = self._band[L]
+        for c, c0 in enumerate(range(0, out.shape[1], self.tile)):
+            ok, buf = cv2.imencode(".png", np.ascontiguousarray(out[:, c0 : c0 + self.tile]))
+            if not ok:
+                raise OSError("OpenCV could not encode a pyramid tile")
+            (d / f"{c}_{r}.png").write_bytes(buf.tobytes())
+            self.files += 1
+        self._band[L] += 1
+
+    def close(self) -> None:
+        for L in range(self.max_level, -1, -1):
+            if L > 0 and self._pending[L] is not None:
+                row = self._pending[L]
+                self._pending[L] = None
+                self._feed(L - 1, _halve(np.concatenate([row, row])))
+            if self._nbuf[L]:
+                self._emit(L, self._nbuf[L])
+            if self._rows_in[L] != self.levels[L][1]:
+                raise ValueError(f"pyramid level {L} got {self._rows_in[L]} of {self.levels[L][1]} rows")
+
+    def dzi_xml(self, fmt: str = "png") -> str:
+        return (
+            '<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<Image xmlns="http://schemas.microsoft.com/deepzoom/2008" Format="{fmt}" Overlap="0" TileSize="{self.tile}">\n'
+            f'  <Size Width="{self.width}" Height="{self.height}"/>\n'
+            "</Image>\n"
+        )
+
+
+def viewer_html(name: str, width: int, height: int, tile: int = DZI_TILE, axes: dict | None = None) -> str:
+    """A self-contained HTML page that shows the pyramid ``NAME_files/`` beside it.
+
+    ``axes``: optional ``{"x": [lo, hi], "y": [lo, hi], "x_label": …, "y_label": …}``
+    (x left→right, y bottom→top) to show coordinates under the cursor."""
+    cfg = {"width": width, "height": height, "tile": tile, "maxLevel": len(dzi_levels(width, height)) - 1,
+           "files": f"{name}_files/", "axes": axes}
+    return _VIEWER.replace("@TITLE@", html.escape(name)).replace("@CONFIG@", json.dumps(cfg))
+
+
+_VIEWER = """<!doctype html>
+<html><head><meta charset="utf-8"><title>@TITLE@</title>
+<style>
+html,body{margin:0;height:100%;overflow:hidden;background:#202020}
+canvas{display:block;width:100vw;height:100vh;cursor:grab;touch-action:none}
+#info{position:fixed;left:8px;bottom:8px;color:#ddd;font:12px monospace;background:rgba(0,0,0,.6);padding:3px 6px}
+</style></head>
+<body><canvas id="c"></canvas><div id="info"></div>
+<script>
+"use strict";
+const C = @CONFIG@;
+const cv = document.getElementById("c"), ctx = cv.getContext("2d"), info = document.getElementById("info");
+const cache = new Map();
+let scale = 1, ox = 0, oy = 0, dpr = 1, mouse = null;  // screen px per image px; image coords at the top-left corner
+function dims(l) { const f = 2 ** (C.maxLevel - l); return [Math.ceil(C.width / f), Math.ceil(C.height / f), f]; }
+function fit() { scale = Math.min(cv.width / C.width, cv.height / C.height); ox = (C.width - cv.width / scale) / 2; oy = (C.height - cv.height / scale) / 2; }
+function resize() { dpr = window.devicePixelRatio || 1; cv.width = Math.round(innerWidth * dpr); cv.height = Math.round(innerHeight * dpr); }
+function tileImage(l, c, r) {
+  const k = l + "/" + c + "_" + r;
+  let im = cache.get(k);
+  if (!im) {
+    im = new Image(); im.onload = draw; im.src = C.files + k + ".png"; cache.set(k, im);
+    if (cache.size > 600) { cache.delete(cache.keys().next().value); }
+  }
+  return im;
+}
+function draw() {
+  ctx.fillStyle = "#202020"; ctx.fillRect(0, 0, cv.width, cv.height);
+  ctx.imageSmoothingEnabled = scale < 1;
+  const top = Math.max(0, Math.min(C.maxLevel, C.maxLevel + Math.ceil(Math.log2(scale) - 1e-9)));
+  for (let l = 0; l <= top; l++) {
+    const [w, h, f] = dims(l), t = C.tile * f;
+    const c0 = Math.max(0, Math.floor(ox / t)), c1 = Math.min(Math.ceil(w / C.tile) - 1, Math.floor((ox + cv.width / scale) / t));
+    const r0 = Math.max(0, Math.floor(oy / t)), r1 = Math.min(Math.ceil(h / C.tile) - 1, Math.floor((oy + cv.height / scale) / t));
+    for (let r = r0; r <= r1; r++) for (let c = c0; c <= c1; c++) {
+      const im = tileImage(l, c, r);
+      if (im.complete && im.naturalWidth) {
+        ctx.drawImage(im, (c * t - ox) * scale, (r * t - oy) * scale, im.naturalWidth * f * scale, im.naturalHeight * f * scale);
+      }
+    }
+  }
+  let s = "level " + top + " of " + C.maxLevel + ", zoom " + scale.toPrecision(3);
+  if (mouse && C.axes) {
+    const x = ox + mouse[0] / scale, y = oy + mouse[1] / scale, a = C.axes;
+    if (x >= 0 && y >= 0 && x <= C.width && y <= C.height) {
+      s += "  " + a.x_label + " = " + (a.x[0] + (a.x[1] - a.x[0]) * x / C.width).toFixed(6) +
+           "  " + a.y_label + " = " + (a.y[1] - (a.y[1] - a.y[0]) * y / C.height).toFixed(6);
+    }
+  }
+  info.textContent = s;
+}
+function zoomAt(px, py, k) { const x = ox + px / scale, y = oy + py / scale; scale *= k; ox = x - px / scale; oy = y - py / scale; draw(); }
+let drag = null;
+cv.addEventListener("pointerdown", e => { drag = [e.clientX, e.clientY]; cv.setPointerCapture(e.pointerId); cv.style.cursor = "grabbing"; });
+cv.addEventListener("pointerup", e => { drag = null; cv.style.cursor = "grab"; });
+cv.addEventListener("pointermove", e => {
+  mouse = [e.clientX * dpr, e.clientY * dpr];
+  if (drag) { ox -= (e.clientX - drag[0]) * dpr / scale; oy -= (e.clientY - drag[1]) * dpr / scale; drag = [e.clientX, e.clientY]; }
+  draw();
+});
+cv.addEventListener("wheel", e => { e.preventDefault(); zoomAt(e.clientX * dpr, e.clientY * dpr, Math.exp(-e.deltaY * 0.002)); }, { passive: false });
+cv.addEventListener("dblclick", e => zoomAt(e.clientX * dpr, e.clientY * dpr, 2));
+addEventListener("keydown", e => {
+  if (e.key === "+" || e.key === "=") zoomAt(cv.width / 2, cv.height / 2, 1.5);
+  else if (e.key === "-") zoomAt(cv.width / 2, cv.height / 2, 1 / 1.5);
+  else if (e.key === "0") { fit(); draw(); }
+});
+addEventListener("resize", () => { resize(); fit(); draw(); });
+resize(); fit(); draw();
+</script></body></html>
+"""
+
+
+# assembly --------------------------------------------------------------------------
+
+
+def _mktemp(folder: Path, name: str) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    return Path(tmp)
+
+
+def clean_stale(prefix: Path) -> None:
+    """Remove temporaries that an earlier, killed assembly of ``prefix`` left behind."""
+    folder = prefix.parent if str(prefix.parent) else Path(".")
+    name = prefix.name
+    for p in folder.glob(f".{glob_escape(name)}*.tmp"):
+        rest = p.name[len(name) + 1 :]
+        if (rest.startswith(".") and rest[1:].split(".")[0] in ("npy", "png", "dzi", "html", "json")) or rest.startswith("_files."):
+            with contextlib.suppress(OSError):
+                shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def glob_escape(s: str) -> str:
+    return "".join(f"[{c}]" if c in "*?[" else c for c in s)
+
+
+def want_png(res: int) -> bool:
+    return res * res <= PNG_MAX_PIXELS
+
+
+def want_pyramid(res: int, mode: str) -> bool:
+    """``mode``: ``on``, ``off`` or ``auto`` (on above :data:`PYRAMID_AUTO_PIXELS`, and
+    always when no PNG can be written)."""
+    if mode == "on":
+        return True
+    if mode == "off":
+        return not want_png(res)
+    return res * res > PYRAMID_AUTO_PIXELS or not want_png(res)
+
+
+def assemble(
+    store,
+    prefix: Path,
+    render: Render,
+    *,
+    npy: bool = True,
+    png: bool = True,
+    pyramid: bool = False,
+    axes: dict | None = None,
+    max_slab_bytes: int = 32 << 20,
+    png_level: int = 6,
+    extra: dict[str, bytes] | None = None,
+) -> list[Path]:
+    """Write ``prefix``.npy / .png / .dzi + _files/ + .html from the finished tiles of
+    ``store`` in one streaming pass.
+
+    ``render(values (n, res) float64, status (n, res) int32) -> (n, res, 3) uint8 BGR``
+    colours one slab; it must be pixelwise (a pixel's colour may depend only on that
+    pixel and on constants fixed before the pass) so slabs join seamlessly.
+    ``extra``: ``{suffix: bytes}`` more files (e.g. ``".json"``) renamed into place with
+    the others.  Raises :class:`~dpwarp.tilestore.CorruptTile` (leaving the old outputs untouched)
+    if a tile fails its checksum: recompute the missing tiles and call again.
+    Returns the paths written.
+    """
+    prefix = Path(prefix)
+    folder = prefix.parent if str(prefix.parent) else Path(".")
+    name = prefix.name
+    res = store.res
+    clean_stale(prefix)
+    png = png and want_png(res)
+    temps: list[Path] = []
+    final: list[tuple[Path, Path]] = []
+    files = []
+    try:
+        npy_f = png_w = dzi_w = None
+        if npy:
+            t = _mktemp(folder, name + ".npy")
+            temps.append(t)
+            final.append((t, prefix.with_name(name + ".npy")))
+            npy_f = open(t, "wb")
+            files.append(npy_f)
+            np.lib.format.write_array_header_1_0(npy_f, {"descr": "<f8", "fortran_order": False, "shape": (res, res)})
+        if png:
+            t = _mktemp(folder, name + ".png")
+            temps.append(t)
+            final.append((t, prefix.with_name(name + ".png")))
+            f = open(t, "wb")
+            files.append(f)
+            png_w = PngStreamWriter(f, res, res, level=png_level)
+        for suffix, data in (extra or {}).items():
+            t = _mktemp(folder, name + suffix)
+            temps.append(t)
+            final.append((t, prefix.with_name(name + suffix)))
+            f = open(t, "wb")
+            files.append(f)
+            f.write(data)
+        if pyramid:
+            d = Path(tempfile.mkdtemp(prefix=f".{name}_files.", suffix=".tmp", dir=folder))
+            temps.append(d)
+            dzi_w = DeepZoomWriter(d, res, res)
+        for _, values, status in store.iter_slabs(max_slab_bytes):
+            if npy_f is not None:
+                npy_f.write(np.ascontiguousarray(values, dtype="<f8").data)
+            if png_w is not None or dzi_w is not None:
+                img = render(values, status)
+                if png_w is not None:
+                    png_w.write_rows(img)
+                if dzi_w is not None:
+                    dzi_w.write_rows(img)
+        if png_w is not None:
+            png_w.close()
+        if dzi_w is not None:
+            dzi_w.close()
+        for f in files:
+            f.flush()
+            os.fsync(f.fileno())
+            f.close()
+        files.clear()
+        umask = os.umask(0)
+        os.umask(umask)
+        for tmp, _ in final:
+            os.chmod(tmp, 0o666 & ~umask)
+        written = []
+        for tmp, dst in final:
+            os.replace(tmp, dst)
+            written.append(dst)
+        if dzi_w is not None:
+            dst = prefix.with_name(name + "_files")
+            old = None
+            if dst.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{name}_files.old.", suffix=".tmp", dir=folder))
+                os.rmdir(old)
+                os.replace(dst, old)
+            os.chmod(dzi_w.folder, 0o777 & ~umask)
+            os.replace(dzi_w.folder, dst)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+            dzi = prefix.with_name(name + ".dzi")
+            write_bytes(dzi, dzi_w.dzi_xml().encode())
+            page = prefix.with_name(name + ".html")
+            write_bytes(page, viewer_html(name, res, res, dzi_w.tile, axes).encode())
+            written += [dzi, dst, page]
+        return written
+    except BaseException:
+        for f in files:
+            with contextlib.suppress(OSError):
+                f.close()
+        for t in temps:
+            with contextlib.suppress(OSError):
+                shutil.rmtree(t) if t.is_dir() else t.unlink()
+        raise
