@@ -387,6 +387,7 @@ class MapKind:
     colormap: str
     missing_color: tuple[int, int, int]
     status_enum: tuple = ()
+    missing_label: str = ""  #: short legend text for NaN pixels (ASCII)
 
 
 def job_factory(kind: str, options: MapOptions = MapOptions()):
@@ -407,17 +408,17 @@ MAP_KINDS: dict[str, MapKind] = {
     for k in (
         MapKind("flip", "flip time", "flip time", lambda options: FlipTile, lambda p, o: time_label(p),
                 "no flip within t_max (or energy too low to ever flip)", "log", "viridis", (0, 0, 0),
-                tuple(Status)),
+                tuple(Status), "no flip by t_max"),
         MapKind("ftle", "finite-time Lyapunov exponent", "lambda", _ftle_job, lambda p, o: "1/" + time_label(p),
                 "state or tangent became non-finite", "linear", "inferno", (255, 255, 255),
-                (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE)),
+                (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE), "non-finite"),
         MapKind("horizon", "predictability horizon", "horizon", _bind(HorizonTile), lambda p, o: time_label(p),
-                "twin still within tol at t_max (or non-finite)", "log", "viridis", (255, 255, 255),
-                (Status.ACTIVE, Status.NONFINITE, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED)),
+                "twin still within tol at t_max (or non-finite)", "log", "viridis", (215, 215, 215),
+                (Status.ACTIVE, Status.NONFINITE, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED), "> t_max"),
         MapKind("energy", "energy drift", "max|E-E0|", _bind(EnergyTile),
-                lambda p, o: "1/(maxV-minV)" if o.energy_scale == "range" else "energy unit",
+                lambda p, o: "maxV-minV" if o.energy_scale == "range" else "energy unit",
                 "state became non-finite", "log", "magma", (255, 255, 255),
-                (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE)),
+                (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE), "non-finite"),
         MapKind("trust", "numerical trust", "trust", _bind(TrustTile),
                 lambda p, o: (time_label(p) if o.trust_on == "flip" else "rad"),
                 "not compared (no flip in one or both runs, low energy, or non-finite)", "categorical", "", (0, 0, 0),

@@ -1,0 +1,501 @@
+"""The sensitivity atlas: one map kind over a grid of parameter combinations, drawn as one
+figure, with every panel's raw map saved beside it so it can be re-drawn without
+re-integrating.
+
+``--out NAME`` gives ``NAME.png`` (the figure) and the folder ``NAME.atlas/``:
+
+``atlas.json``                 map kind, sweeps, grid shape, render settings, panel list
+``panel_NNN.npy``              the panel's map, float64 (res, res), dpwarp grid convention
+``panel_NNN.status.npy``       its status codes, int32 (res, res)
+``panel_NNN.json``             its RunParams, MapOptions, value meaning/units, run statistics
+
+Sweeps (``KEY=V1,V2,…``): the first sweep runs along the columns, the others (their
+product, in order) down the rows.  Keys: ``m2/m1`` and ``l2/l1`` (ratios: m2 = r·m1,
+l2 = r·l1), ``model``, ``integrator``, ``precision``, any of ``m1 m2 l1 l2 g omega1
+omega2 dt t_max``, and the map options ``delta0 tol renorm trust_tol``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import figure
+from .kernels.integrators import INTEGRATORS
+from .kernels.models import MODELS
+from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
+from .maps import describe as describe_map
+from .maps import status_counts
+from .output import OutputError, encode_png, write_bytes
+from .params import PRECISIONS, ParamError, RunParams
+from .progress import Progress
+from .render import COLORMAPS
+
+FORMAT = "dpwarp-atlas"
+VERSION = 1
+MAX_PANELS = 144
+DATA_SUFFIX = ".atlas"
+
+_FLOAT_PARAMS = ("m1", "m2", "l1", "l2", "g", "omega1", "omega2", "dt", "t_max")
+_OPTION_FLOATS = ("delta0", "tol", "trust_tol")
+_CHOICES = {"model": tuple(MODELS), "integrator": tuple(INTEGRATORS), "precision": PRECISIONS}
+SWEEP_KEYS = ("m2/m1", "l2/l1") + tuple(_CHOICES) + _FLOAT_PARAMS + _OPTION_FLOATS + ("renorm",)
+#: which RunParams / MapOptions field each key sets (two keys setting one field clash)
+_TARGET = {"m2/m1": "m2", "l2/l1": "l2"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """One swept key and its values (floats, ints or names), in the order given."""
+
+    key: str
+    values: tuple
+
+    def to_list(self) -> list:
+        return [self.key, list(self.values)]
+
+
+def parse_sweep(text: str) -> Sweep:
+    """``'m2/m1=0.5,1,2'`` → Sweep; raises ParamError naming ``--sweep``."""
+    if "=" not in text:
+        raise ParamError("--sweep", f"expected KEY=V1,V2,..., got {text!r}")
+    key, _, vals = text.partition("=")
+    key = key.strip()
+    if key not in SWEEP_KEYS:
+        raise ParamError("--sweep", f"unknown key {key!r}; choose from {', '.join(SWEEP_KEYS)}")
+    items = [v.strip() for v in vals.split(",")]
+    if not items or any(v == "" for v in items):
+        raise ParamError("--sweep", f"{key}: expected a comma list of values, got {vals!r}")
+    out: list = []
+    for v in items:
+        if key in _CHOICES:
+            if v not in _CHOICES[key]:
+                raise ParamError("--sweep", f"{key}: unknown value {v!r}; choose from {', '.join(_CHOICES[key])}")
+            out.append(v)
+        elif key == "renorm":
+            try:
+                out.append(int(v))
+            except ValueError:
+                raise ParamError("--sweep", f"renorm: expected whole numbers of steps, got {v!r}") from None
+        else:
+            try:
+                x = float(v)
+            except ValueError:
+                raise ParamError("--sweep", f"{key}: expected numbers, got {v!r}") from None
+            if not math.isfinite(x):
+                raise ParamError("--sweep", f"{key}: values must be finite, got {v!r}")
+            if key in _TARGET and x <= 0:
+                raise ParamError("--sweep", f"{key}: ratios must be > 0, got {v!r}")
+            out.append(x)
+    if len(set(out)) != len(out):
+        raise ParamError("--sweep", f"{key}: a value is repeated in {vals!r}")
+    return Sweep(key, tuple(out))
+
+
+def check_sweeps(sweeps: list[Sweep]) -> None:
+    seen: dict[str, str] = {}
+    for s in sweeps:
+        target = _TARGET.get(s.key, s.key)
+        if target in seen:
+            raise ParamError("--sweep", f"{s.key} and {seen[target]} both set {target}; sweep it once")
+        seen[target] = s.key
+    n = math.prod(len(s.values) for s in sweeps) if sweeps else 1
+    if n > MAX_PANELS:
+        raise ParamError("--sweep", f"{n} panels is more than {MAX_PANELS}; sweep fewer values")
+
+
+def grid_shape(sweeps: list[Sweep]) -> tuple[int, int]:
+    """``(rows, cols)``: the first sweep along the columns, the product of the rest down the rows."""
+    if not sweeps:
+        return 1, 1
+    return math.prod(len(s.values) for s in sweeps[1:]), len(sweeps[0].values)
+
+
+def fmt_value(v) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class Panel:
+    """One panel: its place on the grid, its swept values and the run it shows."""
+
+    index: int
+    row: int
+    col: int
+    combo: tuple  # ((key, value), ...)
+    params: RunParams
+    options: MapOptions
+
+    @property
+    def label(self) -> str:
+        return "  ".join(f"{k}={fmt_value(v)}" for k, v in self.combo)
+
+    @property
+    def name(self) -> str:
+        return f"panel_{self.index:03d}"
+
+
+def apply_combo(base: RunParams, options: MapOptions, combo) -> tuple[RunParams, MapOptions]:
+    """The run of one panel: ``base``/``options`` with the swept values set."""
+    changes: dict = {}
+    ochanges: dict = {}
+    for key, v in combo:
+        if key == "m2/m1":
+            changes["m2"] = v * base.m1
+        elif key == "l2/l1":
+            changes["l2"] = v * base.l1
+        elif key in _OPTION_FLOATS or key == "renorm":
+            ochanges[key] = v
+        else:
+            changes[key] = v
+    label = ", ".join(f"{k}={fmt_value(v)}" for k, v in combo)
+    try:
+        params = base.replace(**changes) if changes else base
+        opts = dataclasses.replace(options, **ochanges) if ochanges else options
+    except ParamError as e:
+        raise ParamError("--sweep", f"{label}: {e.option}: {e.message}") from None
+    return params, opts
+
+
+def plan(kind: str, base: RunParams, options: MapOptions, sweeps: list[Sweep]) -> list[Panel]:
+    """Every panel of the atlas, validated (a bad combination raises ParamError naming --sweep)."""
+    check_sweeps(sweeps)
+    rows, cols = grid_shape(sweeps)
+    first = [((sweeps[0].key, v),) for v in sweeps[0].values] if sweeps else [()]
+    rest = list(itertools.product(*[[(s.key, v) for v in s.values] for s in sweeps[1:]]))
+    panels = []
+    for r, tail in enumerate(rest):
+        for c, head in enumerate(first):
+            combo = tuple(head) + tuple(tail)
+            params, opts = apply_combo(base, options, combo)
+            try:
+                check_options(kind, params, opts)
+            except ParamError as e:
+                if combo:
+                    label = ", ".join(f"{k}={fmt_value(v)}" for k, v in combo)
+                    raise ParamError("--sweep", f"{label}: {e.option}: {e.message}") from None
+                raise
+            panels.append(Panel(len(panels), r, c, combo, params, opts))
+    assert len(panels) == rows * cols
+    return panels
+
+
+# ------------------------------------------------------------------------------------------
+# render settings, titles
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderSettings:
+    """How the figure is drawn: ``panel`` map edge in px (about), ``colormap`` (None: the map
+    kind's default), ``scale`` ``shared`` (one colour range for every panel) or ``panel``."""
+
+    panel: int = 256
+    colormap: str | None = None
+    scale: str = "shared"
+
+    def __post_init__(self):
+        if isinstance(self.panel, bool) or not isinstance(self.panel, int) or not 32 <= self.panel <= 4096:
+            raise ParamError("--panel", f"must be a whole number of pixels between 32 and 4096, got {self.panel!r}")
+        if self.colormap is not None and self.colormap not in COLORMAPS:
+            raise ParamError("--colormap", f"unknown colormap {self.colormap!r}; choose from {', '.join(COLORMAPS)}")
+        if self.scale not in ("shared", "panel"):
+            raise ParamError("--scale", f"unknown value {self.scale!r}; choose from shared, panel")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def figure_titles(kind: str, base: RunParams, options: MapOptions, sweeps: list[Sweep]) -> tuple[str, str]:
+    """Figure title and a subtitle listing the settings shared by every panel (ASCII)."""
+    swept = {_TARGET.get(s.key, s.key) for s in sweeps}
+    mk = MAP_KINDS[kind]
+    parts = []
+    if "model" not in swept:
+        parts.append(f"{base.model} model")
+    masses = [f"{k}={fmt_value(getattr(base, k))}" for k in ("m1", "m2", "l1", "l2") if k not in swept]
+    if masses:
+        parts.append(" ".join(masses))
+    if base.omega1 or base.omega2:
+        parts.append(f"omega=({base.omega1:g},{base.omega2:g})")
+    run = []
+    if "t_max" not in swept:
+        run.append(f"t_max={base.t_max:g} {base.time_unit_label}")
+    if "dt" not in swept:
+        run.append(f"dt={base.h:g}")
+    if "integrator" not in swept:
+        run.append(base.integrator)
+    if "precision" not in swept:
+        run.append(base.precision)
+    parts.append(" ".join(run))
+    parts.append(f"{base.res}x{base.res} px")
+    extra = {
+        "ftle": [f"{options.ftle_method}", f"renorm={options.renorm}"],
+        "horizon": [f"delta0={options.delta0:g} rad", f"tol={options.tol:g} rad"],
+        "energy": [f"scale={options.energy_scale}"],
+        "trust": [f"{options.trust_on} vs {'dt/2' if options.trust_ref == 'halfdt' else 'fp64'}",
+                  f"tol={options.trust_tol:g}"],
+    }.get(kind, [])
+    extra = [e for e in extra if e.split("=")[0] not in swept]
+    if extra:
+        parts.append(" ".join(extra))
+    return f"{mk.title} ({kind})", " | ".join(p for p in parts if p)
+
+
+# ------------------------------------------------------------------------------------------
+# computing and saving
+
+
+@dataclasses.dataclass
+class PanelData:
+    """A panel's saved map: ``values`` float64 and ``status`` int32 (res, res), and its JSON."""
+
+    meta: dict
+    values: np.ndarray
+    status: np.ndarray
+
+
+@dataclasses.dataclass
+class AtlasData:
+    """Everything the figure is drawn from (what ``NAME.atlas/`` holds)."""
+
+    meta: dict
+    panels: list[PanelData]
+
+    @property
+    def kind(self) -> str:
+        return self.meta["map"]
+
+
+def compute_atlas(kind: str, panels: list[Panel], sweeps: list[Sweep], base: RunParams, options: MapOptions,
+                  render: RenderSettings, device: str = "auto", tile_size: int | None = None,
+                  progress: bool = False, log=None) -> AtlasData:
+    """Integrate every panel (one :func:`dpwarp.maps.compute_map` run each) into an AtlasData."""
+    out = []
+    for p in panels:
+        bar = Progress(len(_tiles_of(p.params, tile_size, device)) * p.params.n_steps,
+                       f"panel {p.index + 1}/{len(panels)}", enabled=progress)
+        r = compute_map(kind, p.params, p.options, device, tile_size=tile_size, progress=bar)
+        meta = {
+            "panel": p.index, "row": p.row, "col": p.col, "label": p.label,
+            "combo": [[k, v] for k, v in p.combo],
+            "params": p.params.to_dict(), "options": p.options.to_dict(),
+            "n_steps": p.params.n_steps, "step": p.params.h, "time_unit": p.params.time_unit_label,
+            **describe_map(kind, p.params, p.options),
+            "grid": "column j: theta1 increasing left to right; row i: theta2 decreasing top to bottom; pixel centres",
+            "theta1_range": list(p.params.theta1_edges()), "theta2_range": list(p.params.theta2_edges()),
+            "elapsed_s": r.elapsed_s, "pendulum_steps": r.pendulum_steps,
+            "pendulum_steps_per_s": r.steps_per_second, "devices": r.devices, "tile_size": r.tile_size,
+            "status_counts": status_counts(kind, r.status),
+        }
+        if log:
+            log(f"panel {p.index + 1}/{len(panels)} ({p.label or kind}): {r.pendulum_steps:.3e} pendulum-steps in "
+                f"{r.elapsed_s:.2f} s = {r.steps_per_second:.3e} steps/s")
+        out.append(PanelData(meta, r.values, r.status))
+    title, subtitle = figure_titles(kind, base, options, sweeps)
+    rows, cols = grid_shape(sweeps)
+    meta = {
+        "format": FORMAT, "version": VERSION, "map": kind, "title": title, "subtitle": subtitle,
+        "rows": rows, "cols": cols, "sweeps": [s.to_list() for s in sweeps],
+        "base_params": base.to_dict(), "base_options": options.to_dict(), "render": render.to_dict(),
+        "panels": [{"file": p.name, "label": p.label, "row": p.row, "col": p.col} for p in panels],
+    }
+    return AtlasData(meta, out)
+
+
+def _tiles_of(params, tile_size, device):
+    from .devices import resolve
+    from .engine import default_tile_size
+    from .grid import tiles
+
+    return tiles(params.res, tile_size or default_tile_size(resolve(device)[0], params.res))
+
+
+def data_folder(prefix: Path) -> Path:
+    """``NAME`` → ``NAME.atlas`` (the folder beside ``NAME.png``)."""
+    prefix = Path(prefix)
+    return prefix.with_name(prefix.name + DATA_SUFFIX)
+
+
+def check_out(prefix: Path) -> None:
+    """Fail early if ``NAME.atlas`` exists and is not an atlas data folder (it would be replaced)."""
+    folder = data_folder(prefix)
+    if folder.exists() and not (folder.is_dir() and (folder / "atlas.json").is_file()):
+        raise OutputError(f"{str(folder)!r} exists and is not an atlas data folder; choose another --out")
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, a)
+    return buf.getvalue()
+
+
+def _json_bytes(obj) -> bytes:
+    return (json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n").encode()
+
+
+def _jsonable(x):
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def write_atlas(prefix: Path, data: AtlasData, png: bytes, layout: dict) -> list[Path]:
+    """Write ``NAME.atlas/`` and ``NAME.png`` all or nothing: the folder is built under a
+    temporary name, swapped in for an older one, then the PNG is renamed into place."""
+    prefix = Path(prefix)
+    folder = data_folder(prefix)
+    parent = prefix.parent if str(prefix.parent) else Path(".")
+    check_out(prefix)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=parent))
+    old = None
+    try:
+        meta = dict(data.meta, layout=layout)
+        for pd, entry in zip(data.panels, data.meta["panels"]):
+            write_bytes(tmp / f"{entry['file']}.npy", _npy_bytes(pd.values))
+            write_bytes(tmp / f"{entry['file']}.status.npy", _npy_bytes(pd.status))
+            write_bytes(tmp / f"{entry['file']}.json", _json_bytes(pd.meta))
+        write_bytes(tmp / "atlas.json", _json_bytes(meta))
+        os.chmod(tmp, 0o777 & ~_umask())
+        if folder.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=parent))
+            os.rmdir(old)
+            os.replace(folder, old)
+        os.replace(tmp, folder)
+        tmp = None
+        try:
+            write_bytes(prefix.with_name(prefix.name + ".png"), png)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            if old is not None:
+                os.replace(old, folder)
+                old = None
+            raise
+    except BaseException:
+        if old is not None and not folder.exists():
+            os.replace(old, folder)
+            old = None
+        raise
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return [prefix.with_name(prefix.name + ".png"), folder]
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def resolve_data(path: str | os.PathLike) -> Path:
+    """The data folder named by ``--from-data``: ``NAME.atlas``, ``NAME`` or ``NAME.png``."""
+    p = Path(path).expanduser()
+    cands = [p]
+    if p.suffix == ".png":
+        cands.append(data_folder(p.with_suffix("")))
+    if p.suffix != DATA_SUFFIX:
+        cands.append(data_folder(p))
+    for c in cands:
+        if c.is_dir() and (c / "atlas.json").is_file():
+            return c
+    raise ParamError("--from-data", f"no atlas data at {str(path)!r} (expected a NAME{DATA_SUFFIX}/ folder with atlas.json)")
+
+
+def load_atlas(path: str | os.PathLike) -> AtlasData:
+    """Read an atlas data folder back (checks its format, panel files and array shapes)."""
+    folder = resolve_data(path)
+    try:
+        meta = json.loads((folder / "atlas.json").read_text())
+    except (OSError, ValueError) as e:
+        raise ParamError("--from-data", f"{folder / 'atlas.json'}: unreadable ({e})") from None
+    if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+        raise ParamError("--from-data", f"{folder}: not a version-{VERSION} {FORMAT} folder")
+    if meta.get("map") not in MAP_KINDS:
+        raise ParamError("--from-data", f"{folder}: unknown map kind {meta.get('map')!r}")
+    panels = []
+    for entry in meta["panels"]:
+        name = entry["file"]
+        try:
+            pm = json.loads((folder / f"{name}.json").read_text())
+            values = np.load(folder / f"{name}.npy", allow_pickle=False)
+            status = np.load(folder / f"{name}.status.npy", allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise ParamError("--from-data", f"{folder}: panel {name} unreadable ({e})") from None
+        res = pm["params"]["res"]
+        if values.shape != (res, res) or status.shape != (res, res) or values.dtype != np.float64:
+            raise ParamError("--from-data", f"{folder}: panel {name} arrays do not match res {res}")
+        panels.append(PanelData(pm, values, status))
+    return AtlasData(meta, panels)
+
+
+# ------------------------------------------------------------------------------------------
+# drawing
+
+
+def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
+    kind = data.kind
+    params = [RunParams(**pd.meta["params"]) for pd in data.panels]
+    if render.scale == "panel" or kind == "trust":
+        return [color_scale(kind, [pd.values], p, render.colormap) for pd, p in zip(data.panels, params)]
+    longest = max(params, key=lambda p: (p.t_max, -p.h))
+    shared = color_scale(kind, [pd.values for pd in data.panels], longest, render.colormap)
+    return [shared] * len(data.panels)
+
+
+def _side(kind: str, scale: ColorScale, pd: PanelData, height: int):
+    units = pd.meta.get("map_units", "")
+    if kind == "trust":
+        entries = [(color, label) for _, color, label in TRUST_PALETTE]
+        return figure.legend(entries, height, f"trust [{units}]")
+    mk = MAP_KINDS[kind]
+    missing = None
+    if np.isnan(pd.values).any():
+        missing = (mk.missing_color, "NaN: " + mk.missing_label)
+    return figure.colorbar(figure.BarSpec(scale.lo, scale.hi, scale.log, scale.colormap, mk.quantity, units,
+                                          missing), height)
+
+
+def render_atlas(data: AtlasData, render: RenderSettings | None = None) -> tuple[np.ndarray, dict]:
+    """Draw the atlas figure from its data alone; returns (BGR image, layout dict with the
+    boxes ``[x, y, w, h]`` of the title and of every panel's map, bar and title)."""
+    render = render or RenderSettings(**data.meta["render"])
+    kind = data.kind
+    scales = _bar_scales(data, render)
+    panels = []
+    for pd, sc in zip(data.panels, scales):
+        res = pd.values.shape[0]
+        disp = figure.display_size(res, render.panel)
+        img = map_image(kind, pd.values, pd.status, sc)
+        title = pd.meta.get("label") or MAP_KINDS[kind].title
+        panels.append(figure.panel(img, title, tuple(pd.meta["theta1_range"]), tuple(pd.meta["theta2_range"]),
+                                   _side(kind, sc, pd, disp), disp))
+    fig, lays, tbox = figure.grid_figure(panels, data.meta["rows"], data.meta["cols"], data.meta["title"],
+                                         data.meta.get("subtitle", ""))
+    layout = {
+        "figure_size": [fig.shape[1], fig.shape[0]],
+        "title": tbox.to_list(),
+        "panels": [{"map": lay.map.to_list(), "bar": lay.bar.to_list(), "title": lay.title.to_list()} for lay in lays],
+        "color_scales": [sc.to_dict() for sc in scales],
+        "render": render.to_dict(),
+    }
+    return fig, layout
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    return encode_png(image)

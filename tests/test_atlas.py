@@ -1,0 +1,172 @@
+"""The sensitivity atlas: sweeps, saved data, the figure's layout (pixel checks) and
+byte-identical re-rendering from the saved data."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from dpwarp import figure
+from dpwarp.atlas import (
+    RenderSettings,
+    Sweep,
+    compute_atlas,
+    data_folder,
+    grid_shape,
+    load_atlas,
+    parse_sweep,
+    plan,
+    render_atlas,
+)
+from dpwarp.cli.atlas import entry
+from dpwarp.maps import TRUST_PALETTE, ColorScale, MapOptions, compute_map, map_image
+from dpwarp.params import ParamError, RunParams
+from dpwarp.render import colormap_lut
+
+BASE = ["--res", "12", "--t-max", "4", "--dt", "0.05", "--quiet"]
+
+
+def test_parse_sweep():
+    assert parse_sweep("m2/m1=0.5,1,2") == Sweep("m2/m1", (0.5, 1.0, 2.0))
+    assert parse_sweep("model=point,rod") == Sweep("model", ("point", "rod"))
+    assert parse_sweep("renorm=1,10") == Sweep("renorm", (1, 10))
+    for bad in ("m2/m1", "foo=1", "m2/m1=", "m2/m1=1,,2", "m2/m1=-1", "m2/m1=x", "model=cat", "m2/m1=1,1",
+                "renorm=1.5", "dt=nan"):
+        with pytest.raises(ParamError) as e:
+            parse_sweep(bad)
+        assert e.value.option == "--sweep"
+
+
+def test_plan_puts_the_first_sweep_along_the_columns():
+    base = RunParams(model="point", m1=2.0, l1=1.5, res=8, t_max=1, dt=0.1)
+    sweeps = [parse_sweep("m2/m1=0.5,1,2"), parse_sweep("l2/l1=1,3")]
+    panels = plan("ftle", base, MapOptions(), sweeps)
+    assert grid_shape(sweeps) == (2, 3)
+    assert [(p.row, p.col) for p in panels] == [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)]
+    assert [p.params.m2 for p in panels] == [1.0, 2.0, 4.0] * 2
+    assert [p.params.l2 for p in panels] == [1.5] * 3 + [4.5] * 3
+    assert panels[4].label == "m2/m1=1  l2/l1=3"
+    with pytest.raises(ParamError, match="both set m2"):
+        plan("ftle", base, MapOptions(), [parse_sweep("m2/m1=1,2"), parse_sweep("m2=1,2")])
+    with pytest.raises(ParamError, match="dt=5"):
+        plan("ftle", base, MapOptions(), [parse_sweep("dt=0.1,5")])  # dt > t_max
+    with pytest.raises(ParamError, match="delta0"):
+        plan("horizon", base, MapOptions(), [parse_sweep("precision=float64,float32")])
+
+
+def _ink(img, box):
+    x, y, w, h = box
+    region = img[y:y + h, x:x + w].astype(int)
+    return int((region.sum(axis=2) < 300).sum())
+
+
+def test_atlas_figure_layout_and_saved_data(tmp_path, device):
+    out = tmp_path / "ftle_atlas"
+    rc = entry(["--map", "ftle", "--model", "point", "--sweep", "m2/m1=0.5,2", "--sweep", "l2/l1=0.5,1,2",
+                "--device", device, "--out", str(out)] + BASE)
+    assert rc == 0
+    png = out.with_name("ftle_atlas.png")
+    folder = data_folder(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ftle_atlas.atlas", "ftle_atlas.png"]
+    meta = json.loads((folder / "atlas.json").read_text())
+    assert (meta["rows"], meta["cols"], len(meta["panels"])) == (3, 2, 6)
+    img = cv2.imread(str(png))
+    lay = meta["layout"]
+    assert lay["figure_size"] == [img.shape[1], img.shape[0]]
+    assert _ink(img, lay["title"]) > 50
+
+    lut = colormap_lut("inferno")
+    maps = []
+    for k, (entry_, pl) in enumerate(zip(meta["panels"], lay["panels"])):
+        pm = json.loads((folder / f"{entry_['file']}.json").read_text())
+        values = np.load(folder / f"{entry_['file']}.npy")
+        status = np.load(folder / f"{entry_['file']}.status.npy")
+        assert values.shape == status.shape == (12, 12) and values.dtype == np.float64 and status.dtype == np.int32
+        # the saved map is the real one: recompute the panel directly
+        p = RunParams(**pm["params"])
+        direct = compute_map("ftle", p, MapOptions(**pm["options"]), device)
+        np.testing.assert_array_equal(values, direct.values)
+        assert pm["map_units"] == "1/sqrt(l1/g)" and pm["label"] == entry_["label"]
+        # grid placement: row-major, first sweep along the columns
+        assert (entry_["row"], entry_["col"]) == divmod(k, 2)
+        # the map box holds exactly the map, coloured with the shared scale, in pixel blocks
+        sc = ColorScale(**lay["color_scales"][k])
+        x, y, w, h = pl["map"]
+        assert w == h == 252  # 12 px × 21
+        want = cv2.resize(map_image("ftle", values, status, sc), (w, h), interpolation=cv2.INTER_NEAREST)
+        np.testing.assert_array_equal(img[y:y + h, x:x + w], want)
+        # the colourbar is the colormap, top = high end
+        bx, by, bw, bh = pl["bar"]
+        col = img[by:by + bh, bx + bw // 2]
+        idx = np.rint((1.0 - np.arange(bh) / (bh - 1)) * 255).astype(int)
+        np.testing.assert_array_equal(col, lut[idx])
+        assert _ink(img, [bx + bw, by - 20, 60, bh + 20]) > 40  # tick labels and the units above
+        assert _ink(img, pl["title"]) > 20
+        assert _ink(img, [x, y + h + 2, w, 30]) > 30  # theta1 tick labels and axis name
+        assert _ink(img, [x - 40, y, 38, h]) > 30  # theta2 tick labels
+        maps.append(values)
+    # one shared colour range over all panels
+    assert len({json.dumps(s) for s in lay["color_scales"]}) == 1
+    xs = sorted({pl["map"][0] for pl in lay["panels"]})
+    ys = sorted({pl["map"][1] for pl in lay["panels"]})
+    assert len(xs) == 2 and len(ys) == 3
+    # different physics in different panels
+    assert not np.array_equal(maps[0], maps[1])
+
+
+def test_from_data_reproduces_the_png_bytes(tmp_path, device):
+    out = tmp_path / "h"
+    assert entry(["--map", "horizon", "--sweep", "model=point,rod", "--t-max", "30", "--device", device,
+                  "--out", str(out), "--res", "10", "--dt", "0.05", "--quiet"]) == 0
+    first = (tmp_path / "h.png").read_bytes()
+    for src in ("h.atlas", "h", "h.png"):
+        again = tmp_path / f"again_{src.replace('.', '_')}"
+        assert entry(["--from-data", str(tmp_path / src), "--out", str(again), "--quiet"]) == 0
+        assert again.with_name(again.name + ".png").read_bytes() == first
+        assert not data_folder(again).exists()
+    # a render setting may change on the way
+    bigger = tmp_path / "bigger"
+    assert entry(["--from-data", str(tmp_path / "h.atlas"), "--out", str(bigger), "--panel", "120", "--quiet"]) == 0
+    assert bigger.with_name("bigger.png").read_bytes() != first
+    # rerunning into the same name replaces the atlas (folder and figure) in place
+    assert entry(["--map", "horizon", "--sweep", "model=point", "--t-max", "30", "--device", device,
+                  "--out", str(out), "--res", "10", "--dt", "0.05", "--quiet"]) == 0
+    assert len(json.loads((tmp_path / "h.atlas" / "atlas.json").read_text())["panels"]) == 1
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_trust_atlas_has_a_legend(tmp_path, device):
+    base = RunParams(model="point", res=10, t_max=30, dt=0.05)
+    sweeps = [parse_sweep("l2/l1=0.5,1")]
+    panels = plan("trust", base, MapOptions(), sweeps)
+    data = compute_atlas("trust", panels, sweeps, base, MapOptions(), RenderSettings(panel=100), device)
+    img, lay = render_atlas(data)
+    for pl in lay["panels"]:
+        bx, by, bw, bh = pl["bar"]
+        line = bh // len(TRUST_PALETTE)
+        for k, (_, color, _) in enumerate(TRUST_PALETTE):
+            # the centre of each swatch is its palette colour, with its label to the right
+            yc = by + k * line + 6
+            assert tuple(img[yc, bx + 6]) == color
+            assert _ink(img, [bx + bw + 4, yc - 6, 120, 12]) > 10
+
+
+def test_figure_ticks():
+    assert figure.nice_ticks(-3, 3) == [-3, -2, -1, 0, 1, 2, 3]
+    assert figure.axis_ticks(-2.2, 2.8) == [-2, -1, 0, 1, 2, 2.8]
+    assert figure.log_ticks(1e-9, 1e-3) == [1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3]
+    assert figure.log_ticks(17, 40) == [20, 25, 30, 35, 40]
+    assert figure.format_tick(1e-6, [1e-7, 1e-6]) == "1e-6"
+
+
+def test_atlas_renders_from_data_alone(tmp_path, device):
+    """The figure depends on the saved arrays and JSON only: reload and redraw in memory."""
+    out = tmp_path / "e"
+    assert entry(["--map", "energy", "--sweep", "dt=0.05,0.1", "--device", device, "--out", str(out)] + BASE[:4]
+                 + ["--quiet"]) == 0
+    data = load_atlas(data_folder(out))
+    img, _ = render_atlas(data)
+    assert cv2.imencode(".png", img)[1].tobytes() == (tmp_path / "e.png").read_bytes()
+    # energy drift is smaller with the smaller step, panel by panel
+    assert np.nanmax(data.panels[0].values) < np.nanmax(data.panels[1].values)
