@@ -492,6 +492,28 @@ def color_scale(kind: str, maps: list[np.ndarray], params: RunParams, colormap: 
     return ColorScale(0.0, 1.0, False, "")
 
 
+def color_scale_from_range(kind: str, lo: float | None, hi: float | None, params: RunParams,
+                           colormap: str | None = None) -> ColorScale:
+    """A colour scale for ``kind`` from the smallest and largest finite value only (None: no
+    finite value), for maps assembled tile by tile: flip/horizon log [lo, t_max]; ftle
+    linear [min(0, lo), hi]; energy log [max(lo, hi·1e-12, 1e-18), hi]; trust categorical."""
+    mk = MAP_KINDS[kind]
+    cmap = colormap or mk.colormap
+    if kind == "trust":
+        return ColorScale(0.0, 1.0, False, "")
+    if kind in ("flip", "horizon"):
+        floor = params.t_max * 1e-6 if kind == "flip" else params.h * 1e-3
+        first = lo if lo is not None else (params.t_max * 1e-4 if kind == "flip" else params.h)
+        return ColorScale(max(min(first, params.t_max * 0.999), floor), params.t_max, True, cmap)
+    if lo is None or hi is None:
+        return ColorScale(0.0, 1.0, False, cmap) if kind == "ftle" else ColorScale(1e-18, 1e-17, True, cmap)
+    if kind == "ftle":
+        a = min(0.0, lo)
+        return ColorScale(a, hi if hi > a else a + 1.0, False, cmap)
+    a = max(lo, hi * 1e-12, 1e-18)
+    return ColorScale(a, hi if hi > a * 1.0001 else a * 10.0, True, cmap)
+
+
 def categorical_image(status: np.ndarray, palette=TRUST_PALETTE, other=(128, 128, 128)) -> np.ndarray:
     """(rows, cols, 3) uint8 BGR: each status code in its palette colour, unknown codes grey."""
     img = np.empty(status.shape + (3,), dtype=np.uint8)

@@ -64,12 +64,21 @@ def _render_changes(a) -> dict:
     return {k: v for k, v in (("panel", a.panel), ("colormap", a.colormap), ("scale", a.scale)) if v is not None}
 
 
-def _check_from_data_alone(p: CleanParser, a) -> None:
+def _given(argv: list[str] | None) -> set[str]:
+    """The destinations of the options written on the command line (defaults left out)."""
+    import argparse
+
+    q = build_parser()
+    q._defaults.clear()
+    for action in q._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(q.parse_args(argv)))
+
+
+def _check_from_data_alone(p: CleanParser, argv) -> None:
+    given = _given(argv)
     for action in p._actions:
-        dest = action.dest
-        if dest in _RENDER_DESTS or not action.option_strings:
-            continue
-        if getattr(a, dest) != p.get_default(dest):
+        if action.dest in given and action.dest not in _RENDER_DESTS and action.option_strings:
             raise ParamError(action.option_strings[0], "cannot be combined with --from-data (the saved data fixes it)")
 
 
@@ -78,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     if a.from_data is not None:
-        _check_from_data_alone(p, a)
+        _check_from_data_alone(p, argv)
         data = load_atlas(a.from_data)
         render = RenderSettings(**{**data.meta["render"], **_render_changes(a)})
         prefix = check_writable(a.out)
@@ -101,6 +110,102 @@ def main(argv: list[str] | None = None) -> int:
     data = compute_atlas(a.map, panels, sweeps, base, options, render, dev, a.tile, progress=not a.quiet, log=log)
     image, layout = render_atlas(data, render)
     written = write_atlas(prefix, data, png_bytes(image), layout)
+    log("wrote " + ", ".join(str(w) for w in written))
+    return 0
+
+
+# ------------------------------------------------------------------------------------------
+# flipmap --map ftle|horizon|energy|trust: one sensitivity map, written like the flip map
+
+#: above this size NAME.status.npy is not assembled (it stays in NAME.tiles/)
+STATUS_NPY_MAX_RES = 16384
+
+
+def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
+    """``flipmap --map KIND`` for the sensitivity maps: NAME.png (the map, res × res), NAME.npy
+    (float64 values, NaN where undefined), NAME.status.npy (int8 status codes) and NAME.json,
+    computed through the same resumable tile store as the flip map (NAME.tiles/)."""
+    import datetime
+    import json
+    import platform
+
+    import numpy as np
+    import warp as wp
+
+    from .. import __version__
+    from ..cluster import TiledRun
+    from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image
+    from ..render import parse_color
+
+    kind = a.map
+    mk = MAP_KINDS[kind]
+    options = options or options_from_args(a)
+    check_options(kind, params, options)
+    if a.render != "log":
+        raise ParamError("--render", f"{a.render} applies to --map flip only")
+    try:
+        missing = parse_color(a.never_color) if a.never_color else mk.missing_color
+    except ValueError as e:
+        raise ParamError("--never-color", str(e)) from None
+    prefix = check_writable(a.out)
+    log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{prog}: {msg}", file=sys.stderr))
+    key = {"map": kind, "params": params.to_dict(), "options": options.to_dict()}
+    run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log)
+    with run:
+        log(f"{params.res}x{params.res} {kind} map, {params.model} model, t_max {params.t_max:g} "
+            f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}")
+        r = run.compute()
+        st = run.store.stats()
+        scale = color_scale_from_range(kind, st.finite_min, st.finite_max, params, a.colormap)
+
+        def render(v, s):
+            return map_image(kind, v, s, scale, missing)
+
+        extra = {}
+        if params.res <= STATUS_NPY_MAX_RES and run.store.complete:
+            status = np.empty((params.res, params.res), dtype=np.int8)
+            for row0, _, s in run.store.iter_slabs():
+                status[row0:row0 + s.shape[0]] = s
+            buf = __import__("io").BytesIO()
+            np.save(buf, status)
+            extra[".status.npy"] = buf.getvalue()
+        counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in mk.status_enum}
+        meta = {
+            "program": prog,
+            "dpwarp_version": __version__,
+            "warp_version": wp.config.version,
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "command": [prog] + (sys.argv[1:] if argv is None else list(argv)),
+            "params": params.to_dict(),
+            "options": options.to_dict(),
+            "n_steps": params.n_steps,
+            "step": params.h,
+            "time_unit": params.time_unit_label,
+            **describe(kind, params, options),
+            "status_file": (prefix.name + ".status.npy") if extra else None,
+            "status_dtype": "int8",
+            "grid": "column j: theta1 increasing left to right; row i: theta2 decreasing top to bottom; pixel centres",
+            "theta1_range": list(params.theta1_edges()),
+            "theta2_range": list(params.theta2_edges()),
+            "render": {**scale.to_dict(), "missing_color_bgr": list(missing)},
+            "device": ", ".join(devices.describe(d) for d in run.devices) if run.client is None else run.where(),
+            "dtype": params.precision,
+            "tile_size": r.tile_size,
+            "elapsed_s": run.elapsed_s,
+            "pendulum_steps": st.steps,
+            "pendulum_steps_per_s": run.steps_computed / run.elapsed_s if run.elapsed_s > 0 else None,
+            "tiles": run.tiles_meta(),
+            "status_counts": counts,
+            "host": platform.node(),
+            "python": platform.python_version(),
+        }
+        extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
+        axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
+        written = run.write(render, extra, axes)
+    rate = f"{run.steps_computed / run.elapsed_s:.3e}" if run.steps_computed else "-"
+    log(f"{kind}: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v) + f"; {run.tiles_computed} of "
+        f"{len(run.store.tiles)} tiles computed now, {run.steps_computed:.3e} pendulum-steps in {run.elapsed_s:.2f} s "
+        f"= {rate} steps/s")
     log("wrote " + ", ".join(str(w) for w in written))
     return 0
 

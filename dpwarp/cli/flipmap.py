@@ -14,6 +14,7 @@ from .. import __version__, devices
 from ..cluster import TiledRun
 from ..flipmap import FlipTile
 from ..kernels.status import Status
+from ..maps import MAP_KINDS, add_map_arguments, options_from_args
 from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
@@ -34,11 +35,13 @@ def build_parser() -> CleanParser:
     add_physics(p)
     add_window(p)
     add_integration(p)
+    add_map_arguments(p)
     g = p.add_argument_group("image and output")
     g.add_argument("--render", choices=("log", "bands"), default="log",
                    help="log: log-scaled flip time through --colormap; bands: Wikipedia's bands "
                    "(green ≤ 10, red ≤ 100, purple ≤ 1000, blue ≤ 10000 time units). Default %(default)s")
-    g.add_argument("--colormap", choices=sorted(COLORMAPS), default="viridis", help="for --render log (default %(default)s)")
+    g.add_argument("--colormap", choices=sorted(COLORMAPS), default=None,
+                   help="for --render log (default viridis; other maps: inferno for ftle, viridis for horizon, magma for energy)")
     g.add_argument("--never-color", default=None,
                    help="colour of starts that do not flip within t_max, #rrggbb or r,g,b (default black for log, white for bands)")
     g.add_argument("--no-energy-skip", action="store_true",
@@ -51,9 +54,16 @@ def build_parser() -> CleanParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
+    if a.colormap is None:
+        a.colormap = "viridis" if a.map == "flip" else MAP_KINDS[a.map].colormap
     params = params_from_args(a, energy_skip=not a.no_energy_skip)
     check_tile(a)
     check_scale(a)
+    options = options_from_args(a)  # checks the --map options even for the flip map
+    if a.map != "flip":
+        from .atlas import sensitivity_main  # the sensitivity maps share the atlas CLI module
+
+        return sensitivity_main(PROG, a, argv, params, options)
     try:
         never = parse_color(a.never_color or ("#ffffff" if a.render == "bands" else "#000000"))
     except ValueError as e:
