@@ -157,7 +157,7 @@ def _build_explicit(tab: ButcherTableau, rhs):
     need = _needed_stages(tab)
     a, b = tab.a, tab.b
 
-    @wp.func
+    @wp.func(inline=True)  # one call site per kernel loop; inlining lets the CPU vectorise lanes
     def explicit_rk_step(y: Any, h: Any, p: Any):
         k = wp.matrix(shape=(s, 4), dtype=type(h))
         for i in range(wp.static(s)):
@@ -181,7 +181,7 @@ def _build_gauss(tab: ButcherTableau, iterations: int, rhs):
     s = tab.stages
     a, b = tab.a, tab.b
 
-    @wp.func
+    @wp.func(inline=True)
     def gauss_legendre_step(y: Any, h: Any, p: Any):
         k = wp.matrix(shape=(s, 4), dtype=type(h))
         f0 = rhs(y, p)

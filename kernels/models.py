@@ -38,6 +38,7 @@ To add a model, write its ``<name>_coefficients`` ``@wp.func`` and register a
 
 
 import dataclasses
+import functools
 from typing import Any, Callable
 
 import warp as wp
@@ -59,28 +60,157 @@ class PendulumParams:
     g: wp.float64
 
 
-@wp.func
-def two_link_rhs(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
-    """Time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the coefficients ``a..e``.
+# --- sin and cos together -------------------------------------------------------------
+#
+# Every right-hand side needs sin and cos of both angles.  ``sincos_native`` asks the
+# platform's maths library for both at once (CUDA ``sincosf``/``sincos``: one range
+# reduction for the pair; Warp's separate ``wp.sin``/``wp.cos`` cost two, which made a
+# Warp RK4 ~25 % slower than the same CUDA C).  ``sincos_poly`` is branch-free
+# Cody–Waite reduction and minimax polynomials written in Warp itself: no library call,
+# so the CPU compiler can vectorise it across pixels (see :mod:`dpwarp.kernels.flip`).
 
-    Uses two sin/cos pairs (of θ1 and θ2); ``sin Δ`` and ``cos Δ`` follow from the
-    angle-difference identities.
+_SINCOS_NATIVE = """
+#if defined(__CUDA_ARCH__)
+    {c} s, c;
+    {fn}(x, &s, &c);
+    return wp::vec_t<2, wp::{t}>(s, c);
+#else
+    return wp::vec_t<2, wp::{t}>(wp::sin(x), wp::cos(x));
+#endif
+"""
+
+
+@wp.func_native(_SINCOS_NATIVE.format(t="float32", c="float", fn="sincosf"))
+def sincos_native(x: wp.float32) -> wp.vec2f:
+    """``(sin x, cos x)`` from the platform library (CUDA ``sincosf``; on the CPU, sinf/cosf, which clang fuses)."""
+    ...
+
+
+@wp.func_native(_SINCOS_NATIVE.format(t="float64", c="double", fn="sincos"))
+def sincos_native(x: wp.float64) -> wp.vec2d:
+    """``(sin x, cos x)`` from the platform library (CUDA ``sincos``; on the CPU, sin/cos)."""
+    ...
+
+
+@wp.func(inline=True)
+def _quadrant(q: int, s: Any, c: Any):
+    """``(sin, cos)`` of ``r + q·π/2`` from ``s = sin r``, ``c = cos r``; selects only (no branches)."""
+    swap = (q & 1) != 0
+    ss = wp.where(swap, c, s)
+    cc = wp.where(swap, s, c)
+    ss = wp.where((q & 2) != 0, -ss, ss)
+    cc = wp.where(((q + 1) & 2) != 0, -cc, cc)
+    return wp.vector(ss, cc)
+
+
+@wp.func(inline=True)
+def sincos_poly(x: wp.float32) -> wp.vec2f:
+    """``(sin x, cos x)`` in float32 without a library call or a branch (radians).
+
+    ``x`` is reduced by the nearest multiple j·π/2 (j rounded by the 1.5·2²³ trick, π/2
+    in three parts, Cody–Waite), then Cephes' minimax polynomials on [−π/4, π/4] give
+    sin and cos.  Max error ≈ 1 ulp for |x| < 100 rad, growing ∝ |x| beyond (the
+    reduction's j·π/2 is not exact there); odd/even in x bit for bit, so mirrored
+    starts stay mirrored.  Measured in ``tests/test_optimised_kernels.py``.
     """
-    s1 = wp.sin(y[0])
-    c1 = wp.cos(y[0])
-    s2 = wp.sin(y[1])
-    c2 = wp.cos(y[1])
-    sd = s1 * c2 - c1 * s2
-    cd = c1 * c2 + s1 * s2
-    w1 = y[2]
-    w2 = y[3]
-    m12 = c * cd
-    f1 = -c * w2 * w2 * sd - d * s1
-    f2 = c * w1 * w1 * sd - e * s2
-    inv_det = type(a)(1.0) / (a * b - m12 * m12)
-    alpha1 = (b * f1 - m12 * f2) * inv_det
-    alpha2 = (a * f2 - m12 * f1) * inv_det
-    return type(y)(w1, w2, alpha1, alpha2)
+    big = wp.float32(12582912.0)
+    j = x * wp.float32(0.636619772367581343) + big
+    j = j - big
+    r = x - j * wp.float32(1.5703125)
+    r = r - j * wp.float32(4.837512969970703125e-4)
+    r = r - j * wp.float32(7.54978995489188216e-8)
+    z = r * r
+    s = ((wp.float32(-1.9515295891e-4) * z + wp.float32(8.3321608736e-3)) * z + wp.float32(-1.6666654611e-1)) * z * r + r
+    c = ((wp.float32(2.443315711809948e-5) * z + wp.float32(-1.388731625493765e-3)) * z + wp.float32(4.166664568298827e-2)) * z * z
+    c = c - wp.float32(0.5) * z + wp.float32(1.0)
+    return _quadrant(wp.int32(j), s, c)
+
+
+@wp.func(inline=True)
+def sincos_poly(x: wp.float64) -> wp.vec2d:
+    """``(sin x, cos x)`` in float64 without a library call or a branch (radians).
+
+    Same scheme as the float32 version with fdlibm's degree-13/14 kernels and π/2 in
+    three 33-bit parts; ≈ 1 ulp for |x| < 10⁵ rad.
+    """
+    big = wp.float64(6755399441055744.0)
+    j = x * wp.float64(0.636619772367581343) + big
+    j = j - big
+    r = x - j * wp.float64(1.57079632673412561417e00)
+    r = r - j * wp.float64(6.07710050630396597660e-11)
+    r = r - j * wp.float64(2.02226624871116645580e-21)
+    z = r * r
+    ps = wp.float64(8.33333333332248946124e-03) + z * (
+        wp.float64(-1.98412698298579493134e-04)
+        + z * (wp.float64(2.75573137070700676789e-06) + z * (wp.float64(-2.50507602534068634195e-08) + z * wp.float64(1.58969099521155010221e-10)))
+    )
+    s = r + (z * r) * (wp.float64(-1.66666666666666324348e-01) + z * ps)
+    pc = z * (
+        wp.float64(4.16666666666666019037e-02)
+        + z * (
+            wp.float64(-1.38888888888741095749e-03)
+            + z * (wp.float64(2.48015872894767294178e-05) + z * (wp.float64(-2.75573143513906633035e-07) + z * (wp.float64(2.08757232129817482790e-09) + z * wp.float64(-1.13596475577881948265e-11))))
+        )
+    )
+    hz = wp.float64(0.5) * z
+    w = wp.float64(1.0) - hz
+    c = w + (((wp.float64(1.0) - w) - hz) + z * pc)
+    return _quadrant(wp.int32(j), s, c)
+
+
+SINCOS = {"native": sincos_native, "poly": sincos_poly}
+"""Ways to compute ``(sin x, cos x)``, by name (``make_flip_kernels(trig=...)``)."""
+
+
+def _make_two_link_rhs(sincos, inline):
+    @wp.func(inline=inline)
+    def two_link_rhs(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+        """Time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the coefficients ``a..e``.
+
+        Uses two sin/cos pairs (of θ1 and θ2); ``sin Δ`` and ``cos Δ`` follow from the
+        angle-difference identities, and one division (the 2×2 determinant).
+        """
+        sc1 = sincos(y[0])
+        sc2 = sincos(y[1])
+        s1 = sc1[0]
+        c1 = sc1[1]
+        s2 = sc2[0]
+        c2 = sc2[1]
+        sd = s1 * c2 - c1 * s2
+        cd = c1 * c2 + s1 * s2
+        w1 = y[2]
+        w2 = y[3]
+        m12 = c * cd
+        f1 = -c * w2 * w2 * sd - d * s1
+        f2 = c * w1 * w1 * sd - e * s2
+        inv_det = type(a)(1.0) / (a * b - m12 * m12)
+        alpha1 = (b * f1 - m12 * f2) * inv_det
+        alpha2 = (a * f2 - m12 * f1) * inv_det
+        return type(y)(w1, w2, alpha1, alpha2)
+
+    return two_link_rhs
+
+
+two_link_rhs = _make_two_link_rhs(sincos_native, None)
+"""``two_link_rhs(y, a, b, c, d, e)``: time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the
+coefficients ``a..e`` (two sin/cos pairs, one division; platform sin/cos)."""
+
+
+@functools.lru_cache(maxsize=None)
+def coefficient_rhs(trig: str = "native"):
+    """``@wp.func rhs(y, k)`` with the coefficients precomputed: ``k = vector(a, b, c, d, e)``.
+
+    The same arithmetic as :func:`two_link_rhs` (``trig`` picks :data:`SINCOS`), forced
+    inline, for kernels that compute ``k`` once per thread and not once per stage.
+    It fits ``integrator.build``: ``build(coefficient_rhs())`` gives ``step(y, h, k)``.
+    """
+    rhs5 = _make_two_link_rhs(SINCOS[trig], True)
+
+    @wp.func(inline=True)
+    def rhs(y: Any, k: Any):
+        return rhs5(y, k[0], k[1], k[2], k[3], k[4])
+
+    return rhs
 
 
 @wp.func
