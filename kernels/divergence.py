@@ -179,11 +179,14 @@ def make_ftle_kernels(model, integrator, scalar):
         n = wp.int32(wp.min(wp.int64(n_steps), n_total - step0))
         st = ACTIVE
         k = wp.int32(0)
+        rem = renorm - step0 % renorm  # steps to the next multiple of renorm (no division in the loop)
         while k < n:
             yn, vn = tstep(yc, vc, h, params)
             k += 1
-            g = step0 + wp.int64(k)
-            if g % renorm == wp.int64(0) or g == n_total:
+            rem -= wp.int64(1)
+            if rem == wp.int64(0) or step0 + wp.int64(k) == n_total:
+                if rem == wp.int64(0):
+                    rem = renorm
                 nv = wp.length(vn)
                 if not (wp.isfinite(nv) and nv > scalar(0.0) and all_finite(yn)):
                     st = NONFINITE
@@ -288,12 +291,15 @@ def make_twin_ftle_kernels(model, integrator, scalar):
         n = wp.int32(wp.min(wp.int64(n_steps), n_total - step0))
         st = ACTIVE
         k = wp.int32(0)
+        rem = renorm - step0 % renorm
         while k < n:
             ya = step(ya, h, params)
             yb = step(yb, h, params)
             k += 1
-            g = step0 + wp.int64(k)
-            if g % renorm == wp.int64(0) or g == n_total:
+            rem -= wp.int64(1)
+            if rem == wp.int64(0) or step0 + wp.int64(k) == n_total:
+                if rem == wp.int64(0):
+                    rem = renorm
                 dv = as_float64(yb) - as_float64(ya)
                 nd = wp.length(dv)
                 if not (wp.isfinite(nd) and nd > wp.float64(0.0) and all_finite(ya)):

@@ -2,6 +2,7 @@
 bad input to their new options: one error line naming the option, exit 2, no files."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +17,9 @@ from dpwarp.maps import MAP_KINDS, ColorScale, MapOptions, compute_map, map_imag
 from dpwarp.params import RunParams
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--res", "12", "--t-max", "8", "--dt", "0.02", "--quiet", "--device", "cpu"]
+# the CLI runs on one device: the first of DPWARP_TEST_DEVICES (see conftest.py), else the CPU
+DEV = (os.environ.get("DPWARP_TEST_DEVICES") or "cpu").split(",")[0]
+SMALL = ["--res", "12", "--t-max", "8", "--dt", "0.02", "--quiet", "--device", DEV]
 
 
 @pytest.mark.parametrize("kind", ["ftle", "horizon", "energy", "trust"])
@@ -32,7 +35,7 @@ def test_flipmap_writes_each_sensitivity_map(kind, tmp_path):
     assert values.shape == status.shape == (12, 12) and values.dtype == np.float64
     # the files hold the real map: recompute it directly
     p = RunParams(**meta["params"])
-    r = compute_map(kind, p, MapOptions(**meta["options"]), "cpu")
+    r = compute_map(kind, p, MapOptions(**meta["options"]), DEV)
     np.testing.assert_array_equal(values, r.values)
     np.testing.assert_array_equal(status, r.status)
     assert meta["map"] == kind and meta["map_units"] == MAP_KINDS[kind].units(p, MapOptions(**meta["options"]))
