@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Proves the CUDA path on a GPU machine: the test suite on cuda:0, then flip maps at 1024² and 4096²
-# in float32 and float64 on the GPU, and 1024² on the CPU of the same machine for comparison.
+# in float32 and float64 on the GPU, and Wikipedia's t_max = 10000 image at 1024².
 # Usage: bash scripts/gpu_check.sh OUTDIR   (needs `import warp` and `import dpwarp` to work)
 set -uo pipefail
 out=${1:?usage: gpu_check.sh OUTDIR}
 mkdir -p "$out" /tmp/dpwarp-maps
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
-python -m pytest -q -p no:cacheprovider tests 2>&1 | tail -15 | tee "$out/pytest.txt"
+# the device copy of Warp ships without its CPU compiler (warp-clang), so only the CUDA half of the
+# suite runs there; the CPU half runs in CI
+DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q -p no:cacheprovider -k cuda -rf tests 2>&1 | tail -15 | tee "$out/pytest.txt"
 run() {  # name, then flipmap args
   local name=$1; shift
   python scripts/flipmap.py --quiet --out "/tmp/dpwarp-maps/$name" "$@" || echo "$name FAILED"
@@ -22,9 +24,6 @@ PY
   for res in 1024 4096; do
     for prec in float32 float64; do run "gpu_${res}_${prec}" --res $res --precision $prec; done
   done
-  for prec in float32 float64; do run "cpu_1024_${prec}" --res 1024 --precision $prec --device cpu; done
   run gpu_1024_wikipedia --res 1024 --precision float32 --t-max 10000 --render bands
 } 2>&1 | tee "$out/flipmaps.txt"
 cp /tmp/dpwarp-maps/gpu_1024_float64.png /tmp/dpwarp-maps/gpu_1024_wikipedia.png /tmp/dpwarp-maps/gpu_1024_wikipedia.json "$out/" 2>/dev/null
-python -c "import numpy as np; a=np.load('/tmp/dpwarp-maps/gpu_1024_float64.npy'); b=np.load('/tmp/dpwarp-maps/cpu_1024_float64.npy'); \
-f=np.isfinite(a)&np.isfinite(b); print('gpu vs cpu fp64 1024: same flipped set', bool((np.isfinite(a)==np.isfinite(b)).mean()), 'fraction equal-status', (np.isfinite(a)==np.isfinite(b)).mean(), 'median |dt|', np.median(np.abs(a[f]-b[f])))" | tee -a "$out/flipmaps.txt"

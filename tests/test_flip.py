@@ -10,7 +10,7 @@ from dpwarp.grid import axes
 from dpwarp.kernels.flip import hermite_crossing
 from dpwarp.kernels.status import Status
 from dpwarp.params import RunParams
-from dpwarp.trajectory import derivatives
+from physics_reference import reference_rhs
 
 ROD = RunParams(model="rod", res=24, t_max=12.0, dt=0.01)
 
@@ -55,7 +55,7 @@ def test_hermite_crossing_finds_the_root_of_the_cubic(device):
 
 
 def reference_flip_time(model, y0, t_max, constants=(1.0, 1.0, 1.0, 1.0, 1.0)):
-    f = lambda _t, y: derivatives(model, y[None, :], constants)[0]  # noqa: E731
+    f = reference_rhs(model, constants)
     events = [lambda _t, y, k=k, s=s: y[k] - s * np.pi for k in (0, 1) for s in (1, -1)]
     for e in events:
         e.terminal = True

@@ -5,7 +5,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from dpwarp.kernels.integrators import INTEGRATORS, RK4_TABLEAU, ButcherTableau, _needed_stages
-from dpwarp.trajectory import derivatives, energies, integrate
+from dpwarp.trajectory import energies, integrate
+from physics_reference import reference_rhs
 
 C = (1.0, 1.0, 1.0, 1.0, 9.81)  # the paper's system: m1 = m2 = l1 = l2 = 1, g = 9.81 (seconds)
 REGULAR = (0.3, -0.2, 0.0, 0.0)  # small swing: regular, near-linear orbit
@@ -13,8 +14,7 @@ CHAOTIC = (2.0, 2.0, 0.0, 0.0)  # both arms at 2 rad, at rest: chaotic
 
 
 def reference(y0, t, model="point", constants=C):
-    f = lambda _t, y: derivatives(model, y[None, :], constants)[0]  # noqa: E731
-    return solve_ivp(f, (0.0, t), y0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+    return solve_ivp(reference_rhs(model, constants), (0.0, t), y0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
 
 
 def test_tableau_validation():
@@ -58,12 +58,12 @@ def test_energy_drift_on_a_regular_orbit(name, bound, device):
     dopri5 9.7e-9, gauss4 7.1e-10 (symplectic: no secular drift).
     """
     y = np.array([REGULAR])
-    e0 = energies("point", y, C)[0]
+    e0 = energies("point", y, C, device=device)[0]
     scale = 2 * 9.81 + 9.81
     drift = 0.0
     for _ in range(100):
         y = integrate("point", y, 2.0, 0.01, C, name, device=device)
-        drift = max(drift, abs(energies("point", y, C)[0] - e0) / scale)
+        drift = max(drift, abs(energies("point", y, C, device=device)[0] - e0) / scale)
     assert drift < bound
 
 
@@ -76,7 +76,7 @@ def test_short_chaotic_trajectory_matches_dop853(model, device):
     twice that estimate (nor 1e-5 in absolute terms; measured 5e-8 point, 2e-6 rod).
     """
     t = 5.0
-    ref = solve_ivp(lambda _t, y: derivatives(model, y[None, :], C)[0], (0, t), CHAOTIC,
+    ref = solve_ivp(reference_rhs(model, C), (0, t), CHAOTIC,
                     method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
     yh = integrate(model, [CHAOTIC], t, 1e-3, C, "rk4", device=device)[0]
     yh2 = integrate(model, [CHAOTIC], t, 5e-4, C, "rk4", device=device)[0]

@@ -1,46 +1,13 @@
 """The device equations of motion equal an independent symbolic Euler–Lagrange derivation."""
 
-import functools
-
 import numpy as np
 import pytest
-import sympy as sp
+from physics_reference import symbolic
 
 from dpwarp.kernels.models import MODELS
 from dpwarp.trajectory import derivatives, energies
 
 CONSTANTS = [(1.0, 1.0, 1.0, 1.0, 9.81), (0.7, 2.3, 1.4, 0.6, 3.7), (3.0, 0.25, 0.5, 2.0, 1.0)]
-
-
-@functools.lru_cache(maxsize=None)
-def symbolic(model):
-    """Accelerations and energy of ``model`` from L = T − V built from body positions (sympy)."""
-    t = sp.Symbol("t")
-    m1, m2, l1, l2, g = sp.symbols("m1 m2 l1 l2 g", positive=True)
-    th1, th2 = sp.Function("th1")(t), sp.Function("th2")(t)
-    # positions of the bodies' reference points (pivot at the origin, y up)
-    x1, y1 = l1 * sp.sin(th1), -l1 * sp.cos(th1)
-    x2, y2 = x1 + l2 * sp.sin(th2), y1 - l2 * sp.cos(th2)
-    if model == "point":
-        bodies = [(m1, x1, y1, 0, th1), (m2, x2, y2, 0, th2)]
-    else:  # uniform rods: centres at mid-length, I = m l²/12 about the centre
-        bodies = [
-            (m1, x1 / 2, y1 / 2, m1 * l1**2 / 12, th1),
-            (m2, x1 + (x2 - x1) / 2, y1 + (y2 - y1) / 2, m2 * l2**2 / 12, th2),
-        ]
-    T = sum(m * (sp.diff(x, t) ** 2 + sp.diff(y, t) ** 2) / 2 + inertia * sp.diff(th, t) ** 2 / 2 for m, x, y, inertia, th in bodies)
-    V = sum(m * g * y for m, x, y, inertia, th in bodies)
-    L = T - V
-    eqs = [sp.diff(sp.diff(L, sp.diff(q, t)), t) - sp.diff(L, q) for q in (th1, th2)]
-    a1, a2, w1, w2, q1, q2 = sp.symbols("a1 a2 w1 w2 q1 q2")
-    subs = {sp.diff(th1, t, 2): a1, sp.diff(th2, t, 2): a2}
-    eqs = [e.subs(subs) for e in eqs]
-    subs = {sp.diff(th1, t): w1, sp.diff(th2, t): w2}
-    eqs = [e.subs(subs).subs({th1: q1, th2: q2}) for e in eqs]
-    sol = sp.solve(eqs, [a1, a2], dict=True)[0]
-    energy = (T + V).subs(subs).subs({th1: q1, th2: q2})
-    args = (q1, q2, w1, w2, m1, m2, l1, l2, g)
-    return sp.lambdify(args, [sol[a1], sol[a2]], "numpy"), sp.lambdify(args, energy, "numpy")
 
 
 def random_states(n, seed):
@@ -74,23 +41,23 @@ def test_energy_matches_lagrangian(model, device):
     np.testing.assert_allclose(energies(model, y, constants, device=device), want, rtol=1e-12, atol=1e-12)
 
 
-def test_identical_rods_are_wikipedias_lagrangian():
+def test_identical_rods_are_wikipedias_lagrangian(device):
     """For identical rods, T = (1/6) m l² (ω2² + 4ω1² + 3ω1ω2 cos Δ), V = −(1/2) m g l (3 cos θ1 + cos θ2)."""
     m, l, g = 1.3, 0.8, 9.81
     y = random_states(50, seed=3)
     q1, q2, w1, w2 = y.T
     want = m * l * l / 6 * (w2**2 + 4 * w1**2 + 3 * w1 * w2 * np.cos(q1 - q2)) - 0.5 * m * g * l * (3 * np.cos(q1) + np.cos(q2))
-    np.testing.assert_allclose(energies("rod", y, (m, m, l, l, g)), want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(energies("rod", y, (m, m, l, l, g), device=device), want, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("model", sorted(MODELS))
-def test_host_coefficients_agree_with_device_energy(model):
+def test_host_coefficients_agree_with_device_energy(model, device):
     """host_coefficients (used for the energy bound) describe the same V as the device."""
     constants = CONSTANTS[2]
     _, _, _, d, e = MODELS[model].host_coefficients(*constants)
     y = random_states(20, seed=11)
     y[:, 2:] = 0.0
-    np.testing.assert_allclose(energies(model, y, constants), -d * np.cos(y[:, 0]) - e * np.cos(y[:, 1]), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(energies(model, y, constants, device=device), -d * np.cos(y[:, 0]) - e * np.cos(y[:, 1]), rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("model", sorted(MODELS))
@@ -98,7 +65,8 @@ def test_flip_energy_is_the_least_energy_of_an_upright_arm(model):
     """Brute force over a fine grid of configurations at rest: min V with either arm upright."""
     constants = CONSTANTS[1]
     q = np.linspace(-np.pi, np.pi, 2001)
-    rest = lambda a, b: energies(model, np.stack([a, b, 0 * a, 0 * b], axis=1), constants)  # noqa: E731
+    _, energy = symbolic(model)
+    rest = lambda a, b: energy(a, b, 0 * a, 0 * b, *constants)  # noqa: E731
     up1 = rest(np.full_like(q, np.pi), q).min()
     up2 = rest(q, np.full_like(q, np.pi)).min()
     assert MODELS[model].flip_energy(*constants) == pytest.approx(min(up1, up2), abs=1e-9)

@@ -1,0 +1,50 @@
+"""Independent references for the tests: the equations of motion derived symbolically (sympy)
+from the bodies' positions, evaluated with NumPy — no dpwarp or Warp code involved."""
+
+import functools
+
+import numpy as np
+import sympy as sp
+
+
+@functools.lru_cache(maxsize=None)
+def symbolic(model):
+    """Accelerations and energy of ``model`` from L = T − V built from body positions (sympy)."""
+    t = sp.Symbol("t")
+    m1, m2, l1, l2, g = sp.symbols("m1 m2 l1 l2 g", positive=True)
+    th1, th2 = sp.Function("th1")(t), sp.Function("th2")(t)
+    # positions of the bodies' reference points (pivot at the origin, y up)
+    x1, y1 = l1 * sp.sin(th1), -l1 * sp.cos(th1)
+    x2, y2 = x1 + l2 * sp.sin(th2), y1 - l2 * sp.cos(th2)
+    if model == "point":
+        bodies = [(m1, x1, y1, 0, th1), (m2, x2, y2, 0, th2)]
+    else:  # uniform rods: centres at mid-length, I = m l²/12 about the centre
+        bodies = [
+            (m1, x1 / 2, y1 / 2, m1 * l1**2 / 12, th1),
+            (m2, x1 + (x2 - x1) / 2, y1 + (y2 - y1) / 2, m2 * l2**2 / 12, th2),
+        ]
+    T = sum(m * (sp.diff(x, t) ** 2 + sp.diff(y, t) ** 2) / 2 + inertia * sp.diff(th, t) ** 2 / 2 for m, x, y, inertia, th in bodies)
+    V = sum(m * g * y for m, x, y, inertia, th in bodies)
+    L = T - V
+    eqs = [sp.diff(sp.diff(L, sp.diff(q, t)), t) - sp.diff(L, q) for q in (th1, th2)]
+    a1, a2, w1, w2, q1, q2 = sp.symbols("a1 a2 w1 w2 q1 q2")
+    subs = {sp.diff(th1, t, 2): a1, sp.diff(th2, t, 2): a2}
+    eqs = [e.subs(subs) for e in eqs]
+    subs = {sp.diff(th1, t): w1, sp.diff(th2, t): w2}
+    eqs = [e.subs(subs).subs({th1: q1, th2: q2}) for e in eqs]
+    sol = sp.solve(eqs, [a1, a2], dict=True)[0]
+    energy = (T + V).subs(subs).subs({th1: q1, th2: q2})
+    args = (q1, q2, w1, w2, m1, m2, l1, l2, g)
+    return sp.lambdify(args, [sol[a1], sol[a2]], "numpy"), sp.lambdify(args, energy, "numpy")
+
+
+
+def reference_rhs(model, constants):
+    """``f(t, y)`` for SciPy's solve_ivp from the symbolic accelerations of ``model``."""
+    accel, _ = symbolic(model)
+
+    def f(_t, y):
+        a1, a2 = accel(y[0], y[1], y[2], y[3], *constants)
+        return np.array([y[2], y[3], a1, a2], dtype=np.float64)
+
+    return f
