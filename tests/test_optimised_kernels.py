@@ -1,0 +1,180 @@
+"""Every speed-up of the flip kernels keeps the map: the optimised kernels against REFERENCE.
+
+REFERENCE is the plain form (one pixel per thread in Warp's order, platform sin/cos).
+Vectorised CPU lanes and the CUDA patch order change no bit of a pixel's arithmetic,
+so they must match the one-pixel form with the same sin/cos exactly.  The polynomial
+sin/cos differ from the platform's in the last bits: flip times then agree closely
+inside the predictable horizon (chaos amplifies the difference later), and the same
+pixels flip.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import warp as wp
+
+from dpwarp.bench.jobs import OptionFlipTile, factory
+from dpwarp.engine import run_map
+from dpwarp.kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, patch_pixel
+from dpwarp.kernels.integrators import INTEGRATORS
+from dpwarp.kernels.models import MODELS, sincos_native, sincos_poly
+from dpwarp.kernels.status import Status
+from dpwarp.flipmap import pendulum_params
+from dpwarp.params import RunParams
+
+REF = dataclasses.asdict(REFERENCE)
+MAP = RunParams(model="rod", res=40, t_max=12.0, dt=0.01)
+
+
+def flip_map(params, device, options, **kw):
+    return run_map(params, factory(OptionFlipTile, options), device, **kw)
+
+
+@wp.kernel
+def order_kernel(rows: int, cols: int, hits: wp.array2d(dtype=wp.int32)):
+    r, c = wp.tid()
+    rr, cc = patch_pixel(r, c, rows, cols)
+    wp.atomic_add(hits, rr, cc, 1)
+
+
+@pytest.mark.parametrize("shape", [(16, 16), (33, 50), (7, 100), (100, 7), (1, 1), (48, 32), (17, 16)])
+def test_patch_order_is_a_bijection(shape, device):
+    hits = wp.zeros(shape, dtype=wp.int32, device=device)
+    wp.launch(order_kernel, dim=shape, inputs=[shape[0], shape[1], hits], device=device)
+    assert (hits.numpy() == 1).all()
+
+
+def test_patch_order_gives_warps_compact_patches():
+    @wp.kernel
+    def where(rows: int, cols: int, out: wp.array(dtype=wp.vec2i)):
+        r, c = wp.tid()
+        rr, cc = patch_pixel(r, c, rows, cols)
+        out[r * cols + c] = wp.vec2i(rr, cc)
+
+    out = wp.zeros(32 * 32, dtype=wp.vec2i, device="cpu")
+    wp.launch(where, dim=(32, 32), inputs=[32, 32, out], device="cpu")
+    coords = out.numpy()
+    for w in range(0, 32 * 32, 32):  # every warp: an 8-row × 4-column patch
+        rr, cc = coords[w : w + 32, 0], coords[w : w + 32, 1]
+        assert rr.max() - rr.min() == 7 and cc.max() - cc.min() == 3
+    for b in range(0, 32 * 32, 256):  # every block of 256 threads: a 16 × 16 patch
+        rr, cc = coords[b : b + 256, 0], coords[b : b + 256, 1]
+        assert rr.max() - rr.min() == 15 and cc.max() - cc.min() == 15
+
+
+def _sincos_values(fn, scalar, x, device):
+    v2 = wp.types.vector(2, scalar)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def k(x: wp.array(dtype=scalar), out: wp.array(dtype=v2)):
+        i = wp.tid()
+        out[i] = fn(x[i])
+
+    out = wp.zeros(len(x), dtype=v2, device=device)
+    wp.launch(k, dim=len(x), inputs=[wp.array(x, dtype=scalar, device=device), out], device=device)
+    return out.numpy()
+
+
+@pytest.mark.parametrize("precision, tol", [("float32", 1.2e-7), ("float64", 2.5e-16)])
+def test_polynomial_sincos_is_accurate_and_exactly_odd_even(precision, tol, device):
+    t = np.float32 if precision == "float32" else np.float64
+    scalar = wp.float32 if precision == "float32" else wp.float64
+    x = np.concatenate([np.random.default_rng(1).uniform(-100.0, 100.0, 20000), np.linspace(-4, 4, 2001)]).astype(t)
+    got = _sincos_values(sincos_poly, scalar, x, device)
+    want = np.stack([np.sin(x.astype(np.longdouble)), np.cos(x.astype(np.longdouble))], axis=1)
+    assert np.abs(got - want).max() < tol
+    mirrored = _sincos_values(sincos_poly, scalar, -x, device)
+    np.testing.assert_array_equal(mirrored[:, 0], -got[:, 0])
+    np.testing.assert_array_equal(mirrored[:, 1], got[:, 1])
+    native = _sincos_values(sincos_native, scalar, x, device)
+    assert np.abs(native - want).max() < tol  # the library's, for scale: same order
+
+
+def _compare(ref, opt, horizon, tol, min_agree):
+    flipped_ref = ref.status == Status.FLIPPED
+    early = flipped_ref & (ref.values < horizon)
+    assert early.sum() >= 50
+    # inside the horizon: the same pixels flip, at the same times within tol
+    assert (opt.status[early] == Status.FLIPPED).all()
+    assert np.abs(opt.values[early] - ref.values[early]).max() < tol
+    early_opt = (opt.status == Status.FLIPPED) & (opt.values < horizon - tol)
+    assert (ref.status[early_opt] == Status.FLIPPED).all()
+    # the energy skip is exact, whatever the kernel
+    np.testing.assert_array_equal(ref.status == Status.LOW_ENERGY, opt.status == Status.LOW_ENERGY)
+    assert (ref.status == opt.status).mean() >= min_agree
+
+
+@pytest.mark.parametrize("model", ["rod", "point"])
+def test_optimised_flip_map_reproduces_the_reference_float64(model, device):
+    """float64: flip times within 1e-9 time units up to t = 12 (the sin/cos differ by ~1 ulp)."""
+    p = MAP.replace(model=model, precision="float64")
+    ref = flip_map(p, device, REF)
+    opt = flip_map(p, device, {})
+    _compare(ref, opt, horizon=p.t_max, tol=1e-9, min_agree=1.0)
+    assert ref.pendulum_steps == opt.pendulum_steps
+
+
+def test_optimised_flip_map_reproduces_the_reference_float32(device):
+    """float32: within 1e-3 time units up to t = 6 (beyond, single-precision chaos takes over)."""
+    p = MAP.replace(precision="float32")
+    ref = flip_map(p, device, REF)
+    opt = flip_map(p, device, {})
+    _compare(ref, opt, horizon=6.0, tol=1e-3, min_agree=0.98)
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_lanes_and_pixel_order_change_no_bit(precision, device):
+    """Same sin/cos, different lanes / order / tiles (partial lane groups at tile edges): identical maps."""
+    p = MAP.replace(precision=precision, res=30, t_max=6.0)
+    one = flip_map(p, device, {"trig": "poly", "lanes": 1, "layout": "rows"})
+    for opts, kw in (({"trig": "poly"}, {}), ({"trig": "poly", "lanes": 8, "lane_rows": 1}, {"tile_size": 7}),
+                     ({"trig": "poly", "layout": "patch"}, {"tile_size": 13, "launch_seconds": 1e-4})):
+        other = flip_map(p, device, opts, **kw)
+        np.testing.assert_array_equal(one.values, other.values)
+        np.testing.assert_array_equal(one.status, other.status)
+        assert one.pendulum_steps == other.pendulum_steps
+
+
+def test_optimised_map_is_exactly_mirror_symmetric(device):
+    r = flip_map(MAP.replace(precision="float32", res=25), device, {})
+    np.testing.assert_array_equal(r.values, r.values[::-1, ::-1])
+    np.testing.assert_array_equal(r.status, r.status[::-1, ::-1])
+
+
+def test_fixed_kernel_matches_the_reference_fixed_kernel(device):
+    """The pure-throughput kernel integrates what the reference does (float64, 200 steps)."""
+    res = 24
+    params = RunParams(model="point")
+    p = pendulum_params(params)
+    rng = np.random.default_rng(3)
+    y0 = np.concatenate([rng.uniform(-3, 3, (res, res, 2)), rng.uniform(-1, 1, (res, res, 2))], axis=2)
+    out = []
+    for opts in (REF, {}):
+        k = make_fixed_kernel(MODELS["point"], INTEGRATORS["rk4"], wp.float64, **opts)
+        y = wp.array(y0, dtype=wp.vec4d, device=device)
+        wp.launch(k, dim=(res, res), inputs=[p, wp.float64(0.01), 200, y], device=device)
+        out.append(y.numpy())
+    assert np.abs(out[0] - out[1]).max() < 1e-9
+
+
+@pytest.mark.cuda
+def test_fast_math_keeps_early_flips(device):
+    """CUDA fast math (approximate sin/cos/division): early flips still agree to 1e-2 time units."""
+    if not device.startswith("cuda"):
+        pytest.skip("fast math is a CUDA option")
+    p = MAP.replace(precision="float32")
+    ref = flip_map(p, device, REF)
+    fast = flip_map(p, device, {"fast_math": True})
+    _compare(ref, fast, horizon=3.0, tol=1e-2, min_agree=0.95)
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="trig"):
+        KernelOptions(trig="fast")
+    with pytest.raises(ValueError, match="layout"):
+        KernelOptions(layout="hilbert")
+    with pytest.raises(ValueError, match="lanes"):
+        KernelOptions(lanes=0)
+    with pytest.raises(ValueError, match="lane_rows"):
+        KernelOptions(lanes=8, lane_rows=3)
