@@ -36,27 +36,17 @@ from typing import Any
 import warp as wp
 
 from .integrators import _needed_stages
-from .models import PendulumParams, two_link_rhs
+from .models import PendulumParams, sincos_native, two_link_rhs
 
 
 @wp.func
-def two_link_jvp(y: Any, v: Any, f: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
-    """``J(y) v`` for the coefficients ``a..e``; ``f`` must be ``two_link_rhs(y, a..e)``.
-
-    ``y`` = (θ1, θ2, ω1, ω2) (rad, rad per time unit), ``v`` a tangent vector in the
-    same units; the result is ``d/dε f(y + ε v)`` at ε = 0 (rad per time unit,
-    rad per time unit²).  Same vector type as ``y``.
-    """
-    s1 = wp.sin(y[0])
-    c1 = wp.cos(y[0])
-    s2 = wp.sin(y[1])
-    c2 = wp.cos(y[1])
+def _jvp_from_trig(y: Any, v: Any, al1: Any, al2: Any, s1: Any, c1: Any, s2: Any, c2: Any,
+                   a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``J(y) v`` given the accelerations ``al1, al2`` and sin/cos of θ1, θ2 at ``y``."""
     sd = s1 * c2 - c1 * s2
     cd = c1 * c2 + s1 * s2
     w1 = y[2]
     w2 = y[3]
-    al1 = f[2]
-    al2 = f[3]
     two = type(a)(2.0)
     m12 = c * cd
     dd = v[0] - v[1]
@@ -67,6 +57,47 @@ def two_link_jvp(y: Any, v: Any, f: Any, a: Any, b: Any, c: Any, d: Any, e: Any)
     da1 = (b * r1 - m12 * r2) * inv_det
     da2 = (a * r2 - m12 * r1) * inv_det
     return type(y)(v[2], v[3], da1, da2)
+
+
+@wp.func
+def two_link_jvp(y: Any, v: Any, f: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``J(y) v`` for the coefficients ``a..e``; ``f`` must be ``two_link_rhs(y, a..e)``.
+
+    ``y`` = (θ1, θ2, ω1, ω2) (rad, rad per time unit), ``v`` a tangent vector in the
+    same units; the result is ``d/dε f(y + ε v)`` at ε = 0 (rad per time unit,
+    rad per time unit²).  Same vector type as ``y``.
+    """
+    sc1 = sincos_native(y[0])
+    sc2 = sincos_native(y[1])
+    return _jvp_from_trig(y, v, f[2], f[3], sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+
+
+@wp.func
+def two_link_rhs_tangent(y: Any, v: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``(f(y), J(y) v)`` with one sin/cos pair per angle for both.
+
+    ``f`` is computed with the same expressions, in the same order, as
+    :func:`~dpwarp.kernels.models.two_link_rhs` (tests check the two agree), so the
+    state part of a tangent step follows the plain step.
+    """
+    sc1 = sincos_native(y[0])
+    sc2 = sincos_native(y[1])
+    s1 = sc1[0]
+    c1 = sc1[1]
+    s2 = sc2[0]
+    c2 = sc2[1]
+    sd = s1 * c2 - c1 * s2
+    cd = c1 * c2 + s1 * s2
+    w1 = y[2]
+    w2 = y[3]
+    m12 = c * cd
+    f1 = -c * w2 * w2 * sd - d * s1
+    f2 = c * w1 * w1 * sd - e * s2
+    inv_det = type(a)(1.0) / (a * b - m12 * m12)
+    alpha1 = (b * f1 - m12 * f2) * inv_det
+    alpha2 = (a * f2 - m12 * f1) * inv_det
+    f = type(y)(w1, w2, alpha1, alpha2)
+    return f, _jvp_from_trig(y, v, alpha1, alpha2, s1, c1, s2, c2, a, b, c, d, e)
 
 
 @wp.func
@@ -100,8 +131,7 @@ def tangent_functions(model):
     @wp.func
     def rhs_tangent(y: Any, v: Any, p: PendulumParams):
         a, b, c, d, e = coefficients(p, y[0])
-        f = two_link_rhs(y, a, b, c, d, e)
-        return f, two_link_jvp(y, v, f, a, b, c, d, e)
+        return two_link_rhs_tangent(y, v, a, b, c, d, e)
 
     @wp.func
     def jacobian(y: Any, p: PendulumParams):
