@@ -18,7 +18,7 @@ How the advance kernels are made fast (each choice is a keyword of the factories
   a 256-thread block a 16×16 patch (``"rows"``: 1×32 strips, Warp's order), so
   that lanes flip at similar times and an early exit leaves fewer idle lanes;
 * CPU, ``lanes``: one thread integrates a small patch of pixels in lock step
-  (16 in float32, 8 in float64; 1 = one pixel per thread), its state held
+  (16 in float32, 8 in float64, 2 for gauss4; 1 = one pixel per thread), its state held
   component by component so that clang turns the unrolled lanes into SIMD code;
   finished lanes are masked, not branched around;
 * ``fast_math``: Warp's ``fast_math`` module option (CUDA ``--use_fast_math``:
@@ -166,8 +166,8 @@ class KernelOptions:
     """How an advance kernel is built (see the module docstring).  Hashable: a cache key.
 
     ``lanes``: pixels per CPU thread, ``None`` for the default (16 in float32, 8 in
-    float64, 4 for the implicit integrators); their patch is ``lane_rows`` ×
-    ``lanes / lane_rows``.
+    float64, 2 for the implicit integrators); their patch is ``lane_rows`` ×
+    ``lanes / lane_rows`` (default 4×4, 2×4, 1×2).
     """
 
     trig: str = "auto"
@@ -190,7 +190,8 @@ class KernelOptions:
         lanes = self.lanes
         if lanes is None:
             explicit = getattr(integrator.tableau, "explicit", True)
-            lanes = (16 if scalar == wp.float32 else 8) if explicit else 4
+            # implicit steps are ~5× longer: 4 lanes of gauss4 took minutes to compile
+            lanes = (16 if scalar == wp.float32 else 8) if explicit else 2
         lane_rows = self.lane_rows
         if lane_rows is None:
             lane_rows = {16: 4, 8: 2, 4: 2}.get(lanes, 1)
@@ -212,8 +213,9 @@ def _options(fast_math, trig, layout, lanes, lane_rows, integrator, scalar) -> K
 
 # Warp 1.19's default CPU flags add ``-mllvm -slp-recursion-max-depth=4``, which stops
 # clang's SLP vectoriser from packing the lanes' long expression trees (measured 5×
-# slower here); the lane kernels keep the host's features and LLVM's default depth.
-LANE_CPU_FLAGS = "-march=native"
+# slower); the lane kernels keep the host's features and LLVM's default depth, and raise
+# the SLP scheduling budget (the default made dopri5's flip lanes scalar again: 4× slower).
+LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
 
 
 def _module_options(opt: KernelOptions) -> dict:
@@ -422,8 +424,11 @@ def _lane_funcs(integrator, scalar, trig, lanes, lane_rows):
             still += on * (1 - last) * wp.where(r < rows, 1, 0) * wp.where(c < cols, 1, 0)
         return still
 
+    # the same shape as loop_lanes (out of line, ``while``, state returned): written as a
+    # ``for`` over range(n) with the stores in the same function, clang vectorised it
+    # 2.3× worse in float64
     @wp.func(inline=False)
-    def fixed_lanes(r0: int, c0: int, kv: Any, h: Any, n: wp.int32, y: Any):
+    def fixed_loop(r0: int, c0: int, kv: Any, h: Any, n: wp.int32, y: Any):
         rows = y.shape[0]
         cols = y.shape[1]
         m = mat()
@@ -433,13 +438,22 @@ def _lane_funcs(integrator, scalar, trig, lanes, lane_rows):
             m[1, l] = v[1]
             m[2, l] = v[2]
             m[3, l] = v[3]
-        for _k in range(n):
+        k = wp.int32(0)
+        while k < n:
             for l in range(wp.static(L)):
                 yn = step(vec(m[0, l], m[1, l], m[2, l], m[3, l]), h, kv)
                 m[0, l] = yn[0]
                 m[1, l] = yn[1]
                 m[2, l] = yn[2]
                 m[3, l] = yn[3]
+            k += 1
+        return m
+
+    @wp.func
+    def fixed_lanes(r0: int, c0: int, kv: Any, h: Any, n: wp.int32, y: Any):
+        m = fixed_loop(r0, c0, kv, h, n, y)
+        rows = y.shape[0]
+        cols = y.shape[1]
         for l in range(wp.static(L)):
             y[wp.min(r0 + wp.static(l // pw), rows - 1), wp.min(c0 + wp.static(l % pw), cols - 1)] = vec(m[0, l], m[1, l], m[2, l], m[3, l])
 

@@ -87,13 +87,12 @@ def _rk4(xp, y, h, k5, one):
 
 
 class NumpyImpl(Impl):
-    """Vectorised NumPy on the host CPU (one core: NumPy does not thread elementwise maths)."""
+    """Vectorised NumPy on the host CPU (one core: NumPy does not thread elementwise maths).
+    Compared with a CUDA device it still runs on the host: what the GPU buys over it."""
 
     name = "numpy"
 
     def __init__(self, device, precision, fast_math, h, coefficients):
-        if device != "cpu":
-            raise Unavailable("NumPy runs on the CPU only")
         if fast_math:
             raise Unavailable("NumPy has no fast-math mode")
         super().__init__(device, precision, fast_math, h, coefficients)

@@ -31,6 +31,8 @@ def build_parser() -> CleanParser:
     p.add_argument("--res", type=int, default=None, help="pixels per side of the main runs (default 256 on the CPU, 2048 on CUDA; quick: 32/256)")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 5; quick 2)")
     p.add_argument("--baselines", default=None, help="comma list of baselines to run (default: all that import)")
+    p.add_argument("--budget", type=float, default=None, metavar="SECONDS",
+                   help="start no new measurement after this many seconds; what was left out is listed as skipped (default: no limit)")
     p.add_argument("--out", default="bench", help="output prefix: OUT.json and OUT.png (default %(default)s)")
     return p
 
@@ -54,6 +56,10 @@ def main(argv=None) -> int:
         if bad:
             raise ParamError("--baselines", f"unknown {', '.join(bad)}; choose from {', '.join(IMPLS)}")
         kw["baselines"] = ("dpwarp-kernel",) + names
+    if a.budget is not None:
+        if not a.budget > 0:
+            raise ParamError("--budget", f"must be > 0 seconds, got {a.budget}")
+        kw["budget_s"] = a.budget
     prefix = check_writable(a.out)
     found, skipped = available_devices()
     if a.device == "all":

@@ -55,6 +55,7 @@ class Settings:
     sweep_cuda: tuple = (256, 512, 1024, 2048, 4096)
     baselines: tuple = tuple(baselines.IMPLS)
     accuracy_steps: int = 200
+    budget_s: float | None = None  # stop starting new measurements after this many seconds
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
@@ -119,6 +120,7 @@ def grid_states(res: int) -> np.ndarray:
 class Bench:
     def __init__(self, settings: Settings):
         self.s = settings
+        self.t_start = time.monotonic()
         self.records: list[dict] = []
         self.compile: list[dict] = []
         self.skipped: list[dict] = []
@@ -128,6 +130,15 @@ class Bench:
         self.accuracy: list[dict] = []
         self.variants: list[dict] = []
         self.divergence: list[dict] = []
+
+    def out_of_time(self, what: str) -> bool:
+        """True (and noted once per ``what``) when the run's time budget is spent."""
+        if self.s.budget_s is None or time.monotonic() - self.t_start < self.s.budget_s:
+            return False
+        if not any(s.get("what") == what and s.get("reason") == "time budget" for s in self.skipped):
+            self.skipped.append({"what": what, "reason": "time budget"})
+            log(f"time budget spent: skipping the rest of {what}")
+        return True
 
     # ------------------------------------------------------------------ compilation
 
@@ -144,6 +155,10 @@ class Bench:
                     jobs.append((f"flip_advance {model} {integ} {prec}{' fast' if fast else ''}", fa))
                     jobs.append((f"fixed_advance {model} {integ} {prec}{' fast' if fast else ''}", make_fixed_kernel(m, i, sc, fast_math=fast)))
                     jobs.append((f"flip_start {model} {integ} {prec}", fs))
+        self.load_kernels(device, jobs)
+
+    def load_kernels(self, device: str, jobs: list) -> None:
+        """Load ``[(name, kernel), …]`` on ``device``, in parallel threads on CUDA."""
         dev = wp.get_device(device)
 
         def load(job):
@@ -193,14 +208,17 @@ class Bench:
         res = self.s.res(device)
         for prec, fast in precisions_for(device, self.s):
             for integ in self.s.integrators:
+                if self.out_of_time("engine runs"):
+                    return
                 n_fixed = self.fixed_steps(device, res, prec, fast, integ)
+                reps = self.s.repeats if integ == "rk4" else max(2, self.s.repeats // 2)
                 for model in self.s.models:
                     opts = {"fast_math": fast} if fast else None
                     p = standard_params(res, self.s, model=model, precision=prec, integrator=integ, t_max=n_fixed * self.s.dt)
-                    st, _ = self.engine_run(device, p, "fixed", opts)
+                    st, _ = self.engine_run(device, p, "fixed", opts, repeats=reps)
                     self.add("dpwarp-engine", device, prec, fast, integ, model, "fixed", res, p.n_steps, st)
                     pf = standard_params(res, self.s, model=model, precision=prec, integrator=integ)
-                    st, r = self.engine_run(device, pf, "flip", opts)
+                    st, r = self.engine_run(device, pf, "flip", opts, repeats=reps)
                     counts = {int(k): int(v) for k, v in zip(*np.unique(r.status, return_counts=True))}
                     self.add("dpwarp-engine", device, prec, fast, integ, model, "flip", res, pf.n_steps, st, status_counts=counts)
 
@@ -224,6 +242,8 @@ class Bench:
         params = RunParams(model="rod")
         coeffs = MODELS["rod"].host_coefficients(*params.physical_constants())
         for prec, fast in precisions_for(device, self.s):
+            if self.out_of_time("baselines"):
+                return
             ref = baselines.make("dpwarp-kernel", device, prec, fast, self.s.dt, coeffs, model="rod", params=pendulum_params(params))
             ref.load(y0, (res, res))
             steps = timing.calibrate(ref.run, self.s.target(device), start=4)
@@ -332,6 +352,8 @@ class Bench:
         with the peak device memory, through the engine with ``keep_map=False``."""
         base_steps = self.fixed_steps(device, max(self.s.sweep(device)), "float32", False, "rk4")
         for res in self.s.sweep(device):
+            if self.out_of_time("sweep"):
+                return
             for mode in ("fixed", "flip"):
                 tmax = base_steps * self.s.dt if mode == "fixed" else self.s.flip_t_max
                 p = standard_params(res, self.s, precision="float32", t_max=tmax)
@@ -363,18 +385,29 @@ class Bench:
                    ("layout=rows", {"layout": "rows"})]
         else:
             vs += [("lanes=1", {"lanes": 1}), ("lanes=1 trig=native (reference)", {"lanes": 1, "trig": "native", "layout": "rows"})]
+        todo = []
         for prec in self.s.precisions:
             for name, ch in vs:
                 opts = dict(base, **ch)
-                if prec == "float64" and opts["fast_math"]:
-                    continue
-                for mode in ("fixed", "flip"):
-                    tmax = n_fixed * self.s.dt if mode == "fixed" else self.s.flip_t_max
-                    p = standard_params(res, self.s, precision=prec, t_max=tmax)
-                    st, _ = self.engine_run(device, p, mode, opts, repeats=max(2, self.s.repeats // 2))
-                    self.variants.append(dict(device=device, variant=name, options=opts, precision=prec, mode=mode, res=res,
-                                              steps=p.n_steps, **st))
-                    log(f"variant {device} {prec} {mode:5s} {name:32s}: {st['steps_per_s']:.3e} steps/s")
+                if not (prec == "float64" and opts["fast_math"]):
+                    todo.append((prec, name, opts))
+        jobs = []
+        for prec, name, opts in todo:
+            sc = SCALARS[prec]
+            fs, fa = make_flip_kernels(MODELS["rod"], INTEGRATORS["rk4"], sc, **opts)
+            jobs += [(f"flip_advance {prec} {name}", fa), (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], sc, **opts)),
+                     (f"flip_start {prec}", fs)]
+        self.load_kernels(device, jobs)
+        for prec, name, opts in todo:
+            if self.out_of_time("variants"):
+                break
+            for mode in ("fixed", "flip"):
+                tmax = n_fixed * self.s.dt if mode == "fixed" else self.s.flip_t_max
+                p = standard_params(res, self.s, precision=prec, t_max=tmax)
+                st, _ = self.engine_run(device, p, mode, opts, repeats=max(2, self.s.repeats // 2))
+                self.variants.append(dict(device=device, variant=name, options=opts, precision=prec, mode=mode, res=res,
+                                          steps=p.n_steps, **st))
+                log(f"variant {device} {prec} {mode:5s} {name:32s}: {st['steps_per_s']:.3e} steps/s")
         # launch overhead: the same fixed run cut into launches of 1 … 4096 steps
         p = standard_params(res, self.s, precision="float32", t_max=min(n_fixed, 4096) * self.s.dt)
         for per in (1, 4, 16, 64, 256, 1024, 4096):
@@ -423,9 +456,9 @@ class Bench:
             if self.s.suite == "main":
                 self.compile_all(d)
                 self.main_baselines(d)
-                self.main_engine(d)
                 self.main_floor(d)
                 self.main_sweep(d)
+                self.main_engine(d)  # the long integrator × model × precision matrix last
             else:
                 self.variant_runs(d)
 
