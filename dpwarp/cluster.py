@@ -23,6 +23,7 @@ does this) and leave ``--device auto``.  See docs/scale.md.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import socket
 import threading
@@ -104,10 +105,16 @@ def connect(scheduler: str | None = None, workers: int | None = None, threads_pe
         raise ParamError(option, INSTALL_HINT) from None
     if scheduler:
         kw = {"scheduler_file": scheduler} if scheduler.endswith(".json") and os.path.exists(scheduler) else {"address": scheduler}
+        why = None
         try:
             client = Client(timeout=timeout, **kw)
         except (OSError, TimeoutError, ValueError) as e:
-            raise ParamError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r}: {e}") from None
+            why = str(e)
+        if why is not None:
+            # finalise the half-built Client now: left to a later garbage collection, its
+            # __del__ can run inside the next Client's start-up and deadlock on Dask's loop lock
+            gc.collect()
+            raise ParamError("--scheduler", f"cannot reach the Dask scheduler {scheduler!r}: {why}")
         try:
             yield client
         finally:
@@ -283,7 +290,7 @@ class TiledRun:
         except BaseException:
             self._stack.close()
             raise
-        done = len(self.store.records)
+        done = self.store.n_done
         if done:
             self.log(f"{self.store.folder}: resuming, {done} of {len(self.store.tiles)} tiles already done")
         self.results: list[MapResult] = []

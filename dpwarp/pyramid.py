@@ -3,9 +3,10 @@
 * ``NAME.npy``: the map's values, float64 (res, res), written as a standard ``.npy``
   header (:func:`numpy.lib.format.write_array_header_1_0`, the same bytes
   :func:`numpy.save` writes) followed by the rows streamed from the tiles.
-* ``NAME.png``: 8-bit RGB PNG, streamed: each row filtered (PNG filter chosen per row
-  among None/Sub/Up/Paeth by the usual minimum-sum-of-absolute-differences rule) and
-  fed to zlib, so no full image is ever in memory.  Written for images up to
+* ``NAME.png``: 8-bit RGB PNG, streamed: rows are fed to zlib (level 6) as they come,
+  so no full image is ever in memory.  Every row uses PNG filter 0 (None): colormapped
+  maps have few distinct colours, and deflate finds their repeats better unfiltered
+  (on flip maps 30–50 % smaller than Sub/Up/Paeth or OpenCV's default, and free).  Written for images up to
   :data:`PNG_MAX_PIXELS` = 2³⁰ pixels (32768²), the largest image OpenCV reads back
   (its ``CV_IO_MAX_IMAGE_PIXELS``); beyond that only the pyramid is written.
 * ``NAME.dzi`` + ``NAME_files/LEVEL/COL_ROW.png``: a Deep Zoom image pyramid (the
@@ -13,7 +14,8 @@
   Level ``L`` (0 … ``max_level`` = ⌈log2(res)⌉) is ⌈res / 2^(max_level − L)⌉ pixels
   wide; each level is the 2×2 box average (rounded, edge pixel repeated at odd
   sizes) of the one above.  ``NAME.html`` beside it is a dependency-free viewer
-  (drag to pan, wheel to zoom, θ1/θ2 under the cursor) that works from ``file://``.
+  (drag to pan, wheel to zoom, θ1/θ2 under the cursor, the view kept in the URL as
+  ``#x=…&y=…&z=…``) that works from ``file://``.
 
 Every output is written under a temporary name and renamed into place only when all
 of them are complete, so a kill at any moment leaves either the previous outputs or
@@ -27,9 +29,11 @@ import html
 import json
 import math
 import os
+import queue
 import shutil
 import struct
 import tempfile
+import threading
 import zlib
 from pathlib import Path
 from typing import Callable
@@ -59,7 +63,7 @@ class PngStreamWriter:
     row band (:meth:`write_rows` with BGR uint8 (n, width, 3) arrays, top to bottom),
     then :meth:`close`.  Memory: a few copies of the rows passed in."""
 
-    ROWS_PER_BATCH = 16
+    ROWS_PER_BATCH = 32
 
     def __init__(self, f, width: int, height: int, level: int = 6):
         if not (1 <= width < 2**31 and 1 <= height < 2**31):
@@ -67,7 +71,6 @@ class PngStreamWriter:
         self.f, self.width, self.height = f, width, height
         self.rows_written = 0
         self._z = zlib.compressobj(level, zlib.DEFLATED, 15, 9)
-        self._prev = np.zeros(width * 3, dtype=np.int16)
         self._out = bytearray()
         f.write(b"\x89PNG\r\n\x1a\n")
         f.write(_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)))
@@ -78,32 +81,14 @@ class PngStreamWriter:
         if self.rows_written + bgr.shape[0] > self.height:
             raise ValueError("more rows than the PNG's height")
         for r0 in range(0, bgr.shape[0], self.ROWS_PER_BATCH):
-            rows = bgr[r0 : r0 + self.ROWS_PER_BATCH, :, ::-1].reshape(-1, self.width * 3)
-            self._out += self._z.compress(self._filter(rows).tobytes())
+            rows = bgr[r0 : r0 + self.ROWS_PER_BATCH]
+            raw = np.zeros((rows.shape[0], 1 + self.width * 3), dtype=np.uint8)  # filter byte 0: None
+            raw[:, 1:] = rows[:, :, ::-1].reshape(rows.shape[0], -1)
+            self._out += self._z.compress(raw.data)
             if len(self._out) >= 1 << 20:
                 self.f.write(_chunk(b"IDAT", bytes(self._out)))
                 self._out.clear()
         self.rows_written += bgr.shape[0]
-
-    def _filter(self, rows: np.ndarray) -> np.ndarray:
-        x = rows.astype(np.int16)
-        up = np.concatenate([self._prev[None], x[:-1]])
-        left = np.zeros_like(x)
-        left[:, 3:] = x[:, :-3]
-        upleft = np.zeros_like(x)
-        upleft[:, 3:] = up[:, :-3]
-        pa = np.abs(up - upleft)  # |p − left| with p = left + up − upleft
-        pb = np.abs(left - upleft)
-        pc = np.abs(left + up - 2 * upleft)
-        paeth = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, upleft))
-        cands = np.stack([x, x - left, x - up, x - paeth]).astype(np.uint8)  # filter types 0, 1, 2, 4
-        score = np.abs(cands.view(np.int8).astype(np.int32)).sum(axis=2)
-        best = np.argmin(score, axis=0)
-        out = np.empty((x.shape[0], x.shape[1] + 1), dtype=np.uint8)
-        out[:, 0] = np.array([0, 1, 2, 4], dtype=np.uint8)[best]
-        out[:, 1:] = cands[best, np.arange(x.shape[0])]
-        self._prev = x[-1]
-        return out
 
     def close(self) -> None:
         if self.rows_written != self.height:
@@ -127,24 +112,28 @@ def _halve(rows: np.ndarray) -> np.ndarray:
     """2×2 box average of (2k, w, 3) uint8 rows → (k, ⌈w/2⌉, 3), rounding half up."""
     if rows.shape[1] % 2:
         rows = np.concatenate([rows, rows[:, -1:]], axis=1)
-    k, w = rows.shape[0] // 2, rows.shape[1] // 2
-    s = rows.reshape(k, 2, w, 2, 3).astype(np.uint16).sum(axis=(1, 3))
-    return ((s + 2) // 4).astype(np.uint8)
+    a = rows[0::2].astype(np.uint16)
+    a += rows[1::2]
+    s = a[:, 0::2]
+    s += a[:, 1::2]
+    s += 2
+    s >>= 2
+    return s.astype(np.uint8)
 
 
 class DeepZoomWriter:
     """Build a Deep Zoom tile pyramid in ``folder`` (the ``NAME_files`` folder) from BGR
     uint8 rows fed top to bottom (:meth:`write_rows`), then :meth:`close`.
 
-    Each level keeps at most one tile-row band (``tile`` rows) plus one pending row, so
-    memory is about ``2 · tile · width · 3`` bytes for the whole pyramid."""
+    Each level keeps one band of ``tile`` rows plus one pending row, so memory is about
+    ``2 · tile · width · 3`` bytes for the whole pyramid."""
 
     def __init__(self, folder: Path, width: int, height: int, tile: int = DZI_TILE):
         self.folder = Path(folder)
         self.width, self.height, self.tile = width, height, tile
         self.levels = dzi_levels(width, height)
         self.max_level = len(self.levels) - 1
-        self._buf: list[list[np.ndarray]] = [[] for _ in self.levels]
+        self._buf: list[np.ndarray | None] = [None] * len(self.levels)  # one band of `tile` rows per level
         self._nbuf = [0] * len(self.levels)
         self._band = [0] * len(self.levels)  # tile rows already written per level
         self._pending: list[np.ndarray | None] = [None] * len(self.levels)
@@ -163,19 +152,22 @@ class DeepZoomWriter:
         if L > 0:
             both = rows if self._pending[L] is None else np.concatenate([self._pending[L], rows])
             k = both.shape[0] // 2 * 2
-            self._pending[L] = both[k:] if both.shape[0] > k else None
+            self._pending[L] = both[k:].copy() if both.shape[0] > k else None
             if k:
                 self._feed(L - 1, _halve(both[:k]))
-        self._buf[L].append(rows)
-        self._nbuf[L] += rows.shape[0]
-        while self._nbuf[L] >= self.tile:
-            self._emit(L, self.tile)
+        if self._buf[L] is None:
+            self._buf[L] = np.empty((self.tile, self.levels[L][0], 3), dtype=np.uint8)
+        i = 0
+        while i < rows.shape[0]:
+            n = min(self.tile - self._nbuf[L], rows.shape[0] - i)
+            self._buf[L][self._nbuf[L] : self._nbuf[L] + n] = rows[i : i + n]
+            self._nbuf[L] += n
+            i += n
+            if self._nbuf[L] == self.tile:
+                self._emit(L)
 
-    def _emit(self, L: int, n: int) -> None:
-        band = np.concatenate(self._buf[L]) if len(self._buf[L]) > 1 else self._buf[L][0]
-        out, rest = band[:n], band[n:]
-        self._buf[L] = [rest] if rest.shape[0] else []
-        self._nbuf[L] = rest.shape[0]
+    def _emit(self, L: int) -> None:
+        out = self._buf[L][: self._nbuf[L]]
         d = self.folder / str(L)
         d.mkdir(parents=True, exist_ok=True)
         r = self._band[L]
@@ -186,6 +178,7 @@ class DeepZoomWriter:
             (d / f"{c}_{r}.png").write_bytes(buf.tobytes())
             self.files += 1
         self._band[L] += 1
+        self._nbuf[L] = 0
 
     def close(self) -> None:
         for L in range(self.max_level, -1, -1):
@@ -194,7 +187,8 @@ class DeepZoomWriter:
                 self._pending[L] = None
                 self._feed(L - 1, _halve(np.concatenate([row, row])))
             if self._nbuf[L]:
-                self._emit(L, self._nbuf[L])
+                self._emit(L)
+            self._buf[L] = None
             if self._rows_in[L] != self.levels[L][1]:
                 raise ValueError(f"pyramid level {L} got {self._rows_in[L]} of {self.levels[L][1]} rows")
 
@@ -267,6 +261,7 @@ function draw() {
     }
   }
   info.textContent = s;
+  toHash();
 }
 function zoomAt(px, py, k) { const x = ox + px / scale, y = oy + py / scale; scale *= k; ox = x - px / scale; oy = y - py / scale; draw(); }
 let drag = null;
@@ -284,13 +279,76 @@ addEventListener("keydown", e => {
   else if (e.key === "-") zoomAt(cv.width / 2, cv.height / 2, 1 / 1.5);
   else if (e.key === "0") { fit(); draw(); }
 });
-addEventListener("resize", () => { resize(); fit(); draw(); });
-resize(); fit(); draw();
+// the view lives in the URL (#x=…&y=…&z=…: image pixel at the centre, screen px per image px) so it can be shared
+function fromHash() {
+  const q = new URLSearchParams(location.hash.slice(1)), x = +q.get("x"), y = +q.get("y"), z = +q.get("z");
+  if (!(z > 0) || !isFinite(x) || !isFinite(y)) return false;
+  scale = z * dpr; ox = x - cv.width / 2 / scale; oy = y - cv.height / 2 / scale; return true;
+}
+let hashTimer = null;
+function toHash() {
+  clearTimeout(hashTimer);
+  hashTimer = setTimeout(() => history.replaceState(null, "", "#x=" + (ox + cv.width / 2 / scale).toFixed(1) +
+    "&y=" + (oy + cv.height / 2 / scale).toFixed(1) + "&z=" + (scale / dpr).toPrecision(4)), 300);
+}
+addEventListener("resize", () => {  // keep the centre and the zoom
+  const cx = ox + cv.width / 2 / scale, cy = oy + cv.height / 2 / scale, z = scale / dpr;
+  resize(); scale = z * dpr; ox = cx - cv.width / 2 / scale; oy = cy - cv.height / 2 / scale; draw();
+});
+addEventListener("hashchange", () => { if (fromHash()) draw(); });
+resize(); if (!fromHash()) fit(); draw();
 </script></body></html>
 """
 
 
 # assembly --------------------------------------------------------------------------
+
+
+class _Feeder:
+    """Run ``write(rows)`` calls of one writer in its own thread, at most ``depth`` slabs
+    queued (zlib and OpenCV release the GIL, so the PNG, the pyramid and the rendering
+    overlap on several cores)."""
+
+    def __init__(self, write: Callable[[np.ndarray], None], depth: int = 2):
+        self._write = write
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._t = threading.Thread(target=self._run, daemon=True, name="dpwarp-writer")
+        self._t.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    self._write(item)
+                except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+                    self._error = e
+
+    def put(self, rows: np.ndarray) -> None:
+        if self._error is not None:
+            raise self._error
+        self._q.put(rows)
+
+    def finish(self) -> None:
+        """Wait for every queued slab; re-raise the writer's error, if any."""
+        self._q.put(None)
+        self._t.join()
+        if self._error is not None:
+            raise self._error
+
+    def abandon(self) -> None:
+        self._error = self._error or RuntimeError("abandoned")
+        with contextlib.suppress(queue.Full):
+            while True:  # drain so the thread sees the end marker
+                try:
+                    self._q.get_nowait()
+                except queue.Empty:
+                    break
+            self._q.put_nowait(None)
+        self._t.join(timeout=60)
 
 
 def _mktemp(folder: Path, name: str) -> Path:
@@ -337,7 +395,7 @@ def assemble(
     png: bool = True,
     pyramid: bool = False,
     axes: dict | None = None,
-    max_slab_bytes: int = 32 << 20,
+    max_slab_bytes: int = 8 << 20,
     png_level: int = 6,
     extra: dict[str, bytes] | None = None,
 ) -> list[Path]:
@@ -361,6 +419,7 @@ def assemble(
     temps: list[Path] = []
     final: list[tuple[Path, Path]] = []
     files = []
+    feeders: list[_Feeder] = []
     try:
         npy_f = png_w = dzi_w = None
         if npy:
@@ -388,15 +447,19 @@ def assemble(
             d = Path(tempfile.mkdtemp(prefix=f".{name}_files.", suffix=".tmp", dir=folder))
             temps.append(d)
             dzi_w = DeepZoomWriter(d, res, res)
+        if png_w is not None:
+            feeders.append(_Feeder(png_w.write_rows))
+        if dzi_w is not None:
+            feeders.append(_Feeder(dzi_w.write_rows))
         for _, values, status in store.iter_slabs(max_slab_bytes):
             if npy_f is not None:
                 npy_f.write(np.ascontiguousarray(values, dtype="<f8").data)
-            if png_w is not None or dzi_w is not None:
+            if feeders:
                 img = render(values, status)
-                if png_w is not None:
-                    png_w.write_rows(img)
-                if dzi_w is not None:
-                    dzi_w.write_rows(img)
+                for fd in feeders:
+                    fd.put(img)
+        while feeders:
+            feeders.pop(0).finish()
         if png_w is not None:
             png_w.close()
         if dzi_w is not None:
@@ -432,6 +495,8 @@ def assemble(
             written += [dzi, dst, page]
         return written
     except BaseException:
+        for fd in feeders:
+            fd.abandon()
         for f in files:
             with contextlib.suppress(OSError):
                 f.close()

@@ -88,7 +88,7 @@ def _canonical(obj) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, slots=True)
 class TileRecord:
     """What a tile file's header says (verified against its SHA-256)."""
 
@@ -148,7 +148,16 @@ class TileStore:
         self.res = res
         self.tile_size = tile_size
         self.tiles: list[Tile] = tiles(res, tile_size)
-        self.records: dict[int, TileRecord] = {}
+        # per-tile bookkeeping in flat arrays (a few dozen bytes a tile, whatever the count);
+        # digests and offsets are read back from each tile's header when it is read
+        n = len(self.tiles)
+        self._done = np.zeros(n, dtype=bool)
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._fmin = np.full(n, np.nan)
+        self._fmax = np.full(n, np.nan)
+        self._fcount = np.zeros(n, dtype=np.int64)
+        self._codes: list[int] = []  # status code of each column of _counts
+        self._counts = np.zeros((n, 0), dtype=np.int64)
         self._lock_fd = lock_fd
         self._mutex = threading.Lock()
         self._log = log
@@ -292,7 +301,7 @@ class TileStore:
                 with contextlib.suppress(FileNotFoundError):
                     p.unlink()
                 continue
-            self.records[idx] = rec
+            self._note(rec)
 
     def _read_header(self, path: Path, tile: Tile) -> TileRecord:
         with open(path, "rb") as f:
@@ -329,10 +338,42 @@ class TileStore:
 
     # state ---------------------------------------------------------------------------
 
+    def _note(self, rec: TileRecord) -> None:
+        with self._mutex:
+            i = rec.index
+            self._done[i] = True
+            self._steps[i] = rec.steps
+            self._fmin[i] = np.nan if rec.finite_min is None else rec.finite_min
+            self._fmax[i] = np.nan if rec.finite_max is None else rec.finite_max
+            self._fcount[i] = rec.finite_count
+            self._counts[i] = 0
+            for code, c in rec.status_counts.items():
+                if code not in self._codes:
+                    self._codes.append(code)
+                    self._counts = np.pad(self._counts, ((0, 0), (0, 1)))
+                self._counts[i, self._codes.index(code)] = c
+
+    def is_done(self, index: int) -> bool:
+        return bool(self._done[index])
+
+    @property
+    def n_done(self) -> int:
+        return int(self._done.sum())
+
     def missing(self) -> list[Tile]:
         """Tiles without a (header-valid) file, in row-major order."""
         with self._mutex:
-            return [t for t in self.tiles if t.index not in self.records]
+            return [t for t, d in zip(self.tiles, self._done) if not d]
+
+    def record(self, index: int) -> TileRecord:
+        """The header of finished tile ``index``, read back and checked (a bad one is
+        deleted and raises :class:`CorruptTile`)."""
+        path = self.path(index)
+        try:
+            return self._read_header(path, self.tiles[index])
+        except (OSError, ValueError) as e:
+            self.discard(index)
+            raise CorruptTile(index, path, str(e)) from None
 
     @property
     def complete(self) -> bool:
@@ -343,21 +384,18 @@ class TileStore:
 
     def stats(self) -> StoreStats:
         with self._mutex:
-            recs = list(self.records.values())
-        mins = [r.finite_min for r in recs if r.finite_min is not None]
-        maxs = [r.finite_max for r in recs if r.finite_max is not None]
-        counts: dict[int, int] = {}
-        for r in recs:
-            for k, v in r.status_counts.items():
-                counts[k] = counts.get(k, 0) + v
-        return StoreStats(
-            finite_min=min(mins) if mins else None,
-            finite_max=max(maxs) if maxs else None,
-            finite_count=sum(r.finite_count for r in recs),
-            status_counts=counts,
-            steps=sum(r.steps for r in recs),
-            tiles_done=len(recs),
-        )
+            d = self._done
+            fmin, fmax = self._fmin[d], self._fmax[d]
+            has = np.isfinite(fmin)
+            counts = {code: int(self._counts[d, k].sum()) for k, code in enumerate(self._codes)}
+            return StoreStats(
+                finite_min=float(fmin[has].min()) if has.any() else None,
+                finite_max=float(fmax[has].max()) if has.any() else None,
+                finite_count=int(self._fcount[d].sum()),
+                status_counts={c: n for c, n in counts.items() if n},
+                steps=int(self._steps[d].sum()),
+                tiles_done=int(d.sum()),
+            )
 
     # writing -------------------------------------------------------------------------
 
@@ -400,14 +438,16 @@ class TileStore:
         path = self.path(tile.index)
         _write_atomic(path, [prefix, hb, pad, vb, sb], fsync=False)
         rec = self._read_header(path, tile)
-        with self._mutex:
-            self.records[tile.index] = rec
+        self._note(rec)
         return rec
 
     def discard(self, index: int) -> None:
         """Forget and delete one tile (it will be recomputed)."""
         with self._mutex:
-            self.records.pop(index, None)
+            self._done[index] = False
+            self._steps[index] = self._fcount[index] = 0
+            self._fmin[index] = self._fmax[index] = np.nan
+            self._counts[index] = 0
         with contextlib.suppress(FileNotFoundError):
             self.path(index).unlink()
 
@@ -416,7 +456,7 @@ class TileStore:
     def load(self, index: int) -> tuple[np.ndarray, np.ndarray, int]:
         """``(values float64 (rows, cols), status int32 (rows, cols), steps)`` of a finished
         tile, checksums verified (raises :class:`CorruptTile` after deleting a bad file)."""
-        rec = self.records[index]
+        rec = self.record(index)
         path = self.path(index)
         try:
             with open(path, "rb") as f:
@@ -452,9 +492,9 @@ class TileStore:
             by_row.setdefault(t.row0, []).append(t)
         for row0 in sorted(by_row):
             band = by_row[row0]
-            recs = [self.records[t.index] for t in band]
             files = []
             try:
+                recs = [self.record(t.index) for t in band]
                 for t in band:
                     try:
                         files.append(open(self.path(t.index), "rb"))

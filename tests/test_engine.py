@@ -75,7 +75,10 @@ def test_device_list_is_accepted(reference):
 
 
 def test_tile_size_does_not_change_the_map(reference):
-    same(run_map(P, FlipTile, "cpu", tile_size=7, workers=2), reference)
+    r = run_map(P, FlipTile, "cpu", tile_size=7, workers=2)
+    # the maps only: a kernel may count steps per SIMD lane group, which depends on tile width
+    np.testing.assert_array_equal(r.values, reference.values)
+    np.testing.assert_array_equal(r.status, reference.status)
 
 
 def test_store_skips_finished_tiles(tmp_path, reference):
@@ -115,7 +118,7 @@ def test_a_failing_tile_stops_the_run_and_keeps_finished_tiles(tmp_path):
     with TileStore.open(tmp_path / "m.tiles", key, P.res, tile_size=12) as st:
         with pytest.raises(RuntimeError, match="tile 9"):
             run_map(P, factory, "cpu", store=st, workers=1)
-        assert 9 not in st.records and 0 < len(st.records) < 16
+        assert not st.is_done(9) and 0 < st.n_done < 16
         # a rerun computes what is missing
         r = run_map(P, FlipTile, "cpu", store=st, keep_map=False)
         assert st.complete and r.tiles_computed == 16 - r.tiles_reused

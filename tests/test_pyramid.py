@@ -212,3 +212,38 @@ def test_stale_temporaries_of_a_killed_assembly_are_cleaned(tmp_path):
     with st:
         assemble(st, tmp_path / "m", render)
     assert not any(p.exists() for p in stale) and not (tmp_path / ".m_files.x4.tmp").exists() and keep.exists()
+
+
+def _chromium():
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _chromium(), reason="needs a headless Chromium")
+def test_viewer_shows_the_pyramid_in_a_browser(tmp_path):
+    """The HTML viewer, in headless Chromium from file://, shows the full-resolution pixels
+    at zoom 1 and the coarse level when zoomed out (deep link #x=…&y=…&z=…)."""
+    import subprocess
+
+    h = w = 1000
+    img = test_image(h, w, seed=9)
+    dz = DeepZoomWriter(tmp_path / "v_files", w, h)
+    dz.write_rows(img)
+    dz.close()
+    (tmp_path / "v.html").write_text(viewer_html("v", w, h))
+
+    def shot(frag, size=(400, 300)):
+        png = tmp_path / "shot.png"
+        subprocess.run([_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                        f"--window-size={size[0]},{size[1]}", "--virtual-time-budget=5000",
+                        "--force-device-scale-factor=1", f"--screenshot={png}", f"file://{tmp_path}/v.html#{frag}"],
+                       capture_output=True, timeout=120, check=True)
+        return cv2.imread(str(png))
+
+    s = shot("x=500&y=450&z=1")  # window 400×300 around (500, 450): image x 300…700, y 300…600
+    np.testing.assert_array_equal(s[:250], img[300:550, 300:700])  # above the info line
+    s = shot("x=500&y=500&z=0.25")  # level max−2, whole image 250 px wide in the middle
+    lv = halve(halve(img))
+    assert np.abs(s[25:225, 75:325].astype(int) - lv[:200, :].astype(int)).mean() < 8  # smoothed drawing

@@ -121,7 +121,7 @@ def _damage(path, offset, mode):
 def test_damage_found_when_opening(tmp_path, mode, where):
     with TileStore.open(tmp_path / "m.tiles", KEY, 40, tile_size=16) as st:
         fill(st)
-        rec = st.records[4]
+        rec = st.record(4)
         path = st.path(4)
     _damage(path, rec.payload_offset + 100 if where == "payload" else 50, mode)
     msgs = []
@@ -134,13 +134,14 @@ def test_payload_bit_flip_found_when_read(tmp_path):
     with TileStore.open(tmp_path / "m.tiles", KEY, 40, tile_size=16) as st:
         fill(st)
         # a flipped bit in the payload keeps sizes and header intact: only the checksum tells
-        _damage(st.path(7), st.records[7].payload_offset + 8 * 5, "flip")
+        _damage(st.path(7), st.record(7).payload_offset + 8 * 5, "flip")
         with pytest.raises(CorruptTile) as e:
             for _ in st.iter_slabs(max_bytes=1):
                 pass
         assert e.value.index == 7 and [t.index for t in st.missing()] == [7]
         fill(st, skip=set(range(9)) - {7})
-        _damage(st.path(3), st.records[3].payload_offset + st.records[3].values_bytes + 2, "flip")  # a status byte
+        rec = st.record(3)
+        _damage(st.path(3), rec.payload_offset + rec.values_bytes + 2, "flip")  # a status byte
         with pytest.raises(CorruptTile):
             st.load(3)
         assert not st.path(3).exists()
@@ -154,7 +155,7 @@ def test_tile_of_another_run_is_rejected(tmp_path):
     with TileStore.open(tmp_path / "b.tiles", other, 40, tile_size=16) as st:
         st.path(1).write_bytes(stray)
     with TileStore.open(tmp_path / "b.tiles", other, 40, tile_size=16) as st:
-        assert 1 not in st.records
+        assert not st.is_done(1) and st.n_done == 0
 
 
 def test_leftover_temporaries_removed(tmp_path):
