@@ -29,8 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from . import figure
+from .kernels.divergence import MapStatus
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
+from .kernels.status import Status
 from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
@@ -38,6 +40,9 @@ from .output import OutputError, encode_png, write_bytes
 from .params import PRECISIONS, ParamError, RunParams
 from .progress import Progress
 from .render import COLORMAPS
+
+#: the trust codes a --trust-on state map can hold (its legend shows only these)
+TRUST_STATE_CODES = (int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED), int(Status.NONFINITE))
 
 FORMAT = "dpwarp-atlas"
 VERSION = 1
@@ -461,7 +466,8 @@ def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
 def _side(kind: str, scale: ColorScale, pd: PanelData, height: int):
     units = pd.meta.get("map_units", "")
     if kind == "trust":
-        entries = [(color, label) for _, color, label in TRUST_PALETTE]
+        codes = TRUST_STATE_CODES if pd.meta.get("options", {}).get("trust_on") == "state" else None
+        entries = [(color, label) for code, color, label in TRUST_PALETTE if codes is None or code in codes]
         return figure.legend(entries, height, f"trust [{units}]")
     mk = MAP_KINDS[kind]
     missing = None

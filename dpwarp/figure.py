@@ -277,8 +277,9 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
     along y) framed, with ticks and tick labels of both axes in radians and their names,
     and ``side`` (a colourbar or legend image and the box of its bar) on the right."""
     shown = scale_map(map_image, display)
-    xt = axis_ticks(*x_range)
-    yt = axis_ticks(*y_range)
+    n_ticks = max(3, min(7, display // 36))  # about one label per 36 px
+    xt = axis_ticks(*x_range, n_ticks)
+    yt = axis_ticks(*y_range, n_ticks)
     xl = [format_tick(t, xt) for t in xt]
     yl = [format_tick(t, yt) for t in yt]
     ylab = vertical_text(y_label)

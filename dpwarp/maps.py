@@ -598,7 +598,9 @@ def add_map_arguments(parser, with_map: bool = True) -> None:
                        "where dt and dt/2 (or fp32 and fp64) agree. Default %(default)s")
     d = MapOptions()
     g.add_argument("--delta0", type=finite_float, default=d.delta0,
-                   help="twin offset in theta1, rad (horizon, --ftle-method twin; default %(default)g)")
+                   help="twin offset in theta1, rad (horizon, --ftle-method twin; default %(default)g). For the twin "
+                   "FTLE 1e-7 is more accurate: below it, rounding of the states is a visible part of the separation "
+                   "on fast-turning starts (measured: |lambda error| up to 7e-3 at 1e-9, 5e-5 at 1e-7)")
     g.add_argument("--tol", type=finite_float, default=d.tol,
                    help="horizon tolerance: angle-space distance in rad, delta0 < tol < pi (default %(default)g)")
     g.add_argument("--renorm", type=int, default=d.renorm,
