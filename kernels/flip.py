@@ -461,20 +461,10 @@ def _lane_funcs(integrator, scalar, trig, lanes, lane_rows):
 
 
 @functools.lru_cache(maxsize=None)
-def _flip_kernels(model, integrator, scalar, opt: KernelOptions):
+def _start_kernel(model, scalar):
+    """``flip_start``: the same for every integrator and kernel option (one module)."""
     vec = wp.types.vector(4, scalar)
     energy = model.energy
-    coefficient_vector, gpu_pixel, _ = _pixel_funcs(model, integrator, scalar, opt.trig_for(True))
-    patch = opt.layout == "patch"
-    lanes = opt.lanes
-    pr = opt.lane_rows
-    pw = lanes // pr
-    if lanes > 1:
-        cpu_lanes, _ = _lane_funcs(integrator, scalar, opt.trig_for(False), lanes, pr)
-        cpu_pixel = gpu_pixel  # unused
-    else:
-        cpu_lanes = None
-        _, cpu_pixel, _ = _pixel_funcs(model, integrator, scalar, opt.trig_for(False))
 
     @wp.kernel(enable_backward=False, module="unique")
     def flip_start(
@@ -497,6 +487,34 @@ def _flip_kernels(model, integrator, scalar, opt: KernelOptions):
             status[r, c] = LOW_ENERGY
         else:
             status[r, c] = ACTIVE
+
+    return flip_start
+
+
+def _device_paths(model, integrator, scalar, opt: KernelOptions):
+    """``(coefficient_vector, cuda_pixel, cpu_pixel, cpu_lanes)``: the per-thread code of each
+    device; ``cpu_pixel`` is None when the CPU uses lanes, ``cpu_lanes`` None when it does not.
+    Each is a pair (flip advance, fixed advance)."""
+    coefficient_vector, cuda_flip, cuda_fixed = _pixel_funcs(model, integrator, scalar, opt.trig_for(True))
+    cpu_trig = opt.trig_for(False)
+    if opt.lanes > 1:
+        return coefficient_vector, (cuda_flip, cuda_fixed), None, _lane_funcs(integrator, scalar, cpu_trig, opt.lanes, opt.lane_rows)
+    if cpu_trig == opt.trig_for(True):
+        return coefficient_vector, (cuda_flip, cuda_fixed), (cuda_flip, cuda_fixed), None
+    _, cpu_flip, cpu_fixed = _pixel_funcs(model, integrator, scalar, cpu_trig)
+    return coefficient_vector, (cuda_flip, cuda_fixed), (cpu_flip, cpu_fixed), None
+
+
+@functools.lru_cache(maxsize=None)
+def _flip_kernels(model, integrator, scalar, opt: KernelOptions):
+    vec = wp.types.vector(4, scalar)
+    coefficient_vector, (gpu_pixel, _), cpu_one, cpu_many = _device_paths(model, integrator, scalar, opt)
+    cpu_pixel = cpu_one[0] if cpu_one else None
+    cpu_lanes = cpu_many[0] if cpu_many else None
+    patch = opt.layout == "patch"
+    lanes = opt.lanes
+    pr = opt.lane_rows
+    pw = lanes // pr
 
     @wp.kernel(enable_backward=False, module="unique", module_options=_module_options(opt))
     def flip_advance(
@@ -531,23 +549,19 @@ def _flip_kernels(model, integrator, scalar, opt: KernelOptions):
                 if cpu_pixel(r, c, kv, h, step0, n, n_total, y, status, t_flip, steps) != 0:
                     wp.atomic_add(active, 0, 1)
 
-    return flip_start, flip_advance
+    return _start_kernel(model, scalar), flip_advance
 
 
 @functools.lru_cache(maxsize=None)
 def _fixed_kernel(model, integrator, scalar, opt: KernelOptions):
     vec = wp.types.vector(4, scalar)
-    coefficient_vector, _, gpu_fixed = _pixel_funcs(model, integrator, scalar, opt.trig_for(True))
+    coefficient_vector, (_, gpu_fixed), cpu_one, cpu_many = _device_paths(model, integrator, scalar, opt)
+    cpu_fixed = cpu_one[1] if cpu_one else None
+    cpu_lanes = cpu_many[1] if cpu_many else None
     patch = opt.layout == "patch"
     lanes = opt.lanes
     pr = opt.lane_rows
     pw = lanes // pr
-    if lanes > 1:
-        _, cpu_lanes = _lane_funcs(integrator, scalar, opt.trig_for(False), lanes, pr)
-        cpu_fixed = gpu_fixed  # unused
-    else:
-        cpu_lanes = None
-        _, _, cpu_fixed = _pixel_funcs(model, integrator, scalar, opt.trig_for(False))
 
     @wp.kernel(enable_backward=False, module="unique", module_options=_module_options(opt))
     def fixed_advance(params: PendulumParams, h: scalar, n_steps: wp.int32, y: wp.array2d(dtype=vec)):

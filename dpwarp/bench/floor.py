@@ -7,8 +7,8 @@ calls, the floating-point operations each line performs (``wp::add``/``sub``/``m
 of one pendulum is one call of that function.
 
 :func:`measure_peaks` times Warp micro-kernels on a device: eight independent
-multiply–add chains of 8-vectors (flop/s), eight independent division chains
-(div/s), eight independent native sincos chains (sincos/s), with the same compiler
+multiply–add chains of 8-vectors (flop/s), eight independent division chains of 8-vectors
+(div/s; vectorisable like the lanes' divisions), eight independent native sincos chains (sincos/s), with the same compiler
 options as the map kernels (CUDA fast math on or off; on the CPU, one launch per core
 at once, ``-march=native``).
 
@@ -196,24 +196,27 @@ def _peak_kernels(scalar, fast_math: bool):
     @wp.kernel(enable_backward=False, module="unique", module_options=opts)
     def peak_div(n: int, a: scalar, b: scalar, out: wp.array(dtype=scalar)):
         i = wp.tid()
-        x0 = scalar(1.0) + scalar(i) * scalar(1e-9)
-        x1 = x0 + b
-        x2 = x1 + b
-        x3 = x2 + b
-        x4 = x3 + b
-        x5 = x4 + b
-        x6 = x5 + b
-        x7 = x6 + b
+        av = v8(a)
+        bv = v8(b)
+        x0 = v8(scalar(1.0) + scalar(i) * scalar(1e-9))
+        x1 = x0 + bv
+        x2 = x1 + bv
+        x3 = x2 + bv
+        x4 = x3 + bv
+        x5 = x4 + bv
+        x6 = x5 + bv
+        x7 = x6 + bv
         for _k in range(n):
-            x0 = a / (x0 + b)
-            x1 = a / (x1 + b)
-            x2 = a / (x2 + b)
-            x3 = a / (x3 + b)
-            x4 = a / (x4 + b)
-            x5 = a / (x5 + b)
-            x6 = a / (x6 + b)
-            x7 = a / (x7 + b)
-        out[i] = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7
+            x0 = a / (x0 + bv)
+            x1 = a / (x1 + bv)
+            x2 = a / (x2 + bv)
+            x3 = a / (x3 + bv)
+            x4 = a / (x4 + bv)
+            x5 = a / (x5 + bv)
+            x6 = a / (x6 + bv)
+            x7 = a / (x7 + bv)
+        s = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7
+        out[i] = s[0] + s[7]
 
     @wp.kernel(enable_backward=False, module="unique", module_options=opts)
     def peak_sincos(n: int, a: scalar, b: scalar, out: wp.array(dtype=scalar)):
@@ -237,10 +240,10 @@ def _peak_kernels(scalar, fast_math: bool):
             x7 = sincos_native(x7)[0] + b
         out[i] = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7
 
-    return {"flops": (peak_fma, 128), "div": (peak_div, 8), "sincos": (peak_sincos, 8)}
+    return {"flops": (peak_fma, 128), "div": (peak_div, 64), "sincos": (peak_sincos, 8)}
 
 
-def measure_peaks(device: str, precision: str, fast_math: bool = False, target_s: float = 0.1, repeats: int = 3) -> dict:
+def measure_peaks(device: str, precision: str, fast_math: bool = False, target_s: float = 0.1, repeats: int = 5) -> dict:
     """Measured peak rates on ``device``: ``{"flops": …/s, "div": …/s, "sincos": …/s}``
     (best of ``repeats``), with the thread counts used."""
     scalar = wp.float32 if precision == "float32" else wp.float64

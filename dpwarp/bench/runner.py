@@ -24,7 +24,7 @@ from .. import __version__, devices
 from ..engine import run_map
 from ..flipmap import SCALARS, pendulum_params
 from ..grid import axes
-from ..kernels.flip import KernelOptions, make_fixed_kernel, make_flip_kernels
+from ..kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, make_flip_kernels
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams
@@ -158,8 +158,12 @@ class Bench:
         self.load_kernels(device, jobs)
 
     def load_kernels(self, device: str, jobs: list) -> None:
-        """Load ``[(name, kernel), …]`` on ``device``, in parallel threads on CUDA."""
+        """Load ``[(name, kernel), …]`` on ``device`` (each module once), in parallel threads on CUDA."""
         dev = wp.get_device(device)
+        unique = {}
+        for name, k in jobs:
+            unique.setdefault(id(k.module), (name, k))
+        jobs = list(unique.values())
 
         def load(job):
             name, k = job
@@ -172,7 +176,7 @@ class Bench:
         with ThreadPoolExecutor(workers) as ex:
             got = list(ex.map(load, jobs))
         self.compile.extend(got)
-        log(f"{device}: {len(jobs)} kernels built or loaded from the cache in {time.perf_counter() - t0:.1f} s")
+        log(f"{device}: {len(jobs)} kernel modules built or loaded from the cache in {time.perf_counter() - t0:.1f} s")
 
     # ----------------------------------------------------------------- engine runs
 
@@ -284,35 +288,36 @@ class Bench:
                 st = timing.stats(times[id(impl)])
                 rec = self.add(impl.name, device, prec, fast, "rk4", "rod", "fixed", res, isteps, st,
                                pendulum_steps=res * res * isteps, compile_s=impl.compile_s,
-                               registers=getattr(impl, "registers", None))
+                               registers=getattr(impl, "registers", None),
+                               runs_on="host CPU" if impl.name == "numpy" else device)
                 rec["dpwarp_over_this"] = rref["steps_per_s"] / rec["steps_per_s"]
-            self.accuracy_check(device, prec, fast, [ref] + [i for i, _ in others], y0, coeffs)
+            self.accuracy_check(device, prec, fast, [ref] + [i for i, _ in others], y0, coeffs, res)
 
-    def accuracy_check(self, device, prec, fast, impls, y0, coeffs):
+    def accuracy_check(self, device, prec, fast, impls, y0, coeffs, res):
         """Each implementation's state after ``accuracy_steps`` steps (t = steps·h, inside the
-        predictable horizon) against dpwarp float64 with the reference kernel options."""
-        n = min(len(y0), 128 * 128)
-        sub = y0[:: max(1, len(y0) // n)][:n]
-        side = int(np.sqrt(len(sub)))
-        sub = sub[: side * side]
+        predictable horizon) against dpwarp float64 with the REFERENCE kernel options, on the
+        timing grid (same shapes: nothing recompiles); NumPy on every k-th start only."""
         ref = baselines.DpwarpKernelImpl(device, "float64", False, self.s.dt, coeffs, model="rod",
-                                         params=pendulum_params(RunParams()), options=dataclasses.asdict(KernelOptions(trig="native", layout="rows", lanes=1)))
-        ref.load(sub, (side, side))
+                                         params=pendulum_params(RunParams()), options=dataclasses.asdict(REFERENCE))
+        ref.load(y0, (res, res))
         ref.run(self.s.accuracy_steps)
         want = ref.state()
         for impl in impls:
+            idx = np.arange(len(y0))
+            if impl.name == "numpy" and len(y0) > 16384:
+                idx = idx[:: len(y0) // 16384][:16384]
             try:
                 if isinstance(impl, baselines.DpwarpKernelImpl):
-                    impl.load(sub, (side, side))
+                    impl.load(y0, (res, res))
                 else:
-                    impl.load(sub)
+                    impl.load(y0[idx])
                 impl.run(self.s.accuracy_steps)
-                err = np.abs(impl.state()[:, :2] - want[:, :2]).max(axis=1)
+                err = np.abs(impl.state()[:, :2] - want[idx, :2]).max(axis=1)
             except Exception as e:  # noqa: BLE001
                 self.skipped.append({"impl": impl.name, "device": device, "what": "accuracy", "reason": str(e)})
                 continue
             self.accuracy.append(dict(impl=impl.name, device=device, precision=prec, fast_math=fast, steps=self.s.accuracy_steps,
-                                      t=self.s.accuracy_steps * self.s.dt, pixels=len(sub),
+                                      t=self.s.accuracy_steps * self.s.dt, pixels=len(idx),
                                       median_abs_err_rad=float(np.median(err)), p99_abs_err_rad=float(np.quantile(err, 0.99)),
                                       max_abs_err_rad=float(err.max())))
 
@@ -514,7 +519,8 @@ def table(rep: dict) -> str:
         lines.append(f"{'impl':14s} {'device':7s} {'prec':12s} {'integ':6s} {'model':5s} {'mode':5s} {'res':>5s} {'Msteps/s':>10s} {'spread':>7s} {'dpwarp/x':>8s}")
         for r in recs:
             ratio = r.get("dpwarp_over_this")
-            lines.append(f"{r['impl']:14s} {r['device']:7s} {r['precision'] + ('+fast' if r['fast_math'] else ''):12s} {r['integrator']:6s} "
+            host = r.get("runs_on") == "host CPU" and r["device"] != "cpu"
+            lines.append(f"{r['impl'] + ('@host' if host else ''):14s} {r['device']:7s} {r['precision'] + ('+fast' if r['fast_math'] else ''):12s} {r['integrator']:6s} "
                          f"{r['model']:5s} {r['mode']:5s} {r['res']:5d} {r['steps_per_s'] / 1e6:10.1f} {r['spread']:6.0%} "
                          f"{(f'{ratio:8.2f}' if ratio else '       -')}")
     for a in rep["accuracy"]:
