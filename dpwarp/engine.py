@@ -13,7 +13,15 @@ examples: arrays in ``__init__``, a ``step()``), and exposes:
 takes about ``launch_seconds`` (a long run shows progress and never trips a GPU
 watchdog), stops a tile as soon as all its pixels are finished, and assembles the
 full map.  On the CPU it runs one worker thread per core (Warp releases the GIL
-during CPU launches); on CUDA one worker per device.
+during CPU launches); on CUDA one worker per device, for every device listed
+(``--device all`` or ``cuda:0,cuda:1``).  Tiles are dealt dynamically from one
+queue, so faster devices take more tiles.
+
+With a :class:`~dpwarp.tilestore.TileStore` it computes only the tiles the store
+lacks and saves each one as it finishes (resume after a kill), and with
+``keep_map=False`` it never holds the whole map, so host memory is bounded by the
+tiles in flight at any resolution.  :mod:`dpwarp.cluster` runs the same tile jobs as
+Dask tasks.  See docs/scale.md.
 """
 
 from __future__ import annotations
