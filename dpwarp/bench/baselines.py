@@ -76,9 +76,8 @@ def _rhs(xp, y, a, b, c, d, e, one):
 
 
 def _rk4(xp, y, h, k5, one):
-    h2, h3, h6 = h * 0.5, h * (1.0 / 3.0), h * (1.0 / 6.0)
-    if not isinstance(h, float):  # a NumPy/array scalar: keep the literals in its precision
-        h2, h3, h6 = h * type(h)(0.5), h * type(h)(1.0 / 3.0), h * type(h)(1.0 / 6.0)
+    t = type(h)  # float, or a NumPy scalar type: the literals keep h's precision
+    h2, h3, h6 = h * t(0.5), h * t(1.0 / 3.0), h * t(1.0 / 6.0)
     k1 = _rhs(xp, y, *k5, one)
     k2 = _rhs(xp, tuple(u + h2 * v for u, v in zip(y, k1)), *k5, one)
     k3 = _rhs(xp, tuple(u + h2 * v for u, v in zip(y, k2)), *k5, one)

@@ -23,7 +23,7 @@ import warp as wp
 from .. import __version__, devices
 from ..engine import run_map
 from ..flipmap import SCALARS, pendulum_params
-from ..grid import axes
+from ..grid import Tile, axes
 from ..kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, make_flip_kernels
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
@@ -495,8 +495,6 @@ class Bench:
 
 
 def _whole(res):
-    from ..grid import Tile
-
     return Tile(0, 0, 0, res, res)
 
 
