@@ -264,7 +264,12 @@ class Bench:
                     continue
                 # slow implementations get fewer steps: same per-step work, a bounded wall time
                 t0 = time.perf_counter()
-                impl.run(1)
+                try:
+                    impl.run(1)
+                except Exception as e:  # noqa: BLE001 - e.g. a compiler missing at run time
+                    self.skipped.append({"impl": name, "device": device, "precision": prec, "fast_math": fast, "reason": f"failed: {e}"})
+                    log(f"skip {name} on {device} {prec}: failed: {e}")
+                    continue
                 one = time.perf_counter() - t0
                 isteps = int(max(1, min(steps, self.s.target(device) / max(one, 1e-9))))
                 others.append((impl, isteps))
@@ -413,7 +418,11 @@ class Bench:
                 self.variants.append(dict(device=device, variant=name, options=opts, precision=prec, mode=mode, res=res,
                                           steps=p.n_steps, **st))
                 log(f"variant {device} {prec} {mode:5s} {name:32s}: {st['steps_per_s']:.3e} steps/s")
-        # launch overhead: the same fixed run cut into launches of 1 … 4096 steps
+
+    def launch_sizes(self, device: str) -> None:
+        """Launch overhead: one fixed run of the whole grid cut into launches of 1 … 4096 steps."""
+        res = self.s.res(device)
+        n_fixed = self.fixed_steps(device, res, "float32", False, "rk4")
         p = standard_params(res, self.s, precision="float32", t_max=min(n_fixed, 4096) * self.s.dt)
         for per in (1, 4, 16, 64, 256, 1024, 4096):
             if per > p.n_steps:
@@ -430,7 +439,6 @@ class Bench:
             self.variants.append(dict(device=device, variant=f"steps_per_launch={per}", precision="float32", mode="fixed", res=res,
                                       steps=p.n_steps, steps_per_s=res * res * p.n_steps / st["median_s"], **st))
             log(f"variant {device} launches of {per:5d} steps: {res * res * p.n_steps / st['median_s']:.3e} steps/s")
-        self.lane_efficiency(device)
 
     def lane_efficiency(self, device: str) -> None:
         """Useful lane-steps / computed lane-steps of a flip map for each patch shape, from its
@@ -455,17 +463,29 @@ class Bench:
 
     # ------------------------------------------------------------------ all
 
+    def section(self, name: str, fn, device: str) -> None:
+        """Run one part of the benchmark; a failure is reported (and the traceback logged)
+        and the others still run, so one machine session always ends with a report."""
+        try:
+            fn(device)
+        except Exception as e:  # noqa: BLE001 - recorded, not hidden
+            import traceback
+
+            traceback.print_exc(file=sys.stderr)
+            self.skipped.append({"what": name, "device": device, "reason": f"failed: {type(e).__name__}: {e}"})
+            log(f"{name} on {device} failed: {e}")
+
     def run(self, devs: list[str]) -> None:
         for d in devs:
             log(f"device {devices.describe(d)}")
             if self.s.suite == "main":
-                self.compile_all(d)
-                self.main_baselines(d)
-                self.main_floor(d)
-                self.main_sweep(d)
-                self.main_engine(d)  # the long integrator × model × precision matrix last
+                for name, fn in (("compile", self.compile_all), ("baselines", self.main_baselines), ("floor", self.main_floor),
+                                 ("sweep", self.main_sweep), ("engine runs", self.main_engine)):  # the long matrix last
+                    self.section(name, fn, d)
             else:
-                self.variant_runs(d)
+                for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
+                                 ("lane efficiency", self.lane_efficiency)):
+                    self.section(name, fn, d)
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
