@@ -48,7 +48,7 @@ class FlipTile:
         self.device = device
         self.scalar = SCALARS[params.precision]
         self.start_kernel, self.advance_kernel = make_flip_kernels(
-            MODELS[params.model], INTEGRATORS[params.integrator], self.scalar
+            MODELS[params.model], INTEGRATORS[params.integrator], self.scalar, fast_math=params.fast_math
         )
         shape = (tile.rows, tile.cols)
         vec = wp.types.vector(4, self.scalar)

@@ -52,6 +52,8 @@ class RunParams:
     The window is ``theta1 ∈ [center1 − span1, center1 + span1]`` and likewise for
     θ2, ``res`` × ``res`` pixels (pixel centres); it must lie inside (−π, π).
     ``dt`` is an upper bound: the run uses ``t_max / ceil(t_max / dt)``.
+    ``fast_math`` compiles the flip kernels with CUDA fast math (approximate sin/cos
+    and division; about 10× the float32 error, see docs/performance.md).
     """
 
     model: str = "rod"
@@ -73,6 +75,7 @@ class RunParams:
     precision: str = "float64"
     time_unit: str = "natural"
     energy_skip: bool = True
+    fast_math: bool = False
 
     def __post_init__(self):
         if self.model not in MODELS:

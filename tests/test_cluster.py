@@ -60,10 +60,12 @@ def test_killed_worker_loses_no_tile(cluster, reference, tmp_path):
     def on_tile(tile, result, w):
         where[tile.index] = int(w.split(" pid ")[1].split()[0])
         state["done"] += 1
-        if state["done"] == 6:
-            # SIGKILL a worker that has tiles assigned right now
+        if state["done"] >= 6 and state["lost"] is None:
+            # SIGKILL a worker that has tiles assigned right now (the first moment one has)
             pids = client.run(os.getpid)
             busy = {addr: keys for addr, keys in client.processing().items() if keys}
+            if not busy:
+                return
             addr = sorted(busy)[0]
             state["lost"] = {int(str(k).rsplit("-", 1)[1]) for k in busy[addr]}
             state["pid"] = pids[addr]

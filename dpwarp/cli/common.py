@@ -72,6 +72,8 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
     g.add_argument("--integrator", choices=sorted(INTEGRATORS), default="rk4",
                    help="; ".join(f"{k}: {v.description}" for k, v in INTEGRATORS.items()) + " (default %(default)s)")
     g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
+    g.add_argument("--fast-math", action="store_true",
+                   help="CUDA fast math for the flip kernels: faster, less accurate (see docs/performance.md)")
     g.add_argument("--device", default="auto",
                    help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N, all (every CUDA device), or a comma "
                    "list such as cuda:0,cuda:1: tiles are dealt to every listed device (default auto)")
@@ -107,7 +109,7 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
         model=a.model, m1=a.m1, m2=a.m2, l1=a.l1, l2=a.l2, g=a.g, omega1=a.omega1, omega2=a.omega2,
         center1=a.center[0], center2=a.center[1], span1=a.span[0], span2=a.span[1],
         res=a.res, t_max=a.t_max, dt=a.dt, integrator=a.integrator, precision=a.precision,
-        time_unit=a.time_unit, **extra,
+        time_unit=a.time_unit, fast_math=a.fast_math, **extra,
     )
 
 
