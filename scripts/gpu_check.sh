@@ -8,7 +8,7 @@ mkdir -p "$out" /tmp/dpwarp-maps
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
 # the device copy of Warp ships without its CPU compiler (warp-clang), so only the CUDA half of the
 # suite runs there; the CPU half runs in CI
-DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q -p no:cacheprovider -k cuda -rf tests 2>&1 | tail -15 | tee "$out/pytest.txt"
+DPWARP_TEST_DEVICES=cuda:0 timeout ${TEST_TIMEOUT:-300} python -m pytest -q -p no:cacheprovider -k cuda -rf tests 2>&1 | tail -15 | tee "$out/pytest.txt"
 run() {  # name, then flipmap args
   local name=$1; shift
   python scripts/flipmap.py --quiet --out "/tmp/dpwarp-maps/$name" "$@" || echo "$name FAILED"
@@ -26,4 +26,4 @@ PY
   done
   run gpu_1024_wikipedia --res 1024 --precision float32 --t-max 10000 --render bands
 } 2>&1 | tee "$out/flipmaps.txt"
-cp /tmp/dpwarp-maps/gpu_1024_float64.png /tmp/dpwarp-maps/gpu_1024_wikipedia.png /tmp/dpwarp-maps/gpu_1024_wikipedia.json "$out/" 2>/dev/null
+cp /tmp/dpwarp-maps/gpu_1024_wikipedia.png "$out/" 2>/dev/null
