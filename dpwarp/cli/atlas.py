@@ -22,7 +22,7 @@ from ..maps import add_map_arguments, options_from_args
 from ..output import check_writable, write_bytes
 from ..params import ParamError
 from ..render import COLORMAPS
-from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli
+from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli, run_metadata
 
 PROG = "atlas"
 
@@ -125,14 +125,10 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     """``flipmap --map KIND`` for the sensitivity maps: NAME.png (the map, res × res), NAME.npy
     (float64 values, NaN where undefined), NAME.status.npy (int8 status codes) and NAME.json,
     computed through the same resumable tile store as the flip map (NAME.tiles/)."""
-    import datetime
     import json
-    import platform
 
     import numpy as np
-    import warp as wp
 
-    from .. import __version__
     from ..cluster import TiledRun
     from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image
     from ..render import parse_color
@@ -171,33 +167,12 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
             extra[".status.npy"] = buf.getvalue()
         counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in mk.status_enum}
         meta = {
-            "program": prog,
-            "dpwarp_version": __version__,
-            "warp_version": wp.config.version,
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "command": [prog] + (sys.argv[1:] if argv is None else list(argv)),
-            "params": params.to_dict(),
+            **run_metadata(prog, argv, params, run, r, st, counts),
             "options": options.to_dict(),
-            "n_steps": params.n_steps,
-            "step": params.h,
-            "time_unit": params.time_unit_label,
             **describe(kind, params, options),
             "status_file": (prefix.name + ".status.npy") if extra else None,
             "status_dtype": "int8",
-            "grid": "column j: theta1 increasing left to right; row i: theta2 decreasing top to bottom; pixel centres",
-            "theta1_range": list(params.theta1_edges()),
-            "theta2_range": list(params.theta2_edges()),
             "render": {**scale.to_dict(), "missing_color_bgr": list(missing)},
-            "device": ", ".join(devices.describe(d) for d in run.devices) if run.client is None else run.where(),
-            "dtype": params.precision,
-            "tile_size": r.tile_size,
-            "elapsed_s": run.elapsed_s,
-            "pendulum_steps": st.steps,
-            "pendulum_steps_per_s": run.steps_computed / run.elapsed_s if run.elapsed_s > 0 else None,
-            "tiles": run.tiles_meta(),
-            "status_counts": counts,
-            "host": platform.node(),
-            "python": platform.python_version(),
         }
         extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}

@@ -131,3 +131,42 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] 
         print(f"{prog}: interrupted; no output written", file=sys.stderr)
         return 130
     return EXIT_USAGE
+
+
+def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, result, stats, counts: dict) -> dict:
+    """The JSON fields every map command writes: provenance, parameters, grid, device and cost.
+
+    ``run`` is the :class:`~dpwarp.cluster.TiledRun`, ``result`` its MapResult and ``stats``
+    its store's statistics; callers add their map-specific fields.
+    """
+    import datetime
+    import platform
+
+    import warp as wp
+
+    from .. import __version__, devices
+
+    return {
+        "program": prog,
+        "dpwarp_version": __version__,
+        "warp_version": wp.config.version,
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "command": [prog] + (sys.argv[1:] if argv is None else list(argv)),
+        "params": params.to_dict(),
+        "n_steps": params.n_steps,
+        "step": params.h,
+        "time_unit": params.time_unit_label,
+        "grid": "column j: theta1 increasing left to right; row i: theta2 decreasing top to bottom; pixel centres",
+        "theta1_range": list(params.theta1_edges()),
+        "theta2_range": list(params.theta2_edges()),
+        "device": ", ".join(devices.describe(d) for d in run.devices) if run.client is None else run.where(),
+        "dtype": params.precision,
+        "tile_size": result.tile_size,
+        "elapsed_s": run.elapsed_s,
+        "pendulum_steps": stats.steps,
+        "pendulum_steps_per_s": run.steps_computed / run.elapsed_s if run.elapsed_s > 0 else None,
+        "tiles": run.tiles_meta(),
+        "status_counts": counts,
+        "host": platform.node(),
+        "python": platform.python_version(),
+    }

@@ -2,15 +2,9 @@
 
 from __future__ import annotations
 
-import datetime
 import json
-import platform
 import sys
 
-import numpy as np
-import warp as wp
-
-from .. import __version__, devices
 from ..cluster import TiledRun
 from ..flipmap import FlipTile
 from ..kernels.status import Status
@@ -19,7 +13,7 @@ from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
 from .common import (CleanParser, add_integration, add_physics, add_scale, add_window, check_scale, check_tile,
-                     params_from_args, run_cli)
+                     params_from_args, run_cli, run_metadata)
 
 PROG = "flipmap"
 
@@ -96,33 +90,12 @@ def _compute_and_write(a, argv, params, never, prefix, run) -> int:
             return flip_time_image(v, params.t_max, a.colormap, never_color=never, t_min=t_min)
     counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in Status}
     meta = {
-        "program": PROG,
-        "dpwarp_version": __version__,
-        "warp_version": wp.config.version,
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "command": [PROG] + (sys.argv[1:] if argv is None else list(argv)),
-        "params": params.to_dict(),
-        "n_steps": params.n_steps,
-        "step": params.h,
-        "time_unit": params.time_unit_label,
+        **run_metadata(PROG, argv, params, run, r, st, counts),
         "map": "flip_time",
         "map_units": params.time_unit_label,
         "map_dtype": "float64",
         "map_nan_means": "no flip within t_max (or energy too low to ever flip)",
-        "grid": "column j: theta1 increasing left to right; row i: theta2 decreasing top to bottom; pixel centres",
-        "theta1_range": list(params.theta1_edges()),
-        "theta2_range": list(params.theta2_edges()),
         "render": {"mode": a.render, "colormap": a.colormap, "never_color_bgr": list(never)},
-        "device": ", ".join(devices.describe(d) for d in run.devices) if run.client is None else run.where(),
-        "dtype": params.precision,
-        "tile_size": r.tile_size,
-        "elapsed_s": run.elapsed_s,
-        "pendulum_steps": st.steps,
-        "pendulum_steps_per_s": run.steps_computed / run.elapsed_s if run.elapsed_s > 0 else None,
-        "tiles": run.tiles_meta(),
-        "status_counts": counts,
-        "host": platform.node(),
-        "python": platform.python_version(),
     }
     axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
     written = run.write(render, {".json": (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()}, axes)
