@@ -31,10 +31,8 @@ import time
 import uuid
 from typing import Callable, Iterator
 
-import numpy as np
-
-from .engine import JobFactory, MapResult, TileResult, resolve_devices, run_tile, warm_up
-from .grid import Tile, tiles
+from .engine import JobFactory, MapResult, TileResult, plan_tiles, prefilled_map, resolve_devices, run_tile, warm_up
+from .grid import Tile
 from .params import ParamError, RunParams
 from .progress import Progress
 
@@ -164,24 +162,9 @@ def run_map_dask(
     res = params.res
     if keep_map is None:
         keep_map = store is None
-    if store is not None:
-        if tile_size is not None and tile_size != store.tile_size:
-            raise ValueError(f"store has tile size {store.tile_size}, asked for {tile_size}")
-        ts, all_tiles, pending = store.tile_size, store.tiles, store.missing()
-    else:
-        ts = tile_size or min(res, 128)
-        all_tiles = tiles(res, ts)
-        pending = list(all_tiles)
-    values = status = None
-    if keep_map:
-        values = np.full((res, res), np.nan, dtype=np.float64)
-        status = np.zeros((res, res), dtype=np.int32)
-        if store is not None:
-            todo_idx = {t.index for t in pending}
-            for t in all_tiles:
-                if t.index not in todo_idx:
-                    rs, cs = t.slices
-                    values[rs, cs], status[rs, cs], _ = store.load(t.index)
+    ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: min(res, 128))
+    pending = list(pending)
+    values, status = prefilled_map(res, all_tiles, pending, store, keep_map)
     n_total = params.n_steps
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description, enabled=bool(progress))
     if window is None:

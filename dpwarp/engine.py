@@ -145,6 +145,36 @@ def warm_up(job_factory: JobFactory, params: RunParams, device: str) -> None:
     warm.step(1)
 
 
+def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[], int]):
+    """``(tile_size, all_tiles, pending)``: the store's tiling and missing tiles when there is a
+    store (``tile_size``, if given, must agree with it), else ``tile_size or default_size()``."""
+    if store is not None:
+        if store.res != res:
+            raise ValueError(f"store is for res {store.res}, params have res {res}")
+        if tile_size is not None and tile_size != store.tile_size:
+            raise ValueError(f"store has tile size {store.tile_size}, asked for {tile_size}")
+        return store.tile_size, store.tiles, store.missing()
+    ts = tile_size or default_size()
+    all_tiles = tiles(res, ts)
+    return ts, all_tiles, all_tiles
+
+
+def prefilled_map(res: int, all_tiles, pending, store, keep_map: bool):
+    """``(values, status)`` full-size arrays (NaN / 0) with the store's finished tiles filled in,
+    or ``(None, None)`` when ``keep_map`` is False."""
+    if not keep_map:
+        return None, None
+    values = np.full((res, res), np.nan, dtype=np.float64)
+    status = np.zeros((res, res), dtype=np.int32)
+    if store is not None:
+        todo_idx = {t.index for t in pending}
+        for t in all_tiles:
+            if t.index not in todo_idx:
+                rs, cs = t.slices
+                values[rs, cs], status[rs, cs], _ = store.load(t.index)
+    return values, status
+
+
 def run_map(
     params: RunParams,
     job_factory: JobFactory,
@@ -177,28 +207,8 @@ def run_map(
     """
     devs = resolve_devices(device)
     res = params.res
-    if store is not None:
-        if store.res != res:
-            raise ValueError(f"store is for res {store.res}, params have res {res}")
-        if tile_size is not None and tile_size != store.tile_size:
-            raise ValueError(f"store has tile size {store.tile_size}, asked for {tile_size}")
-        ts = store.tile_size
-        all_tiles = store.tiles
-        pending = store.missing()
-    else:
-        ts = tile_size or default_tile_size(devs[0], res)
-        all_tiles = tiles(res, ts)
-        pending = all_tiles
-    values = status = None
-    if keep_map:
-        values = np.full((res, res), np.nan, dtype=np.float64)
-        status = np.zeros((res, res), dtype=np.int32)
-        if store is not None:
-            todo_idx = {t.index for t in pending}
-            for t in all_tiles:
-                if t.index not in todo_idx:
-                    rs, cs = t.slices
-                    values[rs, cs], status[rs, cs], _ = store.load(t.index)
+    ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res))
+    values, status = prefilled_map(res, all_tiles, pending, store, keep_map)
     n_total = params.n_steps
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description, enabled=bool(progress))
 
