@@ -22,3 +22,6 @@ def device(request):
 @pytest.fixture
 def python_exe():
     return sys.executable
+
+
+from browser_support import browser_page  # noqa: E402,F401  (fixture: a headless Chromium page)
