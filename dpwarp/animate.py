@@ -43,7 +43,7 @@ from .render import colormap_lut
 # Kernel internals used by the videos — kept in this one block, so that a reorganisation
 # of kernels/ has a single place to re-point.
 from .kernels.flip import make_fixed_kernel  # noqa: E402  (the flip kernels' optimised fixed-step loop)
-from .kernels.frames import colour_flips, make_angle_colour_kernel, make_grid_kernels  # noqa: E402
+from .kernels.frames import TORUS_LUT_SIZE, colour_flips, fill_torus_lut, make_angle_colour_kernel, make_grid_kernels  # noqa: E402
 from .kernels.integrators import INTEGRATORS  # noqa: E402
 from .kernels.models import MODELS  # noqa: E402
 from .kernels.status import Status  # noqa: E402
@@ -228,6 +228,7 @@ class GridMotion:
         self.kernels = make_grid_kernels(model, integrator, self.scalar)
         self.fixed = make_fixed_kernel(model, integrator, self.scalar, fast_math=params.fast_math) if kernel == "fast" else None
         self.colour_kernel = make_angle_colour_kernel(self.scalar)
+        self.lut = torus_lut(device)
         self.p = pendulum_params(params)
         res = params.res
         n_bands = 1 if wp.get_device(device).is_cuda else max(1, min(os.cpu_count() or 1, res // 8 or 1))
@@ -262,7 +263,8 @@ class GridMotion:
 
     def _colour(self, band: _Band, out: np.ndarray) -> None:
         wp.launch(self.colour_kernel, dim=(band.tile.rows, band.tile.cols),
-                  inputs=[band.y, band.status, wp.vec3f(*NONFINITE_RGB)], outputs=[band.rgb], device=self.device)
+                  inputs=[band.y, band.status, self.lut, wp.vec3f(*NONFINITE_RGB)], outputs=[band.rgb],
+                  device=self.device)
         rs, _ = band.tile.slices
         out[rs] = band.rgb.numpy()
 
@@ -319,6 +321,13 @@ class GridMotion:
                 put_label(img, "th2", (x0 - int(34 * ks / 0.42), y0 + k // 2), ks)
 
 
+def torus_lut(device: str, n: int = TORUS_LUT_SIZE) -> wp.array:
+    """The colour wheel's table (n, n, 3) float32 on ``device`` (see ``fill_torus_lut``)."""
+    lut = wp.empty((n, n, 3), dtype=wp.float32, device=device)
+    wp.launch(fill_torus_lut, dim=(n, n), outputs=[lut], device=device)
+    return lut
+
+
 def colour_key(device: str, scalar=wp.float64, size: int = 128) -> np.ndarray:
     """The colour wheel itself: (size, size, 3) RGB of θ1 ∈ [−π, π] (left → right) and
     θ2 ∈ [−π, π] (bottom → top), coloured by the same kernel as the frames."""
@@ -330,7 +339,7 @@ def colour_key(device: str, scalar=wp.float64, size: int = 128) -> np.ndarray:
     ys = wp.array(y.astype(np.float32 if scalar is wp.float32 else np.float64), dtype=vec, device=device)
     st = wp.zeros((size, size), dtype=wp.int32, device=device)
     rgb = wp.empty((size, size, 3), dtype=wp.uint8, device=device)
-    wp.launch(make_angle_colour_kernel(scalar), dim=(size, size), inputs=[ys, st, wp.vec3f(*NONFINITE_RGB)],
+    wp.launch(make_angle_colour_kernel(scalar), dim=(size, size), inputs=[ys, st, torus_lut(device), wp.vec3f(*NONFINITE_RGB)],
               outputs=[rgb], device=device)
     return rgb.numpy()
 

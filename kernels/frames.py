@@ -7,7 +7,8 @@ Device code only.  Three families:
   steps of ``h`` for every pixel that is still finite (the frame interval of a video).
   Same step function as every other dpwarp kernel: ``integrator.build(model.rhs)``.
 * :func:`make_angle_colour_kernel` — ``colour_angles``: every pixel's current
-  ``(θ1, θ2)`` through :func:`torus_rgb`, a colour wheel of the 2-torus.
+  ``(θ1, θ2)`` through :func:`torus_rgb`, a colour wheel of the 2-torus (tabulated once
+  by ``fill_torus_lut``, read bilinearly).
 * ``colour_flips`` — a flip map growing with a clock: pixels whose flip time is
   ``≤ t_now`` take the colour of their flip time (the log scale of the still flip map),
   the others a pending colour, with an optional white flash that fades as they flip.
@@ -135,17 +136,65 @@ def make_grid_kernels(model, integrator, scalar):
     return grid_start, grid_advance
 
 
+TORUS_LUT_SIZE = 256
+"""Cells per turn of the colour wheel's table.  Bilinear between cells, 99.5 % of channel values
+equal :func:`torus_rgb`'s and 99.96 % are within one 8-bit level; the worst (5 levels) sit on the
+kinks where sRGB clipping bends the wheel (200 000 random angles).  Colouring a 256² frame on
+the CPU took 2.8–3.4 ms with the table against 8.7 ms evaluating OKLab per pixel."""
+
+
+@wp.kernel(enable_backward=False)
+def fill_torus_lut(lut: wp.array3d(dtype=wp.float32)):
+    """``lut[i, j]`` = :func:`torus_rgb` at ``θ1 = −π + 2π i / N``, ``θ2 = −π + 2π j / N``
+    (``N = lut.shape[0] = lut.shape[1]``; ``lut`` is (N, N, 3) float32, sRGB in [0, 1])."""
+    i, j = wp.tid()
+    n = wp.float32(lut.shape[0])
+    colour = torus_rgb(-wp.pi + 2.0 * wp.pi * wp.float32(i) / n, -wp.pi + 2.0 * wp.pi * wp.float32(j) / n)
+    for k in range(3):
+        lut[i, j, k] = colour[k]
+
+
+@wp.func
+def torus_lut_rgb(lut: wp.array3d(dtype=wp.float32), th1: wp.float64, th2: wp.float64):
+    """:func:`torus_rgb` of ``(θ1, θ2)`` (radians, any turn count) from the periodic table
+    ``lut`` of :func:`fill_torus_lut`, bilinear between its cells."""
+    n = lut.shape[0]
+    inv_cell = wp.float64(n) / TWO_PI
+    u1 = (wrap_angle(th1) + wp.float64(wp.pi)) * inv_cell
+    u2 = (wrap_angle(th2) + wp.float64(wp.pi)) * inv_cell
+    f1 = wp.floor(u1)
+    f2 = wp.floor(u2)
+    a = wp.float32(u1 - f1)
+    b = wp.float32(u2 - f2)
+    i0 = wp.int32(f1) % n
+    j0 = wp.int32(f2) % n
+    if i0 < 0:
+        i0 += n
+    if j0 < 0:
+        j0 += n
+    i1 = (i0 + 1) % n
+    j1 = (j0 + 1) % n
+    c = wp.vec3f()
+    for k in range(3):
+        lo = (1.0 - a) * lut[i0, j0, k] + a * lut[i1, j0, k]
+        hi = (1.0 - a) * lut[i0, j1, k] + a * lut[i1, j1, k]
+        c[k] = (1.0 - b) * lo + b * hi
+    return c
+
+
 @functools.lru_cache(maxsize=None)
 def make_angle_colour_kernel(scalar):
-    """``colour_angles(y, status, nonfinite, rgb)``: pixel ``(r, c)`` of ``rgb`` (rows, cols, 3)
-    = :func:`torus_rgb` of the angles of ``y[r, c]``; NONFINITE pixels, and pixels whose
-    state is not finite (an advance that keeps no status), get ``nonfinite``."""
+    """``colour_angles(y, status, lut, nonfinite, rgb)``: pixel ``(r, c)`` of ``rgb`` (rows, cols, 3)
+    = the colour wheel (:func:`torus_lut_rgb` of the table ``lut``) at the angles of ``y[r, c]``;
+    NONFINITE pixels, and pixels whose state is not finite (an advance that keeps no status),
+    get ``nonfinite``."""
     vec = wp.types.vector(4, scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
     def colour_angles(
         y: wp.array2d(dtype=vec),
         status: wp.array2d(dtype=wp.int32),
+        lut: wp.array3d(dtype=wp.float32),
         nonfinite: wp.vec3f,
         rgb: wp.array3d(dtype=wp.uint8),
     ):
@@ -154,9 +203,7 @@ def make_angle_colour_kernel(scalar):
         yi = y[r, c]
         yd = wp.vector(wp.float64(yi[0]), wp.float64(yi[1]), wp.float64(yi[2]), wp.float64(yi[3]))
         if status[r, c] != NONFINITE and _finite4(yd):
-            th1 = wp.float32(wrap_angle(wp.float64(yi[0])))
-            th2 = wp.float32(wrap_angle(wp.float64(yi[1])))
-            colour = torus_rgb(th1, th2)
+            colour = torus_lut_rgb(lut, yd[0], yd[1])
         store_rgb(rgb, r, c, colour)
 
     return colour_angles

@@ -100,9 +100,9 @@ def test_grid_frames_are_the_integrated_states(device, kernel):
                 np.testing.assert_allclose(y[r, c], sol.y[:, -1], rtol=0, atol=1e-5)
         expect = torus_rgb_reference(y[..., 0], y[..., 1])
         diff = np.abs(img.astype(np.int32) - expect)
-        # the device colours in float32: at most one level apart, and rarely that
-        assert diff.max() <= 1 and (diff > 0).mean() < 0.02, (i, diff.max(), (diff > 0).mean())
-    # a frame at t = 0 is the start window: θ2 decreases down the rows, θ1 increases along them
+        # the device reads a 256² table bilinearly: rarely one level off, a few levels only
+        # where sRGB clipping bends the wheel (kernels/frames.py TORUS_LUT_SIZE)
+        assert diff.max() <= 6 and (diff > 0).mean() < 0.02 and (diff > 1).mean() < 0.002, (i, diff.max())
     with pytest.raises(StopIteration):
         next(frames)
 

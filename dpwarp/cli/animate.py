@@ -75,6 +75,9 @@ def build_parser() -> CleanParser:
                    ", ".join(f"{f.label} {f.quality_range[0]}–{f.quality_range[1]}, default {f.quality}" for f in FORMATS.values()))
     g.add_argument("--preset", choices=PRESETS, default="medium",
                    help="encoder speed: faster presets make bigger files (default %(default)s)")
+    g.add_argument("--advance", choices=("fast", "plain"), default="fast",
+                   help="grid mode: fast = the flip kernels' fixed-step loop (SIMD lanes on the CPU, pixel patches "
+                   "on CUDA); plain = one pendulum per thread, the step of dpwarp.trajectory (default %(default)s)")
     g.add_argument("--bare", action="store_true", help="no clock, key or labels drawn on the frames")
     g.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     f = p.add_argument_group("flip mode")
@@ -165,7 +168,7 @@ def _main(argv: list[str] | None) -> int:
         say(f"grid {params.res}×{params.res} {params.model} model, t = 0 … {params.t_max:g} {unit} in {frames} frames "
             f"({clock.steps_per_frame} steps of {clock.h:.4g} per frame), {params.integrator} {params.precision}, "
             f"on {where} → {out} ({fmt.label}, {size[0]}×{size[1]})")
-        scene = GridMotion(params, clock, device, size=size, clock_label=overlays, key=overlays)
+        scene = GridMotion(params, clock, device, size=size, clock_label=overlays, key=overlays, kernel=a.advance)
     elif a.mode == "flip":
         size = a.size or (params.res, params.res)
         say(f"flip map {params.res}×{params.res} {params.model} model to t_max {params.t_max:g} {unit}, "
@@ -199,6 +202,7 @@ def _main(argv: list[str] | None) -> int:
                   "width": size[0], "height": size[1], "fps": a.fps, "frames": frames, "seconds": frames / a.fps,
                   "quality": a.quality if a.quality is not None else fmt.quality, "preset": a.preset},
         "device": where,
+        "advance": a.advance if a.mode == "grid" else None,
         "timings": timings.as_dict(),
     }
     if a.mode == "flip":
