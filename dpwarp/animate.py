@@ -557,12 +557,15 @@ class ArmsScene:
             twin = per == 2 and m % 2 == 1
             tip_c = TWIN_RGB if twin else TIP_RGB
             arm_c = TWIN_RGB if twin else ARM_RGB
-            tr = list(self.trails[m])
-            bg = np.asarray(BACKGROUND, dtype=np.float64)
-            for q in range(1, len(tr)):
-                a = q / len(tr)
-                col = tuple(int(v) for v in bg + (np.asarray(tip_c) - bg) * a * 0.8)
-                cv2.line(img, pt(tr[q - 1]), pt(tr[q]), col, max(1, width // 2), cv2.LINE_AA, sh)
+            tr = np.asarray(self.trails[m], dtype=np.float64)
+            if len(tr) > 1:  # fading trail: older parts closer to the background, in 16 single-colour pieces
+                pts = np.rint(tr * f).astype(np.int32)
+                bg = np.asarray(BACKGROUND, dtype=np.float64)
+                edges = np.linspace(0, len(pts) - 1, min(17, len(pts))).astype(int)
+                for q in range(len(edges) - 1):
+                    a = (q + 1) / (len(edges) - 1)
+                    col = tuple(int(v) for v in bg + (np.asarray(tip_c) - bg) * a * 0.8)
+                    cv2.polylines(img, [pts[edges[q]:edges[q + 1] + 1]], False, col, max(1, width // 2), cv2.LINE_AA, sh)
             p0, p1, p2 = self._points(ys[m], m // per)
             cv2.line(img, pt(p0), pt(p1), arm_c, width, cv2.LINE_AA, sh)
             cv2.line(img, pt(p1), pt(p2), arm_c, width, cv2.LINE_AA, sh)

@@ -184,10 +184,10 @@ def test_cli_end_to_end(tmp_path):
     assert "frame" in r.stderr and "pendulum-steps/s" in r.stderr and "encode" in r.stderr
     info, _ = probe(out)
     assert (info.frames, info.width, info.height, info.codec) == (15, 24, 24, "h264")
-    meta = json.loads((tmp_path / "v.json").read_text())
+    meta = json.loads((tmp_path / "v.mp4.json").read_text())
     assert meta["mode"] == "grid" and meta["video"]["frames"] == 15 and meta["params"]["res"] == 24
     assert meta["timings"]["integrate_s"] > 0 and meta["timings"]["pendulum_steps"] > 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.json", "v.mp4"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4", "v.mp4.json"]
 
 
 @pytest.mark.parametrize("mode", ["flip", "arms"])

@@ -55,7 +55,7 @@ def build_parser() -> CleanParser:
         "flip: the flip map growing, pixels lighting up as they flip, with a clock; arms: one or a few "
         "pendulums drawn as arms with trails, optionally beside twins started --twin away. The video covers "
         "t = 0 … --t-max in --seconds at --fps. Writes OUT (.mp4: H.264, .webm: VP9; both play in browsers) "
-        "and OUT's name with .json (parameters and where the time went).",
+        "and OUT.json (e.g. animate.mp4.json: parameters and where the time went).",
     )
     p.add_argument("--mode", choices=("grid", "flip", "arms"), default="grid", help="what to show (default %(default)s)")
     add_physics(p)
@@ -213,7 +213,7 @@ def _main(argv: list[str] | None) -> int:
                          "frame_interval": clock.steps_per_frame * clock.h}
     if a.mode == "arms":
         meta["arms"] = {"starts": [list(s) for s in (a.start or [(2.0, 2.6)])], "twin_delta0": a.twin, "trail": a.trail}
-    sidecar = out.with_suffix(".json")
+    sidecar = out.with_name(out.name + ".json")
     try:
         write_bytes(sidecar, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
     except OSError as e:
