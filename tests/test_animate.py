@@ -86,6 +86,9 @@ def test_grid_frames_are_the_integrated_states(device, kernel):
     frames = scene.frames()
     rhs = reference_rhs(params.model, params.physical_constants())
     picks = [(0, 0), (5, 17), (23, 23), (12, 3)]
+    times = [clock.time(i) for i in range(clock.frames)]
+    sols = {rc: solve_ivp(rhs, (0.0, times[-1]), y0[rc], t_eval=times, rtol=1e-11, atol=1e-12, method="DOP853").y
+            for rc in picks}
     for i in range(clock.frames):
         img = next(frames)
         t = clock.time(i)
@@ -95,9 +98,7 @@ def test_grid_frames_are_the_integrated_states(device, kernel):
                                    device=device).reshape(y.shape) if i else y0
         np.testing.assert_allclose(y, ref, rtol=0, atol=1e-9)
         for r, c in picks:  # independent: SciPy on the symbolic equations, to RK4's error
-            if i:
-                sol = solve_ivp(rhs, (0.0, t), y0[r, c], rtol=1e-11, atol=1e-12, method="DOP853")
-                np.testing.assert_allclose(y[r, c], sol.y[:, -1], rtol=0, atol=1e-5)
+            np.testing.assert_allclose(y[r, c], sols[r, c][:, i], rtol=0, atol=1e-5)
         expect = torus_rgb_reference(y[..., 0], y[..., 1])
         diff = np.abs(img.astype(np.int32) - expect)
         # the device reads a 256² table bilinearly: rarely one level off, a few levels only
