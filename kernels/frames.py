@@ -140,7 +140,7 @@ TORUS_LUT_SIZE = 256
 """Cells per turn of the colour wheel's table.  Bilinear between cells, 99.5 % of channel values
 equal :func:`torus_rgb`'s and 99.96 % are within one 8-bit level; the worst (5 levels) sit on the
 kinks where sRGB clipping bends the wheel (200 000 random angles).  Colouring a 256² frame on
-the CPU took 2.8–3.4 ms with the table against 8.7 ms evaluating OKLab per pixel."""
+the shared 2-core CPU took 3–7 ms with the table, 9–11 ms evaluating OKLab per pixel."""
 
 
 @wp.kernel(enable_backward=False)
