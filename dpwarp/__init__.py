@@ -1,3 +1,75 @@
-"""dpwarp: integrate millions of double pendulums at once and turn them into chaos maps."""
+"""dpwarp: integrate millions of double pendulums at once and turn them into chaos maps.
 
-__version__ = "0.1.0"
+The public names, importable from ``dpwarp`` (each loaded on first use, so that
+``import dpwarp`` and ``dpwarp --help`` stay quick)::
+
+    from dpwarp import RunParams, compute_flip_map
+    r = compute_flip_map(RunParams(res=256, t_max=100.0), device="auto")
+    r.values, r.status        # (256, 256) float64 flip times (NaN: no flip), int32 status codes
+    r.image()                 # (256, 256, 3) uint8 RGB; a notebook shows ``r`` as its labelled figure
+
+``compute_map(kind, params, MapOptions(...))`` computes the sensitivity maps (``ftle``,
+``horizon``, ``energy``, ``trust``); ``integrate``/``energies``/``derivatives`` take and
+return (N, 4) arrays of states; ``MODELS`` and ``INTEGRATORS`` are the registries of
+equations of motion and of solvers.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+#: public name -> module it lives in
+_PUBLIC = {
+    "RunParams": "dpwarp.params",
+    "ParamError": "dpwarp.params",
+    "MapOptions": "dpwarp.maps",
+    "compute_map": "dpwarp.maps",
+    "MAP_KINDS": "dpwarp.maps",
+    "compute_flip_map": "dpwarp.flipmap",
+    "MapResult": "dpwarp.engine",
+    "run_map": "dpwarp.engine",
+    "integrate": "dpwarp.trajectory",
+    "energies": "dpwarp.trajectory",
+    "derivatives": "dpwarp.trajectory",
+    "MODELS": "dpwarp.kernels.models",
+    "INTEGRATORS": "dpwarp.kernels.integrators",
+    "Status": "dpwarp.kernels.status",
+}
+
+__all__ = sorted(_PUBLIC) + ["__version__"]
+
+
+def _version() -> str:
+    """The version of this copy: from pyproject.toml in a source checkout (run with
+    PYTHONPATH), else from the installed package's metadata."""
+    from pathlib import Path
+
+    source = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    if source.is_file():
+        import re
+
+        m = re.search(r'(?ms)^\[project\]$.*?^version\s*=\s*"([^"]+)"', source.read_text(encoding="utf-8"))
+        if m and re.search(r'(?m)^name\s*=\s*"dpwarp"', source.read_text(encoding="utf-8")):
+            return m.group(1)
+    from importlib import metadata
+
+    try:
+        return metadata.version("dpwarp")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+__version__ = _version()
+
+
+def __getattr__(name: str):
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dpwarp' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))

@@ -24,7 +24,7 @@ from ..params import ParamError
 from ..render import COLORMAPS
 from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli, run_metadata
 
-PROG = "atlas"
+PROG = "dpwarp atlas"
 
 #: options that still apply with --from-data (everything else is fixed by the saved data)
 _RENDER_DESTS = {"out", "panel", "colormap", "scale", "quiet", "from_data", "help"}

@@ -151,7 +151,7 @@ def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, resu
         "dpwarp_version": __version__,
         "warp_version": wp.config.version,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "command": [prog] + (sys.argv[1:] if argv is None else list(argv)),
+        "command": prog.split() + (sys.argv[1:] if argv is None else list(argv)),
         "params": params.to_dict(),
         "n_steps": params.n_steps,
         "step": params.h,

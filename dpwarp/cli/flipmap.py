@@ -1,4 +1,4 @@
-"""``flipmap``: compute a flip-time map of the double pendulum and write PNG + NPY + JSON."""
+"""``flipmap``: a flip-time map of the double pendulum (or --map ftle|horizon|energy|trust), written as PNG + NPY + JSON."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
 from .common import (CleanParser, add_integration, add_physics, add_scale, add_window, check_scale, check_tile,
                      params_from_args, run_cli, run_metadata)
 
-PROG = "flipmap"
+PROG = "dpwarp flipmap"
 
 
 def build_parser() -> CleanParser:

@@ -1,0 +1,8 @@
+"""``python -m dpwarp SUBCOMMAND ...``: the same as the ``dpwarp`` command."""
+
+import sys
+
+from .cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())
