@@ -17,13 +17,14 @@ omega2 dt t_max``, and the map options ``delta0 tol renorm trust_tol``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import json
 import math
 import os
+import re
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ from .kernels.status import Status
 from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
-from .output import OutputError, encode_png, write_bytes
+from .output import Commit, OutputError, check_targets, create_temp, create_temp_dir, encode_png, remove_stale, temp_tag, write_bytes
 from .params import PRECISIONS, ParamError, RunParams
 from .progress import Progress
 from .render import COLORMAPS
@@ -359,53 +360,40 @@ def _jsonable(x):
 
 
 def write_atlas(prefix: Path, data: AtlasData, png: bytes, layout: dict) -> list[Path]:
-    """Write ``NAME.atlas/`` and ``NAME.png`` all or nothing: the folder is built under a
-    temporary name, swapped in for an older one, then the PNG is renamed into place."""
+    """Write ``NAME.atlas/`` and ``NAME.png`` all or nothing: both are built under
+    temporary names, then renamed together (:class:`~dpwarp.output.Commit`: an older
+    atlas of the same name survives any failure)."""
     prefix = Path(prefix)
     folder = data_folder(prefix)
+    png_path = prefix.with_name(prefix.name + ".png")
     parent = prefix.parent if str(prefix.parent) else Path(".")
     check_out(prefix)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=parent))
-    old = None
+    check_targets([png_path], [folder])
+    tag = temp_tag(prefix)
+    remove_stale(parent, [folder.name, png_path.name], tag)
+    commit = Commit(tag)
+    tmp = create_temp_dir(parent, folder.name, tag)
     try:
+        fd, tmp_png = create_temp(parent, png_path.name, tag)
+        commit.add(tmp_png, png_path)
+        commit.add(tmp, folder)
+        with os.fdopen(fd, "wb") as f:
+            f.write(png)
+            f.flush()
+            os.fsync(f.fileno())
         meta = dict(data.meta, layout=layout)
         for pd, entry in zip(data.panels, data.meta["panels"]):
             write_bytes(tmp / f"{entry['file']}.npy", _npy_bytes(pd.values))
             write_bytes(tmp / f"{entry['file']}.status.npy", _npy_bytes(pd.status))
             write_bytes(tmp / f"{entry['file']}.json", _json_bytes(pd.meta))
         write_bytes(tmp / "atlas.json", _json_bytes(meta))
-        os.chmod(tmp, 0o777 & ~_umask())
-        if folder.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=parent))
-            os.rmdir(old)
-            os.replace(folder, old)
-        os.replace(tmp, folder)
-        tmp = None
-        try:
-            write_bytes(prefix.with_name(prefix.name + ".png"), png)
-        except BaseException:
-            shutil.rmtree(folder, ignore_errors=True)
-            if old is not None:
-                os.replace(old, folder)
-                old = None
-            raise
     except BaseException:
-        if old is not None and not folder.exists():
-            os.replace(old, folder)
-            old = None
+        shutil.rmtree(tmp, ignore_errors=True)
+        for t, _ in commit.pairs:
+            with contextlib.suppress(OSError):
+                t.unlink()
         raise
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    return [prefix.with_name(prefix.name + ".png"), folder]
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
+    return commit.run()
 
 
 def resolve_data(path: str | os.PathLike) -> Path:
@@ -422,28 +410,95 @@ def resolve_data(path: str | os.PathLike) -> Path:
     raise ParamError("--from-data", f"no atlas data at {str(path)!r} (expected a NAME{DATA_SUFFIX}/ folder with atlas.json)")
 
 
+_PANEL_FILE_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # a plain name: no folder, no "..", stays inside NAME.atlas/
+
+
+def _bad(folder: Path, what: str) -> ParamError:
+    return ParamError("--from-data", f"{folder / 'atlas.json'}: {what}")
+
+
+def _check_fields(folder: Path, where: str, obj, required: dict, optional: dict = None) -> None:
+    """``obj`` must be a dict holding every ``required`` key with a value of its type(s),
+    and nothing but ``required`` and ``optional`` keys."""
+    optional = optional or {}
+    if not isinstance(obj, dict):
+        raise _bad(folder, f"{where} is a JSON {type(obj).__name__}, expected an object")
+    missing = sorted(set(required) - set(obj))
+    if missing:
+        raise _bad(folder, f"{where} lacks {', '.join(missing)}")
+    unknown = sorted(set(obj) - set(required) - set(optional))
+    if unknown:
+        raise _bad(folder, f"{where} has unknown keys {', '.join(unknown)} (written by another version?)")
+    for k, types in {**required, **optional}.items():
+        if k in obj and (not isinstance(obj[k], types) or (isinstance(obj[k], bool) and bool not in
+                                                            (types if isinstance(types, tuple) else (types,)))):
+            raise _bad(folder, f"{where}: {k} is {obj[k]!r}, of the wrong type")
+
+
+_ATLAS_KEYS = {"format": str, "version": int, "map": str, "title": str, "rows": int, "cols": int, "render": dict,
+               "panels": list}
+_ATLAS_OPTIONAL = {"subtitle": str, "sweeps": list, "base_params": dict, "base_options": dict, "layout": dict}
+_ENTRY_KEYS = {"file": str}
+_ENTRY_OPTIONAL = {"label": (str, type(None)), "row": int, "col": int}
+
+
 def load_atlas(path: str | os.PathLike) -> AtlasData:
-    """Read an atlas data folder back (checks its format, panel files and array shapes)."""
+    """Read an atlas data folder back.  Checks everything the figure is drawn from: the
+    format, every key and its type (unknown keys are refused), the grid (1 … MAX_PANELS
+    panels, rows × cols), that panel files are plain names inside the folder, each panel's
+    parameters (a valid RunParams) and array shapes.  Any fault is a
+    :class:`~dpwarp.params.ParamError` naming ``--from-data``."""
     folder = resolve_data(path)
     try:
         meta = json.loads((folder / "atlas.json").read_text())
     except (OSError, ValueError) as e:
         raise ParamError("--from-data", f"{folder / 'atlas.json'}: unreadable ({e})") from None
-    if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
         raise ParamError("--from-data", f"{folder}: not a version-{VERSION} {FORMAT} folder")
-    if meta.get("map") not in MAP_KINDS:
-        raise ParamError("--from-data", f"{folder}: unknown map kind {meta.get('map')!r}")
+    _check_fields(folder, "atlas.json", meta, _ATLAS_KEYS, _ATLAS_OPTIONAL)
+    if meta["map"] not in MAP_KINDS:
+        raise _bad(folder, f"unknown map kind {meta['map']!r}")
+    rows, cols, entries = meta["rows"], meta["cols"], meta["panels"]
+    if not 1 <= len(entries) <= MAX_PANELS:
+        raise _bad(folder, f"{len(entries)} panels (expected 1 to {MAX_PANELS})")
+    if not (1 <= rows and 1 <= cols and len(entries) <= rows * cols <= MAX_PANELS):
+        raise _bad(folder, f"a grid of {rows} x {cols} cannot hold its {len(entries)} panels")
+    _check_fields(folder, "render", meta["render"], {}, {"panel": int, "colormap": (str, type(None)), "scale": str})
+    try:
+        RenderSettings(**meta["render"])
+    except ParamError as e:
+        raise _bad(folder, f"render: {e.message}") from None
     panels = []
-    for entry in meta["panels"]:
+    names = set()
+    for k, entry in enumerate(entries):
+        _check_fields(folder, f"panel {k}", entry, _ENTRY_KEYS, _ENTRY_OPTIONAL)
         name = entry["file"]
+        if not _PANEL_FILE_RE.match(name) or name in names:
+            raise _bad(folder, f"panel {k}: file name {name!r} is not a plain, unique name inside {folder}")
+        names.add(name)
         try:
             pm = json.loads((folder / f"{name}.json").read_text())
             values = np.load(folder / f"{name}.npy", allow_pickle=False)
             status = np.load(folder / f"{name}.status.npy", allow_pickle=False)
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, EOFError) as e:
             raise ParamError("--from-data", f"{folder}: panel {name} unreadable ({e})") from None
-        res = pm["params"]["res"]
-        if values.shape != (res, res) or status.shape != (res, res) or values.dtype != np.float64:
+        if not isinstance(pm, dict) or not isinstance(pm.get("params"), dict):
+            raise ParamError("--from-data", f"{folder}: {name}.json has no parameters")
+        try:
+            params = RunParams(**pm["params"])
+        except (ParamError, TypeError) as e:
+            raise ParamError("--from-data", f"{folder}: {name}.json: bad parameters ({e})") from None
+        for key, types in (("options", dict), ("label", (str, type(None))), ("map_units", str)):
+            if key in pm and not isinstance(pm[key], types):
+                raise ParamError("--from-data", f"{folder}: {name}.json: {key} is {pm[key]!r}, of the wrong type")
+        for axis in ("theta1_range", "theta2_range"):
+            r = pm.get(axis)
+            if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                                 and math.isfinite(x) for x in r) and r[0] < r[1]):
+                raise ParamError("--from-data", f"{folder}: {name}.json: {axis} is {r!r}, expected [low, high]")
+        res = params.res
+        if values.shape != (res, res) or status.shape != (res, res) or values.dtype != np.float64 or \
+                not np.issubdtype(status.dtype, np.integer):
             raise ParamError("--from-data", f"{folder}: panel {name} arrays do not match res {res}")
         panels.append(PanelData(pm, values, status))
     return AtlasData(meta, panels)

@@ -39,14 +39,6 @@ from .progress import Progress
 INSTALL_HINT = "needs the optional Dask extra: pip install 'dpwarp[dask]'"
 
 
-def dask_available() -> bool:
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 # worker side -----------------------------------------------------------------------
 
 _worker_lock = threading.Lock()
@@ -334,7 +326,8 @@ class TiledRun:
             ("LocalCluster" if self.client is not None else None),
         }
 
-    def write(self, render, extra: dict | None = None, axes: dict | None = None, attempts: int = 3) -> list:
+    def write(self, render, extra: dict | None = None, axes: dict | None = None, attempts: int = 3,
+              status_npy: bool = False) -> list:
         """Assemble the outputs (see :func:`dpwarp.pyramid.assemble`); ``extra`` = {suffix:
         bytes} written and renamed with them (e.g. the JSON sidecar).  A tile that fails
         its checksum is recomputed and the assembly started again."""
@@ -346,7 +339,7 @@ class TiledRun:
                 self.compute()
             try:
                 written = assemble(self.store, self.prefix, render, pyramid=want_pyramid(self.params.res, self.pyramid),
-                                   axes=axes, extra=extra)
+                                   axes=axes, extra=extra, status_npy=status_npy)
             except CorruptTile as e:
                 self.log(str(e))
                 if attempt + 1 == attempts:

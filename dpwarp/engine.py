@@ -27,6 +27,7 @@ Dask tasks.  See docs/scale.md.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 import os
 import queue
 import threading
@@ -91,6 +92,52 @@ class MapResult:
     @property
     def steps_per_second(self) -> float:
         return self.pendulum_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+
+#: host memory a run needs per tile for its bookkeeping (the tile list, the store's
+#: per-tile arrays, the assembly's row index): 216 bytes measured for 2²⁰ tiles, ×2 margin
+BYTES_PER_TILE = 432
+
+
+def available_memory() -> int | None:
+    """Bytes of host memory available now (Linux ``MemAvailable``), else the physical total, else None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB"
+
+
+def check_memory(res: int, tile_size: int, keep_map: bool) -> None:
+    """Refuse (:class:`~dpwarp.params.ParamError` naming ``tile_size``/``--tile`` or
+    ``keep_map``/``--res``) a run whose host memory, estimated before any work, exceeds
+    what is available: ``BYTES_PER_TILE`` per tile, plus 12 bytes a pixel when the whole
+    map is kept in memory (float64 values + int32 status)."""
+    from .params import ParamError
+
+    avail = available_memory()
+    if avail is None:
+        return
+    n_tiles = (-(-res // tile_size)) ** 2
+    need_tiles = n_tiles * BYTES_PER_TILE
+    if need_tiles > avail:
+        raise ParamError("--tile", f"{n_tiles:.3g} tiles of {tile_size}² would need about {_gib(need_tiles)} of memory "
+                         f"for their bookkeeping, {_gib(avail)} is available; use a larger tile", argument="tile_size")
+    need_map = res * res * 12 if keep_map else 0
+    if need_tiles + need_map > avail:
+        raise ParamError("--res", f"a {res}² map in memory needs about {_gib(need_tiles + need_map)}, {_gib(avail)} is "
+                         "available; use a smaller res, or keep_map=False with a tile store (the command-line tools do)",
+                         argument="keep_map")
 
 
 def default_tile_size(device: str, res: int) -> int:
@@ -205,8 +252,18 @@ def run_map(
     stays bounded by the tiles in flight whatever ``res`` is.  ``on_tile(tile, result,
     device)`` is called in the worker thread after each computed tile.
     """
+    from .params import ParamError
+
+    if not isinstance(params, RunParams):
+        raise TypeError(f"params: expected a RunParams, got {type(params).__name__}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or not 1 <= workers <= 4096):
+        raise ParamError("--workers", f"threads per device must be a whole number from 1 to 4096 (or None for the "
+                         f"default), got {workers!r}", argument="workers")
+    if tile_size is not None and (isinstance(tile_size, bool) or not isinstance(tile_size, numbers.Integral) or tile_size < 1):
+        raise ParamError("--tile", f"must be a whole number of pixels ≥ 1 (or None), got {tile_size!r}", argument="tile_size")
     devs = resolve_devices(device)
     res = params.res
+    check_memory(res, store.tile_size if store is not None else tile_size or default_tile_size(devs[0], res), keep_map)
     ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res))
     values, status = prefilled_map(res, all_tiles, pending, store, keep_map)
     n_total = params.n_steps

@@ -1,16 +1,29 @@
 """Atomic output files: each is written to a temporary name beside it, then renamed.
 
-A failed or interrupted run leaves no half-written file under the final name.
+A failed or interrupted run leaves no half-written file under the final name, and a
+set of files is committed all or nothing (:class:`Commit`).
+
+Temporary names are ``.FINAL.dpw-TAG-RANDOM.tmp``: ``RANDOM`` makes each unique to the
+writer, ``TAG`` (a hash of the output prefix) marks whose they are, so that
+:func:`remove_stale` deletes only what an earlier, killed run of the *same* prefix left
+behind, never another output's temporaries (``.a.npy.npy.x.tmp`` is not ``a``'s).
+Temporaries are created with mode 0666 and ``O_EXCL``, so the kernel applies the umask:
+the process umask is never read or changed (``os.umask`` is process-wide, and worker
+threads write files at the same time).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import hashlib
 import json
 import os
-import tempfile
+import re
+import secrets
+import shutil
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -22,14 +35,17 @@ class OutputError(OSError):
 
 def check_writable(prefix: str | os.PathLike) -> Path:
     """Resolve an output prefix (``NAME`` → ``NAME.png`` …) and check its folder is writable now."""
-    p = Path(prefix).expanduser()
+    text = os.fspath(prefix)
+    if text == "" or text.endswith(("/", os.sep)):
+        raise OutputError(f"output name {text!r} names a folder, not a file prefix (write e.g. {text or './'}map)")
+    p = Path(text).expanduser()
     if p.name in ("", ".", ".."):
-        raise OutputError(f"output name {str(prefix)!r} names a folder, not a file prefix")
+        raise OutputError(f"output name {text!r} names a folder, not a file prefix")
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
         raise OutputError(f"output folder {str(folder)!r} does not exist")
     try:
-        fd, probe = tempfile.mkstemp(prefix=".dpwarp-probe-", dir=folder)
+        fd, probe = create_temp(folder, ".dpwarp-probe", "probe")
         os.close(fd)
         os.unlink(probe)
     except OSError as e:
@@ -37,20 +53,140 @@ def check_writable(prefix: str | os.PathLike) -> Path:
     return p
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def check_targets(paths: Iterable[Path], folders: Iterable[Path] = ()) -> None:
+    """Fail early (:class:`OutputError`) if a final output path cannot be replaced by a
+    file (``paths``: it is a folder, or another non-regular thing) or by a folder
+    (``folders``: it exists and is not a folder).  Called before any work is done."""
+    for p in paths:
+        if p.is_symlink() and not p.exists():
+            continue  # a dangling link is simply replaced
+        if p.exists() and not p.is_file():
+            what = "a folder" if p.is_dir() else "not a regular file"
+            raise OutputError(f"{str(p)!r} is {what}; the run would replace it with a file: move it or pick another --out")
+    for p in folders:
+        if p.exists() and not p.is_dir():
+            raise OutputError(f"{str(p)!r} exists and is not a folder; the run would replace it with one: "
+                              "move it or pick another --out")
 
 
-def _atomic(path: Path, write: Callable[[str], None]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
+# temporaries -----------------------------------------------------------------------
+
+
+def temp_tag(prefix: str | os.PathLike) -> str:
+    """8 hex digits naming the output prefix ``prefix`` in its temporaries' names."""
+    return hashlib.sha256(Path(prefix).name.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+
+
+def _temp_name(final_name: str, tag: str) -> str:
+    return f".{final_name}.dpw-{tag}-{secrets.token_hex(4)}.tmp"
+
+
+def create_temp(folder: Path, final_name: str, tag: str) -> tuple[int, Path]:
+    """``(fd, path)`` of a new, empty temporary file for ``folder/final_name`` (mode
+    0666 less the umask, opened for writing)."""
+    for _ in range(100):
+        path = Path(folder) / _temp_name(final_name, tag)
+        try:
+            return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666), path
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "could not create a unique temporary file", str(folder))
+
+
+def create_temp_dir(folder: Path, final_name: str, tag: str) -> Path:
+    """A new, empty temporary folder for ``folder/final_name`` (mode 0777 less the umask)."""
+    for _ in range(100):
+        path = Path(folder) / _temp_name(final_name, tag)
+        try:
+            os.mkdir(path, 0o777)
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "could not create a unique temporary folder", str(folder))
+
+
+def remove_stale(folder: Path, final_names: Iterable[str], tag: str) -> int:
+    """Delete the temporaries of ``final_names`` that carry ``tag`` (left by a killed run
+    of the same prefix); others' temporaries are left alone.  Returns how many."""
+    n = 0
+    pats = [re.compile(re.escape(f".{name}.dpw-{tag}-") + r"[0-9a-f]{8}(\.old)?\.tmp$") for name in final_names]
     try:
-        write(tmp)
-        with open(tmp, "rb+") as f:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return 0
+    for e in entries:
+        if e.name.startswith(".") and e.name.endswith(".tmp") and any(p.match(e.name) for p in pats):
+            with contextlib.suppress(OSError):
+                shutil.rmtree(e.path) if e.is_dir(follow_symlinks=False) else os.unlink(e.path)
+                n += 1
+    return n
+
+
+def _remove(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+
+
+class Commit:
+    """Rename a set of finished temporaries onto their final names, all or nothing.
+
+    :meth:`add` ``(tmp, final)`` pairs (files or folders), then :meth:`run`: each final
+    path that exists is first moved aside, then the temporary renamed onto it; if any
+    step fails, the new ones are removed and the old ones put back, so the folder holds
+    either every old output or every new one.  The set aside copies are deleted once all
+    renames succeeded."""
+
+    def __init__(self, tag: str):
+        self.tag = tag
+        self.pairs: list[tuple[Path, Path]] = []
+
+    def add(self, tmp: Path, final: Path) -> None:
+        self.pairs.append((Path(tmp), Path(final)))
+
+    def run(self) -> list[Path]:
+        done: list[tuple[Path, Path | None]] = []  # (final, set-aside old or None)
+        try:
+            for tmp, final in self.pairs:
+                old = None
+                if final.exists() or final.is_symlink():
+                    old = final.with_name(_temp_name(final.name, self.tag)[:-4] + ".old.tmp")
+                    os.replace(final, old)
+                try:
+                    os.replace(tmp, final)
+                except BaseException:
+                    if old is not None:
+                        os.replace(old, final)
+                    raise
+                done.append((final, old))
+        except BaseException:
+            for final, old in reversed(done):
+                with contextlib.suppress(OSError):
+                    _remove(final)
+                    if old is not None:
+                        os.replace(old, final)
+            for tmp, _ in self.pairs:
+                _remove(tmp)
+            raise
+        for _, old in done:
+            if old is not None:
+                _remove(old)
+        return [final for _, final in self.pairs]
+
+
+# single files ------------------------------------------------------------------------
+
+
+def _atomic(path: Path, write: Callable[[object], None]) -> None:
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    fd, tmp = create_temp(folder, path.name, "atomic")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -59,6 +195,7 @@ def _atomic(path: Path, write: Callable[[str], None]) -> None:
 
 
 def encode_png(image: np.ndarray) -> bytes:
+    """PNG bytes of a BGR (OpenCV order) uint8 image."""
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise OutputError("OpenCV could not encode the PNG")
@@ -66,23 +203,8 @@ def encode_png(image: np.ndarray) -> bytes:
 
 
 def write_bytes(path: Path, data: bytes) -> None:
-    def w(tmp):
-        with open(tmp, "wb") as f:
-            f.write(data)
-
-    _atomic(Path(path), w)
-
-
-def write_png(path: Path, image: np.ndarray) -> None:
-    write_bytes(path, encode_png(image))
-
-
-def write_npy(path: Path, array: np.ndarray) -> None:
-    def w(tmp):
-        with open(tmp, "wb") as f:
-            np.save(f, array)
-
-    _atomic(Path(path), w)
+    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename)."""
+    _atomic(Path(path), lambda f: f.write(data))
 
 
 def write_json(path: Path, obj: dict) -> None:
@@ -100,17 +222,25 @@ def _jsonable(x):
 
 
 def write_outputs(prefix: Path, files: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Write ``{suffix: writer}`` (e.g. ``{".png": …}``) beside ``prefix``; on failure remove
-    those already written by this call, so a run leaves all its files or none."""
-    done: list[Path] = []
+    """Write ``{suffix: writer}`` (e.g. ``{".png": …}``) beside ``prefix``, all or nothing:
+    every writer writes a temporary, then :class:`Commit` renames them together (an
+    earlier output of the same name survives a failure)."""
+    prefix = Path(prefix)
+    folder = prefix.parent if str(prefix.parent) else Path(".")
+    tag = temp_tag(prefix)
+    finals = [prefix.with_name(prefix.name + s) for s in files]
+    check_targets(finals)
+    commit = Commit(tag)
     try:
-        for suffix, writer in files.items():
-            path = prefix.with_name(prefix.name + suffix)
-            writer(path)
-            done.append(path)
+        for (suffix, writer), final in zip(files.items(), finals):
+            fd, tmp = create_temp(folder, final.name, tag)
+            os.close(fd)
+            commit.add(tmp, final)
+            writer(tmp)
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
     except BaseException:
-        for path in done:
-            with contextlib.suppress(OSError):
-                path.unlink()
+        for tmp, _ in commit.pairs:
+            _remove(tmp)
         raise
-    return done
+    return commit.run()

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import numbers
 from typing import Any
+
+import numpy as np
 
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
@@ -12,32 +16,67 @@ from .kernels.models import MODELS
 PRECISIONS = ("float32", "float64")
 TIME_UNITS = ("natural", "seconds")
 MAX_RES = 1 << 17  # 131072² pixels: beyond any sensible run, catches typos like 10**9
+#: most steps a run may take (the device step counters are 64-bit; 2⁶² also keeps t/h exact enough)
+MAX_STEPS = 2**62
 
 
 class ParamError(ValueError):
-    """A parameter is out of its domain. ``option`` names the command-line option."""
+    """A parameter is out of its domain or of the wrong type.
 
-    def __init__(self, option: str, message: str):
-        super().__init__(f"{option}: {message}")
+    ``argument`` names the Python argument (``t_max``) and ``option`` the command-line
+    option (``--t-max``) that set it; ``str(error)`` names the argument when there is one,
+    and the command-line tools report the option."""
+
+    def __init__(self, option: str, message: str, argument: str | None = None):
+        super().__init__(f"{argument or option}: {message}")
         self.option = option
         self.message = message
+        self.argument = argument
 
 
-def _finite(option: str, value: Any) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ParamError(option, f"expected a number, got {value!r}") from None
+#: RunParams fields whose command-line option is not ``--`` + the name with ``-`` for ``_``
+_OPTION_OF = {"center1": "--center", "center2": "--center", "span1": "--span", "span2": "--span"}
+
+
+def option_of(field: str) -> str:
+    """The command-line option that sets RunParams field ``field``."""
+    return _OPTION_OF.get(field, "--" + field.replace("_", "-"))
+
+
+def _error(field: str, message: str) -> ParamError:
+    return ParamError(option_of(field), message, argument=field)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _finite(field: str, value: Any) -> float:
+    if not _is_real(value):
+        raise _error(field, f"expected a number, got {value!r} ({type(value).__name__})")
+    x = float(value)
     if not math.isfinite(x):
-        raise ParamError(option, f"must be a finite number, got {value!r}")
+        raise _error(field, f"must be a finite number, got {value!r}")
     return x
 
 
-def _positive(option: str, value: Any) -> float:
-    x = _finite(option, value)
+def _positive(field: str, value: Any) -> float:
+    x = _finite(field, value)
     if x <= 0.0:
-        raise ParamError(option, f"must be > 0, got {value!r}")
+        raise _error(field, f"must be > 0, got {value!r}")
     return x
+
+
+def _choice(field: str, value: Any, choices) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise _error(field, f"unknown {field.replace('_', ' ')} {value!r}; choose from {', '.join(choices)}")
+    return value
+
+
+def _flag(field: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise _error(field, f"expected True or False, got {value!r} ({type(value).__name__})")
+    return bool(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,43 +117,36 @@ class RunParams:
     fast_math: bool = False
 
     def __post_init__(self):
-        if self.model not in MODELS:
-            raise ParamError("--model", f"unknown model {self.model!r}; choose from {', '.join(MODELS)}")
-        if self.integrator not in INTEGRATORS:
-            raise ParamError(
-                "--integrator", f"unknown integrator {self.integrator!r}; choose from {', '.join(INTEGRATORS)}"
-            )
-        if self.precision not in PRECISIONS:
-            raise ParamError("--precision", f"unknown precision {self.precision!r}; choose from {', '.join(PRECISIONS)}")
-        if self.time_unit not in TIME_UNITS:
-            raise ParamError("--time-unit", f"unknown time unit {self.time_unit!r}; choose from {', '.join(TIME_UNITS)}")
+        set_ = functools.partial(object.__setattr__, self)
+        set_("model", _choice("model", self.model, tuple(MODELS)))
+        set_("integrator", _choice("integrator", self.integrator, tuple(INTEGRATORS)))
+        set_("precision", _choice("precision", self.precision, PRECISIONS))
+        set_("time_unit", _choice("time_unit", self.time_unit, TIME_UNITS))
+        for name in ("energy_skip", "fast_math"):
+            set_(name, _flag(name, getattr(self, name)))
         for name in ("m1", "m2", "l1", "l2", "g", "t_max", "dt"):
-            object.__setattr__(self, name, _positive("--" + name.replace("_", "-"), getattr(self, name)))
+            set_(name, _positive(name, getattr(self, name)))
         for name in ("omega1", "omega2", "center1", "center2"):
-            object.__setattr__(self, name, _finite("--" + name, getattr(self, name)))
+            set_(name, _finite(name, getattr(self, name)))
         for name in ("span1", "span2"):
-            object.__setattr__(self, name, _positive("--" + name, getattr(self, name)))
+            set_(name, _positive(name, getattr(self, name)))
         for k in ("1", "2"):
             c, s = getattr(self, "center" + k), getattr(self, "span" + k)
             if c - s <= -math.pi or c + s >= math.pi:
-                raise ParamError(
-                    "--span" + k,
+                raise _error(
+                    "span" + k,
                     f"window θ{k} ∈ [{c - s:.6g}, {c + s:.6g}] leaves (−π, π); shrink the span or move the centre",
                 )
-        if isinstance(self.res, bool) or not isinstance(self.res, int):
-            try:
-                res = int(self.res)
-            except (TypeError, ValueError):
-                raise ParamError("--res", f"expected a whole number of pixels, got {self.res!r}") from None
-            if res != self.res:
-                raise ParamError("--res", f"expected a whole number of pixels, got {self.res!r}")
-            object.__setattr__(self, "res", res)
+        if isinstance(self.res, (bool, np.bool_)) or not isinstance(self.res, numbers.Integral):
+            raise _error("res", f"expected a whole number of pixels (an int), got {self.res!r} ({type(self.res).__name__})")
+        set_("res", int(self.res))
         if not 1 <= self.res <= MAX_RES:
-            raise ParamError("--res", f"must be between 1 and {MAX_RES}, got {self.res}")
+            raise _error("res", f"must be between 1 and {MAX_RES}, got {self.res}")
         if self.dt > self.t_max:
-            raise ParamError("--dt", f"step {self.dt} is longer than --t-max {self.t_max}")
-        if self.n_steps > 2**62:
-            raise ParamError("--dt", f"{self.n_steps} steps is absurd; raise --dt or lower --t-max")
+            raise _error("dt", f"step {self.dt:.6g} is longer than t_max {self.t_max:.6g}")
+        if self.t_max / self.dt > MAX_STEPS:
+            raise _error("dt", f"t_max / dt = {self.t_max / self.dt:.3g} steps is beyond {MAX_STEPS:.3g}; raise dt or "
+                         "lower t_max")
 
     # derived values -------------------------------------------------------------------
 

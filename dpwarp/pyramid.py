@@ -32,16 +32,15 @@ import os
 import queue
 import shutil
 import struct
-import tempfile
 import threading
 import zlib
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
 
-from .output import write_bytes
+from .output import Commit, check_targets, create_temp, create_temp_dir, remove_stale, temp_tag
 
 PNG_MAX_PIXELS = 1 << 30
 #: ``pyramid="auto"`` writes a pyramid for images above this many pixels (16384²).
@@ -351,25 +350,36 @@ class _Feeder:
         self._t.join(timeout=60)
 
 
-def _mktemp(folder: Path, name: str) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    return Path(tmp)
+def output_names(name: str, *, npy: bool = True, png: bool = True, status_npy: bool = False, pyramid: bool = False,
+                 extra: Iterable[str] = ()) -> tuple[list[str], list[str]]:
+    """``(files, folders)``: the final names :func:`assemble` writes for prefix ``name``."""
+    files = [name + s for s, on in ((".npy", npy), (".status.npy", status_npy), (".png", png)) if on]
+    files += [name + s for s in extra]
+    folders = []
+    if pyramid:
+        files += [name + ".dzi", name + ".html"]
+        folders.append(name + "_files")
+    return files, folders
+
+
+def check_outputs(prefix: Path, **kw) -> list[Path]:
+    """Check, before any work, that every final path :func:`assemble` would write for
+    ``prefix`` can be replaced (keyword arguments as :func:`output_names`); raises
+    :class:`~dpwarp.output.OutputError`.  Returns the paths."""
+    prefix = Path(prefix)
+    files, folders = output_names(prefix.name, **kw)
+    check_targets([prefix.with_name(f) for f in files], [prefix.with_name(d) for d in folders])
+    return [prefix.with_name(n) for n in files + folders]
 
 
 def clean_stale(prefix: Path) -> None:
-    """Remove temporaries that an earlier, killed assembly of ``prefix`` left behind."""
+    """Remove temporaries that an earlier, killed assembly of ``prefix`` left behind (only
+    those: see :mod:`dpwarp.output`)."""
+    prefix = Path(prefix)
     folder = prefix.parent if str(prefix.parent) else Path(".")
     name = prefix.name
-    for p in folder.glob(f".{glob_escape(name)}*.tmp"):
-        rest = p.name[len(name) + 1 :]
-        if (rest.startswith(".") and rest[1:].split(".")[0] in ("npy", "png", "dzi", "html", "json")) or rest.startswith("_files."):
-            with contextlib.suppress(OSError):
-                shutil.rmtree(p) if p.is_dir() else p.unlink()
-
-
-def glob_escape(s: str) -> str:
-    return "".join(f"[{c}]" if c in "*?[" else c for c in s)
+    suffixes = (".npy", ".status.npy", ".png", ".dzi", ".html", ".json", "_files")
+    remove_stale(folder, [name + s for s in suffixes], temp_tag(prefix))
 
 
 def want_png(res: int) -> bool:
@@ -393,59 +403,61 @@ def assemble(
     *,
     npy: bool = True,
     png: bool = True,
+    status_npy: bool = False,
     pyramid: bool = False,
     axes: dict | None = None,
     max_slab_bytes: int = 8 << 20,
     png_level: int = 6,
     extra: dict[str, bytes] | None = None,
 ) -> list[Path]:
-    """Write ``prefix``.npy / .png / .dzi + _files/ + .html from the finished tiles of
-    ``store`` in one streaming pass.
+    """Write ``prefix``.npy / .status.npy / .png / .dzi + _files/ + .html from the finished
+    tiles of ``store`` in one streaming pass.
 
     ``render(values (n, res) float64, status (n, res) int32) -> (n, res, 3) uint8 BGR``
     colours one slab; it must be pixelwise (a pixel's colour may depend only on that
     pixel and on constants fixed before the pass) so slabs join seamlessly.
+    ``status_npy``: also ``NAME.status.npy``, the status codes as int8 (res, res).
     ``extra``: ``{suffix: bytes}`` more files (e.g. ``".json"``) renamed into place with
-    the others.  Raises :class:`~dpwarp.tilestore.CorruptTile` (leaving the old outputs untouched)
-    if a tile fails its checksum: recompute the missing tiles and call again.
-    Returns the paths written.
+    the others.  All or nothing: every file is written under a temporary name and the
+    set is renamed together (:class:`~dpwarp.output.Commit`), so a failure at any point
+    (a damaged tile, a full disk, a kill) leaves the old outputs untouched.  Raises
+    :class:`~dpwarp.tilestore.CorruptTile` if a tile fails its checksum: recompute the
+    missing tiles and call again.  Returns the paths written.
     """
     prefix = Path(prefix)
     folder = prefix.parent if str(prefix.parent) else Path(".")
     name = prefix.name
     res = store.res
-    clean_stale(prefix)
     png = png and want_png(res)
-    temps: list[Path] = []
-    final: list[tuple[Path, Path]] = []
+    check_outputs(prefix, npy=npy, png=png, status_npy=status_npy, pyramid=pyramid, extra=list(extra or {}))
+    clean_stale(prefix)
+    tag = temp_tag(prefix)
+    commit = Commit(tag)
     files = []
     feeders: list[_Feeder] = []
+
+    def temp(suffix: str):
+        fd, t = create_temp(folder, name + suffix, tag)
+        commit.add(t, prefix.with_name(name + suffix))
+        f = os.fdopen(fd, "wb")
+        files.append(f)
+        return f
+
     try:
-        npy_f = png_w = dzi_w = None
+        npy_f = status_f = png_w = dzi_w = None
         if npy:
-            t = _mktemp(folder, name + ".npy")
-            temps.append(t)
-            final.append((t, prefix.with_name(name + ".npy")))
-            npy_f = open(t, "wb")
-            files.append(npy_f)
+            npy_f = temp(".npy")
             np.lib.format.write_array_header_1_0(npy_f, {"descr": "<f8", "fortran_order": False, "shape": (res, res)})
+        if status_npy:
+            status_f = temp(".status.npy")
+            np.lib.format.write_array_header_1_0(status_f, {"descr": "|i1", "fortran_order": False, "shape": (res, res)})
         if png:
-            t = _mktemp(folder, name + ".png")
-            temps.append(t)
-            final.append((t, prefix.with_name(name + ".png")))
-            f = open(t, "wb")
-            files.append(f)
-            png_w = PngStreamWriter(f, res, res, level=png_level)
+            png_w = PngStreamWriter(temp(".png"), res, res, level=png_level)
         for suffix, data in (extra or {}).items():
-            t = _mktemp(folder, name + suffix)
-            temps.append(t)
-            final.append((t, prefix.with_name(name + suffix)))
-            f = open(t, "wb")
-            files.append(f)
-            f.write(data)
+            temp(suffix).write(data)
         if pyramid:
-            d = Path(tempfile.mkdtemp(prefix=f".{name}_files.", suffix=".tmp", dir=folder))
-            temps.append(d)
+            d = create_temp_dir(folder, name + "_files", tag)
+            commit.add(d, prefix.with_name(name + "_files"))
             dzi_w = DeepZoomWriter(d, res, res)
         if png_w is not None:
             feeders.append(_Feeder(png_w.write_rows))
@@ -454,6 +466,10 @@ def assemble(
         for _, values, status in store.iter_slabs(max_slab_bytes):
             if npy_f is not None:
                 npy_f.write(np.ascontiguousarray(values, dtype="<f8").data)
+            if status_f is not None:
+                if status.size and (status.min() < -128 or status.max() > 127):
+                    raise ValueError("status codes do not fit int8")
+                status_f.write(np.ascontiguousarray(status, dtype="|i1").data)
             if feeders:
                 img = render(values, status)
                 for fd in feeders:
@@ -464,43 +480,21 @@ def assemble(
             png_w.close()
         if dzi_w is not None:
             dzi_w.close()
+            temp(".dzi").write(dzi_w.dzi_xml().encode())
+            temp(".html").write(viewer_html(name, res, res, dzi_w.tile, axes).encode())
         for f in files:
             f.flush()
             os.fsync(f.fileno())
             f.close()
         files.clear()
-        umask = os.umask(0)
-        os.umask(umask)
-        for tmp, _ in final:
-            os.chmod(tmp, 0o666 & ~umask)
-        written = []
-        for tmp, dst in final:
-            os.replace(tmp, dst)
-            written.append(dst)
-        if dzi_w is not None:
-            dst = prefix.with_name(name + "_files")
-            old = None
-            if dst.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{name}_files.old.", suffix=".tmp", dir=folder))
-                os.rmdir(old)
-                os.replace(dst, old)
-            os.chmod(dzi_w.folder, 0o777 & ~umask)
-            os.replace(dzi_w.folder, dst)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-            dzi = prefix.with_name(name + ".dzi")
-            write_bytes(dzi, dzi_w.dzi_xml().encode())
-            page = prefix.with_name(name + ".html")
-            write_bytes(page, viewer_html(name, res, res, dzi_w.tile, axes).encode())
-            written += [dzi, dst, page]
-        return written
+        return commit.run()
     except BaseException:
         for fd in feeders:
             fd.abandon()
         for f in files:
             with contextlib.suppress(OSError):
                 f.close()
-        for t in temps:
+        for t, _ in commit.pairs:
             with contextlib.suppress(OSError):
                 shutil.rmtree(t) if t.is_dir() else t.unlink()
         raise

@@ -4,7 +4,12 @@ Layout::
 
     NAME.tiles/
         manifest.json     what the run computes (its *key*: map kind + RunParams) and the tiling
-        lock              held (flock) by the one run using the folder; the OS drops it on SIGKILL
+
+The one run using a folder holds an exclusive ``flock`` on the folder itself (not on a
+file inside it, which could be deleted or replaced under a running job and admit a
+second writer); the OS drops it on SIGKILL.  Each tile save checks that the path still
+names the locked folder.  Where a file system cannot lock a folder, a ``lock`` file is
+locked instead and its inode checked against the path after locking.
         tiles/000017.tile one file per finished tile
 
 A tile file is self-describing and checksummed::
@@ -44,8 +49,9 @@ import hashlib
 import json
 import os
 import re
+import shutil
+import stat
 import struct
-import tempfile
 import threading
 from pathlib import Path
 from typing import Callable, Iterator
@@ -53,6 +59,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .grid import Tile, tiles
+from .output import create_temp
 from .params import ParamError
 
 FORMAT = "dpwarp-tiles"
@@ -159,6 +166,7 @@ class TileStore:
         self._codes: list[int] = []  # status code of each column of _counts
         self._counts = np.zeros((n, 0), dtype=np.int64)
         self._lock_fd = lock_fd
+        self._lock_is_dir = stat.S_ISDIR(os.fstat(lock_fd).st_mode)
         self._mutex = threading.Lock()
         self._log = log
         self.tile_dir = folder / "tiles"
@@ -186,6 +194,10 @@ class TileStore:
         folder = Path(folder)
         log = log or (lambda msg: None)
         _canonical(key)  # must be JSON-able, finite
+        if not folder.exists():
+            from .engine import check_memory
+
+            check_memory(res, tile_size or min(res, default_tile_size), keep_map=False)
         try:
             folder.mkdir(exist_ok=True)
         except FileExistsError:
@@ -206,16 +218,23 @@ class TileStore:
     def _open_locked(cls, folder, key, res, tile_size, default_tile_size, force, log, lock_fd):
         manifest_path = folder / "manifest.json"
         tile_dir = folder / "tiles"
+        if tile_dir.is_symlink() or (tile_dir.exists() and not tile_dir.is_dir()):
+            raise StoreError("--out", f"{tile_dir} is not a folder; delete it (or the whole {folder}) to start afresh")
         manifest = None
-        if manifest_path.exists():
+        recovered = None
+        if manifest_path.exists() or manifest_path.is_symlink():
             try:
+                if not manifest_path.is_file():
+                    raise ValueError("not a file")
                 manifest = json.loads(manifest_path.read_text())
-                if manifest.get("format") != FORMAT or not isinstance(manifest.get("key"), dict):
+                if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or not isinstance(manifest.get("key"), dict):
                     raise ValueError("not a dpwarp tile manifest")
                 if manifest.get("version") != VERSION:
                     raise ValueError(f"tile format version {manifest.get('version')} (this dpwarp reads {VERSION})")
-                int(manifest["tile_size"])
-            except (OSError, ValueError, KeyError, TypeError) as e:
+                ts = manifest.get("tile_size")
+                if isinstance(ts, bool) or not isinstance(ts, int) or ts < 1:
+                    raise ValueError(f"tile size {ts!r}")
+            except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
                 if not force:
                     raise StoreError(
                         "--out", f"{manifest_path} is unreadable ({e}); use --force to start {folder} afresh"
@@ -225,6 +244,9 @@ class TileStore:
             extra = sorted(p.name for p in folder.iterdir() if p.name not in ("lock", "tiles", "manifest.json"))
             if extra:
                 raise StoreError("--out", f"{folder} is not a dpwarp tile folder (it holds {extra[0]!r}); pick another --out")
+            if not force and tile_dir.is_dir():
+                # the manifest was deleted: the tiles' own headers say which run they belong to
+                recovered = _tile_size_from_headers(tile_dir, key_hash(key), res)
 
         fresh = manifest is None or force
         if manifest is not None and not force:
@@ -234,20 +256,37 @@ class TileStore:
             if tile_size is not None and int(manifest["tile_size"]) != tile_size:
                 raise StoreError("--tile", f"{folder} was started with --tile {manifest['tile_size']}; "
                                  "leave --tile out to resume it, or use --force to start afresh")
+        if recovered is not None and tile_size is not None and recovered != tile_size:
+            log(f"{folder}: its manifest is missing and its tiles were made with --tile {recovered}; "
+                f"they are discarded for --tile {tile_size}")
+            recovered = None
         if fresh:
-            ts = tile_size or min(res, default_tile_size)
+            ts = recovered or tile_size or min(res, default_tile_size)
         else:
             ts = int(manifest["tile_size"])
         if not 1 <= ts <= max(res, 1):
             ts = max(1, min(ts, res))
+        from .engine import check_memory
+
+        check_memory(res, ts, keep_map=False)
         store = cls(folder, key, res, ts, lock_fd, log)
-        tile_dir.mkdir(exist_ok=True)
-        if fresh:
+        try:
+            tile_dir.mkdir(exist_ok=True)
+        except FileExistsError:
+            raise StoreError("--out", f"{tile_dir} is not a folder; delete it to start afresh") from None
+        if fresh and recovered is None:
             removed = store._wipe()
             if removed and manifest is not None:
                 log(f"{folder}: deleted {removed} tiles of the earlier run (--force)")
-            store._write_manifest()
+            elif removed:
+                log(f"{folder}: its manifest was missing and none of its {removed} tiles belong to this run; "
+                    "they were deleted")
         store._scan()
+        if fresh:
+            store._write_manifest()
+        if recovered is not None:
+            log(f"{folder}: its manifest was missing; kept the {store.n_done} tiles whose headers show they belong "
+                "to this run, and wrote a new manifest")
         return store
 
     def _write_manifest(self) -> None:
@@ -274,18 +313,16 @@ class TileStore:
         for p in self.tile_dir.iterdir():
             if _TILE_RE.match(p.name) or (p.name.startswith(".") and p.name.endswith(".tmp")):
                 n += bool(_TILE_RE.match(p.name))
-                with contextlib.suppress(FileNotFoundError):
-                    p.unlink()
+                _delete(p)
         return n
 
     def _scan(self) -> None:
         """Record every tile file whose header checks out; delete the rest."""
-        bad = 0
+        foreign = 0
         by_index = {t.index: t for t in self.tiles}
         for p in self.tile_dir.iterdir():
             if p.name.startswith(".") and p.name.endswith(".tmp"):  # a write cut short by a kill
-                with contextlib.suppress(FileNotFoundError):
-                    p.unlink()
+                _delete(p)
                 continue
             m = _TILE_RE.match(p.name)
             if not m:
@@ -295,15 +332,21 @@ class TileStore:
                 if idx not in by_index:
                     raise ValueError("no such tile in this tiling")
                 rec = self._read_header(p, by_index[idx])
+            except _Foreign:
+                foreign += 1
+                _delete(p)
+                continue
             except (OSError, ValueError) as e:
-                bad += 1
                 self._log(f"{p}: damaged ({e}); it will be recomputed")
-                with contextlib.suppress(FileNotFoundError):
-                    p.unlink()
+                _delete(p)
                 continue
             self._note(rec)
+        if foreign:
+            self._log(f"{self.tile_dir}: deleted {foreign} tiles of another run")
 
     def _read_header(self, path: Path, tile: Tile) -> TileRecord:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            raise ValueError("not a regular file")
         with open(path, "rb") as f:
             head = f.read(_PREFIX.size)
             if len(head) < _PREFIX.size:
@@ -317,17 +360,18 @@ class TileStore:
             size = os.fstat(f.fileno()).st_size
         if len(hbytes) != hlen or hashlib.sha256(hbytes).digest() != digest:
             raise ValueError("header checksum mismatch")
-        h = json.loads(hbytes)
+        try:
+            h = json.loads(hbytes)
+        except UnicodeDecodeError as e:
+            raise ValueError(f"header is not JSON ({e})") from None
+        if not isinstance(h, dict):
+            raise ValueError("header is not a JSON object")
         if h.get("key_sha256") != self.key_sha256:
-            raise ValueError("tile of another run")
-        rec = TileRecord(
-            index=int(h["index"]), row0=int(h["row0"]), col0=int(h["col0"]), rows=int(h["rows"]), cols=int(h["cols"]),
-            steps=int(h["steps"]), device=str(h["device"]), values_dtype=str(h["values_dtype"]),
-            status_dtype=str(h["status_dtype"]), payload_offset=int(h["payload_offset"]),
-            values_sha256=str(h["values_sha256"]), status_sha256=str(h["status_sha256"]),
-            finite_min=h["finite_min"], finite_max=h["finite_max"], finite_count=int(h["finite_count"]),
-            status_counts={int(k): int(v) for k, v in h["status_counts"].items()},
-        )
+            raise _Foreign("tile of another run")
+        try:
+            rec = self._record(h)
+        except (KeyError, TypeError, AttributeError) as e:
+            raise ValueError(f"header field missing or of the wrong type ({e})") from None
         if (rec.index, rec.row0, rec.col0, rec.rows, rec.cols) != (tile.index, tile.row0, tile.col0, tile.rows, tile.cols):
             raise ValueError("tile geometry does not match the manifest")
         if rec.values_dtype != "<f8" or rec.status_dtype not in ("|i1", "<i4"):
@@ -335,6 +379,17 @@ class TileStore:
         if size != rec.file_size:
             raise ValueError(f"size {size} bytes, expected {rec.file_size} (truncated?)")
         return rec
+
+    @staticmethod
+    def _record(h: dict) -> TileRecord:
+        return TileRecord(
+            index=int(h["index"]), row0=int(h["row0"]), col0=int(h["col0"]), rows=int(h["rows"]), cols=int(h["cols"]),
+            steps=int(h["steps"]), device=str(h["device"]), values_dtype=str(h["values_dtype"]),
+            status_dtype=str(h["status_dtype"]), payload_offset=int(h["payload_offset"]),
+            values_sha256=str(h["values_sha256"]), status_sha256=str(h["status_sha256"]),
+            finite_min=h["finite_min"], finite_max=h["finite_max"], finite_count=int(h["finite_count"]),
+            status_counts={int(k): int(v) for k, v in h["status_counts"].items()},
+        )
 
     # state ---------------------------------------------------------------------------
 
@@ -436,10 +491,23 @@ class TileStore:
         prefix = _PREFIX.pack(MAGIC, len(hb), hashlib.sha256(hb).digest())
         pad = b"\0" * (header["payload_offset"] - _PREFIX.size - len(hb))
         path = self.path(tile.index)
+        self._check_folder()
         _write_atomic(path, [prefix, hb, pad, vb, sb], fsync=False)
         rec = self._read_header(path, tile)
         self._note(rec)
         return rec
+
+    def _check_folder(self) -> None:
+        """The folder path must still name the folder this store locked (not one that was
+        deleted, or renamed away, and made anew by another run)."""
+        try:
+            ok = _same_file(os.stat(self.folder), os.fstat(self._lock_fd)) if self._lock_is_dir else \
+                _same_file(os.stat(self.folder / "lock"), os.fstat(self._lock_fd))
+        except OSError:
+            ok = False
+        if not ok:
+            raise StoreError("--out", f"{self.folder} was deleted or replaced while this run used it; "
+                             "its tiles are no longer where this run writes them: rerun the command")
 
     def discard(self, index: int) -> None:
         """Forget and delete one tile (it will be recomputed)."""
@@ -546,8 +614,7 @@ class TileStore:
         with contextlib.suppress(OSError):
             self.tile_dir.rmdir()
         for name in ("manifest.json", "lock"):
-            with contextlib.suppress(FileNotFoundError):
-                (self.folder / name).unlink()
+            _delete(self.folder / name)
         self.close()
         with contextlib.suppress(OSError):
             self.folder.rmdir()
@@ -567,23 +634,84 @@ def _check(rec: TileRecord, vb: bytes, sb: bytes) -> str | None:
     return None
 
 
+class _Foreign(ValueError):
+    """A tile file of another run (another key)."""
+
+
+def _same_file(a: os.stat_result, b: os.stat_result) -> bool:
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _delete(p: Path) -> None:
+    """Remove a file, link or (a stray) folder of our work folder; missing is fine."""
+    with contextlib.suppress(FileNotFoundError):
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+def _busy(folder: Path) -> StoreError:
+    return StoreError("--out", f"{folder} is in use by another running job; wait for it or pick another --out")
+
+
 def _lock(folder: Path) -> int:
-    fd = os.open(folder / "lock", os.O_RDWR | os.O_CREAT, 0o666)
+    """An fd holding an exclusive flock on ``folder`` itself (see the module docstring);
+    a ``lock`` file, inode-checked, where the file system cannot lock a folder."""
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0))
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if not _same_file(os.stat(folder), os.fstat(fd)):
+            raise _busy(folder)  # the folder was swapped while we opened it
+        return fd
     except OSError as e:
         os.close(fd)
         if e.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-            raise StoreError("--out", f"{folder} is in use by another running job; wait for it or pick another --out") from None
+            raise _busy(folder) from None
+        if e.errno not in (errno.EBADF, errno.EINVAL, errno.ENOLCK, errno.EOPNOTSUPP):
+            raise
+    except BaseException:
+        os.close(fd)
         raise
-    os.ftruncate(fd, 0)
-    os.write(fd, f"{os.getpid()}\n".encode())
-    return fd
+    return _lock_file(folder)
+
+
+def _lock_file(folder: Path) -> int:
+    path = folder / "lock"
+    for _ in range(10):
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o666)
+        except OSError as e:
+            raise StoreError("--out", f"cannot use {path} as a lock ({e.strerror or e}); delete it") from None
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise StoreError("--out", f"{path} is not a file; delete it")
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if e.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise _busy(folder) from None
+            raise
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            same = _same_file(os.stat(path), os.fstat(fd))
+        except FileNotFoundError:
+            same = False
+        if same:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            return fd
+        os.close(fd)  # the file was replaced between open and flock: lock the new one
+    raise _busy(folder)
 
 
 def _write_atomic(path: Path, data, fsync: bool) -> None:
-    """Write ``data`` (bytes or a list of bytes) to a temporary file beside ``path``, then rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    """Write ``data`` (bytes or a list of bytes) to a temporary file beside ``path``, then
+    rename.  The temporary is created with mode 0666 so the kernel applies the umask
+    (the process umask is never touched: tiles are saved from several threads at once)."""
+    fd, tmp = create_temp(path.parent, path.name, "tile")
     try:
         with os.fdopen(fd, "wb") as f:
             for part in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
@@ -591,7 +719,6 @@ def _write_atomic(path: Path, data, fsync: bool) -> None:
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -599,10 +726,27 @@ def _write_atomic(path: Path, data, fsync: bool) -> None:
         raise
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | None:
+    """The tile edge of the tiles in ``tile_dir`` that belong to run ``key_sha256`` (read
+    from their headers: the largest tile edge), or None when none does."""
+    best = 0
+    for p in tile_dir.iterdir():
+        if not _TILE_RE.match(p.name):
+            continue
+        try:
+            if not stat.S_ISREG(os.lstat(p).st_mode):
+                continue
+            with open(p, "rb") as f:
+                magic, hlen, digest = _PREFIX.unpack(f.read(_PREFIX.size))
+                hb = f.read(min(hlen, _MAX_HEADER))
+            if magic != MAGIC or hashlib.sha256(hb).digest() != digest:
+                continue
+            h = json.loads(hb)
+            if isinstance(h, dict) and h.get("key_sha256") == key_sha256:
+                best = max(best, int(h["rows"]), int(h["cols"]))
+        except (OSError, ValueError, KeyError, TypeError, struct.error):
+            continue
+    return min(best, res) if best else None
 
 
 def _diff(old: dict, new: dict, prefix: str = "") -> str:

@@ -8,15 +8,20 @@ Results come back as float64 arrays whatever the precision used on the device.
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
 import warp as wp
 
 from . import devices
+from .flipmap import SCALARS
 from .kernels.ensemble import make_advance_kernel, make_energy_kernel, make_rhs_kernel
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS, PendulumParams
 
-SCALARS = {"float32": wp.float32, "float64": wp.float64}
+#: most steps one launch takes: the kernel's step count is an int32
+MAX_LAUNCH_STEPS = 2**31 - 1
 DEFAULT_CONSTANTS = (1.0, 1.0, 1.0, 1.0, 9.81)
 
 
@@ -37,6 +42,7 @@ def _states(y, scalar, device):
 def derivatives(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64", device="cpu") -> np.ndarray:
     """``dy/dt`` (N, 4) of states ``y`` (N, 4) for ``model`` (``point`` or ``rod``)."""
     devices.init()
+    _check_names(model, precision=precision)
     scalar = SCALARS[precision]
     ys = _states(y, scalar, device)
     out = wp.empty_like(ys)
@@ -47,6 +53,7 @@ def derivatives(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64",
 def energies(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64", device="cpu") -> np.ndarray:
     """Total energy T + V (N,) of states ``y`` (N, 4); zero of V at the pivot."""
     devices.init()
+    _check_names(model, precision=precision)
     scalar = SCALARS[precision]
     ys = _states(y, scalar, device)
     out = wp.empty(ys.shape[0], dtype=scalar, device=device)
@@ -64,15 +71,29 @@ def integrate(
     precision: str = "float64",
     device: str = "cpu",
 ) -> np.ndarray:
-    """States (N, 4) after time ``t`` from ``y0`` (N, 4), in equal steps no longer than ``dt``."""
+    """States (N, 4) after time ``t`` from ``y0`` (N, 4), in equal steps no longer than ``dt``
+    (any number of them: runs beyond 2³¹ − 1 steps are split into several launches)."""
     devices.init()
+    _check_names(model, integrator, precision)
+    for name, v in (("t", t), ("dt", dt)):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise ValueError(f"{name}: expected a finite number, got {v!r}")
     if not (t >= 0 and dt > 0):
-        raise ValueError("need t >= 0 and dt > 0")
-    n = int(np.ceil(t / dt - 1e-9)) if t > 0 else 0
+        raise ValueError(f"need t >= 0 and dt > 0, got t={t!r}, dt={dt!r}")
+    n = math.ceil(t / dt - 1e-9) if t > 0 else 0
     scalar = SCALARS[precision]
     ys = _states(y0, scalar, device)
     if n:
         h = scalar(t / n)
         kernel = make_advance_kernel(MODELS[model], INTEGRATORS[integrator], scalar)
-        wp.launch(kernel, dim=ys.shape[0], inputs=[_params(constants), h, n, ys], device=device)
+        p = _params(constants)
+        for k in range(0, n, MAX_LAUNCH_STEPS):
+            wp.launch(kernel, dim=ys.shape[0], inputs=[p, h, min(MAX_LAUNCH_STEPS, n - k), ys], device=device)
     return ys.numpy().astype(np.float64)
+
+
+def _check_names(model: str, integrator: str = "rk4", precision: str = "float64") -> None:
+    for arg, value, table in (("model", model, MODELS), ("integrator", integrator, INTEGRATORS),
+                              ("precision", precision, SCALARS)):
+        if not isinstance(value, str) or value not in table:
+            raise ValueError(f"{arg}: unknown {arg} {value!r}; choose from {', '.join(table)}")

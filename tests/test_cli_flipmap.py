@@ -77,9 +77,15 @@ BAD = [
     (["--device", "tpu"], "--device"),
     (["--device", "cuda:7"], "--device"),
     (["--span", "3.2"], "--span"),
-    (["--center", "1,0", "--span", "2.5"], "--span1"),
+    (["--center", "1,0", "--span", "2.5"], "--span"),
     (["--never-color", "#12"], "--never-color"),
+    (["--never-color", ""], "--never-color"),
+    (["--device", ""], "--device"),
+    (["--device", " "], "--device"),
     (["--tile", "0"], "--tile"),
+    (["--dt", "1e-300"], "--dt"),
+    (["--res", "131072", "--tile", "1"], "--tile"),  # 1.7e10 tiles: refused with the memory they would need
+    (["--workers", "0"], "--workers"),
 ]
 
 
@@ -90,6 +96,18 @@ def test_bad_input_is_one_line_exit_2_no_files(args, option, tmp_path, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and option in err and "error" in err, err
+    assert len(err) < 300, err  # no 300-digit numbers
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_input_sensitivity_map_and_out(tmp_path, capsys):
+    for args, option in ((["--map", "ftle", "--never-color", ""], "--never-color"),
+                         (["--out", str(tmp_path / "sub") + "/"], "--out"),
+                         (["--out", str(tmp_path) + "/"], "--out")):
+        with pytest.raises(SystemExit) as e:
+            sys.exit(entry([*SMALL, *args] + ([] if "--out" in args else ["--out", str(tmp_path / "x")])))
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and len(err.splitlines()) == 1 and option in err, err
     assert list(tmp_path.iterdir()) == []
 
 

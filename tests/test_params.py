@@ -1,8 +1,9 @@
 import math
 
+import numpy as np
 import pytest
 
-from dpwarp.params import ParamError, RunParams
+from dpwarp.params import ParamError, RunParams, option_of
 
 
 def test_defaults_are_valid():
@@ -33,8 +34,8 @@ def test_step_is_never_longer_than_dt():
         ({"model": "triple"}, "--model"),
         ({"integrator": "euler9"}, "--integrator"),
         ({"precision": "float16"}, "--precision"),
-        ({"span1": 3.2}, "--span1"),
-        ({"center2": 1.0, "span2": 2.2}, "--span2"),
+        ({"span1": 3.2}, "--span"),
+        ({"center2": 1.0, "span2": 2.2}, "--span"),
         ({"dt": 2.0, "t_max": 1.0}, "--dt"),
     ],
 )
@@ -42,6 +43,34 @@ def test_bad_values_name_their_option(changes, option):
     with pytest.raises(ParamError) as e:
         RunParams(**changes)
     assert e.value.option == option
+    field = [k for k in changes if option_of(k) == option][-1]
+    assert e.value.argument == field and str(e.value).startswith(field + ": ")  # the library names the argument
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"fast_math": "False"}, {"fast_math": 0}, {"energy_skip": "yes"}, {"energy_skip": None},
+        {"res": True}, {"res": 64.0}, {"res": "64"}, {"m1": "1.0"}, {"t_max": True}, {"omega1": None},
+        {"model": 3}, {"precision": None},
+    ],
+)
+def test_wrong_types_are_refused_not_coerced(changes):
+    (field,) = changes
+    with pytest.raises(ParamError) as e:
+        RunParams(**changes)
+    assert e.value.argument == field
+
+
+def test_numpy_scalars_are_numbers():
+    p = RunParams(res=np.int64(32), t_max=np.float32(2.0), fast_math=np.bool_(False))
+    assert p.res == 32 and type(p.res) is int and p.t_max == 2.0 and p.fast_math is False
+
+
+def test_absurd_step_count_is_refused_in_one_short_line():
+    with pytest.raises(ParamError) as e:
+        RunParams(dt=1e-300)
+    assert e.value.argument == "dt" and len(str(e.value)) < 120
 
 
 def test_natural_units_rescale_lengths_and_gravity():

@@ -202,16 +202,24 @@ def test_failed_assembly_leaves_old_outputs_and_no_temporaries(tmp_path):
 
 
 def test_stale_temporaries_of_a_killed_assembly_are_cleaned(tmp_path):
+    from dpwarp.output import temp_tag
+
     st, v, s = stored(tmp_path, 20, 16)
-    stale = [tmp_path / ".m.npy.x1.tmp", tmp_path / ".m.png.x2.tmp", tmp_path / ".m.json.x3.tmp"]
+    tag, other = temp_tag(tmp_path / "m"), temp_tag(tmp_path / "m.npy")
+    stale = [tmp_path / f".m.npy.dpw-{tag}-0000000a.tmp", tmp_path / f".m.png.dpw-{tag}-0000000b.tmp",
+             tmp_path / f".m.json.dpw-{tag}-0000000c.tmp"]
     for p in stale:
         p.write_bytes(b"partial")
-    (tmp_path / ".m_files.x4.tmp").mkdir()
-    keep = tmp_path / ".m2.npy.x5.tmp"  # another prefix's: not ours to delete
-    keep.write_bytes(b"x")
+    (tmp_path / f".m_files.dpw-{tag}-0000000d.tmp").mkdir()
+    # not ours to delete: another prefix's temporaries, and files that only look like ours
+    keep = [tmp_path / ".m2.npy.x5.tmp", tmp_path / ".m.npy.npy.x.tmp", tmp_path / f".m.npy.npy.dpw-{other}-0000000e.tmp",
+            tmp_path / ".m.npy.x1.tmp"]
+    for p in keep:
+        p.write_bytes(b"x")
     with st:
         assemble(st, tmp_path / "m", render)
-    assert not any(p.exists() for p in stale) and not (tmp_path / ".m_files.x4.tmp").exists() and keep.exists()
+    assert not any(p.exists() for p in stale) and not (tmp_path / f".m_files.dpw-{tag}-0000000d.tmp").exists()
+    assert all(p.exists() for p in keep)
 
 
 def _chromium():

@@ -22,7 +22,8 @@ from ..maps import add_map_arguments, options_from_args
 from ..output import check_writable, write_bytes
 from ..params import ParamError
 from ..render import COLORMAPS
-from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli, run_metadata
+from .common import (CleanParser, add_integration, add_physics, add_window, check_map_outputs, check_tile, params_from_args,
+                     run_cli, run_metadata)
 
 PROG = "dpwarp atlas"
 
@@ -127,8 +128,6 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     computed through the same resumable tile store as the flip map (NAME.tiles/)."""
     import json
 
-    import numpy as np
-
     from ..cluster import TiledRun
     from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image
     from ..render import parse_color
@@ -140,10 +139,12 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     if a.render != "log":
         raise ParamError("--render", f"{a.render} applies to --map flip only")
     try:
-        missing = parse_color(a.never_color) if a.never_color else mk.missing_color
+        missing = parse_color(a.never_color) if a.never_color is not None else mk.missing_color
     except ValueError as e:
         raise ParamError("--never-color", str(e)) from None
     prefix = check_writable(a.out)
+    status_npy = params.res <= STATUS_NPY_MAX_RES
+    check_map_outputs(a, prefix, params, status_npy=status_npy)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{prog}: {msg}", file=sys.stderr))
     key = {"map": kind, "params": params.to_dict(), "options": options.to_dict()}
     run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log)
@@ -158,25 +159,18 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
             return map_image(kind, v, s, scale, missing)
 
         extra = {}
-        if params.res <= STATUS_NPY_MAX_RES and run.store.complete:
-            status = np.empty((params.res, params.res), dtype=np.int8)
-            for row0, _, s in run.store.iter_slabs():
-                status[row0:row0 + s.shape[0]] = s
-            buf = __import__("io").BytesIO()
-            np.save(buf, status)
-            extra[".status.npy"] = buf.getvalue()
         counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in mk.status_enum}
         meta = {
             **run_metadata(prog, argv, params, run, r, st, counts),
             "options": options.to_dict(),
             **describe(kind, params, options),
-            "status_file": (prefix.name + ".status.npy") if extra else None,
+            "status_file": (prefix.name + ".status.npy") if status_npy else None,
             "status_dtype": "int8",
             "render": {**scale.to_dict(), "missing_color_bgr": list(missing)},
         }
         extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
-        written = run.write(render, extra, axes)
+        written = run.write(render, extra, axes, status_npy=status_npy)
     rate = f"{run.steps_computed / run.elapsed_s:.3e}" if run.steps_computed else "-"
     log(f"{kind}: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v) + f"; {run.tiles_computed} of "
         f"{len(run.store.tiles)} tiles computed now, {run.steps_computed:.3e} pendulum-steps in {run.elapsed_s:.2f} s "

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import math
+import os
 import sys
 from typing import Callable
 
@@ -31,6 +33,12 @@ def finite_float(text: str) -> float:
     if not math.isfinite(x):
         raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return x
+
+
+def device_spec(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty; give auto, cpu, cuda, cuda:N, all or a comma list")
+    return text
 
 
 def pair(text: str) -> tuple[float, float]:
@@ -74,7 +82,7 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
     g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
     g.add_argument("--fast-math", action="store_true",
                    help="CUDA fast math for the flip kernels: faster, less accurate (see docs/performance.md)")
-    g.add_argument("--device", default="auto",
+    g.add_argument("--device", default="auto", type=device_spec,
                    help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N, all (every CUDA device), or a comma "
                    "list such as cuda:0,cuda:1: tiles are dealt to every listed device (default auto)")
     g.add_argument("--tile", type=int, default=None,
@@ -113,13 +121,46 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
     )
 
 
+def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False) -> None:
+    """Before any work: every file the map command will write (``prefix``.npy/.png/.json,
+    .status.npy, the pyramid) and its tile folder must be replaceable (not a folder in the
+    way); raises :class:`~dpwarp.output.OutputError`."""
+    from ..cluster import tiles_folder
+    from ..output import check_targets
+    from ..pyramid import check_outputs, want_png, want_pyramid
+
+    check_outputs(prefix, png=want_png(params.res), status_npy=status_npy,
+                  pyramid=want_pyramid(params.res, a.pyramid), extra=[".json"])
+    check_targets([], [tiles_folder(prefix)])
+
+
 def check_tile(a: argparse.Namespace) -> None:
     if a.tile is not None and not 1 <= a.tile <= 16384:
         raise ParamError("--tile", f"must be between 1 and 16384, got {a.tile}")
 
 
+EXIT_FAULT = 1
+
+
+def describe_os_error(e: OSError) -> str:
+    """One line for a failed file operation: what went wrong, on which path, what to do."""
+    what = e.strerror or str(e) or type(e).__name__
+    where = " ".join(repr(os.fspath(f)) for f in (e.filename, e.filename2) if f is not None)
+    hint = {errno.ENOSPC: "; free some space and rerun the command (finished tiles are kept)",
+            errno.EDQUOT: "; free some space and rerun the command (finished tiles are kept)",
+            errno.EACCES: "; check the permissions or pick another --out",
+            errno.EPERM: "; check the permissions or pick another --out",
+            errno.EROFS: "; pick another --out",
+            errno.EISDIR: "; a folder is in the way: move it or pick another --out"}.get(e.errno, "")
+    return f"{what}{': ' + where if where else ''}{hint}"
+
+
 def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
-    """Run ``main`` and turn expected failures into one error line and exit code 2."""
+    """Run ``main`` and turn every expected failure into one error line and a non-zero exit:
+    2 for bad input (an option to change), 1 for a fault (disk full, a damaged file, too
+    little memory), 130 for Ctrl-C.  No traceback: a bug still shows one."""
+    from ..tilestore import CorruptTile
+
     try:
         return main(argv)
     except ParamError as e:
@@ -127,8 +168,18 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] 
     except (DeviceError, OutputError) as e:
         opt = "--device" if isinstance(e, DeviceError) else "--out"
         print(f"{prog}: error: {opt}: {e}", file=sys.stderr)
+    except CorruptTile as e:
+        print(f"{prog}: error: {e}; rerun the command", file=sys.stderr)
+        return EXIT_FAULT
+    except MemoryError:
+        print(f"{prog}: error: out of memory; try a smaller --res or --tile (finished tiles are kept)", file=sys.stderr)
+        return EXIT_FAULT
+    except OSError as e:
+        print(f"{prog}: error: {describe_os_error(e)}", file=sys.stderr)
+        return EXIT_FAULT
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted; no output written", file=sys.stderr)
+        print(f"{prog}: interrupted; no output was written (a map command resumes from its finished tiles when "
+              "rerun)", file=sys.stderr)
         return 130
     return EXIT_USAGE
 

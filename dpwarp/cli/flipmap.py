@@ -12,8 +12,8 @@ from ..maps import MAP_KINDS, add_map_arguments, options_from_args
 from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
-from .common import (CleanParser, add_integration, add_physics, add_scale, add_window, check_scale, check_tile,
-                     params_from_args, run_cli, run_metadata)
+from .common import (CleanParser, add_integration, add_physics, add_scale, add_window, check_map_outputs, check_scale,
+                     check_tile, params_from_args, run_cli, run_metadata)
 
 PROG = "dpwarp flipmap"
 
@@ -59,10 +59,12 @@ def main(argv: list[str] | None = None) -> int:
 
         return sensitivity_main(PROG, a, argv, params, options)
     try:
-        never = parse_color(a.never_color or ("#ffffff" if a.render == "bands" else "#000000"))
+        never = parse_color(a.never_color if a.never_color is not None else
+                            ("#ffffff" if a.render == "bands" else "#000000"))
     except ValueError as e:
         raise ParamError("--never-color", str(e)) from None
     prefix = check_writable(a.out)
+    check_map_outputs(a, prefix, params)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     # tiles go to OUT.tiles/ (resumable); the outputs are assembled from them (docs/scale.md)
     run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, FlipTile,

@@ -1,0 +1,410 @@
+"""Faults and hostile input: every case ends as one clear error line and a non-zero exit
+(or a recovery), never a traceback, a second writer, or a partial set of outputs; what
+was already finished (tiles, older outputs) is kept."""
+
+import errno
+import json
+import os
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dpwarp import output, pyramid, tilestore
+from dpwarp.cli.atlas import entry as atlas
+from dpwarp.cli.flipmap import entry as flipmap
+from dpwarp.grid import tiles
+from dpwarp.tilestore import StoreError, TileStore
+
+SMALL = ["--res", "24", "--tile", "8", "--t-max", "3", "--dt", "0.05", "--device", "cpu", "--quiet"]  # 9 tiles
+OUTS = (".npy", ".png", ".json")
+KEY = {"map": "test", "params": {"res": 24}}
+
+
+def run(capsys, *args, cmd=flipmap):
+    """``(exit code, stderr lines)`` of one in-process command run."""
+    capsys.readouterr()
+    rc = cmd(list(args))
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err, err
+    return rc, err.splitlines()
+
+
+def one_error(capsys, *args, code=None, cmd=flipmap, has=""):
+    rc, lines = run(capsys, *args, cmd=cmd)
+    assert rc != 0 and (code is None or rc == code), (rc, lines)
+    assert len(lines) == 1 and "error" in lines[0] and has in lines[0], lines
+    return lines[0]
+
+
+def outputs(prefix):
+    return {s: Path(str(prefix) + s).read_bytes() for s in OUTS}
+
+
+def tile_files(prefix):
+    return sorted((Path(str(prefix) + ".tiles") / "tiles").glob("*.tile"))
+
+
+def temporaries(folder):
+    return [p for p in Path(folder).rglob("*.tmp")]
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    """A finished small run: its folder, prefix and outputs."""
+    d = tmp_path_factory.mktemp("done")
+    assert flipmap([*SMALL, "--out", str(d / "m")]) == 0
+    return d / "m", outputs(d / "m")
+
+
+def copy_run(done, tmp_path):
+    import shutil
+
+    prefix, _ = done
+    for p in prefix.parent.iterdir():
+        (shutil.copytree if p.is_dir() else shutil.copy2)(p, tmp_path / p.name)
+    return tmp_path / prefix.name
+
+
+# the lock ----------------------------------------------------------------------------
+
+
+def test_deleting_or_replacing_the_lock_file_admits_no_second_writer(tmp_path):
+    folder = tmp_path / "m.tiles"
+    with TileStore.open(folder, KEY, 24, 8):
+        for name in ("lock",):  # what a user might delete or replace while the run goes on
+            (folder / name).unlink(missing_ok=True)
+            (folder / name).write_text("x")
+        with pytest.raises(StoreError, match="in use"):
+            TileStore.open(folder, KEY, 24, 8)
+
+
+def test_a_replaced_work_folder_stops_the_old_writer(tmp_path):
+    folder = tmp_path / "m.tiles"
+    a = TileStore.open(folder, KEY, 24, 8)
+    try:
+        t = a.tiles[0]
+        a.save(t, np.zeros((t.rows, t.cols)), np.zeros((t.rows, t.cols), np.int32), 1)
+        folder.rename(tmp_path / "moved.tiles")
+        with TileStore.open(folder, KEY, 24, 8) as b:  # a new folder under the same name is free
+            with pytest.raises(StoreError, match="deleted or replaced"):
+                a.save(t, np.zeros((t.rows, t.cols)), np.zeros((t.rows, t.cols), np.int32), 1)
+            assert b.n_done == 0 and not list((folder / "tiles").iterdir())
+    finally:
+        a.close()
+
+
+# output paths ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("blocker", [".png", ".npy", ".json", ".tiles", "_files"])
+def test_a_folder_in_the_way_is_refused_before_any_work(tmp_path, capsys, blocker):
+    blocked = tmp_path / ("p" + blocker)
+    if blocker == ".tiles":
+        blocked.write_text("not a folder")
+    else:
+        blocked.mkdir()
+    extra = ["--pyramid", "on"] if blocker == "_files" else []
+    if blocker == "_files":
+        blocked.rmdir()
+        blocked.write_text("a file where the pyramid folder goes")
+    one_error(capsys, *SMALL, *extra, "--out", str(tmp_path / "p"), code=2, has="--out")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [blocked.name]
+
+
+def test_status_npy_in_the_way_of_a_sensitivity_map(tmp_path, capsys):
+    (tmp_path / "p.status.npy").mkdir()
+    one_error(capsys, *SMALL, "--map", "energy", "--out", str(tmp_path / "p"), code=2, has="p.status.npy")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.status.npy"]
+
+
+def test_assembly_is_all_or_nothing_when_a_rename_fails(tmp_path, capsys, done, monkeypatch):
+    prefix = copy_run(done, tmp_path)
+    old = outputs(prefix)
+    real, failed = os.replace, []
+
+    def failing(src, dst, *a, **kw):  # the new PNG's rename fails once (after the .npy's succeeded)
+        if str(dst).endswith(".png") and str(src).endswith(".dpw-" + output.temp_tag(prefix) + str(src)[-13:]) \
+                and not str(src).endswith(".old.tmp") and not failed:
+            failed.append(src)
+            raise OSError(errno.EIO, "Input/output error", str(dst))
+        return real(src, dst, *a, **kw)
+
+    monkeypatch.setattr(output.os, "replace", failing)
+    one_error(capsys, *SMALL, "--render", "bands", "--out", str(prefix), code=1, has="Input/output error")
+    monkeypatch.undo()
+    assert failed and outputs(prefix) == old  # the .npy renamed before the failure was rolled back too
+    assert not temporaries(tmp_path)
+
+
+# full disk, permissions --------------------------------------------------------------
+
+
+def enospc(*a, **kw):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_disk_full_while_saving_tiles_keeps_the_finished_ones(tmp_path, capsys, monkeypatch, done):
+    real, calls = tilestore._write_atomic, []
+
+    def filling(path, data, fsync):
+        calls.append(path)
+        if len([c for c in calls if c.name.endswith(".tile")]) > 4:
+            enospc()
+        return real(path, data, fsync)
+
+    monkeypatch.setattr(tilestore, "_write_atomic", filling)
+    prefix = tmp_path / "m"
+    line = one_error(capsys, *SMALL, "--out", str(prefix), code=1)
+    assert "No space left" in line and "finished tiles are kept" in line
+    kept = len(tile_files(prefix))
+    assert 4 <= kept < 9 and not temporaries(tmp_path) and not any(Path(str(prefix) + s).exists() for s in OUTS)
+    monkeypatch.undo()
+    rc, lines = run(capsys, *SMALL[:-1], "--out", str(prefix))
+    assert rc == 0 and any(f"resuming, {kept} of 9" in x for x in lines), lines
+    assert outputs(prefix)[".npy"] == done[1][".npy"]
+
+
+@pytest.mark.parametrize("where", ["png", "npy", "pyramid", "json"])
+def test_disk_full_while_writing_outputs(tmp_path, capsys, monkeypatch, done, where):
+    prefix = copy_run(done, tmp_path)
+    old = outputs(prefix)
+    if where == "png":
+        monkeypatch.setattr(pyramid.PngStreamWriter, "write_rows", enospc)
+    elif where == "pyramid":
+        monkeypatch.setattr(pyramid.DeepZoomWriter, "_emit", enospc)
+    elif where == "npy":
+        monkeypatch.setattr(pyramid.np.lib.format, "write_array_header_1_0", enospc)
+    else:
+        real = os.fsync
+        monkeypatch.setattr(pyramid.os, "fsync", lambda fd: enospc() if os.fstat(fd).st_size < 2000 else real(fd))
+    one_error(capsys, *SMALL, "--render", "bands", "--pyramid", "on", "--out", str(prefix), code=1,
+              has="No space left")
+    monkeypatch.undo()
+    assert outputs(prefix) == old and not temporaries(tmp_path)
+    assert not Path(str(prefix) + ".dzi").exists() and not Path(str(prefix) + "_files").exists()
+    assert len(tile_files(prefix)) == 9
+
+
+def test_permission_denied_is_one_line(tmp_path, capsys, monkeypatch):
+    def denied(*a, **kw):
+        raise PermissionError(errno.EACCES, "Permission denied", str(tmp_path / "m.tiles"))
+
+    monkeypatch.setattr(tilestore.TileStore, "_write_manifest", denied)
+    one_error(capsys, *SMALL, "--out", str(tmp_path / "m"), code=1, has="Permission denied")
+
+
+def test_disk_full_while_writing_the_atlas_and_the_bench_report(tmp_path, capsys, monkeypatch):
+    from dpwarp import atlas as atlas_mod
+
+    base = ["--res", "8", "--t-max", "2", "--dt", "0.05", "--device", "cpu", "--quiet", "--sweep", "m2/m1=1,2"]
+    assert atlas([*base, "--out", str(tmp_path / "a")]) == 0
+    before = {p.name: p.stat().st_mtime_ns for p in tmp_path.rglob("*")}
+    monkeypatch.setattr(atlas_mod, "_npy_bytes", enospc)
+    one_error(capsys, *base, "--out", str(tmp_path / "a"), cmd=atlas, code=1, has="No space left")
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.rglob("*")} == before  # the old atlas is untouched
+    monkeypatch.undo()
+    # the report writer the benchmark uses: all or nothing
+    with pytest.raises(OSError):
+        output.write_outputs(tmp_path / "bench", {".json": lambda p: output.write_json(p, {"a": 1}), ".png": enospc})
+    assert not list(tmp_path.glob("bench*")) and not temporaries(tmp_path)
+
+
+# damaged or foreign work folders -----------------------------------------------------
+
+
+def test_corrupt_tile_of_a_sensitivity_map_is_recomputed(tmp_path, capsys):
+    prefix = tmp_path / "e"
+    args = [*SMALL[:-1], "--map", "energy", "--out", str(prefix)]
+    assert run(capsys, *args)[0] == 0
+    ref = {s: Path(str(prefix) + s).read_bytes() for s in (".npy", ".status.npy")}
+    victim = tile_files(prefix)[4]
+    b = bytearray(victim.read_bytes())
+    b[-3] ^= 0x01  # in the status payload: only the checksum notices
+    victim.write_bytes(bytes(b))
+    rc, lines = run(capsys, *args)
+    assert rc == 0 and any("damaged" in x for x in lines), lines
+    assert {s: Path(str(prefix) + s).read_bytes() for s in ref} == ref
+
+
+@pytest.mark.parametrize("damage", ["manifest []", "manifest folder", "manifest bad tile", "tiles is a file",
+                                    "lock is a folder", "tile is a folder", "manifest deleted"])
+def test_damaged_work_folder(tmp_path, capsys, done, damage):
+    prefix = copy_run(done, tmp_path)
+    folder = Path(str(prefix) + ".tiles")
+    manifest = folder / "manifest.json"
+    if damage == "manifest []":
+        manifest.write_text("[]")
+    elif damage == "manifest folder":
+        manifest.unlink()
+        manifest.mkdir()
+    elif damage == "manifest bad tile":
+        m = json.loads(manifest.read_text())
+        m["tile_size"] = "8"
+        manifest.write_text(json.dumps(m))
+    elif damage == "tiles is a file":
+        import shutil
+
+        shutil.rmtree(folder / "tiles")
+        (folder / "tiles").write_text("x")
+    elif damage == "lock is a folder":
+        (folder / "lock").unlink(missing_ok=True)
+        (folder / "lock").mkdir()
+    elif damage == "tile is a folder":
+        tile_files(prefix)[3].unlink()
+        (folder / "tiles" / "000003.tile").mkdir()
+    elif damage == "manifest deleted":
+        manifest.unlink()
+    if damage.startswith("manifest") and damage != "manifest deleted" or damage == "tiles is a file":
+        line = one_error(capsys, *SMALL, "--out", str(prefix), code=2, has="--out")
+        assert str(folder) in line
+        return
+    rc, lines = run(capsys, *SMALL[:-1], "--out", str(prefix))
+    assert rc == 0, lines
+    computed = {"lock is a folder": 0, "tile is a folder": 1, "manifest deleted": 0}[damage]
+    assert any(f"{computed} of 9 tiles computed now" in x or (computed == 0 and "reused" in x) for x in lines), lines
+    if damage == "manifest deleted":
+        assert any("kept the 9 tiles" in x for x in lines), lines
+    assert outputs(prefix)[".npy"] == done[1][".npy"]
+
+
+def test_a_deleted_manifest_with_a_new_tile_size_says_what_it_discards(tmp_path, capsys, done):
+    prefix = copy_run(done, tmp_path)
+    (Path(str(prefix) + ".tiles") / "manifest.json").unlink()
+    rc, lines = run(capsys, *[a if a != "8" else "12" for a in SMALL[:-1]], "--out", str(prefix))
+    assert rc == 0 and any("discarded" in x for x in lines), lines
+
+
+# atlas data ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def saved_atlas(tmp_path_factory):
+    d = tmp_path_factory.mktemp("atlas")
+    assert atlas(["--res", "8", "--t-max", "2", "--dt", "0.05", "--device", "cpu", "--quiet", "--sweep", "m2/m1=1,2",
+                  "--out", str(d / "a")]) == 0
+    return d / "a.atlas"
+
+
+def _edit(meta, change):
+    if change == "list":
+        return []
+    meta = json.loads(json.dumps(meta))
+    if change == "no rows":
+        del meta["rows"]
+    elif change == "unknown key":
+        meta["colour"] = "blue"
+    elif change == "rows 0":
+        meta["rows"] = 0
+    elif change == "no panels":
+        meta["panels"] = []
+    elif change == "panel outside":
+        meta["panels"][0]["file"] = "../../etc/passwd"
+    elif change == "panel absolute":
+        meta["panels"][0]["file"] = "/tmp/x"
+    elif change == "render unknown":
+        meta["render"]["size"] = 3
+    elif change == "render bad":
+        meta["render"]["panel"] = "big"
+    elif change == "panels not a list":
+        meta["panels"] = {"file": "panel_000"}
+    elif change == "rows bool":
+        meta["rows"] = True
+    return meta
+
+
+@pytest.mark.parametrize("change", ["list", "no rows", "unknown key", "rows 0", "no panels", "panel outside",
+                                    "panel absolute", "render unknown", "render bad", "panels not a list", "rows bool",
+                                    "not json", "panel params"])
+def test_malformed_atlas_data_is_one_line(tmp_path, capsys, saved_atlas, change):
+    import shutil
+
+    folder = tmp_path / "a.atlas"
+    shutil.copytree(saved_atlas, folder)
+    meta = json.loads((folder / "atlas.json").read_text())
+    if change == "not json":
+        (folder / "atlas.json").write_text("{")
+    elif change == "panel params":
+        pm = json.loads((folder / "panel_000.json").read_text())
+        pm["params"]["res"] = "8"
+        (folder / "panel_000.json").write_text(json.dumps(pm))
+    else:
+        (folder / "atlas.json").write_text(json.dumps(_edit(meta, change)))
+    one_error(capsys, "--from-data", str(folder), "--out", str(tmp_path / "b"), cmd=atlas, code=2, has="--from-data")
+    assert not (tmp_path / "b.png").exists()
+
+
+# threads and the process umask -----------------------------------------------------------
+
+
+def test_saves_from_threads_never_touch_the_process_umask(tmp_path, monkeypatch):
+    old = os.umask(0o027)
+    try:
+        def forbidden(*a):
+            raise AssertionError("os.umask called while worker threads write files")
+
+        monkeypatch.setattr(os, "umask", forbidden)
+        store = TileStore.open(tmp_path / "m.tiles", KEY, 24, 4)
+        ts = [threading.Thread(target=lambda t=t: store.save(t, np.zeros((t.rows, t.cols)),
+                                                               np.zeros((t.rows, t.cols), np.int32), 1))
+              for t in store.tiles]
+        for th in ts:
+            th.start()
+        for th in ts:
+            th.join()
+        assert store.n_done == 36
+        store.close()
+        modes = {oct(p.stat().st_mode & 0o777) for p in (tmp_path / "m.tiles" / "tiles").iterdir()}
+        assert modes == {oct(0o640)}
+        output.write_bytes(tmp_path / "x.bin", b"x")
+        assert (tmp_path / "x.bin").stat().st_mode & 0o777 == 0o640
+    finally:
+        monkeypatch.undo()
+        os.umask(old)
+
+
+# the Python API ------------------------------------------------------------------------
+
+
+def test_api_refuses_bad_workers_and_tile_size():
+    from dpwarp import ParamError, RunParams, compute_flip_map
+
+    p = RunParams(res=4, t_max=1.0, dt=0.1)
+    for kw in ({"workers": -1}, {"workers": 0}, {"workers": 1.5}, {"workers": True}, {"tile_size": 0},
+               {"tile_size": "8"}):
+        with pytest.raises(ParamError) as e:
+            compute_flip_map(p, device="cpu", **kw)
+        assert e.value.argument == next(iter(kw)), kw
+
+
+def test_api_refuses_a_map_that_cannot_fit_in_memory(monkeypatch):
+    from dpwarp import ParamError, RunParams, compute_flip_map, engine
+
+    monkeypatch.setattr(engine, "available_memory", lambda: 1 << 30)
+    with pytest.raises(ParamError, match="GiB") as e:
+        compute_flip_map(RunParams(res=16384, t_max=1.0, dt=0.1), device="cpu")  # 3 GiB of map
+    assert e.value.argument == "keep_map"
+    with pytest.raises(ParamError, match="GiB") as e:
+        compute_flip_map(RunParams(res=16384, t_max=1.0, dt=0.1), device="cpu", tile_size=1)
+    assert e.value.argument == "tile_size"
+
+
+def test_integrate_splits_runs_longer_than_an_int32_step_count(monkeypatch):
+    import warp as wp
+
+    from dpwarp import trajectory
+
+    y0 = np.array([[1.0, 2.0, 0.0, 0.0], [0.5, -0.3, 0.1, 0.0]])
+    ref = trajectory.integrate("point", y0, 2.0, 0.01)  # 200 steps in one launch
+    monkeypatch.setattr(trajectory, "MAX_LAUNCH_STEPS", 7)
+    assert np.array_equal(trajectory.integrate("point", y0, 2.0, 0.01), ref)  # 28 launches, same bits
+    monkeypatch.undo()
+    launched = []
+    monkeypatch.setattr(trajectory.wp, "launch", lambda kernel, dim, inputs, device: launched.append(inputs[2]))
+    n = 2**31 + 5
+    trajectory.integrate("point", y0, float(n), 1.0)
+    assert sum(launched) == n and max(launched) <= 2**31 - 1
+    with pytest.raises(ValueError, match="model"):
+        trajectory.integrate("triple", y0, 1.0, 0.1)
