@@ -288,8 +288,8 @@ def compute_atlas(kind: str, panels: list[Panel], sweeps: list[Sweep], base: Run
     """Integrate every panel (one :func:`dpwarp.maps.compute_map` run each) into an AtlasData."""
     out = []
     for p in panels:
-        bar = Progress(len(_tiles_of(p.params, tile_size, device)) * p.params.n_steps,
-                       f"panel {p.index + 1}/{len(panels)}", enabled=progress)
+        n_tiles = len(_tiles_of(p.params, tile_size, device))
+        bar = Progress(n_tiles * p.params.n_steps, f"panel {p.index + 1}/{len(panels)}", enabled=progress, tiles=n_tiles)
         r = compute_map(kind, p.params, p.options, device, tile_size=tile_size, progress=bar)
         meta = {
             "panel": p.index, "row": p.row, "col": p.col, "label": p.label,

@@ -31,7 +31,8 @@ import time
 import uuid
 from typing import Callable, Iterator
 
-from .engine import JobFactory, MapResult, TileResult, plan_tiles, prefilled_map, resolve_devices, run_tile, warm_up
+from .engine import (JobFactory, MapResult, TileResult, plan_tiles, prefilled_map, resolve_devices, result_labels,
+                     run_tile, warm_up)
 from .grid import Tile
 from .params import ParamError, RunParams
 from .progress import Progress
@@ -158,7 +159,8 @@ def run_map_dask(
     pending = list(pending)
     values, status = prefilled_map(res, all_tiles, pending, store, keep_map)
     n_total = params.n_steps
-    bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description, enabled=bool(progress))
+    bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
+                                                                    enabled=bool(progress), tiles=len(pending))
     if window is None:
         window = max(4, 2 * sum(client.nthreads().values()))
     run_id = uuid.uuid4().hex[:8]
@@ -193,6 +195,7 @@ def run_map_dask(
                 status[rs, cs] = r.status
             steps += r.steps
             done += 1
+            bar.tile_done(r.steps)
             if where not in where_all:
                 where_all.append(where)
             bar.update(n_total)
@@ -207,8 +210,9 @@ def run_map_dask(
     finally:
         bar.close()
     elapsed = time.perf_counter() - t0
+    kind, options = result_labels(description, job_factory)
     return MapResult(params, values, status, steps, elapsed, where_all, ts,
-                     tiles_computed=done, tiles_reused=len(all_tiles) - len(pending))
+                     tiles_computed=done, tiles_reused=len(all_tiles) - len(pending), kind=kind, options=options)
 
 
 # one tiled run, as the command-line tools use it ------------------------------------------
@@ -265,9 +269,12 @@ class TiledRun:
         except BaseException:
             self._stack.close()
             raise
-        done = self.store.n_done
-        if done:
-            self.log(f"{self.store.folder}: resuming, {done} of {len(self.store.tiles)} tiles already done")
+        done, n = self.store.n_done, len(self.store.tiles)
+        if done == n:
+            self.log(f"{self.store.folder} holds every tile of this map: reusing them, nothing to compute "
+                     "(--force, or deleting the folder, recomputes them)")
+        elif done:
+            self.log(f"{self.store.folder}: resuming, {done} of {n} tiles already done")
         self.results: list[MapResult] = []
 
     @classmethod
@@ -298,7 +305,7 @@ class TiledRun:
                              progress=self.progress, description=self.description)
         else:
             r = run_map(self.params, self.job_factory, self.devices, store=self.store, keep_map=False,
-                        progress=self.progress, description=self.description)
+                        progress=self.progress, description=self.description, log=self.log)
         self.results.append(r)
         return r
 
@@ -314,6 +321,16 @@ class TiledRun:
     def tiles_computed(self) -> int:
         return sum(r.tiles_computed for r in self.results)
 
+    def summary(self) -> str:
+        """What this run computed, for the last line of a command: tiles, pendulum-steps and
+        the rate, or that the map was reused from the tile folder."""
+        n = len(self.store.tiles)
+        if not self.tiles_computed:
+            return (f"0 of {n} tiles computed now: the map was reused from {self.store.folder} "
+                    "(--force recomputes it)")
+        return (f"{self.tiles_computed} of {n} tiles computed now, {self.steps_computed:.3e} pendulum-steps in "
+                f"{self.elapsed_s:.2f} s = {self.steps_computed / self.elapsed_s:.3e} steps/s")
+
     def tiles_meta(self) -> dict:
         """What the JSON sidecar says about the tiles and where they ran."""
         st = self.store
@@ -326,11 +343,31 @@ class TiledRun:
             ("LocalCluster" if self.client is not None else None),
         }
 
+    def preview(self, max_edge: int):
+        """``(values, status)`` of the finished map subsampled by a whole stride to at most
+        about ``max_edge`` pixels a side (every stride-th row and column, from the first),
+        streamed from the tiles: memory stays bounded whatever the resolution."""
+        import numpy as np
+
+        res = self.store.res
+        k = max(1, -(-res // max(1, max_edge)))
+        n = len(range(0, res, k))
+        values = np.empty((n, n), dtype=np.float64)
+        status = np.empty((n, n), dtype=np.int32)
+        for row0, v, s in self.store.iter_slabs():
+            first = -(-row0 // k) * k
+            rows = np.arange(first, row0 + v.shape[0], k)
+            values[rows // k] = v[rows - row0, ::k]
+            status[rows // k] = s[rows - row0, ::k]
+        return values, status
+
     def write(self, render, extra: dict | None = None, axes: dict | None = None, attempts: int = 3,
               status_npy: bool = False) -> list:
         """Assemble the outputs (see :func:`dpwarp.pyramid.assemble`); ``extra`` = {suffix:
-        bytes} written and renamed with them (e.g. the JSON sidecar).  A tile that fails
-        its checksum is recomputed and the assembly started again."""
+        bytes, or a function returning them (called after the tiles are complete, e.g. to
+        draw a figure from :meth:`preview`)} written and renamed with them (e.g. the JSON
+        sidecar).  A tile that fails its checksum is recomputed and the assembly started
+        again."""
         from .pyramid import assemble, want_pyramid
         from .tilestore import CorruptTile
 
@@ -338,8 +375,9 @@ class TiledRun:
             if not self.store.complete:
                 self.compute()
             try:
+                files = {k: (v() if callable(v) else v) for k, v in (extra or {}).items()}
                 written = assemble(self.store, self.prefix, render, pyramid=want_pyramid(self.params.res, self.pyramid),
-                                   axes=axes, extra=extra, status_npy=status_npy)
+                                   axes=axes, extra=files, status_npy=status_npy)
             except CorruptTile as e:
                 self.log(str(e))
                 if attempt + 1 == attempts:

@@ -26,10 +26,12 @@ Dask tasks.  See docs/scale.md.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import numbers
 import os
 import queue
+import sys
 import threading
 import time
 from typing import Callable, Protocol
@@ -69,14 +71,21 @@ class TileJob(Protocol):
 JobFactory = Callable[[RunParams, Tile, str], TileJob]
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(repr=False)
 class MapResult:
     """A whole map: ``values`` float64 (res, res), ``status`` int32 (res, res).
 
     ``values``/``status`` are None when the run was asked not to keep the map in memory
     (``keep_map=False``: the tiles are in a :class:`~dpwarp.tilestore.TileStore`).
     ``pendulum_steps`` and ``elapsed_s`` count this call's work only (``tiles_computed``
-    tiles); ``tiles_reused`` tiles came from the store.
+    tiles); ``tiles_reused`` tiles came from the store.  ``kind`` is the map kind
+    (``flip``, ``ftle``, ``horizon``, ``energy``, ``trust``; None for a job the registry
+    does not know) and ``options`` its :class:`~dpwarp.maps.MapOptions`, if any.
+
+    In a notebook: :meth:`image` is the plain map as an RGB uint8 (res, res, 3) array
+    (for ``matplotlib.pyplot.imshow`` or PIL), :meth:`figure` the labelled figure (axes
+    in radians, a colourbar with units or the legend of the bands) in RGB, and the
+    result shows itself as that figure (``_repr_png_``).
     """
 
     params: RunParams
@@ -88,10 +97,75 @@ class MapResult:
     tile_size: int
     tiles_computed: int = 0
     tiles_reused: int = 0
+    kind: str | None = None
+    options: object | None = None
 
     @property
     def steps_per_second(self) -> float:
         return self.pendulum_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+    def __repr__(self) -> str:
+        res = self.params.res
+        return (f"MapResult({self.kind or 'map'}, {res}x{res} px, {self.pendulum_steps:.3e} pendulum-steps in "
+                f"{self.elapsed_s:.3g} s on {', '.join(self.devices)}" + ("" if self.values is not None else
+                                                                          ", map not kept in memory") + ")")
+
+    def _bgr(self, colormap: str | None, render: str):
+        from .maps import MAP_KINDS, color_scale, map_image
+        from .render import flip_bands_image
+
+        if self.values is None:
+            raise ValueError("this result does not hold the map (keep_map=False): read NAME.npy instead")
+        kind = self.kind or "flip"
+        if kind not in MAP_KINDS:
+            raise ValueError(f"no image for map kind {kind!r}")
+        if render not in ("log", "bands"):
+            raise ValueError(f"render: expected 'log' or 'bands', got {render!r}")
+        if render == "bands" and kind != "flip":
+            raise ValueError("render='bands' applies to the flip map only")
+        scale = color_scale(kind, [self.values], self.params, colormap)
+        if render == "bands":
+            return flip_bands_image(self.values), scale
+        return map_image(kind, self.values, self.status, scale), scale
+
+    def image(self, colormap: str | None = None, render: str = "log") -> np.ndarray:
+        """The map as an RGB uint8 (res, res, 3) image, one pixel per map pixel, row 0 the
+        largest θ2 (``imshow`` puts it on top).  ``colormap``: one of
+        :data:`dpwarp.render.COLORMAPS` (default: the map kind's); ``render="bands"``:
+        Wikipedia's flip-time bands."""
+        from .render import to_rgb
+
+        return to_rgb(self._bgr(colormap, render)[0])
+
+    def figure_bgr(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
+        """:meth:`figure` in OpenCV's BGR order (for ``cv2.imwrite``)."""
+        from . import figure
+        from .maps import MAP_KINDS, MapOptions
+
+        img, scale = self._bgr(colormap, render)
+        kind = self.kind or "flip"
+        mk = MAP_KINDS[kind]
+        options = self.options if self.options is not None else MapOptions()
+        display = figure.display_size(self.params.res, size)
+        side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
+                               display, render=render, trust_on=getattr(options, "trust_on", "flip"))
+        return figure.map_figure(img, f"{mk.title} ({kind})", figure.figure_subtitle(self.params),
+                                 self.params.theta1_edges(), self.params.theta2_edges(), side, display)
+
+    def figure(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
+        """The labelled figure as an RGB uint8 image: title, the map about ``size`` px wide
+        with θ1/θ2 axes in radians, a colourbar with units (or the legend of the bands or of
+        the trust codes)."""
+        from .render import to_rgb
+
+        return to_rgb(self.figure_bgr(colormap, render, size))
+
+    def _repr_png_(self) -> bytes | None:
+        if self.values is None:
+            return None
+        from .output import encode_png
+
+        return encode_png(self.figure_bgr())
 
 
 #: host memory a run needs per tile for its bookkeeping (the tile list, the store's
@@ -185,6 +259,35 @@ def resolve_devices(device: str | list[str] | tuple[str, ...] | None) -> list[st
     return devmod.resolve(device)
 
 
+#: seconds a warm-up may take before the compile notice is shown (a cached module loads
+#: in about 0.1 s on the CPU; a first compile takes 5-30 s)
+COMPILE_NOTICE_AFTER_S = 1.0
+
+
+@contextlib.contextmanager
+def compile_notice(log: Callable[[str], None], after_s: float = COMPILE_NOTICE_AFTER_S):
+    """Around a warm-up: if it is still running after ``after_s`` seconds, say that the
+    kernels are being compiled (Warp caches them, so only the first run of a kernel
+    variant waits), then how long it took."""
+    t0 = time.perf_counter()
+    said = threading.Event()
+
+    def notice():
+        said.set()
+        where = getattr(wp.config, "kernel_cache_dir", None)
+        log("compiling kernels (first run only" + (f"; cached in {where}" if where else "") + ") ...")
+
+    timer = threading.Timer(after_s, notice)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        if said.is_set():
+            log(f"kernels compiled in {time.perf_counter() - t0:.1f} s")
+
+
 def warm_up(job_factory: JobFactory, params: RunParams, device: str) -> None:
     """Compile and load ``job_factory``'s kernels on ``device`` with a one-pixel tile."""
     warm = job_factory(params, Tile(0, 0, 0, 1, 1), device)
@@ -236,6 +339,9 @@ def run_map(
     store=None,
     keep_map: bool = True,
     on_tile: Callable[[Tile, TileResult, str], None] | None = None,
+    kind: str | None = None,
+    options=None,
+    log: Callable[[str], None] | None = None,
 ) -> MapResult:
     """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
 
@@ -250,7 +356,10 @@ def run_map(
     as the tile is done), and its tiling overrides ``tile_size``.  ``keep_map=False``
     does not assemble the map in memory (``values``/``status`` None), so host memory
     stays bounded by the tiles in flight whatever ``res`` is.  ``on_tile(tile, result,
-    device)`` is called in the worker thread after each computed tile.
+    device)`` is called in the worker thread after each computed tile.  ``kind`` and
+    ``options`` label the result (default: from ``description`` "KIND map" and from the
+    ``options`` bound into ``job_factory``).  ``log(message)`` gets the notice that kernels
+    are being compiled (default: stderr when ``progress`` is on).
     """
     from .params import ParamError
 
@@ -267,7 +376,8 @@ def run_map(
     ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res))
     values, status = prefilled_map(res, all_tiles, pending, store, keep_map)
     n_total = params.n_steps
-    bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description, enabled=bool(progress))
+    bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
+                                                                    enabled=bool(progress), tiles=len(pending))
 
     todo: queue.Queue[Tile] = queue.Queue()
     for t in pending:
@@ -280,8 +390,11 @@ def run_map(
 
     # compile and load every kernel once, before threads race to do it
     if pending:
-        for d in devs:
-            warm_up(job_factory, params, d)
+        loud = progress.enabled if isinstance(progress, Progress) else bool(progress)
+        say = log if log is not None else ((lambda m: print(m, file=sys.stderr)) if loud else (lambda m: None))
+        with compile_notice(say):
+            for d in devs:
+                warm_up(job_factory, params, d)
 
     def worker(dev: str):
         chunk = [16]
@@ -304,6 +417,7 @@ def run_map(
                     with lock:
                         steps_total[0] += r.steps
                         done[0] += 1
+                    bar.tile_done(r.steps)
                     if on_tile is not None:
                         on_tile(t, r, dev)
         except _Cancelled:
@@ -335,5 +449,16 @@ def run_map(
     bar.close()
     if errors:
         raise errors[0]
+    kind, options = result_labels(description, job_factory, kind, options)
     return MapResult(params, values, status, steps_total[0], elapsed, devs, ts,
-                     tiles_computed=done[0], tiles_reused=len(all_tiles) - len(pending))
+                     tiles_computed=done[0], tiles_reused=len(all_tiles) - len(pending), kind=kind, options=options)
+
+
+def result_labels(description: str, job_factory, kind: str | None = None, options=None):
+    """``(kind, options)`` of a run: as given, else the kind from a description "KIND map"
+    and the options bound into a ``functools.partial`` job factory."""
+    if kind is None and description.endswith(" map"):
+        kind = description[: -len(" map")]
+    if options is None:
+        options = (getattr(job_factory, "keywords", None) or {}).get("options")
+    return kind, options

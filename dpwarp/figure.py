@@ -343,3 +343,50 @@ def grid_figure(panels: list[tuple[np.ndarray, PanelLayout]], rows: int, cols: i
         paste(fig, img, x, y)
         out.append(PanelLayout(lay.map.shifted(x, y), lay.bar.shifted(x, y), lay.title.shifted(x, y), lay.size))
     return fig, out, tbox
+
+
+# ------------------------------------------------------------------------------------------
+# one map as a labelled figure (the flip map and the sensitivity maps; the atlas has many)
+
+
+def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: str, height: int,
+             missing_color=None, render: str = "log", trust_on: str = "flip") -> tuple[np.ndarray, Box]:
+    """The key beside a map of ``kind``: a colourbar from ``lo`` to ``hi`` with the quantity
+    and ``units``, and a swatch for NaN pixels in ``missing_color`` (BGR); for ``kind``
+    ``trust`` the legend of its status codes; for a flip map drawn with ``render="bands"``
+    the legend of the bands."""
+    from .maps import MAP_KINDS, TRUST_PALETTE
+    from .render import NEVER_COLOR, WIKIPEDIA_BANDS
+
+    mk = MAP_KINDS[kind]
+    default = NEVER_COLOR if kind == "flip" and render == "bands" else mk.missing_color
+    miss = default if missing_color is None else tuple(int(c) for c in missing_color)
+    if kind == "trust":
+        from .atlas import TRUST_STATE_CODES
+
+        codes = TRUST_STATE_CODES if trust_on == "state" else None
+        entries = [(color, label) for code, color, label in TRUST_PALETTE if codes is None or code in codes]
+        return legend(entries, height, f"trust [{units}]")
+    if kind == "flip" and render == "bands":
+        entries, low = [], 0.0
+        for bound, color in WIKIPEDIA_BANDS:
+            entries.append((color, f"{low:g} < t <= {bound:g}"))
+            low = bound
+        entries.append((miss, mk.missing_label))
+        return legend(entries, height, f"flip time [{units}]")
+    return colorbar(BarSpec(lo, hi, log, colormap, mk.quantity, units, (miss, "NaN: " + mk.missing_label)), height)
+
+
+def map_figure(map_image: np.ndarray, title: str, subtitle: str, x_range: tuple[float, float],
+               y_range: tuple[float, float], side: tuple[np.ndarray, Box], display: int) -> np.ndarray:
+    """One map as a figure (BGR uint8): ``title`` and ``subtitle`` on top, the map shown
+    ``display`` px wide with θ1/θ2 axes in radians, and ``side`` (from :func:`map_side`)."""
+    fig, _, _ = grid_figure([panel(map_image, "", x_range, y_range, side, display)], 1, 1, title, subtitle)
+    return fig
+
+
+def figure_subtitle(params) -> str:
+    """One line of the settings of a single map run (ASCII, for :func:`map_figure`)."""
+    p = params
+    return (f"{p.model} model  m1={p.m1:g} m2={p.m2:g} l1={p.l1:g} l2={p.l2:g} | t_max={p.t_max:g} "
+            f"{p.time_unit_label} dt={p.h:g} {p.integrator} {p.precision} | {p.res}x{p.res} px")

@@ -3,6 +3,10 @@
 Every function takes a map of shape (res, res) in dpwarp's grid convention
 (row 0 = largest θ2, column 0 = smallest θ1) and returns a (res, res, 3) uint8
 BGR image of the same size: one image pixel per map pixel, nothing drawn on top.
+BGR is what ``cv2.imwrite``/``cv2.imencode`` expect; for matplotlib, PIL or a notebook
+pass the image through :func:`to_rgb`, or use :meth:`dpwarp.MapResult.image`, which
+returns RGB.  Colours given to these functions (``never_color``, ``missing_color``) are
+BGR too, as :func:`parse_color` returns them.
 """
 
 from __future__ import annotations
@@ -30,6 +34,14 @@ WIKIPEDIA_BANDS = (
 )
 
 NEVER_COLOR = (255, 255, 255)  # white: no flip within t_max (or cannot flip)
+
+
+def to_rgb(image: np.ndarray) -> np.ndarray:
+    """An RGB copy of a BGR (n, m, 3) image (and the reverse: the swap is its own inverse)."""
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"expected an (n, m, 3) image, got shape {img.shape}")
+    return np.ascontiguousarray(img[:, :, ::-1])
 
 
 def parse_color(text: str) -> tuple[int, int, int]:

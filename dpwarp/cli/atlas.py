@@ -22,8 +22,8 @@ from ..maps import add_map_arguments, options_from_args
 from ..output import check_writable, write_bytes
 from ..params import ParamError
 from ..render import COLORMAPS
-from .common import (CleanParser, add_integration, add_physics, add_window, check_map_outputs, check_tile, params_from_args,
-                     run_cli, run_metadata)
+from .common import (FIGURE_SUFFIX, CleanParser, add_integration, add_physics, add_window, check_map_outputs,
+                     check_tile, figure_writer, params_from_args, run_cli, run_metadata)
 
 PROG = "dpwarp atlas"
 
@@ -169,12 +169,12 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
             "render": {**scale.to_dict(), "missing_color_bgr": list(missing)},
         }
         extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
+        if a.figure:
+            extra[FIGURE_SUFFIX] = figure_writer(run, params, render, kind, scale.lo, scale.hi, scale.log, scale.colormap,
+                                                 mk.units(params, options), missing, trust_on=options.trust_on)
         axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
         written = run.write(render, extra, axes, status_npy=status_npy)
-    rate = f"{run.steps_computed / run.elapsed_s:.3e}" if run.steps_computed else "-"
-    log(f"{kind}: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v) + f"; {run.tiles_computed} of "
-        f"{len(run.store.tiles)} tiles computed now, {run.steps_computed:.3e} pendulum-steps in {run.elapsed_s:.2f} s "
-        f"= {rate} steps/s")
+    log(f"{kind}: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v) + f"; {run.summary()}")
     log("wrote " + ", ".join(str(w) for w in written))
     return 0
 

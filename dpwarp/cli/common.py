@@ -121,6 +121,37 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
     )
 
 
+FIGURE_SUFFIX = ".figure.png"
+FIGURE_SIZE = 512
+
+
+def add_figure(g) -> None:
+    g.add_argument("--figure", action="store_true",
+                   help=f"also write OUT{FIGURE_SUFFIX}: the map about {FIGURE_SIZE} px wide with theta1/theta2 axes in "
+                   "radians, a colourbar with units (or the legend of the bands / trust codes), a title and the settings")
+
+
+def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: float, log: bool, colormap: str,
+                  units: str, missing, mode: str = "log", trust_on: str = "flip"):
+    """A function returning the PNG bytes of the labelled figure of ``run``'s finished map,
+    drawn from a bounded preview of its tiles with the same ``render`` as NAME.png."""
+
+    def write() -> bytes:
+        from .. import figure
+        from ..maps import MAP_KINDS
+        from ..output import encode_png
+
+        display = figure.display_size(params.res, FIGURE_SIZE)
+        values, status = run.preview(2 * display)
+        side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, trust_on=trust_on)
+        fig = figure.map_figure(render(values, status), f"{MAP_KINDS[kind].title} ({kind})",
+                                figure.figure_subtitle(params), params.theta1_edges(), params.theta2_edges(),
+                                side, display)
+        return encode_png(fig)
+
+    return write
+
+
 def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False) -> None:
     """Before any work: every file the map command will write (``prefix``.npy/.png/.json,
     .status.npy, the pyramid) and its tile folder must be replaceable (not a folder in the
@@ -130,7 +161,7 @@ def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_n
     from ..pyramid import check_outputs, want_png, want_pyramid
 
     check_outputs(prefix, png=want_png(params.res), status_npy=status_npy,
-                  pyramid=want_pyramid(params.res, a.pyramid), extra=[".json"])
+                  pyramid=want_pyramid(params.res, a.pyramid), extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))
     check_targets([], [tiles_folder(prefix)])
 
 

@@ -12,8 +12,8 @@ from ..maps import MAP_KINDS, add_map_arguments, options_from_args
 from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
-from .common import (CleanParser, add_integration, add_physics, add_scale, add_window, check_map_outputs, check_scale,
-                     check_tile, params_from_args, run_cli, run_metadata)
+from .common import (FIGURE_SUFFIX, CleanParser, add_figure, add_integration, add_physics, add_scale, add_window, check_map_outputs, check_scale,
+                     check_tile, figure_writer, params_from_args, run_cli, run_metadata)
 
 PROG = "dpwarp flipmap"
 
@@ -40,6 +40,7 @@ def build_parser() -> CleanParser:
                    help="colour of starts that do not flip within t_max, #rrggbb or r,g,b (default black for log, white for bands)")
     g.add_argument("--no-energy-skip", action="store_true",
                    help="integrate even the starts whose energy is too low to ever flip (for checking)")
+    add_figure(g)
     g.add_argument("--out", default="flipmap", help="output prefix: writes OUT.png, OUT.npy, OUT.json (default %(default)s)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     add_scale(p)
@@ -81,13 +82,12 @@ def _compute_and_write(a, argv, params, never, prefix, run) -> int:
     r = run.compute()
     st = run.store.stats()
 
+    # the colour scale's lower end is the whole map's smallest flip time, as flip_time_image takes it
+    t_min = st.finite_min if st.finite_min is not None else params.t_max * 1e-4
     if a.render == "bands":
         def render(v, s):
             return flip_bands_image(v, never_color=never)
     else:
-        # the colour scale's lower end is the whole map's smallest flip time, as flip_time_image takes it
-        t_min = st.finite_min if st.finite_min is not None else params.t_max * 1e-4
-
         def render(v, s):
             return flip_time_image(v, params.t_max, a.colormap, never_color=never, t_min=t_min)
     counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in Status}
@@ -100,13 +100,15 @@ def _compute_and_write(a, argv, params, never, prefix, run) -> int:
         "render": {"mode": a.render, "colormap": a.colormap, "never_color_bgr": list(never)},
     }
     axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
-    written = run.write(render, {".json": (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()}, axes)
+    extra = {".json": (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()}
+    if a.figure:
+        lo = max(min(t_min, params.t_max * 0.999), params.t_max * 1e-6)  # as flip_time_image clamps it
+        extra[FIGURE_SUFFIX] = figure_writer(run, params, render, "flip", lo, params.t_max, True, a.colormap,
+                                             params.time_unit_label, never, mode=a.render)
+    written = run.write(render, extra, axes)
     if not a.quiet:
         flipped = counts["flipped"]
-        rate = f"{run.steps_computed / run.elapsed_s:.3e}" if run.steps_computed else "-"
-        print(f"{PROG}: {flipped} of {params.res ** 2} starts flipped; {run.tiles_computed} of {len(run.store.tiles)} "
-              f"tiles computed now, {run.steps_computed:.3e} pendulum-steps in {run.elapsed_s:.2f} s = {rate} steps/s",
-              file=sys.stderr)
+        print(f"{PROG}: {flipped} of {params.res ** 2} starts flipped; {run.summary()}", file=sys.stderr)
         print(f"{PROG}: wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
     return 0
 
