@@ -5,7 +5,6 @@ was already finished (tiles, older outputs) is kept."""
 import errno
 import json
 import os
-import sys
 import threading
 from pathlib import Path
 
@@ -15,7 +14,6 @@ import pytest
 from dpwarp import output, pyramid, tilestore
 from dpwarp.cli.atlas import entry as atlas
 from dpwarp.cli.flipmap import entry as flipmap
-from dpwarp.grid import tiles
 from dpwarp.tilestore import StoreError, TileStore
 
 SMALL = ["--res", "24", "--tile", "8", "--t-max", "3", "--dt", "0.05", "--device", "cpu", "--quiet"]  # 9 tiles
@@ -392,8 +390,6 @@ def test_api_refuses_a_map_that_cannot_fit_in_memory(monkeypatch):
 
 
 def test_integrate_splits_runs_longer_than_an_int32_step_count(monkeypatch):
-    import warp as wp
-
     from dpwarp import trajectory
 
     y0 = np.array([[1.0, 2.0, 0.0, 0.0], [0.5, -0.3, 0.1, 0.0]])

@@ -55,7 +55,7 @@ def usage() -> str:
     for name in COMMANDS:
         lines.append(f"  {name:<{width}}  {summary(name)}")
     lines += ["", f"  {'--version':<{width}}  print the version", "",
-              f"'python -m dpwarp ...' is the same command."]
+              "'python -m dpwarp ...' is the same command."]
     return "\n".join(lines)
 
 
