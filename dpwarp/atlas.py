@@ -332,10 +332,13 @@ def data_folder(prefix: Path) -> Path:
     return prefix.with_name(prefix.name + DATA_SUFFIX)
 
 
-def check_out(prefix: Path) -> None:
-    """Fail early if ``NAME.atlas`` exists and is not an atlas data folder (it would be replaced)."""
+def check_out(prefix: Path, data: bool = True) -> None:
+    """Fail early, before any work: ``NAME.png`` must be replaceable by a file, and (with
+    ``data``) ``NAME.atlas`` must be absent or an atlas data folder (it would be replaced)."""
+    prefix = Path(prefix)
+    check_targets([prefix.with_name(prefix.name + ".png")])
     folder = data_folder(prefix)
-    if folder.exists() and not (folder.is_dir() and (folder / "atlas.json").is_file()):
+    if data and folder.exists() and not (folder.is_dir() and (folder / "atlas.json").is_file()):
         raise OutputError(f"{str(folder)!r} exists and is not an atlas data folder; choose another --out")
 
 

@@ -118,6 +118,14 @@ def test_status_npy_in_the_way_of_a_sensitivity_map(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.status.npy"]
 
 
+def test_atlas_png_in_the_way_is_refused_before_any_work(tmp_path, capsys, saved_atlas):
+    (tmp_path / "a.png").mkdir()
+    base = ["--res", "8", "--t-max", "2", "--dt", "0.05", "--device", "cpu", "--quiet", "--sweep", "m2/m1=1,2"]
+    one_error(capsys, *base, "--out", str(tmp_path / "a"), cmd=atlas, code=2, has="a.png")
+    one_error(capsys, "--from-data", str(saved_atlas), "--out", str(tmp_path / "a"), cmd=atlas, code=2, has="a.png")
+    assert [p.name for p in tmp_path.iterdir()] == ["a.png"]
+
+
 def test_assembly_is_all_or_nothing_when_a_rename_fails(tmp_path, capsys, done, monkeypatch):
     prefix = copy_run(done, tmp_path)
     old = outputs(prefix)

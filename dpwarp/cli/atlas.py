@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         data = load_atlas(a.from_data)
         render = RenderSettings(**{**data.meta["render"], **_render_changes(a)})
         prefix = check_writable(a.out)
+        check_out(prefix, data=False)
         image, _ = render_atlas(data, render)
         path = prefix.with_name(prefix.name + ".png")
         write_bytes(path, png_bytes(image))
