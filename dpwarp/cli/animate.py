@@ -22,7 +22,7 @@ from ..render import COLORMAPS, parse_color
 from ..videofile import FORMATS, PRESETS, VideoError, VideoWriter, check_encoder, video_format
 from .common import CleanParser, add_integration, add_physics, add_window, finite_float, params_from_args, run_cli
 
-PROG = "animate"
+PROG = "dpwarp animate"
 MAX_SIZE = 8192  # H.264's largest level (6.2) stops at 8192 × 4320
 
 
