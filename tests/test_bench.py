@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from dpwarp.bench import timing
+from dpwarp.bench import floor, objcode, timing
 from dpwarp.bench.floor import count_step_ops
 from dpwarp.kernels.flip import make_fixed_kernel
 from dpwarp.kernels.integrators import INTEGRATORS
@@ -47,6 +47,13 @@ def test_quick_run_writes_json_and_png(tmp_path):
     assert {a["impl"] for a in rep["accuracy"]} >= {"dpwarp-kernel", "numpy"}
     fl = rep["floor"][0]
     assert fl["ops_per_step"]["div"] == 4 and fl["peaks"]["flops"] > 0 and 0 < fl["achieved"]
+    th = fl["peaks"]["theoretical"]
+    assert th["flops"] == pytest.approx(th["cores"] * th["fma_ports"] * th["lanes"] * 2 * th["clock_hz"])
+    assert set(th["sources"]) == {"cores", "fma_ports", "lanes", "clock_hz"}
+    assert fl["flops_rate"] >= max(fl["peaks"]["flops"], th["flops"])
+    if objcode.disassembler():
+        assert fl["code_check"]["ok"] and fl["kernel_code"]["arith"] > 0
+        assert any(line.startswith("peak  cpu") and "theoretical" in line for line in r.stdout.splitlines())
     assert sorted({s["res"] for s in rep["sweep"]}) == list(rep["settings"]["sweep_cpu"])
     assert all(c["load_s"] >= 0 for c in rep["compile"])
     img = cv2.imread(str(tmp_path / "q.png"))
@@ -91,3 +98,82 @@ def test_stats_and_calibration():
 
     n = timing.calibrate(run, target_s=0.05, start=2)
     assert n > calls[0] and calls == sorted(calls)
+
+
+# ---------------------------------------------------------------- the floor's evidence, counted from code
+
+_DUMP = """
+0000000000000000 <_ZL5chainsi>:
+   0:\tvxorps %xmm0,%xmm0,%xmm0
+  10:\tvfmadd213ps %zmm13,%zmm0,%zmm12
+  16:\tvfmadd231pd %ymm1,%ymm2,%ymm3
+  1c:\tvaddss %xmm1,%xmm2,%xmm3
+  20:\tvmulpd 0x40(%rax),%xmm1,%xmm2
+  24:\tvblendmps %zmm1,%zmm2,%zmm3{%k1}
+  2a:\tvdivps %zmm1,%zmm2,%zmm3
+  30:\tdec    %edx
+  32:\tjne    10 <_ZL5chainsi+0x10>
+  34:\tvaddps %zmm1,%zmm2,%zmm3
+  3a:\tjmp    0 <_ZL5chainsi>
+  3c:\tret
+"""
+
+
+def test_object_code_counter_on_a_known_listing(monkeypatch):
+    """Widths from the registers (zmm 512, ymm 256, xmm 128, ss/sd one lane), FMA = 2 flops a
+    lane, selects not arithmetic, the innermost loop only (the jmp loop encloses it)."""
+    monkeypatch.setattr(objcode, "_objdump_text", lambda path: _DUMP)
+    loop = objcode.hot_loop(objcode.disassemble("x.o"))
+    assert loop["instructions"] == 8 and loop["arith"] == 5 and loop["fma"] == 2 and loop["fma_destinations"] == 2
+    assert loop["by_kind_lanes"] == {"add": {1: 1}, "div": {16: 1}, "fma": {4: 1, 16: 1}, "mul": {2: 1}}
+    assert loop["widths_bits"] == {32: 1, 128: 1, 256: 1, 512: 2}
+    assert loop["flop_capacity"] == 32 + 8 + 1 + 2 + 16 and loop["max_lanes"] == 16
+
+
+needs_x86_objdump = pytest.mark.skipif(not (objcode.disassembler() and floor.simd_bits() >= 256),
+                                       reason="needs objdump and an x86-64 CPU with AVX")
+
+
+@needs_x86_objdump
+@pytest.mark.parametrize("scalar", [wp.float32, wp.float64])
+def test_cpu_peak_loop_is_all_fma_at_full_width(scalar):
+    """The peak the floor divides by is the machine's: its loop is nothing but FMAs of the
+    widest register (counted in the object file), one dependent chain for the clock."""
+    bits = floor.simd_bits()
+    kerns = floor._cpu_peak_kernels(scalar, bits)
+    fma, per_pass = kerns["flops"]
+    fma.module.load(wp.get_device("cpu"))
+    loop = objcode.kernel_hot_loop(fma)
+    lanes = bits // (8 * wp.types.type_size_in_bytes(scalar))
+    assert loop["by_kind_lanes"] == {"fma": {lanes: loop["fma"]}} and loop["widths_bits"] == {bits: loop["fma"]}
+    assert loop["fma"] % floor.CPU_CHAINS == 0 and loop["flop_capacity"] == per_pass * loop["fma"] // floor.CPU_CHAINS
+    assert loop["fma_destinations"] == floor.CPU_CHAINS  # independent chains
+    clock = kerns["clock"][0]
+    clock.module.load(wp.get_device("cpu"))
+    cl = objcode.kernel_hot_loop(clock)  # clang may unroll the loop: whole passes, one chain
+    assert set(cl["by_kind_lanes"]) == {"fma"} and cl["fma"] % floor.CLOCK_CHAIN == 0 and cl["fma_destinations"] == 1
+    assert cl["by_kind_lanes"]["fma"] == {1: cl["fma"]}
+    th = floor.theoretical_cpu_peak(scalar, 3.0e9, bits, 2)
+    assert th["flops"] == 2 * floor.FMA_PORTS * lanes * 2 * 3.0e9 and th["lanes"] == lanes
+
+
+@needs_x86_objdump
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_floor_cannot_be_beaten(precision):
+    """Count-based, load-independent: the flops counted per step of the default rk4 lane
+    kernel, spread over the arithmetic instructions of its compiled hot loop, stay below what
+    one instruction of the peak loop does, so floor ≤ time and achieved ≤ 100 %."""
+    from dpwarp.bench.runner import kernel_lanes
+    from dpwarp.flipmap import SCALARS
+
+    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[precision])
+    k.module.load(wp.get_device("cpu"))
+    ops = count_step_ops(k, "poly")
+    loop = objcode.kernel_hot_loop(k)
+    peak = floor._cpu_peak_kernels(SCALARS[precision], floor.simd_bits())["flops"][0]
+    peak.module.load(wp.get_device("cpu"))
+    chk = floor.code_check(loop, ops["flops"], kernel_lanes(precision), objcode.kernel_hot_loop(peak))
+    assert chk["ok"], chk
+    assert chk["lane_loop_flop_capacity_per_step"] >= 0.95 * ops["flops"]  # the count is what the code does
+    fl = floor.floor(ops, {"flops": 1e9, "theoretical_flops": 2e9, "div": 1e9, "sincos": 1e9})
+    assert fl["flops_rate"] == 2e9 and fl["seconds_per_step"] == max(fl["parts_s"].values()) <= fl["serial_seconds_per_step"]

@@ -13,6 +13,7 @@ import datetime
 import os
 import platform
 import resource
+import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -348,12 +349,39 @@ class Bench:
             eng = [r for r in self.records if r["impl"] == "dpwarp-engine" and r["device"] == device and r["precision"] == prec
                    and r["fast_math"] == fast and r["integrator"] == "rk4" and r["mode"] == "fixed"]
             measured = got[0]["steps_per_s"] if got else (eng[0]["steps_per_s"] if eng else None)
+            extra = {}
+            if not device.startswith("cuda"):
+                extra = self._cpu_floor_code(k, ops, prec, pk, measured)
             self.floors.append(dict(device=device, precision=prec, fast_math=fast, trig=trig, ops_per_step=ops, peaks=pk, **fl,
                                     measured_steps_per_s=measured,
-                                    achieved=(measured / fl["steps_per_s"]) if measured else None))
+                                    achieved=(measured / fl["steps_per_s"]) if measured else None, **extra))
             log(f"floor {device} {prec}{'+fast' if fast else ''}: {ops['flops']} flop + {ops['div']} div + {ops['sincos']} sincos per step "
                 f"-> {fl['steps_per_s']:.3e} steps/s at peak; measured {measured or float('nan'):.3e} "
                 f"({(measured or 0) / fl['steps_per_s']:.0%})")
+
+    def _cpu_floor_code(self, kernel, ops, prec, pk, measured) -> dict:
+        """The CPU floor's evidence: the lane kernel's hot loop as compiled (vector widths,
+        FMAs), the count-based check that the floor cannot be beaten, the fraction of the
+        theoretical FMA limit reached."""
+        from . import objcode
+
+        lanes = kernel_lanes(prec)
+        out = {"fma_limit_fraction": (measured * ops["flops"] / pk["theoretical_flops"]) if measured else None}
+        try:
+            loop = objcode.kernel_hot_loop(kernel)
+        except (objcode.ObjdumpMissing, OSError, subprocess.CalledProcessError) as e:
+            self.skipped.append({"what": "object code", "device": "cpu", "reason": str(e)})
+            return out
+        out["kernel_code"] = dict(loop or {}, lanes=lanes, arith_per_step=(loop["arith"] / lanes) if loop else None)
+        if loop and pk["code"].get("flops"):
+            out["code_check"] = floor.code_check(loop, ops["flops"], lanes, pk["code"]["flops"])
+        th, code = pk["theoretical"], pk["code"].get("flops") or {}
+        log(f"peak cpu {prec}: measured {pk['flops']:.3e} flop/s on {pk['cores']} cores ({pk['flops_one_core']:.3e} on one: "
+            f"{pk['fma_per_cycle_one_core']:.2f} FMA/cycle, scaling {pk['core_scaling']:.2f}x); theoretical {th['flops']:.3e} = "
+            f"{th['cores']} cores x {th['fma_ports']} FMA pipes x {th['lanes']} lanes x 2 flop x {th['clock_hz'] / 1e9:.2f} GHz; "
+            f"peak loop {code.get('fma', 0)} FMA at {sorted(code.get('widths_bits', {}))} bits; kernel loop "
+            f"{(loop or {}).get('arith', 0)} arith ({(loop or {}).get('fma', 0)} FMA) at {sorted((loop or {}).get('widths_bits', {}))} bits per {lanes} lanes")
+        return out
 
     # ------------------------------------------------------------------ sweep
 
@@ -514,6 +542,11 @@ class Bench:
         }
 
 
+def kernel_lanes(prec: str) -> int:
+    """Pixels per CPU thread of the default rk4 kernel in ``prec``."""
+    return KernelOptions().resolved(INTEGRATORS["rk4"], SCALARS[prec]).lanes
+
+
 def _whole(res):
     return Tile(0, 0, 0, res, res)
 
@@ -544,10 +577,20 @@ def table(rep: dict) -> str:
     for a in rep["accuracy"]:
         lines.append(f"accuracy {a['impl']:14s} {a['device']:7s} {a['precision'] + ('+fast' if a['fast_math'] else ''):12s} "
                      f"t={a['t']:g}: median |Δθ| {a['median_abs_err_rad']:.1e} rad, p99 {a['p99_abs_err_rad']:.1e}")
+    for p in rep["peaks"]:
+        th = p.get("theoretical")
+        lines.append(f"peak  {p['device']:7s} {p['precision'] + ('+fast' if p['fast_math'] else ''):12s} measured {p['flops'] / 1e9:8.1f} Gflop/s"
+                     + (f", theoretical {th['flops'] / 1e9:.1f} = {th['cores']} cores x {th['fma_ports']} FMA x {th['lanes']} lanes x 2 x "
+                        f"{th['clock_hz'] / 1e9:.2f} GHz ({p['flops'] / th['flops']:.0%}); one core {p['fma_per_cycle_one_core']:.2f} FMA/cycle, "
+                        f"2 cores {p['core_scaling']:.2f}x; peak loop {(p['code'].get('flops') or {}).get('fma', '?')} FMA "
+                        f"{sorted((p['code'].get('flops') or {}).get('widths_bits', {}))} bit" if th else ""))
     for f in rep["floor"]:
+        kc = f.get("kernel_code")
         lines.append(f"floor {f['device']:7s} {f['precision'] + ('+fast' if f['fast_math'] else ''):12s} {f['ops_per_step']['flops']} flop "
                      f"+ {f['ops_per_step']['div']} div + {f['ops_per_step']['sincos']} sincos/step: limit {f['steps_per_s'] / 1e6:.1f} "
-                     f"Msteps/s, achieved {f['achieved'] or 0:.0%}")
+                     f"Msteps/s, achieved {f['achieved'] or 0:.0%}"
+                     + (f", FMA limit {f['fma_limit_fraction']:.0%}" if f.get("fma_limit_fraction") else "")
+                     + (f"; kernel loop {kc['arith']} arith ({kc['fma']} FMA, {sorted(kc['widths_bits'])} bit) per {kc['lanes']} lanes" if kc else ""))
     for v in rep["variants"]:
         lines.append(f"variant {v['device']:7s} {v['precision']:8s} {v['mode']:5s} {v['variant']:34s} {v['steps_per_s'] / 1e6:10.1f} Msteps/s")
     for s in rep["skipped"]:
