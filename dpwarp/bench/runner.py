@@ -583,19 +583,24 @@ def table(rep: dict) -> str:
                      + (f", theoretical {th['flops'] / 1e9:.1f} = {th['cores']} cores x {th['fma_ports']} FMA x {th['lanes']} lanes x 2 x "
                         f"{th['clock_hz'] / 1e9:.2f} GHz ({p['flops'] / th['flops']:.0%}); one core {p['fma_per_cycle_one_core']:.2f} FMA/cycle, "
                         f"2 cores {p['core_scaling']:.2f}x; peak loop {(p['code'].get('flops') or {}).get('fma', '?')} FMA "
-                        f"{sorted((p['code'].get('flops') or {}).get('widths_bits', {}))} bit" if th else ""))
+                        f"{_bits((p['code'].get('flops') or {}).get('widths_bits', {}))} bit" if th else ""))
     for f in rep["floor"]:
         kc = f.get("kernel_code")
         lines.append(f"floor {f['device']:7s} {f['precision'] + ('+fast' if f['fast_math'] else ''):12s} {f['ops_per_step']['flops']} flop "
                      f"+ {f['ops_per_step']['div']} div + {f['ops_per_step']['sincos']} sincos/step: limit {f['steps_per_s'] / 1e6:.1f} "
-                     f"Msteps/s, achieved {f['achieved'] or 0:.0%}"
+                     f"Msteps/s, achieved " + (f"{f['achieved']:.0%}" if f["achieved"] is not None else "- (kernel not timed)")
                      + (f", FMA limit {f['fma_limit_fraction']:.0%}" if f.get("fma_limit_fraction") else "")
-                     + (f"; kernel loop {kc['arith']} arith ({kc['fma']} FMA, {sorted(kc['widths_bits'])} bit) per {kc['lanes']} lanes" if kc else ""))
+                     + (f"; kernel loop {kc['arith']} arith ({kc['fma']} FMA, {_bits(kc['widths_bits'])} bit) per {kc['lanes']} lanes" if kc else ""))
     for v in rep["variants"]:
         lines.append(f"variant {v['device']:7s} {v['precision']:8s} {v['mode']:5s} {v['variant']:34s} {v['steps_per_s'] / 1e6:10.1f} Msteps/s")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)
+
+
+def _bits(widths: dict) -> list[int]:
+    """Register widths of a counted loop, ascending (JSON keys are strings)."""
+    return sorted(int(b) for b in widths)
 
 
 def chart_series(rep: dict) -> dict:
