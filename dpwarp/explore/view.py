@@ -1,0 +1,228 @@
+"""The tile pyramid over the (θ1, θ2) plane, and the validated parameters of a request.
+
+The plane shown is the square ``θ1, θ2 ∈ [−L, L]`` with ``L = WORLD_HALF`` (3.1415926
+rad, just inside (−π, π), where every map window must lie).  Zoom level ``z`` cuts
+it into ``2^z × 2^z`` tiles; tile ``(z, x, y)`` (column ``x`` from the left, row ``y``
+from the top) is the window
+
+    θ1 ∈ −L + [x, x + 1] · 2L/2^z,     θ2 ∈ L − [y + 1, y] · 2L/2^z,
+
+computed at ``res × res`` pixels (pixel centres, row 0 the largest θ2, as every dpwarp
+map).  Leaflet's tile numbering of a ``CRS.Simple`` with the transformation written in
+``static/app.js`` is the same, so the page asks for exactly these tiles.
+
+Float64 resolves a window down to a few ulps of the angle per pixel: at |θ| ≈ 2–3 rad
+the doubles are 4.4e-16 rad apart, so a tile of 256 pixels stops resolving near zoom 43
+(a tile 7e-13 rad wide, pixels 4 ulps apart); :func:`max_zoom` stops there (zoom 14 in
+float32, whose states are 2.4e-7 rad apart near π).  See docs/explore.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping
+
+import numpy as np
+
+from .compute import COLORMAPS, MAP_KINDS, ColorScale, MapOptions, ParamError, RunParams, check
+
+WORLD_HALF = 3.1415926  #: half-width L of the plane shown (rad)
+#: Smallest pixel pitch allowed, in ulps of L in the state's precision.
+MIN_PIXEL_ULPS = 4.0
+#: Leaflet places tiles by integer pixel coordinates held in doubles: tile_px · 2^z ≤ 2^52.
+_MAX_PIXEL_EXPONENT = 52
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """What one request may cost (the server's ``--max-*`` options).
+
+    ``tile_px`` tile edge shown on screen (CSS pixels) and full resolution of a tile;
+    ``max_res`` largest tile resolution a request may ask for; ``max_t_max`` longest
+    integration (time units); ``max_tile_steps`` pendulum-steps of one tile at most
+    (res² × steps); ``tile_seconds`` integration time of one tile at most; ``max_queue``
+    tiles waiting or running at most; ``traj_t_max`` / ``traj_frames`` the longest
+    animated trajectory (time units) and its samples.
+    """
+
+    tile_px: int = 256
+    max_res: int = 512
+    max_t_max: float = 10000.0
+    max_tile_steps: float = 5e10
+    tile_seconds: float = 120.0
+    max_queue: int = 256
+    traj_t_max: float = 200.0
+    traj_frames: int = 1200
+    overview_res: int = 48
+
+    def __post_init__(self):
+        if not 8 <= self.tile_px <= 1024 or self.tile_px & (self.tile_px - 1):
+            raise ParamError("--tile-px", f"must be a power of two between 8 and 1024, got {self.tile_px}")
+        if not self.tile_px <= self.max_res <= 4096:
+            raise ParamError("--max-res", f"must be between --tile-px ({self.tile_px}) and 4096, got {self.max_res}")
+        for name in ("max_t_max", "max_tile_steps", "tile_seconds", "traj_t_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ParamError("--" + name.replace("_", "-"), f"must be a finite number > 0, got {v!r}")
+        if not 1 <= self.max_queue <= 100000:
+            raise ParamError("--max-queue", f"must be between 1 and 100000, got {self.max_queue}")
+
+    @property
+    def coarse_res(self) -> int:
+        """Resolution of a tile's first, coarse pass."""
+        return max(4, self.tile_px // 4)
+
+
+def max_zoom(precision: str, tile_px: int) -> int:
+    """Deepest zoom whose pixels are at least ``MIN_PIXEL_ULPS`` ulps of L apart."""
+    ulp = float(np.spacing(np.float32(WORLD_HALF) if precision == "float32" else np.float64(WORLD_HALF)))
+    z = math.floor(math.log2(2.0 * WORLD_HALF / (tile_px * MIN_PIXEL_ULPS * ulp)))
+    return max(0, min(z, _MAX_PIXEL_EXPONENT - int(math.log2(tile_px))))
+
+
+@dataclasses.dataclass(frozen=True)
+class Layer:
+    """One parameter set of the explorer: a map kind, its run parameters (window: the whole
+    plane at ``params.res`` = the overview resolution), map options and colour map."""
+
+    kind: str
+    params: RunParams
+    options: MapOptions
+    colormap: str
+
+    def compute_key(self) -> tuple:
+        """What the map values depend on (the colour map does not enter)."""
+        return (self.kind, tuple(sorted(self.params.to_dict().items())), tuple(sorted(self.options.to_dict().items())))
+
+    def tile_params(self, z: int, x: int, y: int, res: int) -> RunParams:
+        """The RunParams of tile ``(z, x, y)`` at ``res``² pixels (see the module docstring)."""
+        half = WORLD_HALF / (1 << z)
+        c1 = -WORLD_HALF + (2 * x + 1) * half
+        c2 = WORLD_HALF - (2 * y + 1) * half
+        return self.params.replace(center1=c1, center2=c2, span1=half, span2=half, res=res)
+
+    def flipmap_args(self) -> list[str]:
+        """The ``flipmap.py`` options of this parameter set (window options excluded)."""
+        p, o = self.params, self.options
+        args = ["--map", self.kind, "--model", p.model, "--m2", f"{p.m2 / p.m1:g}", "--l2", f"{p.l2 / p.l1:g}",
+                "--t-max", f"{p.t_max:g}", "--dt", f"{p.dt:g}", "--integrator", p.integrator,
+                "--precision", p.precision]
+        if self.kind != "trust":
+            args += ["--colormap", self.colormap]
+        if self.kind == "horizon" or (self.kind == "ftle" and o.ftle_method == "twin"):
+            args += ["--delta0", f"{o.delta0:g}"]
+        if self.kind == "horizon":
+            args += ["--tol", f"{o.tol:g}"]
+        return args
+
+
+def pixel_center(params: RunParams, row: int, col: int) -> tuple[float, float]:
+    """(θ1, θ2) of pixel (row, col) of a window, in the order of operations of the kernels'
+    ``initial_state`` (offset from the window centre times the pitch)."""
+    d1 = 2.0 * params.span1 / params.res
+    d2 = 2.0 * params.span2 / params.res
+    off = -0.5 * (params.res - 1)
+    return params.center1 + (off + col) * d1, params.center2 - (off + row) * d2
+
+
+def locate(z: int, res: int, theta1: float, theta2: float) -> tuple[int, int, int, int]:
+    """``(x, y, row, col)``: the tile of zoom ``z`` and its pixel (at ``res``) holding (θ1, θ2)."""
+    n = 1 << z
+    u = (theta1 + WORLD_HALF) / (2.0 * WORLD_HALF) * n
+    v = (WORLD_HALF - theta2) / (2.0 * WORLD_HALF) * n
+    x = min(n - 1, max(0, math.floor(u)))
+    y = min(n - 1, max(0, math.floor(v)))
+    col = min(res - 1, max(0, math.floor((u - x) * res)))
+    row = min(res - 1, max(0, math.floor((v - y) * res)))
+    return x, y, row, col
+
+
+# ------------------------------------------------------------------------------------------
+# query parsing: every value from the page is checked here, with a message naming it
+
+LAYER_KEYS = ("map", "model", "m2", "l2", "t_max", "dt", "integrator", "precision", "cmap", "delta0", "tol")
+DEFAULTS = {"map": "flip", "model": "rod", "m2": "1", "l2": "1", "t_max": "100", "dt": "0.01",
+            "integrator": "rk4", "precision": "float64", "delta0": "1e-9", "tol": "0.01"}
+#: query key of each RunParams / MapOptions option, for error messages
+_OPTION_KEYS = {"--m2": "m2", "--l2": "l2", "--t-max": "t_max", "--dt": "dt", "--model": "model",
+                "--integrator": "integrator", "--precision": "precision", "--delta0": "delta0", "--tol": "tol",
+                "--map": "map"}
+
+
+def query_error(option: str, message: str) -> ParamError:
+    return ParamError(_OPTION_KEYS.get(option, option.lstrip("-").replace("-", "_")), message)
+
+
+def number(query: Mapping[str, str], key: str, default: str | None = None) -> float:
+    text = query.get(key, default)
+    if text is None:
+        raise ParamError(key, "is missing")
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise ParamError(key, f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise ParamError(key, f"must be a finite number, got {text!r}")
+    return v
+
+
+def integer(query: Mapping[str, str], key: str, lo: int, hi: int, default: str | None = None) -> int:
+    text = query.get(key, default)
+    if text is None:
+        raise ParamError(key, "is missing")
+    try:
+        v = int(text)
+    except (TypeError, ValueError):
+        raise ParamError(key, f"expected a whole number, got {text!r}") from None
+    if not lo <= v <= hi:
+        raise ParamError(key, f"must be between {lo} and {hi}, got {v}")
+    return v
+
+
+def check_keys(query: Mapping[str, str], allowed) -> None:
+    for k in query:
+        if k not in allowed:
+            raise ParamError(k, f"unknown parameter; known: {', '.join(allowed)}")
+
+
+def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
+    """The :class:`Layer` a page's query describes; :class:`ParamError` (naming the query
+    key) when a value is missing, malformed, outside its domain or over ``limits``."""
+    q = {**DEFAULTS, **{k: v for k, v in query.items() if k in LAYER_KEYS}}
+    kind = q["map"]
+    if kind not in MAP_KINDS:
+        raise ParamError("map", f"unknown map {kind!r}; choose from {', '.join(MAP_KINDS)}")
+    cmap = q.get("cmap") or MAP_KINDS[kind].colormap or "viridis"
+    if cmap not in COLORMAPS:
+        raise ParamError("cmap", f"unknown colour map {cmap!r}; choose from {', '.join(COLORMAPS)}")
+    t_max = number(q, "t_max")
+    if t_max > limits.max_t_max:
+        raise ParamError("t_max", f"{t_max:g} is over this server's limit of {limits.max_t_max:g} (--max-t-max)")
+    try:
+        params = RunParams(model=q["model"], m1=1.0, m2=number(q, "m2"), l1=1.0, l2=number(q, "l2"), t_max=t_max,
+                           dt=number(q, "dt"), integrator=q["integrator"], precision=q["precision"],
+                           center1=0.0, center2=0.0, span1=WORLD_HALF, span2=WORLD_HALF, res=limits.overview_res)
+        options = MapOptions(delta0=number(q, "delta0"), tol=number(q, "tol"))
+        check(kind, params, options)
+    except ParamError as e:
+        raise query_error(e.option, e.message) from None
+    steps = float(limits.max_res) ** 2 * params.n_steps
+    if steps > limits.max_tile_steps:
+        per_pixel = limits.max_tile_steps / limits.max_res ** 2
+        raise ParamError("t_max", f"{params.n_steps} steps per pixel is over this server's limit of {per_pixel:.0f} "
+                         "(--max-tile-steps); lower t_max or raise dt")
+    return Layer(kind, params, options, cmap)
+
+
+def parse_scale(query: Mapping[str, str], layer: Layer) -> ColorScale | None:
+    """The colour scale given as ``lo``/``hi`` (both or neither; None when neither)."""
+    if "lo" not in query and "hi" not in query:
+        return None
+    lo, hi = number(query, "lo"), number(query, "hi")
+    log = MAP_KINDS[layer.kind].scale == "log"
+    if not lo < hi:
+        raise ParamError("hi", f"must be above lo ({lo:g}), got {hi:g}")
+    if log and lo <= 0:
+        raise ParamError("lo", f"the {layer.kind} map has a log scale: lo must be > 0, got {lo:g}")
+    return ColorScale(lo, hi, log, "" if layer.kind == "trust" else layer.colormap)

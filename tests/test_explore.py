@@ -1,0 +1,290 @@
+"""The explorer's server: tile geometry, tiles equal to the map API's output, caps and 4xx
+messages, cancellation of tiles nobody waits for, the disk cache, and the command line.
+(The page itself is tested in a real browser in test_explore_browser.py.)"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+pytest.importorskip("aiohttp")
+
+from dpwarp.explore import compute  # noqa: E402
+from dpwarp.explore.scheduler import Busy, TileScheduler  # noqa: E402
+from dpwarp.explore.server import Explorer, ServerThread  # noqa: E402
+from dpwarp.explore.view import WORLD_HALF, Limits, locate, max_zoom, parse_layer, pixel_center  # noqa: E402
+from dpwarp.maps import ColorScale, MapOptions, compute_map, map_image  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = "t_max=2&dt=0.01"
+
+
+@pytest.fixture(scope="module")
+def server():
+    st = ServerThread(Explorer(Limits(tile_px=16, max_res=64, max_queue=8), device="cpu"))
+    yield st
+    st.stop()
+
+
+def get(server, path):
+    try:
+        with urllib.request.urlopen(server.url + path, timeout=120) as r:
+            return r.status, r.read(), dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, e.read(), dict(e.headers)
+
+
+def test_tiles_cover_the_plane_and_locate_inverts_pixel_centres():
+    layer = parse_layer({}, Limits())
+    z, res = 3, 8
+    n = 1 << z
+    left = [layer.tile_params(z, x, 0, res).theta1_edges() for x in range(n)]
+    assert left[0][0] == pytest.approx(-WORLD_HALF, abs=1e-15) and left[-1][1] == pytest.approx(WORLD_HALF, abs=1e-15)
+    for (a0, a1), (b0, b1) in zip(left, left[1:]):
+        assert a1 == pytest.approx(b0, abs=1e-15)
+    rows = [layer.tile_params(z, 0, y, res).theta2_edges() for y in range(n)]
+    assert rows[0][1] == pytest.approx(WORLD_HALF, abs=1e-15)  # row 0 is the top of the plane
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        x, y, r, c = int(rng.integers(n)), int(rng.integers(n)), int(rng.integers(res)), int(rng.integers(res))
+        t1, t2 = pixel_center(layer.tile_params(z, x, y, res), r, c)
+        assert locate(z, res, t1, t2) == (x, y, r, c)
+
+
+def test_deepest_zoom_keeps_pixels_several_ulps_apart():
+    for precision, dtype in (("float64", np.float64), ("float32", np.float32)):
+        z = max_zoom(precision, 256)
+        pixel = 2 * WORLD_HALF / (256 * 2 ** z)
+        ulp = float(np.spacing(dtype(WORLD_HALF)))
+        assert 4 * ulp <= pixel < 8 * ulp
+    assert max_zoom("float64", 256) >= 36  # windows of 1e-10 rad (zoom ~36) and below are reachable
+
+
+def test_tile_png_is_the_map_api_output_for_that_window(server):
+    status, body, headers = get(server, f"tile/2/0/0.png?{FAST}&res=16&lo=0.5&hi=2")
+    assert status == 200 and headers["Content-Type"] == "image/png"
+    png = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+    layer = parse_layer({"t_max": "2"}, Limits(tile_px=16))
+    p = layer.tile_params(2, 0, 0, 16)
+    ref = compute_map("flip", p, MapOptions(), device="cpu")
+    assert np.isfinite(ref.values).any()  # the window holds flips: the comparison means something
+    want = map_image("flip", ref.values, ref.status, ColorScale(0.5, 2.0, True, "viridis"))
+    np.testing.assert_array_equal(png, want)
+    cached = server.explorer.scheduler.cache.get(("tile", layer.compute_key(), 2, 0, 0, 16))
+    np.testing.assert_array_equal(cached.values, ref.values)  # bitwise: the same kernels on the same starts
+    assert float(headers["X-Tile-Seconds"]) > 0 and int(headers["X-Tile-Steps"]) == ref.pendulum_steps
+
+
+@pytest.mark.parametrize("kind", ["ftle", "horizon", "energy", "trust"])
+def test_every_map_kind_serves_a_legend_and_tiles(server, kind):
+    status, body, _ = get(server, f"api/scale?map={kind}&{FAST}")
+    assert status == 200, body
+    lg = json.loads(body)
+    assert lg["map"] == kind and lg["units"]
+    assert ("categories" in lg) if kind == "trust" else (len(lg["lut_rgb"]) == 256 and lg["lo"] < lg["hi"])
+    status, body, _ = get(server, f"tile/1/0/0.png?map={kind}&{FAST}&res=8")
+    assert status == 200 and cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR).shape == (8, 8, 3)
+
+
+@pytest.mark.parametrize("path, key", [
+    ("tile/1/0/0.png?map=bogus", "map"),
+    ("tile/1/0/0.png?t_max=nan", "t_max"),
+    ("tile/1/0/0.png?t_max=-1", "t_max"),
+    ("tile/1/0/0.png?t_max=1e9", "t_max"),
+    ("tile/1/0/0.png?t_max=100&dt=1e-6", "t_max"),  # 1e8 steps a pixel: over the per-tile work cap
+    ("tile/1/0/0.png?res=100000", "res"),
+    ("tile/1/0/0.png?res=abc", "res"),
+    ("tile/1/5/0.png", "x"),
+    ("tile/99/0/0.png", "z"),
+    ("tile/1/0/0.png?foo=1", "foo"),
+    ("tile/1/0/0.png?model=spring", "model"),
+    ("tile/1/0/0.png?lo=3&hi=1", "hi"),
+    ("tile/1/0/0.png?map=horizon&precision=float32", "delta0"),
+    ("tile/1/0/0.png?cmap=rainbow", "cmap"),
+    ("api/probe?theta1=9&theta2=0&z=0", "theta1"),
+    ("api/trajectory?theta1=1", "theta2"),
+    ("api/command?c1=0&c2=0&s1=1&s2=1&res=0", "res"),
+])
+def test_bad_queries_get_400_with_a_message(server, path, key):
+    status, body, _ = get(server, path)
+    assert status == 400
+    msg = json.loads(body)["error"]
+    assert msg.startswith(key + ":") and "Traceback" not in msg
+
+
+def test_probe_and_trajectory_agree_with_the_tile(server):
+    q = f"{FAST}&m2=1"
+    assert get(server, f"tile/3/0/1.png?{q}&res=16")[0] == 200
+    layer = parse_layer({"t_max": "2", "m2": "1"}, Limits(tile_px=16))
+    vals = server.explorer.scheduler.cache.get(("tile", layer.compute_key(), 3, 0, 1, 16)).values
+    r, c = np.argwhere(np.isfinite(vals))[0]
+    t1, t2 = pixel_center(layer.tile_params(3, 0, 1, 16), int(r), int(c))
+    status, body, _ = get(server, f"api/probe?{q}&z=3&theta1={t1 + 1e-4!r}&theta2={t2 - 1e-4!r}")
+    pr = json.loads(body)
+    assert status == 200 and pr["res"] == 16 and (pr["theta1"], pr["theta2"]) == (t1, t2)
+    assert pr["value"] == vals[r, c]
+    status, body, _ = get(server, f"api/trajectory?{q}&theta1={t1!r}&theta2={t2!r}")
+    tr = json.loads(body)
+    assert status == 200
+    assert tr["flip_time"][0] == vals[r, c]  # the flip time shown is the map's own value
+    assert len(tr["t"]) == len(tr["a"]) == len(tr["separation"]) > 10 and tr["t"][-1] == pytest.approx(2.0)
+    assert tr["separation"][0] == pytest.approx(1e-9, rel=1e-6)
+    assert tr["energy_error"][0][0] == 0 and max(tr["energy_error"][0]) < 1e-3
+    a = np.array(tr["a"])
+    ref = compute.integrate("rod", a[:1], tr["t"][-1], 0.01, (1, 1, 1, 1, 1))
+    np.testing.assert_allclose(a[-1], ref[0], atol=1e-9)
+
+
+def test_command_reproduces_the_view(server):
+    from dpwarp.cli.common import params_from_args
+    from dpwarp.cli.flipmap import build_parser
+
+    status, body, _ = get(server, "api/command?map=horizon&t_max=50&l2=0.5&c1=0.25&c2=-1.5&s1=1e-11&s2=7.5e-12&res=640")
+    assert status == 200
+    argv = json.loads(body)["argv"]
+    assert argv[:2] == ["python3", "scripts/flipmap.py"]
+    a = build_parser().parse_args(argv[2:])
+    p = params_from_args(a)
+    assert (p.center1, p.center2, p.span1, p.span2, p.res) == (0.25, -1.5, 1e-11, 7.5e-12, 640)
+    assert (a.map, p.t_max, p.l2, a.delta0, a.tol) == ("horizon", 50, 0.5, 1e-9, 0.01)
+    # a zoomed-out view is clipped to the plane
+    argv = json.loads(get(server, "api/command?c1=0&c2=0&s1=5&s2=4&res=100")[1])["argv"]
+    p = params_from_args(build_parser().parse_args(argv[2:]))
+    assert p.span1 == p.span2 == WORLD_HALF
+
+
+def _slow_tile(res=16, t_max=400.0):
+    """An FTLE tile: every pixel runs to t_max (seconds of work on a CPU core)."""
+    layer = parse_layer({"map": "ftle", "t_max": str(t_max)}, Limits(tile_px=16))
+    return layer.tile_params(4, 11, 3, res)
+
+
+def test_a_running_tile_stops_when_cancelled_or_over_its_time():
+    p = _slow_tile()
+    cancel = threading.Event()
+    threading.Timer(0.3, cancel.set).start()
+    with pytest.raises(compute.TileCancelled):
+        compute.compute_tile("ftle", p, MapOptions(), "cpu", cancel, limit_s=600)
+    with pytest.raises(compute.TileTimeout):
+        compute.compute_tile("ftle", p, MapOptions(), "cpu", threading.Event(), limit_s=0.2)
+
+
+def test_scheduler_shares_jobs_drops_abandoned_ones_and_caps_the_queue():
+    sched = TileScheduler(["cpu"], max_queue=3, workers=1)
+    release = threading.Event()
+    calls = []
+
+    def blocking(device, cancel):
+        calls.append("block")
+        release.wait(30)
+        return "A"
+
+    def other(device, cancel):
+        calls.append("other")
+        return "B"
+
+    async def scenario():
+        a1 = asyncio.ensure_future(sched.run("a", 0, blocking))
+        a2 = asyncio.ensure_future(sched.run("a", 0, blocking))  # same key: shares the job
+        await asyncio.sleep(0.2)
+        b = asyncio.ensure_future(sched.run("b", 1, other))
+        c = asyncio.ensure_future(sched.run("c", 1, other))
+        await asyncio.sleep(0.1)
+        with pytest.raises(Busy):
+            await sched.run("d", 1, other)  # a (running), b, c: the queue is full
+        b.cancel()  # the page no longer shows b: it is dropped before it runs
+        await asyncio.sleep(0.1)
+        release.set()
+        assert await a1 == await a2 == "A"
+        assert await c == "B"
+        with pytest.raises(asyncio.CancelledError):
+            await b
+        assert await sched.run("a", 0, blocking) == "A"  # from the cache
+
+    asyncio.run(scenario())
+    sched.close()
+    assert calls == ["block", "other"]
+    assert sched.counts["dropped"] == 1 and sched.counts["shared"] == 1 and sched.counts["cache_hits"] == 1
+
+
+def test_a_request_that_goes_away_stops_its_tile(server):
+    """A client that closes the connection (a browser aborting a fetch) cancels the tile."""
+    before = dict(server.explorer.scheduler.counts)
+    host, port = server.url.split("//")[1].rstrip("/").split(":")
+    s = socket.create_connection((host, int(port)))
+    s.sendall(f"GET /tile/4/11/3.png?map=ftle&t_max=400&res=16&lo=0&hi=1 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+    time.sleep(1.0)
+    assert server.explorer.scheduler.running == 1
+    s.close()
+    for _ in range(100):
+        if server.explorer.scheduler.pending() == 0 and server.explorer.scheduler.running == 0:
+            break
+        time.sleep(0.1)
+    counts = server.explorer.scheduler.counts
+    assert counts["cancelled"] + counts["dropped"] > before.get("cancelled", 0) + before.get("dropped", 0)
+    assert server.explorer.scheduler.pending() == 0
+
+
+def test_disk_cache_serves_tiles_again_after_a_restart(tmp_path):
+    for expect_store in (False, True):
+        st = ServerThread(Explorer(Limits(tile_px=16), device="cpu", cache_dir=tmp_path / "cache"))
+        try:
+            a = get(st, f"tile/2/0/1.png?{FAST}&res=16&lo=0.5&hi=2")
+            assert a[0] == 200
+            assert [t["from_store"] for t in st.explorer.computed] == [expect_store]
+        finally:
+            st.stop()
+        if expect_store:
+            assert a[1] == first
+        first = a[1]
+
+
+def test_cli_rejects_bad_options_in_one_line(python_exe):
+    for args, word in ((["--tile-px", "100"], "--tile-px"), (["--device", "nope"], "--device"),
+                       (["--port", "70000"], "--port"), (["--max-queue", "0"], "--max-queue")):
+        p = subprocess.run([python_exe, "scripts/explore.py", *args], cwd=ROOT, capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+        assert p.returncode == 2 and word in p.stderr and "Traceback" not in p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_cli_serves_on_loopback_and_stops_on_ctrl_c(python_exe):
+    p = subprocess.Popen([python_exe, "scripts/explore.py", "--port", "0", "--device", "cpu"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        line = p.stdout.readline()
+        assert line.startswith("explore: open http://127.0.0.1:"), line
+        url = line.split()[-1]
+        with urllib.request.urlopen(url + "api/config", timeout=60) as r:
+            assert json.loads(r.read())["tile_px"] == 256
+        with urllib.request.urlopen(url, timeout=60) as r:
+            assert b"leaflet.js" in r.read()
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    assert p.returncode == 0 and "Traceback" not in err, err
+
+
+def test_vendored_viewer_is_present_with_its_licence():
+    vendor = ROOT / "dpwarp" / "explore" / "static" / "vendor" / "leaflet"
+    assert (vendor / "leaflet.js").stat().st_size > 100_000
+    assert "BSD 2-Clause" in (vendor / "LICENSE").read_text() and "1.9.4" in (vendor / "VERSION").read_text()
+    html = (ROOT / "dpwarp" / "explore" / "static" / "index.html").read_text()
+    assert "http://" not in html and "https://" not in html  # works offline: nothing from a CDN
+    assert math.isclose(WORLD_HALF, math.pi, abs_tol=1e-7) and WORLD_HALF < math.pi

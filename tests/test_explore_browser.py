@@ -1,0 +1,108 @@
+"""The explorer's page in a real headless Chromium: it loads, zooms three levels computing new
+tiles for the deeper window, animates a clicked pendulum, and logs no console error.
+
+Kept to seconds of CPU: 64-pixel tiles, t_max = 4 √(l/g), a small viewport."""
+
+from __future__ import annotations
+
+import base64
+import json
+import urllib.request
+
+import cv2
+import numpy as np
+import pytest
+
+pytest.importorskip("aiohttp")
+
+from dpwarp.explore.server import Explorer, ServerThread  # noqa: E402
+from dpwarp.explore.view import Limits  # noqa: E402
+
+TILE = 64
+START = "?map=flip&t_max=4&c=2.1,0.8&z=3"  # the edge of a flip lobe
+
+# every tile of the current zoom level has its full pass drawn
+_SETTLED = f"""() => {{
+  const m = window.dpExplore && window.dpExplore.map, lay = m && window.dpExplore.layer();
+  if (!lay) return false;
+  const z = m.getZoom();
+  const tiles = Object.values(lay._tiles).filter((t) => t.coords.z === z);
+  return tiles.length > 0 && tiles.every((t) => t.el.dataset.res === '{TILE}');
+}}"""
+
+
+@pytest.fixture
+def explorer_url():
+    st = ServerThread(Explorer(Limits(tile_px=TILE), device="cpu"))
+    yield st
+    st.stop()
+
+
+def _canvas_tile(page, z, x, y):
+    """BGR pixels of the page's canvas of tile (z, x, y)."""
+    url = page.evaluate(f"""() => {{
+      const t = Object.values(window.dpExplore.layer()._tiles)
+        .find((t) => t.coords.z === {z} && t.coords.x === {x} && t.coords.y === {y});
+      return t ? t.el.toDataURL('image/png') : null;
+    }}""")
+    assert url is not None, (z, x, y)
+    return cv2.imdecode(np.frombuffer(base64.b64decode(url.split(",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
+
+
+def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, tmp_path):
+    page = browser_page
+    st = explorer_url
+    page.set_viewport_size({"width": 640, "height": 420})
+    page.goto(st.url + START)
+    page.wait_for_function(_SETTLED, timeout=120_000)
+    page.screenshot(path=str(tmp_path / "explore-start.png"))
+    z0 = page.evaluate("dpExplore.map.getZoom()")
+    for _ in range(3):
+        page.click(".leaflet-control-zoom-in")
+        page.wait_for_function(_SETTLED, timeout=120_000)
+    z = page.evaluate("dpExplore.map.getZoom()")
+    assert z == z0 + 3
+    page.screenshot(path=str(tmp_path / "explore-zoomed.png"))
+
+    # the server computed full-resolution tiles for the deeper window
+    stats = json.loads(urllib.request.urlopen(st.url + "api/stats", timeout=60).read())
+    deep = [t for t in stats["computed"] if t["z"] == z and t["res"] == TILE]
+    assert deep, stats["computed"][-5:]
+
+    # ... and they show structure that the coarse zoom's tile, upscaled, does not have
+    q = page.evaluate("dpExplore.layer().options.query")
+    k = 1 << (z - z0)
+    s = TILE // k
+    shown = page.evaluate(f"Object.values(dpExplore.layer()._tiles).filter((t) => t.coords.z === {z})"
+                          ".map((t) => [t.coords.x, t.coords.y])")
+    differ = []
+    for x, y in shown:
+        fine = _canvas_tile(page, z, x, y)
+        assert fine.shape == (TILE, TILE, 3)
+        png = urllib.request.urlopen(f"{st.url}tile/{z0}/{x // k}/{y // k}.png?{q}&res={TILE}", timeout=60).read()
+        coarse = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)  # cached: the page showed it
+        part = coarse[(y % k) * s:(y % k + 1) * s, (x % k) * s:(x % k + 1) * s]
+        upscaled = cv2.resize(part, (TILE, TILE), interpolation=cv2.INTER_NEAREST)
+        differ.append(np.any(fine != upscaled, axis=2).mean())
+    assert np.mean(differ) > 0.02, f"only {np.mean(differ):.1%} of the deep pixels differ from the upscaled coarse tiles"
+
+    # the URL holds the view
+    assert f"z={z}" in page.url and "map=flip" in page.url
+
+    # click a start: the pendulum and its plots appear
+    box = page.locator("#map").bounding_box()
+    page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.6)
+    page.mouse.click(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.6)
+    page.wait_for_selector("#pendulum:not([hidden])", timeout=120_000)
+    page.wait_for_timeout(500)
+    n = page.evaluate("dpExplore.pendulum().t.length")
+    assert n > 10
+    ink = page.evaluate("""() => {
+      const c = document.getElementById('plot-sep'), d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+      let lit = 0; for (let i = 0; i < d.length; i += 4) if (d[i] + d[i + 1] + d[i + 2] > 300) lit++;
+      return lit;
+    }""")
+    assert ink > 100  # the separation curve and its labels are drawn
+    assert page.inner_text("#r-val") != "–"  # the cursor readout got a value
+    page.screenshot(path=str(tmp_path / "explore-pendulum.png"))
+    assert page.console_errors == []
