@@ -90,6 +90,20 @@ def test_tile_png_is_the_map_api_output_for_that_window(server):
     assert float(headers["X-Tile-Seconds"]) > 0 and int(headers["X-Tile-Steps"]) == ref.pendulum_steps
 
 
+def test_compute_tile_is_compute_map_on_each_device(device):
+    layer = parse_layer({"t_max": "2"}, Limits(tile_px=16))
+    p = layer.tile_params(2, 0, 0, 16)
+    d = compute.compute_tile("flip", p, MapOptions(), device, threading.Event(), limit_s=600)
+    ref = compute_map("flip", p, MapOptions(), device=device)
+    np.testing.assert_array_equal(d.values, ref.values)
+    np.testing.assert_array_equal(d.status, ref.status)
+    assert d.device == device and d.steps == ref.pendulum_steps > 0
+    cancel = threading.Event()
+    cancel.set()
+    with pytest.raises(compute.TileCancelled):
+        compute.compute_tile("ftle", _slow_tile(), MapOptions(), device, cancel, limit_s=600)
+
+
 @pytest.mark.parametrize("kind", ["ftle", "horizon", "energy", "trust"])
 def test_every_map_kind_serves_a_legend_and_tiles(server, kind):
     status, body, _ = get(server, f"api/scale?map={kind}&{FAST}")

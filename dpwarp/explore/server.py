@@ -56,9 +56,9 @@ async def _errors(request: web.Request, handler):
         return _error(503, f"busy: {e}; retry when the view has settled")
     except TileTimeout as e:
         return _error(503, f"the tile took longer than {e.args[0]:g} s (--tile-seconds); lower t_max or res")
+    except TileCancelled:
+        return _error(503, "the tile was cancelled: the server is shutting down")
     except web.HTTPException:
-        raise
-    except (asyncio.CancelledError, TileCancelled):
         raise
     except Exception as e:  # noqa: BLE001 - the page gets one line, the server log the type
         print(f"explore: {request.path}: {type(e).__name__}: {e}", file=sys.stderr)

@@ -10,7 +10,8 @@
   const cfg = await (await fetch('/api/config')).json();
   const W = cfg.world_half, T = cfg.tile_px;
 
-  function say(text) { $('message').textContent = text || ''; }
+  // one line over the map: an error (red) or, with info, a note (blue)
+  function say(text, info) { const m = $('message'); m.textContent = text || ''; m.className = info ? 'info' : ''; }
 
   // ---- controls, filled from the server's catalogue and the URL ------------------------------
   function fill(name, values, labels) {
@@ -231,7 +232,9 @@
 
   // ---- cursor readout --------------------------------------------------------------------------
   function ulp(x) { return Math.pow(2, Math.floor(Math.log2(Math.max(Math.abs(x), 1e-300))) - 52); }
-  function digits() { return Math.max(4, Math.min(17, Math.ceil(-Math.log10(2 * W / (T << 0) / Math.pow(2, map.getZoom()))) + 2)); }
+  function digits() {   // decimals that resolve a pixel of the current zoom
+    return Math.max(4, Math.min(17, Math.ceil(-Math.log10(2 * W / T / Math.pow(2, map.getZoom()))) + 2));
+  }
   function showZoom() {
     const px = 2 * W / (T * Math.pow(2, map.getZoom()));
     const ctr = map.getCenter();
@@ -280,8 +283,8 @@
     if (!r.ok) { say(body.error); return; }
     $('cmd').value = body.text;
     $('cmd').select();
-    try { await navigator.clipboard.writeText(body.text); say('command copied'); }
-    catch (e) { say('select the command above and copy it (the clipboard was not available)'); }
+    try { await navigator.clipboard.writeText(body.text); say('command copied', true); setTimeout(() => say(''), 2000); }
+    catch (e) { say('the clipboard is not available here: the command is selected in the panel, copy it from there', true); }
   });
 
   // ---- click: animate a pendulum and its twin --------------------------------------------------
@@ -309,7 +312,7 @@
     const pr = await (await fetch('/api/probe?' + q)).json();   // snap to the pixel centre
     if (pr.error) { say(pr.error); return; }
     q.set('theta1', String(pr.theta1)); q.set('theta2', String(pr.theta2));
-    say('integrating the start and its twin…');
+    say('integrating the start and its twin…', true);
     const r = await fetch('/api/trajectory?' + q);
     const d = await r.json();
     if (!r.ok) { say(d.error); return; }
