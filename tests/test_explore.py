@@ -11,7 +11,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 import urllib.error
@@ -241,7 +240,7 @@ def test_a_request_that_goes_away_stops_its_tile(server):
     before = dict(server.explorer.scheduler.counts)
     host, port = server.url.split("//")[1].rstrip("/").split(":")
     s = socket.create_connection((host, int(port)))
-    s.sendall(f"GET /tile/4/11/3.png?map=ftle&t_max=400&res=16&lo=0&hi=1 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+    s.sendall("GET /tile/4/11/3.png?map=ftle&t_max=400&res=16&lo=0&hi=1 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
     time.sleep(1.0)
     assert server.explorer.scheduler.running == 1
     s.close()
@@ -255,17 +254,17 @@ def test_a_request_that_goes_away_stops_its_tile(server):
 
 
 def test_disk_cache_serves_tiles_again_after_a_restart(tmp_path):
+    bodies = []
     for expect_store in (False, True):
         st = ServerThread(Explorer(Limits(tile_px=16), device="cpu", cache_dir=tmp_path / "cache"))
         try:
-            a = get(st, f"tile/2/0/1.png?{FAST}&res=16&lo=0.5&hi=2")
-            assert a[0] == 200
+            status, body, _ = get(st, f"tile/2/0/1.png?{FAST}&res=16&lo=0.5&hi=2")
+            assert status == 200
             assert [t["from_store"] for t in st.explorer.computed] == [expect_store]
+            bodies.append(body)
         finally:
             st.stop()
-        if expect_store:
-            assert a[1] == first
-        first = a[1]
+    assert bodies[0] == bodies[1]
 
 
 def test_cli_rejects_bad_options_in_one_line(python_exe):

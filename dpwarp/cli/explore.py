@@ -54,7 +54,7 @@ def build_parser() -> CleanParser:
 def _main(argv: list[str] | None) -> int:
     a = build_parser().parse_args(argv)
     try:
-        import aiohttp  # noqa: F401
+        import aiohttp  # noqa: F401  (the explore extra)
     except ImportError:
         raise ParamError("explore", "needs aiohttp: pip install 'dpwarp[explore]'") from None
     from ..explore.server import Explorer
