@@ -57,8 +57,9 @@ def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, t
     page.wait_for_function(_SETTLED, timeout=120_000)
     page.screenshot(path=str(tmp_path / "explore-start.png"))
     z0 = page.evaluate("dpExplore.map.getZoom()")
-    for _ in range(3):
+    for k in range(1, 4):
         page.click(".leaflet-control-zoom-in")
+        page.wait_for_function(f"dpExplore.map.getZoom() === {z0 + k}", timeout=60_000)  # the zoom has started
         page.wait_for_function(_SETTLED, timeout=120_000)
     z = page.evaluate("dpExplore.map.getZoom()")
     assert z == z0 + 3
