@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "flipmap": "dpwarp.cli.flipmap:entry",
     "atlas": "dpwarp.cli.atlas:entry",
     "bench": "dpwarp.bench.cli:entry",
+    "explore": "dpwarp.cli.explore:main",
     "animate": "dpwarp.cli.animate:main",
 }
 
