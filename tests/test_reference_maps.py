@@ -1,0 +1,33 @@
+"""Every map kind reproduces the reference outputs saved before the device layer was redesigned.
+
+``tests/reference/maps.npz`` holds the values, status codes and pendulum-step counts of a
+fixed set of small CPU runs (every map kind, both models, float32 and float64; see
+``tests/reference/make_reference.py``), written by the pre-redesign kernels.  Those
+kernels used the platform sin/cos for every sensitivity map, so the maps computed with
+the same trig (``KernelOptions(trig="native")``) must match them bitwise: values,
+statuses and step counts.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+from dpwarp.maps import compute_map
+
+from reference.make_reference import CASES, options_of, params_of
+
+REF = np.load(os.path.join(os.path.dirname(__file__), "reference", "maps.npz"))
+
+
+def _same(a, b):
+    return np.array_equal(a, b, equal_nan=True)
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_map_matches_reference_bitwise(case):
+    name, kind = case[0], case[1]
+    r = compute_map(kind, params_of(case), options_of(case), "cpu", tile_size=16)
+    assert _same(r.status, REF[name + "/status"])
+    assert _same(r.values, REF[name + "/values"])
+    assert r.pendulum_steps == int(REF[name + "/steps"])
