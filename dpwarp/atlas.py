@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import figure
-from .kernels.divergence import MapStatus
+from .kernels.status import MapStatus
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
 from .kernels.status import Status

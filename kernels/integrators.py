@@ -12,6 +12,13 @@ scalar type (float32 / float64): one source for both.
   collocation method (order 2s); its stage equations are solved by a fixed number
   of fixed-point sweeps (converges for ``h · ‖∂f/∂y‖ < 1``).
 
+The builders are generic in the state length (``dim``): the tangent (variational)
+step is the same tableau applied to the 8-vector ``(y, v)`` with the right-hand side
+``(f(y), J(y) v)`` (:func:`~dpwarp.kernels.models.coefficient_rhs_tangent`).  For an
+explicit tableau, and for the fixed number of fixed-point sweeps of the Gauss–Legendre
+method, that is exactly the derivative of the numerical step map (differentiation
+commutes with the stages), and its ``y`` part is the plain step's arithmetic.
+
 To add an integrator, add an instance to :data:`INTEGRATORS` (for an explicit or
 Gauss method, its tableau is all it takes).
 """
@@ -121,9 +128,22 @@ class ExplicitRK:
         """Right-hand-side evaluations per step (pendulum-step cost unit)."""
         return sum(_needed_stages(self.tableau))
 
-    def build(self, rhs):
-        """``@wp.func step(y, h, p)`` for the model right-hand side ``rhs``."""
-        return _build_explicit(self.tableau, rhs)
+    @property
+    def implicit(self) -> bool:
+        return False
+
+    def cpu_lanes(self, scalar) -> int:
+        """Pixels per CPU thread that suit this step: one 512-bit register of states."""
+        return 16 if scalar == wp.float32 else 8
+
+    def build(self, rhs, dim: int = 4):
+        """``@wp.func step(y, h, p)`` for the right-hand side ``rhs(y, p)`` of ``dim`` components."""
+        return _build_explicit(self.tableau, rhs, dim)
+
+    def build_tangent(self, rhs_tangent):
+        """``step(z, h, p)`` of the 8-vector ``z = (y, v)``: state and tangent vector together
+        (``rhs_tangent(z, p) = (f(y), J(y) v)``; see the module docstring)."""
+        return _build_explicit(self.tableau, rhs_tangent, 8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,19 +167,30 @@ class GaussLegendre:
     def rhs_evaluations(self) -> int:
         return self.tableau.stages * (self.iterations + 1)
 
-    def build(self, rhs):
-        return _build_gauss(self.tableau, self.iterations, rhs)
+    @property
+    def implicit(self) -> bool:
+        return True
+
+    def cpu_lanes(self, scalar) -> int:
+        """Two lanes: the step is ~5× longer than RK4's, and 4 lanes took minutes to compile."""
+        return 2
+
+    def build(self, rhs, dim: int = 4):
+        return _build_gauss(self.tableau, self.iterations, rhs, dim)
+
+    def build_tangent(self, rhs_tangent):
+        return _build_gauss(self.tableau, self.iterations, rhs_tangent, 8)
 
 
 @functools.lru_cache(maxsize=None)
-def _build_explicit(tab: ButcherTableau, rhs):
+def _build_explicit(tab: ButcherTableau, rhs, dim: int):
     s = tab.stages
     need = _needed_stages(tab)
     a, b = tab.a, tab.b
 
     @wp.func(inline=True)  # one call site per kernel loop; inlining lets the CPU vectorise lanes
     def explicit_rk_step(y: Any, h: Any, p: Any):
-        k = wp.matrix(shape=(s, 4), dtype=type(h))
+        k = wp.matrix(shape=(s, dim), dtype=type(h))
         for i in range(wp.static(s)):
             if wp.static(need[i]):
                 yi = y
@@ -177,18 +208,18 @@ def _build_explicit(tab: ButcherTableau, rhs):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_gauss(tab: ButcherTableau, iterations: int, rhs):
+def _build_gauss(tab: ButcherTableau, iterations: int, rhs, dim: int):
     s = tab.stages
     a, b = tab.a, tab.b
 
     @wp.func(inline=True)
     def gauss_legendre_step(y: Any, h: Any, p: Any):
-        k = wp.matrix(shape=(s, 4), dtype=type(h))
+        k = wp.matrix(shape=(s, dim), dtype=type(h))
         f0 = rhs(y, p)
         for i in range(wp.static(s)):
             k[i] = f0
         for _it in range(wp.static(iterations)):
-            knew = wp.matrix(shape=(s, 4), dtype=type(h))
+            knew = wp.matrix(shape=(s, dim), dtype=type(h))
             for i in range(wp.static(s)):
                 yi = y
                 for j in range(wp.static(s)):

@@ -213,14 +213,143 @@ def coefficient_rhs(trig: str = "native"):
     return rhs
 
 
+def _make_two_link_energy(cos):
+    @wp.func
+    def two_link_energy(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+        """Total energy ``T + V`` of ``y`` for the coefficients ``a..e`` (zero of V at the pivot)."""
+        w1 = y[2]
+        w2 = y[3]
+        half = type(a)(0.5)
+        t = half * a * w1 * w1 + half * b * w2 * w2 + c * w1 * w2 * cos(y[0] - y[1])
+        return t - d * cos(y[0]) - e * cos(y[1])
+
+    return two_link_energy
+
+
+@wp.func(inline=True)
+def cos_poly(x: Any):
+    """``cos x`` from :func:`sincos_poly` (no library call)."""
+    return sincos_poly(x)[1]
+
+
+two_link_energy = _make_two_link_energy(wp.cos)
+
+
+@functools.lru_cache(maxsize=None)
+def coefficient_energy(trig: str = "native"):
+    """``@wp.func energy(y, k)``: :func:`two_link_energy` with ``k = vector(a, b, c, d, e)``;
+    ``trig`` ``native`` uses the library cos, ``poly`` the polynomial one (vectorisable)."""
+    energy5 = two_link_energy if trig == "native" else _make_two_link_energy(cos_poly)
+
+    @wp.func
+    def energy(y: Any, k: Any):
+        return energy5(y, k[0], k[1], k[2], k[3], k[4])
+
+    return energy
+
+
+# --- tangent (variational) equations --------------------------------------------------
+#
+# Differentiating ``M α = F`` along a tangent vector ``v = (δθ1, δθ2, δω1, δω2)`` gives
+# ``M δα = δF − (δM) α``: one more 2×2 solve with the same matrix.  With δΔ = δθ1 − δθ2::
+#
+#     δF1 = −c ω2² cos Δ δΔ − d cos θ1 δθ1 − 2 c ω2 sin Δ δω2
+#     δF2 =  c ω1² cos Δ δΔ − e cos θ2 δθ2 + 2 c ω1 sin Δ δω1
+#     δM  = −c sin Δ δΔ · [[0, 1], [1, 0]]
+#     r   = δF − δM α = δF + c sin Δ δΔ (α2, α1)
+#     J v = (δω1, δω2, M⁻¹ r)
+#
+# Only the coefficient form enters, so every model gets its exact Jacobian.  ``f`` is
+# odd, so ``J`` is even: a mirrored trajectory carries a bitwise identical tangent.
+
+
 @wp.func
-def two_link_energy(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
-    """Total energy ``T + V`` of ``y`` for the coefficients ``a..e`` (zero of V at the pivot)."""
+def _jvp_from_trig(y: Any, v: Any, al1: Any, al2: Any, s1: Any, c1: Any, s2: Any, c2: Any,
+                   a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``J(y) v`` given the accelerations ``al1, al2`` and sin/cos of θ1, θ2 at ``y``."""
+    sd = s1 * c2 - c1 * s2
+    cd = c1 * c2 + s1 * s2
     w1 = y[2]
     w2 = y[3]
-    half = type(a)(0.5)
-    t = half * a * w1 * w1 + half * b * w2 * w2 + c * w1 * w2 * wp.cos(y[0] - y[1])
-    return t - d * wp.cos(y[0]) - e * wp.cos(y[1])
+    two = type(a)(2.0)
+    m12 = c * cd
+    dd = v[0] - v[1]
+    csd = c * sd * dd
+    r1 = -c * w2 * w2 * cd * dd - d * c1 * v[0] - two * c * w2 * sd * v[3] + csd * al2
+    r2 = c * w1 * w1 * cd * dd - e * c2 * v[1] + two * c * w1 * sd * v[2] + csd * al1
+    inv_det = type(a)(1.0) / (a * b - m12 * m12)
+    da1 = (b * r1 - m12 * r2) * inv_det
+    da2 = (a * r2 - m12 * r1) * inv_det
+    return type(y)(v[2], v[3], da1, da2)
+
+
+@wp.func
+def two_link_jvp(y: Any, v: Any, f: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``J(y) v`` (``d/dε f(y + ε v)`` at ε = 0) for the coefficients ``a..e``; ``f`` must be
+    ``two_link_rhs(y, a..e)``.  Same vector type as ``y``."""
+    sc1 = sincos_native(y[0])
+    sc2 = sincos_native(y[1])
+    return _jvp_from_trig(y, v, f[2], f[3], sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+
+
+@wp.func
+def two_link_jacobian(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """The 4×4 Jacobian ``∂f/∂y`` (row i = component i of f, column j = component j of y)."""
+    f = two_link_rhs(y, a, b, c, d, e)
+    one = type(a)(1.0)
+    zero = type(a)(0.0)
+    j0 = two_link_jvp(y, type(y)(one, zero, zero, zero), f, a, b, c, d, e)
+    j1 = two_link_jvp(y, type(y)(zero, one, zero, zero), f, a, b, c, d, e)
+    j2 = two_link_jvp(y, type(y)(zero, zero, one, zero), f, a, b, c, d, e)
+    j3 = two_link_jvp(y, type(y)(zero, zero, zero, one), f, a, b, c, d, e)
+    m = wp.matrix(shape=(4, 4), dtype=type(a))
+    for i in range(4):
+        m[i, 0] = j0[i]
+        m[i, 1] = j1[i]
+        m[i, 2] = j2[i]
+        m[i, 3] = j3[i]
+    return m
+
+
+@functools.lru_cache(maxsize=None)
+def coefficient_rhs_tangent(trig: str = "native"):
+    """``@wp.func rhs(z, k)`` of the 8-vector ``z = (y, v)``: ``(f(y), J(y) v)`` with one
+    sin/cos pair per angle for both; ``k = vector(a, b, c, d, e)``.
+
+    ``f`` is computed with the expressions of :func:`two_link_rhs`, in the same order, so
+    the state part of a tangent step is bitwise the plain step.
+    """
+    sincos = SINCOS[trig]
+
+    @wp.func(inline=True)
+    def rhs_tangent(z: Any, k: Any):
+        a = k[0]
+        b = k[1]
+        c = k[2]
+        d = k[3]
+        e = k[4]
+        y = wp.vector(z[0], z[1], z[2], z[3])
+        v = wp.vector(z[4], z[5], z[6], z[7])
+        sc1 = sincos(y[0])
+        sc2 = sincos(y[1])
+        s1 = sc1[0]
+        c1 = sc1[1]
+        s2 = sc2[0]
+        c2 = sc2[1]
+        sd = s1 * c2 - c1 * s2
+        cd = c1 * c2 + s1 * s2
+        w1 = y[2]
+        w2 = y[3]
+        m12 = c * cd
+        f1 = -c * w2 * w2 * sd - d * s1
+        f2 = c * w1 * w1 * sd - e * s2
+        inv_det = type(a)(1.0) / (a * b - m12 * m12)
+        alpha1 = (b * f1 - m12 * f2) * inv_det
+        alpha2 = (a * f2 - m12 * f1) * inv_det
+        jv = _jvp_from_trig(y, v, alpha1, alpha2, s1, c1, s2, c2, a, b, c, d, e)
+        return type(z)(w1, w2, alpha1, alpha2, jv[0], jv[1], jv[2], jv[3])
+
+    return rhs_tangent
 
 
 @wp.func
@@ -268,6 +397,7 @@ class Model:
     host_coefficients: Callable[[float, float, float, float, float], tuple]
     rhs: Any = dataclasses.field(init=False, repr=False, compare=False)
     energy: Any = dataclasses.field(init=False, repr=False, compare=False)
+    jacobian: Any = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         coefficients = self.coefficients
@@ -282,8 +412,27 @@ class Model:
             a, b, c, d, e = coefficients(p, y[0])
             return two_link_energy(y, a, b, c, d, e)
 
+        @wp.func
+        def jacobian(y: Any, p: PendulumParams):
+            a, b, c, d, e = coefficients(p, y[0])
+            return two_link_jacobian(y, a, b, c, d, e)
+
         object.__setattr__(self, "rhs", rhs)
         object.__setattr__(self, "energy", energy)
+        object.__setattr__(self, "jacobian", jacobian)
+
+    @functools.cached_property
+    def coefficient_vector(self):
+        """``@wp.func (PendulumParams, like) -> vector(a, b, c, d, e)`` in ``like``'s scalar type
+        (computed once per thread by the map kernels, not once per stage)."""
+        coefficients = self.coefficients
+
+        @wp.func
+        def coefficient_vector(p: PendulumParams, like: Any):
+            a, b, c, d, e = coefficients(p, like)
+            return wp.vector(a, b, c, d, e)
+
+        return coefficient_vector
 
     def flip_energy(self, m1: float, m2: float, l1: float, l2: float, g: float) -> float:
         """Least total energy at which either arm can reach the upright position.

@@ -22,3 +22,21 @@ FLIPPED = wp.constant(int(Status.FLIPPED))
 LOW_ENERGY = wp.constant(int(Status.LOW_ENERGY))
 NO_FLIP = wp.constant(int(Status.NO_FLIP))
 NONFINITE = wp.constant(int(Status.NONFINITE))
+
+
+class MapStatus(enum.IntEnum):
+    """Status codes of the sensitivity maps (numbered after :class:`Status`, so one int32
+    status array can hold any map's codes)."""
+
+    DONE = 5  #: integrated to t_max; the value is valid (ftle, energy)
+    SEPARATED = 6  #: horizon: the twin separated by more than tol; the value is that time
+    NOT_SEPARATED = 7  #: horizon: still within tol at t_max; value NaN
+    TRUSTED = 8  #: trust: both runs agree within tol; the value is their difference
+    TRUSTED_NO_FLIP = 9  #: trust (flip): neither run flipped within t_max; value NaN
+    UNTRUSTED = 10  #: trust: both runs ended (flipped / reached t_max) but differ by more than tol
+    UNTRUSTED_ONE_FLIP = 11  #: trust (flip): one run flipped, the other not within tol of it or of t_max
+
+
+DONE = wp.constant(int(MapStatus.DONE))
+SEPARATED = wp.constant(int(MapStatus.SEPARATED))
+NOT_SEPARATED = wp.constant(int(MapStatus.NOT_SEPARATED))

@@ -70,11 +70,14 @@ def test_bad_option_is_one_error_line_and_no_output(tmp_path):
 @pytest.mark.parametrize("integrator, div, sincos", [("rk4", 4, 8), ("dopri5", 6, 12), ("gauss4", 21, 42)])
 def test_operations_are_counted_from_the_generated_kernel(integrator, div, sincos):
     """One division and two sincos per right-hand side evaluation (gauss4: 1 + 2 × 10 sweeps)."""
-    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS[integrator], wp.float32)
-    k.module.load(wp.get_device("cpu"))
-    native = count_step_ops(k, "native")
+    counts = {}
+    for trig in ("native", "poly"):  # each CPU module holds only the trig it was built with
+        k = make_fixed_kernel(MODELS["rod"], INTEGRATORS[integrator], wp.float32, trig=trig)
+        k.module.load(wp.get_device("cpu"))
+        counts[trig] = count_step_ops(k, trig)
+    native = counts["native"]
     assert native["div"] == div and native["sincos"] == sincos and native["flops"] > 20 * div
-    poly = count_step_ops(k, "poly")  # the polynomial sin/cos are plain arithmetic: more flops, no sincos
+    poly = counts["poly"]  # the polynomial sin/cos are plain arithmetic: more flops, no sincos
     assert poly["div"] == div and poly["sincos"] == 0 and poly["flops"] > native["flops"]
 
 

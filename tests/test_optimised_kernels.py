@@ -1,8 +1,9 @@
 """Every speed-up of the flip kernels keeps the map: the optimised kernels against REFERENCE.
 
 REFERENCE is the plain form (one pixel per thread in Warp's order, platform sin/cos).
-Vectorised CPU lanes and the CUDA patch order change no bit of a pixel's arithmetic,
-so they must match the one-pixel form with the same sin/cos exactly.  The polynomial
+Vectorised CPU lanes, the CUDA patch order and lane refill change no bit of a pixel's
+arithmetic, so they must match the one-pixel form with the same sin/cos exactly, for
+every map kind.  The polynomial
 sin/cos differ from the platform's in the last bits: flip times then agree closely
 inside the predictable horizon (chaos amplifies the difference later), and the same
 pixels flip.
@@ -17,6 +18,7 @@ import warp as wp
 from dpwarp.bench.jobs import OptionFlipTile, factory
 from dpwarp.engine import run_map
 from dpwarp.kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, patch_pixel
+from dpwarp.maps import MapOptions, compute_map
 from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS, sincos_native, sincos_poly
 from dpwarp.kernels.status import Status
@@ -129,6 +131,7 @@ def test_lanes_and_pixel_order_change_no_bit(precision, device):
     p = MAP.replace(precision=precision, res=30, t_max=6.0)
     one = flip_map(p, device, {"trig": "poly", "lanes": 1, "layout": "rows"})
     for opts, kw in (({"trig": "poly"}, {}), ({"trig": "poly", "lanes": 8, "lane_rows": 1}, {"tile_size": 7}),
+                     ({"trig": "poly", "refill": False}, {"tile_size": 11}),
                      ({"trig": "poly", "layout": "patch"}, {"tile_size": 13, "launch_seconds": 1e-4})):
         other = flip_map(p, device, opts, **kw)
         np.testing.assert_array_equal(one.values, other.values)
@@ -151,11 +154,27 @@ def test_fixed_kernel_matches_the_reference_fixed_kernel(device):
     y0 = np.concatenate([rng.uniform(-3, 3, (res, res, 2)), rng.uniform(-1, 1, (res, res, 2))], axis=2)
     out = []
     for opts in (REF, {}):
-        k = make_fixed_kernel(MODELS["point"], INTEGRATORS["rk4"], wp.float64, **opts)
+        k = make_fixed_kernel(MODELS["point"], INTEGRATORS["rk4"], wp.float64, device=device, **opts)
         y = wp.array(y0, dtype=wp.vec4d, device=device)
         wp.launch(k, dim=(res, res), inputs=[p, wp.float64(0.01), 200, y], device=device)
         out.append(y.numpy())
     assert np.abs(out[0] - out[1]).max() < 1e-9
+
+
+@pytest.mark.parametrize("kind, opts", [("ftle", {}), ("horizon", dict(delta0=1e-3, tol=3e-3)), ("energy", {}),
+                                        ("trust", dict(trust_tol=1e-4))])
+def test_every_map_is_the_same_with_and_without_refill_and_lanes(kind, opts, device):
+    """The sensitivity maps get the same lanes and refill as the flip map: bitwise the same map
+    with refill off, and with one pixel per thread (same sin/cos), cut into odd tiles."""
+    p = RunParams(model="rod", precision="float32", res=20, t_max=4.0, dt=0.02)
+    mo = MapOptions(**opts)
+    base = compute_map(kind, p, mo, device, kernel=KernelOptions(trig="poly"), tile_size=20)
+    for ko, kw in ((KernelOptions(trig="poly", refill=False), {"tile_size": 9}),
+                   (KernelOptions(trig="poly", lanes=1, layout="rows"), {"tile_size": 7, "launch_seconds": 1e-4})):
+        other = compute_map(kind, p, mo, device, kernel=ko, **kw)
+        np.testing.assert_array_equal(base.values, other.values)
+        np.testing.assert_array_equal(base.status, other.status)
+        assert base.pendulum_steps == other.pendulum_steps
 
 
 @pytest.mark.cuda

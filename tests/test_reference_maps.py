@@ -3,8 +3,9 @@
 ``tests/reference/maps.npz`` holds the values, status codes and pendulum-step counts of a
 fixed set of small CPU runs (every map kind, both models, float32 and float64; see
 ``tests/reference/make_reference.py``), written by the pre-redesign kernels.  Those
-kernels used the platform sin/cos for every sensitivity map, so the maps computed with
-the same trig (``KernelOptions(trig="native")``) must match them bitwise: values,
+kernels used the polynomial sin/cos for the CPU flip map and the platform sin/cos for
+every sensitivity map, so the maps computed with the same trig (the default for flip,
+``KernelOptions(trig="native")`` for the others) must match them bitwise: values,
 statuses and step counts.
 """
 
@@ -13,6 +14,7 @@ import os
 import numpy as np
 import pytest
 
+from dpwarp.kernels.driver import KernelOptions
 from dpwarp.maps import compute_map
 
 from reference.make_reference import CASES, options_of, params_of
@@ -24,10 +26,22 @@ def _same(a, b):
     return np.array_equal(a, b, equal_nan=True)
 
 
+NATIVE = KernelOptions(trig="native")
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_map_matches_reference_bitwise(case):
+    """CPU lanes with refill (the default form) and the platform sin/cos: the old bits.
+
+    The trust map now runs the judged map's own kernels twice and compares afterwards, so
+    its reference run is no longer stopped early: its step count is larger, its values
+    and statuses are the same."""
     name, kind = case[0], case[1]
-    r = compute_map(kind, params_of(case), options_of(case), "cpu", tile_size=16)
+    kernel = KernelOptions() if kind == "flip" else NATIVE
+    r = compute_map(kind, params_of(case), options_of(case), "cpu", kernel=kernel, tile_size=16)
     assert _same(r.status, REF[name + "/status"])
     assert _same(r.values, REF[name + "/values"])
-    assert r.pendulum_steps == int(REF[name + "/steps"])
+    if kind == "trust":
+        assert r.pendulum_steps >= int(REF[name + "/steps"])
+    else:
+        assert r.pendulum_steps == int(REF[name + "/steps"])

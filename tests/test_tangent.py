@@ -8,8 +8,7 @@ import warp as wp
 
 from dpwarp.flipmap import pendulum_params
 from dpwarp.kernels.integrators import INTEGRATORS
-from dpwarp.kernels.models import MODELS, PendulumParams
-from dpwarp.kernels.tangent import build_tangent_step, tangent_functions
+from dpwarp.kernels.models import MODELS, PendulumParams, coefficient_rhs_tangent
 from dpwarp.params import RunParams
 
 
@@ -20,9 +19,11 @@ def kernels(model_name, integrator_name, scalar):
     vec = wp.types.vector(4, scalar)
     mat = wp.types.matrix((4, 4), scalar)
     rhs = model.rhs
-    _, jacobian = tangent_functions(model)
+    jacobian = model.jacobian
+    coefficient_vector = model.coefficient_vector
     step = INTEGRATORS[integrator_name].build(rhs)
-    tstep = build_tangent_step(model, INTEGRATORS[integrator_name])
+    tstep = INTEGRATORS[integrator_name].build_tangent(coefficient_rhs_tangent("native"))
+    vec8 = wp.types.vector(8, scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
     def eval_rhs_jac(p: PendulumParams, y: wp.array(dtype=vec), f: wp.array(dtype=vec), jac: wp.array(dtype=mat)):
@@ -42,9 +43,11 @@ def kernels(model_name, integrator_name, scalar):
     ):
         i = wp.tid()
         y_plain[i] = step(y[i], h, p)
-        yn, vn = tstep(y[i], v[i], h, p)
-        y_tan[i] = yn
-        v_tan[i] = vn
+        a = y[i]
+        b = v[i]
+        zn = tstep(vec8(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]), h, coefficient_vector(p, scalar(0.0)))
+        y_tan[i] = vec(zn[0], zn[1], zn[2], zn[3])
+        v_tan[i] = vec(zn[4], zn[5], zn[6], zn[7])
 
     return eval_rhs_jac, eval_steps
 

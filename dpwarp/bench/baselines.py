@@ -311,7 +311,7 @@ class DpwarpKernelImpl(Impl):
         self.scalar = SCALARS[precision]
         opts = dict(options or {})
         opts.setdefault("fast_math", fast_math)
-        self.kernel = make_fixed_kernel(MODELS[model], INTEGRATORS[integrator], self.scalar, **opts)
+        self.kernel = make_fixed_kernel(MODELS[model], INTEGRATORS[integrator], self.scalar, device=device, **opts)
         self.p = params
         self.workers = 1 if device.startswith("cuda") else (workers or os.cpu_count() or 1)
         self.vec = wp.types.vector(4, self.scalar)

@@ -4,18 +4,20 @@
 exit): the pure integration throughput through the real engine (tiles, one worker
 thread per CPU core or one per CUDA device, launches sized to ~0.25 s).
 ``OptionFlipTile``: :class:`dpwarp.flipmap.FlipTile` with kernel options (fast math,
-trig, layout, lanes) — the real flip map, early exit and energy skip as configured.
+trig, layout, lanes, refill) — the real flip map, early exit and energy skip as configured.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import warp as wp
 
 from ..engine import TileResult
-from ..flipmap import SCALARS, FlipTile, pendulum_params
-from ..grid import Tile, tile_grid
-from ..kernels.flip import make_fixed_kernel, make_flip_kernels
+from ..flipmap import FlipTile
+from ..grid import Tile
+from ..kernels.driver import KernelOptions, make_fixed_kernel
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams
@@ -26,16 +28,12 @@ class FixedTile:
 
     def __init__(self, params: RunParams, tile: Tile, device: str, options: dict | None = None):
         self.params, self.tile, self.device = params, tile, device
-        self.scalar = SCALARS[params.precision]
+        self._start = FlipTile(params.replace(energy_skip=False), tile, device)
+        self.scalar = self._start.scalar
         model, integ = MODELS[params.model], INTEGRATORS[params.integrator]
-        self.start_kernel, _ = make_flip_kernels(model, integ, self.scalar)
-        self.kernel = make_fixed_kernel(model, integ, self.scalar, **(options or {}))
-        shape = (tile.rows, tile.cols)
-        self.y = wp.empty(shape, dtype=wp.types.vector(4, self.scalar), device=device)
-        self._status = wp.empty(shape, dtype=wp.int32, device=device)
-        self._t = wp.empty(shape, dtype=wp.float64, device=device)
-        self._steps = wp.empty(shape, dtype=wp.int32, device=device)
-        self.p = pendulum_params(params)
+        self.kernel = make_fixed_kernel(model, integ, self.scalar, device=device, **(options or {}))
+        self.y = self._start.state.z
+        self.p = self._start.sa.params
         self.n_total = params.n_steps
         self._done = 0
 
@@ -44,9 +42,7 @@ class FixedTile:
         return self._done
 
     def start(self) -> None:
-        wp.launch(self.start_kernel, dim=self.y.shape,
-                  inputs=[tile_grid(self.params, self.tile), self.p, float("-inf")],
-                  outputs=[self.y, self._status, self._t, self._steps], device=self.device)
+        self._start.start()
         self._done = 0
 
     def step(self, n: int) -> int:
@@ -62,14 +58,11 @@ class FixedTile:
 
 
 class OptionFlipTile(FlipTile):
-    """:class:`~dpwarp.flipmap.FlipTile` whose kernels are built with ``options``."""
+    """:class:`~dpwarp.flipmap.FlipTile` whose kernels are built with ``options`` (a dict of
+    :class:`~dpwarp.kernels.driver.KernelOptions` fields)."""
 
     def __init__(self, params: RunParams, tile: Tile, device: str, options: dict | None = None):
-        super().__init__(params, tile, device)
-        if options:
-            self.start_kernel, self.advance_kernel = make_flip_kernels(
-                MODELS[params.model], INTEGRATORS[params.integrator], self.scalar, **options
-            )
+        super().__init__(params, tile, device, KernelOptions(**(options or {})))
 
 
 def factory(cls, options: dict | None):
@@ -79,3 +72,7 @@ def factory(cls, options: dict | None):
         return cls(params, tile, device, options)
 
     return make
+
+
+def kernel_options(**kw) -> KernelOptions:
+    return dataclasses.replace(KernelOptions(), **kw)

@@ -151,10 +151,11 @@ class Bench:
             for integ in self.s.integrators:
                 for model in self.s.models:
                     m, i = MODELS[model], INTEGRATORS[integ]
-                    fs, fa = make_flip_kernels(m, i, sc, fast_math=fast)
-                    jobs.append((f"flip_advance {model} {integ} {prec}{' fast' if fast else ''}", fa))
-                    jobs.append((f"fixed_advance {model} {integ} {prec}{' fast' if fast else ''}", make_fixed_kernel(m, i, sc, fast_math=fast)))
-                    jobs.append((f"flip_start {model} {integ} {prec}", fs))
+                    fk = make_flip_kernels(m, i, sc, device=device, fast_math=fast)
+                    jobs.append((f"flip_advance {model} {integ} {prec}{' fast' if fast else ''}", fk.advance))
+                    jobs.append((f"fixed_advance {model} {integ} {prec}{' fast' if fast else ''}",
+                                 make_fixed_kernel(m, i, sc, device=device, fast_math=fast)))
+                    jobs.append((f"flip_start {model} {integ} {prec}", fk.start))
         self.load_kernels(device, jobs)
 
     def load_kernels(self, device: str, jobs: list) -> None:
@@ -338,7 +339,7 @@ class Bench:
             self.peaks.append(dict(device=device, precision=prec, fast_math=fast, **pk))
             opt = KernelOptions(fast_math=fast)
             trig = opt.trig_for(device.startswith("cuda"))
-            k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[prec], fast_math=fast)
+            k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[prec], device=device, fast_math=fast)
             ops = floor.count_step_ops(k, trig)
             if ops is None:
                 self.skipped.append({"what": "op count", "device": device, "reason": "kernel source not in Warp's cache"})
@@ -404,9 +405,10 @@ class Bench:
         jobs = []
         for prec, name, opts in todo:
             sc = SCALARS[prec]
-            fs, fa = make_flip_kernels(MODELS["rod"], INTEGRATORS["rk4"], sc, **opts)
-            jobs += [(f"flip_advance {prec} {name}", fa), (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], sc, **opts)),
-                     (f"flip_start {prec}", fs)]
+            fk = make_flip_kernels(MODELS["rod"], INTEGRATORS["rk4"], sc, device=device, **opts)
+            jobs += [(f"flip_advance {prec} {name}", fk.advance),
+                     (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], sc, device=device, **opts)),
+                     (f"flip_start {prec}", fk.start)]
         self.load_kernels(device, jobs)
         for prec, name, opts in todo:
             if self.out_of_time("variants"):
@@ -451,7 +453,7 @@ class Bench:
             while job.steps_done < job.n_total:
                 if job.step(job.n_total) == 0:
                     break
-            steps = job.steps.numpy().astype(np.float64)
+            steps = job.state.steps.numpy().astype(np.float64)
             for ph, pw in ((1, 32), (4, 8), (8, 4), (1, 16), (4, 4), (2, 4), (16, 16), (1, 256)):
                 if res % ph or res % pw:
                     continue

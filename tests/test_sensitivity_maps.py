@@ -17,8 +17,7 @@ import pytest
 
 from dpwarp.flipmap import compute_flip_map
 from dpwarp.grid import Tile
-from dpwarp.kernels.divergence import MapStatus
-from dpwarp.kernels.status import Status
+from dpwarp.kernels.status import MapStatus, Status
 from dpwarp.maps import (
     MAP_KINDS,
     FTLETile,

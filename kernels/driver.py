@@ -1,0 +1,733 @@
+"""The one advance driver of every map: a solver advances each pixel, an observer watches it.
+
+A map kernel is built from four values (:func:`make_map_kernels`):
+
+* a **model** (:mod:`~dpwarp.kernels.models`): the right-hand side, from five coefficients
+  computed once per thread;
+* a **solver** (an integrator of :mod:`~dpwarp.kernels.integrators`): it owns its step,
+  for the plain state and for the tangent system;
+* an **observer** (:class:`Observer`: the flip map in :mod:`~dpwarp.kernels.flip`, the
+  sensitivity maps in :mod:`~dpwarp.kernels.sensitivity`): which system the pixel carries
+  (``plain`` state, ``tangent`` state + tangent vector, or ``twin`` state + twin), its
+  per-pixel values and what it does at each accepted step;
+* :class:`KernelOptions` and the **device kind** (``"cpu"`` or ``"cuda"``, a compile-time
+  switch: each module holds only its own device's code).
+
+Per pixel the tile keeps (kernel arguments bundled in the ``TileState`` struct):
+``z`` the system state, vector(D, scalar), D = 4 or 8; ``ov`` the observer's values,
+vector(NV, float64); ``status`` int32 (:mod:`~dpwarp.kernels.status`); ``steps`` int32
+accepted steps of this pixel.  The observer's own parameters are one ``@wp.struct`` (its
+``Params``), the step's are :class:`StepArgs`-like (model constants, ``h``, ``step0``,
+``n_steps``, ``n_total``).
+
+What the driver does for every pixel, one launch (``advance``)::
+
+    load z, ov                                # status must be ACTIVE
+    repeat up to n = min(n_steps, n_total - step0) times:
+        z1 = solver step of z                 # the solver's per-pixel hook
+        ov, code = observe(op, ov, z, z1, kv)      # cheap, branch-free: an event?
+        if code != ACTIVE:                    # event inside the step: flip, separation, NaN
+            ov = resolve(op, ov, z, z1, index, h, code)     # e.g. the Hermite root
+            stop with status code
+        z = z1
+        if index + 1 is a multiple of period(op) or the last step:
+            ov, z, code = checkpoint(op, ov, z, index + 1, last)   # FTLE renormalisation
+        if the last step: ov, status = finish(op, ov, z)
+    store z, ov, status, steps
+
+``index`` is the pixel's clock: the global index of the accepted step (0-based at its
+start).  The fixed-step solver's clock is the global step index, so times are bitwise
+``(step0 + k − 1 + s) · h`` (:func:`fixed_step_time`) however the run is cut into
+launches, and periodic work is keyed to it.
+
+**To add an adaptive solver**: give it a per-pixel clock (time ``t``, trial step ``h``,
+accepted and rejected counts: extra ``TileState`` fields, loaded and stored beside
+``z``), make its hook return ``(z1, accepted, t, h_taken)`` for one attempt, and call the
+observer only on accepted attempts with ``(z, z1)`` and that step's ``h``; pass a
+``time_at(index, t0, h, s)`` that returns ``t0 + s·h`` instead of
+:func:`fixed_step_time` when building the observer (``Observer.build(..., time_at)``).
+Periodic checkpoints keep counting accepted steps (``index``); ``last`` becomes "the
+step reached t_max".  In the CPU lanes the attempt is a select per lane like the rest
+(a rejected lane keeps its state), so lanes with different step sizes stay in lock step.
+
+**Layouts.**  CUDA (and the CPU with ``lanes=1``): one pixel per thread, in 8×4 warp
+patches (``layout="patch"``) or Warp's row order.  CPU, ``lanes`` > 1: one thread
+integrates ``lanes`` pixels in lock step, held component by component in (D, lanes)
+matrices so that clang packs the lanes into SIMD registers; the vectorised inner loop
+(:func:`_lanes` ``inner``) has no call and no branch around the lanes, and leaves as
+soon as one lane has something to do (an event, a checkpoint, its last step or the
+launch's budget), which the scalar outer loop handles.
+
+**Refill.**  With ``refill`` (default) a lane or thread whose pixel finished takes the
+next unfinished pixel of the tile from an atomic counter (``TileState.counter``), so no
+lane idles while work remains.  A pixel's arithmetic does not depend on its lane or on
+when it is taken, so maps are bitwise the same with and without refill.  On CUDA the
+host launches fewer threads than pixels (about as many as the GPU keeps resident); on
+the CPU one thread per tile takes every pixel.
+
+Kernel options change no bit of a pixel's arithmetic except the last bits of sin/cos
+(``trig``) and of ``fast_math``.
+"""
+
+import dataclasses
+import functools
+from typing import Any
+
+import warp as wp
+
+from .grid import TileGrid, initial_state
+from .models import PendulumParams, coefficient_rhs, coefficient_rhs_tangent
+from .status import ACTIVE
+
+# Warp 1.19's default CPU flags add ``-mllvm -slp-recursion-max-depth=4``, which stops
+# clang's SLP vectoriser from packing the lanes' long expression trees (measured 5×
+# slower); the lane kernels keep the host's features and LLVM's default depth, and raise
+# the SLP scheduling budget (the default made dopri5's flip lanes scalar again: 4× slower).
+LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
+
+LAYOUTS = ("patch", "rows")
+TRIGS = ("auto", "native", "poly")
+DEVICE_KINDS = ("cpu", "cuda")
+
+
+@dataclasses.dataclass(frozen=True)
+class KernelOptions:
+    """How an advance kernel is built (see the module docstring).  Hashable: a cache key.
+
+    ``trig``: ``native`` (platform sin/cos, CUDA ``sincosf``), ``poly`` (branch-free
+    polynomials in Warp, vectorisable) or ``auto`` (native on CUDA, poly on the CPU).
+    ``layout``: CUDA thread order, ``patch`` (8×4 per warp) or ``rows``.
+    ``lanes``: pixels per CPU thread, ``None`` for the solver's default
+    (:meth:`cpu_lanes`); their patch is ``lane_rows`` × ``lanes / lane_rows``.
+    ``fast_math``: Warp's ``fast_math`` module option (CUDA ``--use_fast_math``; Warp's
+    CPU compiler has no fast-math mode).  ``refill``: finished lanes take new pixels.
+    """
+
+    trig: str = "auto"
+    layout: str = "patch"
+    lanes: int | None = None
+    lane_rows: int | None = None
+    fast_math: bool = False
+    refill: bool = True
+
+    def __post_init__(self):
+        if self.trig not in TRIGS:
+            raise ValueError(f"trig must be one of {TRIGS}, got {self.trig!r}")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
+        if self.lanes is not None and not 1 <= self.lanes <= 64:
+            raise ValueError(f"lanes must be between 1 and 64, got {self.lanes}")
+        if self.lane_rows is not None and (self.lanes is None or self.lanes % self.lane_rows):
+            raise ValueError("lane_rows needs lanes and must divide it")
+
+    def resolved(self, integrator, scalar, device_kind: str = "cpu", dim: int = 4) -> "KernelOptions":
+        """Defaults filled in; on CUDA ``lanes`` is 1 and ``trig`` never ``auto``.  Systems of
+        ``dim`` = 8 components (tangent, twin) get half the solver's lanes by default: the
+        same register footprint, and half the code to compile."""
+        if device_kind not in DEVICE_KINDS:
+            raise ValueError(f"device kind must be one of {DEVICE_KINDS}, got {device_kind!r}")
+        lanes = self.lanes if self.lanes is not None else max(1, integrator.cpu_lanes(scalar) * 4 // dim)
+        if device_kind == "cuda":
+            lanes = 1
+        lane_rows = self.lane_rows
+        if lane_rows is None or device_kind == "cuda":
+            lane_rows = {16: 4, 8: 2, 4: 2}.get(lanes, 1)
+        trig = self.trig
+        if trig == "auto":
+            trig = "native" if device_kind == "cuda" else "poly"
+        return dataclasses.replace(self, trig=trig, lanes=lanes, lane_rows=lane_rows, fast_math=bool(self.fast_math))
+
+    def trig_for(self, cuda: bool) -> str:
+        if self.trig == "auto":
+            return "native" if cuda else "poly"
+        return self.trig
+
+
+REFERENCE = KernelOptions(trig="native", layout="rows", lanes=1, refill=False)
+"""The plain form: one pixel per thread in Warp's order, platform sin/cos, accurate maths, no refill."""
+
+
+def module_options(opt: KernelOptions) -> dict:
+    options = {}
+    if opt.fast_math:
+        options["fast_math"] = True
+    if opt.lanes > 1:
+        options["cpu_compiler_flags"] = LANE_CPU_FLAGS
+    return options
+
+
+def device_kind(device) -> str:
+    """``"cuda"`` or ``"cpu"`` for a Warp device or its name."""
+    return "cuda" if str(device).startswith("cuda") else "cpu"
+
+
+# --- pixel orders -------------------------------------------------------------------------
+
+
+@wp.func
+def block_pixel(i: int, rows: int, cols: int, br: int, bc: int):
+    """Pixel ``(row, col)`` number ``i`` of a ``rows`` × ``cols`` tile in ``br`` × ``bc`` block order.
+
+    Inside the full blocks (block-row-major) the pixels of a block are consecutive
+    (row-major inside it); the pixels right of and below the last full block follow row
+    by row.  A bijection of ``0 … rows·cols − 1`` onto the tile's pixels.
+    """
+    rows_b = (rows // br) * br
+    cols_b = (cols // bc) * bc
+    nb = rows_b * cols_b
+    rr = int(0)
+    cc = int(0)
+    if i < nb:
+        size = br * bc
+        blk = i // size
+        w = i - blk * size
+        per_row = cols_b // bc
+        b_r = blk // per_row
+        b_c = blk - b_r * per_row
+        rr = b_r * br + w // bc
+        cc = b_c * bc + w - (w // bc) * bc
+    else:
+        rem = i - nb
+        wr = cols - cols_b
+        right = rows_b * wr
+        if rem < right:
+            rr = rem // wr
+            cc = cols_b + rem - rr * wr
+        else:
+            rem = rem - right
+            rr = rows_b + rem // cols
+            cc = rem - (rem // cols) * cols
+    return rr, cc
+
+
+@wp.func
+def patch_index(i: int, rows: int, cols: int):
+    """Pixel of thread ``i``: 16×16 pixel blocks per 256 threads, an 8-row × 4-column patch per
+    32-thread warp; the pixels right of and below the last full block follow row by row.
+    A bijection.  (Measured on a 256² map to t = 100: 51 % of a warp's lane-steps are useful
+    in 8×4 patches, 30 % in 1×32 strips.)"""
+    rows16 = (rows // 16) * 16
+    cols16 = (cols // 16) * 16
+    rr = int(0)
+    cc = int(0)
+    if i < rows16 * cols16:
+        blk = i // 256
+        w = i - blk * 256
+        br = blk // (cols16 // 16)
+        bc = blk - br * (cols16 // 16)
+        warp = w // 32
+        lane = w - warp * 32
+        rr = br * 16 + (warp // 4) * 8 + lane // 4
+        cc = bc * 16 + (warp - (warp // 4) * 4) * 4 + (lane - (lane // 4) * 4)
+    else:
+        rr, cc = block_pixel(i, rows, cols, 16, 16)
+    return rr, cc
+
+
+@wp.func
+def patch_pixel(r: int, c: int, rows: int, cols: int):
+    """:func:`patch_index` of the thread ``(r, c)`` of a 2D launch (Warp numbers it ``r·cols + c``)."""
+    return patch_index(r * cols + c, rows, cols)
+
+
+# --- systems: what a pixel carries and how the solver steps it -------------------------------
+
+
+SYSTEMS = {"plain": (4, 1), "tangent": (8, 1), "twin": (8, 2)}
+"""``name: (state length D, pendulum-steps per step)``: ``plain`` (θ1, θ2, ω1, ω2);
+``tangent`` the state and its tangent vector; ``twin`` the state and a twin start."""
+
+
+@functools.lru_cache(maxsize=None)
+def system_step(system: str, integrator, trig: str):
+    """``@wp.func step(z, h, kv)`` of ``system`` with ``integrator`` (``kv`` the model's coefficient vector)."""
+    if system == "plain":
+        return integrator.build(coefficient_rhs(trig))
+    if system == "tangent":
+        return integrator.build_tangent(coefficient_rhs_tangent(trig))
+    if system != "twin":
+        raise ValueError(f"unknown system {system!r}")
+    step = integrator.build(coefficient_rhs(trig))
+
+    @wp.func(inline=True)
+    def twin_step(z: Any, h: Any, kv: Any):
+        a = step(wp.vector(z[0], z[1], z[2], z[3]), h, kv)
+        b = step(wp.vector(z[4], z[5], z[6], z[7]), h, kv)
+        return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+
+    return twin_step
+
+
+@wp.func
+def fixed_step_time(index: wp.int64, h: Any, s: Any):
+    """Time at fraction ``s`` of the fixed step number ``index`` (0-based) of length ``h``:
+    ``(index + s) · h`` in float64 (bitwise the same however the run is cut into launches)."""
+    return (wp.float64(index) + wp.float64(s)) * wp.float64(h)
+
+
+@dataclasses.dataclass(frozen=True)
+class Observer:
+    """What a map observes along each pixel's run (a value; subclasses define the device code).
+
+    ``system`` (see :data:`SYSTEMS`), ``nv`` float64 values per pixel, ``Params`` the
+    ``@wp.struct`` of its parameters.  :meth:`build` returns the device functions::
+
+        start(op, p, y0) -> (z, ov, status)        y0: vector(4, float64), the pixel's start
+        observe(op, ov, z0, z1, kv) -> (ov, code)  every accepted step; cheap and branch-free
+        resolve(op, ov, z0, z1, index, h, code) -> ov   at an event (code != ACTIVE)
+        period(op) -> int                          checkpoint every period steps (0: none)
+        checkpoint(op, ov, z, index_end, last) -> (ov, z, code)
+        finish(op, ov, z) -> (ov, status)          at the run's last step, still ACTIVE
+
+    ``observe`` and ``start`` are compiled per ``trig``; ``observe`` is inlined into the
+    vectorised lane loop, so it must not branch around its result (use ``wp.where``).
+    """
+
+    name: str = ""
+
+    system = "plain"
+    nv = 1
+    Params = None
+
+    def build(self, model, scalar, trig: str, time_at):
+        raise NotImplementedError
+
+
+# --- the driver ---------------------------------------------------------------------------------
+
+
+def _struct(name: str, fields: dict):
+    cls = type(name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": name})
+    return wp.struct(cls)
+
+
+@functools.lru_cache(maxsize=None)
+def step_args(scalar):
+    """``StepArgs`` struct: ``params`` (PendulumParams), ``h`` (scalar, time units), ``step0``
+    (int64, global step of the launch's start), ``n_steps`` (int32 budget), ``n_total`` (int64)."""
+    return _struct(f"StepArgs_{scalar.__name__}", {
+        "params": PendulumParams, "h": scalar, "step0": wp.int64, "n_steps": wp.int32, "n_total": wp.int64,
+    })
+
+
+@functools.lru_cache(maxsize=None)
+def tile_state(scalar, dim: int, nv: int):
+    """``TileState`` struct of a tile's arrays (rows, cols): ``z`` vector(dim, scalar), ``ov``
+    vector(nv, float64), ``status`` and ``steps`` int32; ``active`` and ``counter`` int32 (1,);
+    ``work`` int64 (threads,): the lane-steps each thread computed in the last launch (a CPU
+    lane group: lock-step iterations × lanes; a CUDA thread: its steps)."""
+    return _struct(f"TileState_{scalar.__name__}_{dim}_{nv}", {
+        "z": wp.array2d(dtype=wp.types.vector(dim, scalar)),
+        "ov": wp.array2d(dtype=wp.types.vector(nv, wp.float64)),
+        "status": wp.array2d(dtype=wp.int32),
+        "steps": wp.array2d(dtype=wp.int32),
+        "active": wp.array(dtype=wp.int32),
+        "counter": wp.array(dtype=wp.int32),
+        "work": wp.array(dtype=wp.int64),
+    })
+
+
+@dataclasses.dataclass(frozen=True)
+class MapKernels:
+    """A map's kernels and structs; see :func:`make_map_kernels`."""
+
+    start: Any
+    advance: Any
+    StepArgs: Any
+    TileState: Any
+    options: KernelOptions
+    device_kind: str
+    dim: int
+    nv: int
+    pendulums: int
+
+    def threads(self, rows: int, cols: int, resident: int) -> int:
+        """Threads of one ``advance`` launch for a tile; ``resident``: threads the device keeps
+        running at once (CUDA; refill takes effect only when a tile has more pixels)."""
+        npix = rows * cols
+        lanes = self.options.lanes
+        if not self.options.refill:
+            return (npix + lanes - 1) // lanes
+        if self.device_kind == "cpu":
+            return 1
+        return max(1, min(npix, resident))
+
+
+def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind: str = "cpu",
+                     options: KernelOptions = KernelOptions()) -> MapKernels:
+    """The ``start`` and ``advance`` kernels of ``observer``'s map (cached).
+
+    ``start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TileState)``,
+    dim (rows, cols): every pixel's initial ``z``, ``ov`` and status; ``steps`` = 0.
+
+    ``advance(sa: StepArgs, ts: TileState, op)``, dim ``MapKernels.threads(...)``: every
+    active pixel advances by up to ``sa.n_steps`` steps from global step ``sa.step0``;
+    ``ts.active[0]`` (zeroed by the host) counts the pixels still active at the end;
+    ``ts.counter[0]`` must hold ``threads × lanes`` (the first pixel left for refill).
+    """
+    opt = options.resolved(integrator, scalar, device_kind, SYSTEMS[observer.system][0])
+    return _make_map_kernels(model, integrator, scalar, observer, device_kind, opt)
+
+
+@functools.lru_cache(maxsize=None)
+def _start_kernel(model, scalar, observer, trig):
+    dim, _ = SYSTEMS[observer.system]
+    TS = tile_state(scalar, dim, observer.nv)
+    funcs = observer.build(model, scalar, trig, fixed_step_time)
+    start = funcs["start"]
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
+        r, c = wp.tid()
+        z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
+        ts.z[r, c] = z
+        ts.ov[r, c] = o
+        ts.status[r, c] = st
+        ts.steps[r, c] = 0
+
+    return map_start
+
+
+@functools.lru_cache(maxsize=None)
+def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
+    dim, pend = SYSTEMS[observer.system]
+    nv = observer.nv
+    SA = step_args(scalar)
+    TS = tile_state(scalar, dim, nv)
+    funcs = observer.build(model, scalar, opt.trig, fixed_step_time)
+    step = system_step(observer.system, integrator, opt.trig)
+    coefficient_vector = model.coefficient_vector
+    cuda = kind == "cuda"
+    if opt.lanes == 1 or cuda:
+        run = _pixels(step, funcs, scalar, dim, nv, pend, opt.layout == "patch" and cuda, opt.refill)
+    else:
+        run = _lanes(step, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill)
+
+    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt))
+    def map_advance(sa: SA, ts: TS, op: observer.Params):
+        tid = wp.tid()
+        kv = coefficient_vector(sa.params, scalar(0.0))
+        n = wp.int32(wp.min(wp.int64(sa.n_steps), sa.n_total - sa.step0))
+        still, work = run(tid, sa, ts, op, kv, n)
+        ts.work[tid] = work
+        if still > 0:
+            wp.atomic_add(ts.active, 0, still)
+
+    return MapKernels(_start_kernel(model, scalar, observer, opt.trig), map_advance, SA, TS, opt, kind, dim, nv, pend)
+
+
+def _pixels(step, f, scalar, dim, nv, pend, patch, refill):
+    """One pixel per thread (CUDA; the CPU with ``lanes=1``), taking more pixels with ``refill``."""
+    observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
+
+    @wp.func
+    def pixel(i: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
+        rows = ts.status.shape[0]
+        cols = ts.status.shape[1]
+        r = i // cols
+        c = i - r * cols
+        if wp.static(patch):
+            r, c = patch_index(i, rows, cols)
+        if ts.status[r, c] != ACTIVE:
+            return 0, wp.int32(0)
+        h = sa.h
+        z = ts.z[r, c]
+        o = ts.ov[r, c]
+        per = period(op)
+        ph = int(0)
+        if per > 0:
+            ph = wp.int32(sa.step0 % wp.int64(per))
+        st = ACTIVE
+        k = wp.int32(0)
+        while k < n:
+            z1 = step(z, h, kv)
+            k += 1
+            index = sa.step0 + wp.int64(k)
+            o1, code = observe(op, o, z, z1, kv)
+            if code != ACTIVE:
+                o = resolve(op, o1, z, z1, index - wp.int64(1), h, code)
+                z = z1
+                st = code
+                break
+            o = o1
+            z = z1
+            last = index == sa.n_total
+            ph += 1
+            if ph == per or last:
+                ph = 0
+                o, z, st = checkpoint(op, o, z, index, last)
+                if st != ACTIVE:
+                    break
+            if last:
+                o, st = finish(op, o, z)
+                break
+        ts.z[r, c] = z
+        ts.ov[r, c] = o
+        ts.steps[r, c] = ts.steps[r, c] + k * wp.static(pend)
+        ts.status[r, c] = st
+        if st == ACTIVE:
+            return 1, k
+        return 0, k
+
+    @wp.func
+    def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
+        npix = ts.status.shape[0] * ts.status.shape[1]
+        still = int(0)
+        work = wp.int64(0)
+        i = tid
+        while i < npix:
+            s, k = pixel(i, sa, ts, op, kv, n)
+            still += s
+            work += wp.int64(k)
+            if wp.static(not refill):
+                break
+            i = wp.atomic_add(ts.counter, 0, 1)
+        return still, work
+
+    return run
+
+
+def _lanes(step, f, scalar, dim, nv, pend, L, lane_rows, refill):
+    """A patch of ``L`` pixels per CPU thread in lock step; finished lanes take new pixels.
+
+    The lane state is a (dim, L) matrix, component-major: once the step is inlined for
+    every lane, the same component of all lanes is contiguous and clang packs the lanes
+    into SIMD registers.  Nothing in ``inner`` branches around the lane matrices and
+    nothing there is a call (either stops the vectoriser: measured 4× and 1.5× slower),
+    so per lane and step the updates are selects; an idle lane keeps computing and its
+    results are dropped.
+    """
+    observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
+    pw = L // lane_rows
+    vec = wp.types.vector(dim, scalar)
+    ovec = wp.types.vector(nv, wp.float64)
+    mat = wp.types.matrix((dim, L), scalar)
+    omat = wp.types.matrix((nv, L), wp.float64)
+    ivec = wp.types.vector(L, wp.int32)
+
+    @wp.func(inline=False)
+    def inner(m0: mat, ov0: omat, k0: ivec, ph0: ivec, live: ivec, per: int, step0: wp.int64, n: wp.int32,
+              n_total: wp.int64, h: scalar, kv: Any, op: Any):
+        # runs until a live lane has an event, a checkpoint, its last step or its budget
+        m = m0
+        prev = m0
+        ov = ov0
+        k = k0
+        ph = ph0
+        code = ivec()
+        flag = ivec()
+        go = int(0)
+        it = int(0)
+        for l in range(wp.static(L)):
+            go += live[l]
+        while go > 0:
+            it += 1
+            prev = m
+            nflag = int(0)
+            for l in range(wp.static(L)):
+                z0 = vec()
+                for q in range(wp.static(dim)):
+                    z0[q] = m[q, l]
+                o0 = ovec()
+                for q in range(wp.static(nv)):
+                    o0[q] = ov[q, l]
+                z1 = step(z0, h, kv)
+                o1, cd = observe(op, o0, z0, z1, kv)
+                a = live[l]
+                kk = k[l] + a
+                pp = ph[l] + a
+                ck = wp.where(pp == per, 1, 0)
+                ph[l] = wp.where(ck != 0, 0, pp)
+                k[l] = kk
+                ev = wp.where(cd != ACTIVE, 1, 0) | ck | wp.where(step0 + wp.int64(kk) == n_total, 1, 0) | wp.where(kk == n, 1, 0)
+                fl = a & ev
+                for q in range(wp.static(dim)):
+                    m[q, l] = wp.where(a != 0, z1[q], m[q, l])
+                for q in range(wp.static(nv)):
+                    ov[q, l] = wp.where(a != 0, o1[q], ov[q, l])
+                code[l] = wp.where(a != 0, cd, ACTIVE)
+                flag[l] = fl
+                nflag += fl
+            if nflag > 0:
+                go = 0
+        return m, prev, ov, k, ph, code, flag, it
+
+    @wp.func
+    def take(ts: Any, first: int, refill_now: int):
+        """The first ACTIVE pixel from index ``first`` on, drawing further indices from the
+        counter with ``refill_now``; −1 for none."""
+        rows = ts.status.shape[0]
+        cols = ts.status.shape[1]
+        npix = rows * cols
+        j = first
+        while j >= 0 and j < npix:
+            r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
+            if ts.status[r, c] == ACTIVE:
+                return j
+            if refill_now == 0:
+                return -1
+            j = wp.atomic_add(ts.counter, 0, 1)
+        return -1
+
+    @wp.func
+    def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
+        rows = ts.status.shape[0]
+        cols = ts.status.shape[1]
+        h = sa.h
+        per = period(op)
+        ph_start = int(0)
+        if per > 0:
+            ph_start = wp.int32(sa.step0 % wp.int64(per))
+        m = mat()
+        ov = omat()
+        k = ivec()
+        ph = ivec()
+        live = ivec()
+        pix = ivec()
+        nlive = int(0)
+        # the per-lane bookkeeping is scalar code: ``while`` loops (never unrolled) keep it
+        # one copy, not one per lane (unrolled, the module took minutes to compile)
+        l = int(0)
+        while l < wp.static(L):
+            j = take(ts, tid * wp.static(L) + l, wp.static(1 if refill else 0))
+            pix[l] = j
+            if j >= 0:
+                r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
+                z = ts.z[r, c]
+                o = ts.ov[r, c]
+                for q in range(wp.static(dim)):
+                    m[q, l] = z[q]
+                for q in range(wp.static(nv)):
+                    ov[q, l] = o[q]
+                live[l] = 1
+                ph[l] = ph_start
+                nlive += 1
+            l += 1
+        still = int(0)
+        work = wp.int64(0)
+        while nlive > 0:
+            m, prev, ov, k, ph, code, flag, it = inner(m, ov, k, ph, live, per, sa.step0, n, sa.n_total, h, kv, op)
+            work += wp.int64(it) * wp.int64(L)
+            l = int(0)
+            while l < wp.static(L):
+                if flag[l] != 0:
+                    z1 = vec()
+                    z0 = vec()
+                    for q in range(wp.static(dim)):
+                        z1[q] = m[q, l]
+                        z0[q] = prev[q, l]
+                    o = ovec()
+                    for q in range(wp.static(nv)):
+                        o[q] = ov[q, l]
+                    index = sa.step0 + wp.int64(k[l])
+                    last = index == sa.n_total
+                    st = code[l]
+                    if st != ACTIVE:
+                        o = resolve(op, o, z0, z1, index - wp.int64(1), h, st)
+                    else:
+                        if ph[l] == 0 and per > 0 or last:
+                            o, z1, st = checkpoint(op, o, z1, index, last)
+                        if st == ACTIVE and last:
+                            o, st = finish(op, o, z1)
+                    if st != ACTIVE or k[l] == n:
+                        r, c = block_pixel(pix[l], rows, cols, wp.static(lane_rows), wp.static(pw))
+                        ts.z[r, c] = z1
+                        ts.ov[r, c] = o
+                        ts.steps[r, c] = ts.steps[r, c] + k[l] * wp.static(pend)
+                        ts.status[r, c] = st
+                        if st == ACTIVE:
+                            still += 1
+                        live[l] = 0
+                        nlive -= 1
+                        j = int(-1)
+                        if wp.static(refill):
+                            j = take(ts, wp.atomic_add(ts.counter, 0, 1), 1)
+                        pix[l] = j
+                        if j >= 0:
+                            r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
+                            z1 = ts.z[r, c]
+                            o = ts.ov[r, c]
+                            live[l] = 1
+                            nlive += 1
+                            k[l] = 0
+                            ph[l] = ph_start
+                    for q in range(wp.static(dim)):
+                        m[q, l] = z1[q]
+                    for q in range(wp.static(nv)):
+                        ov[q, l] = o[q]
+                l += 1
+        return still, work
+
+    return run
+
+
+# --- the fixed-length kernel (throughput benchmark) --------------------------------------------
+
+
+def make_fixed_kernel(model, integrator, scalar, *, fast_math=False, trig="auto", layout="patch", lanes=None,
+                      lane_rows=None, refill=True, device="cpu"):
+    """``fixed_advance(params, h, n_steps, y)``: every pixel of ``y`` (rows, cols) of
+    vector(4, scalar) advances exactly ``n_steps`` steps of ``h``, in place, with no test and
+    no exit: the pure integration throughput of the maps' inner loop (same options; launch
+    it with dim (rows, cols))."""
+    kind = device_kind(device)
+    opt = KernelOptions(trig, layout, lanes, lane_rows, bool(fast_math), refill).resolved(integrator, scalar, kind)
+    return _fixed_kernel(model, integrator, scalar, kind, opt)
+
+
+@functools.lru_cache(maxsize=None)
+def _fixed_kernel(model, integrator, scalar, kind, opt: KernelOptions):
+    vec = wp.types.vector(4, scalar)
+    step = system_step("plain", integrator, opt.trig)
+    coefficient_vector = model.coefficient_vector
+    L = opt.lanes
+    pr = opt.lane_rows
+    pw = L // pr
+    mat = wp.types.matrix((4, L), scalar)
+    patch = opt.layout == "patch"
+    pixel_path = kind == "cuda" or L == 1
+
+    # the same shape as the maps' ``inner`` (out of line, ``while``, state returned): written
+    # as a ``for`` over range(n) with the stores in the same function, clang vectorised it
+    # 2.3× worse in float64
+    @wp.func(inline=False)
+    def fixed_loop(r0: int, c0: int, kv: Any, h: Any, n: wp.int32, y: Any):
+        rows = y.shape[0]
+        cols = y.shape[1]
+        m = mat()
+        for l in range(wp.static(L)):
+            v = y[wp.min(r0 + wp.static(l // pw), rows - 1), wp.min(c0 + wp.static(l % pw), cols - 1)]
+            for q in range(4):
+                m[q, l] = v[q]
+        k = wp.int32(0)
+        while k < n:
+            for l in range(wp.static(L)):
+                yn = step(vec(m[0, l], m[1, l], m[2, l], m[3, l]), h, kv)
+                for q in range(4):
+                    m[q, l] = yn[q]
+            k += 1
+        return m
+
+    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt))
+    def fixed_advance(params: PendulumParams, h: scalar, n_steps: wp.int32, y: wp.array2d(dtype=vec)):
+        r, c = wp.tid()
+        kv = coefficient_vector(params, scalar(0.0))
+        if wp.static(pixel_path):
+            rr = r
+            cc = c
+            if wp.static(patch and kind == "cuda"):
+                rr, cc = patch_pixel(r, c, y.shape[0], y.shape[1])
+            yc = y[rr, cc]
+            for _k in range(n_steps):
+                yc = step(yc, h, kv)
+            y[rr, cc] = yc
+        else:
+            if r % wp.static(pr) == 0 and c % wp.static(pw) == 0:
+                m = fixed_loop(r, c, kv, h, n_steps, y)
+                rows = y.shape[0]
+                cols = y.shape[1]
+                for l in range(wp.static(L)):
+                    y[wp.min(r + wp.static(l // pw), rows - 1), wp.min(c + wp.static(l % pw), cols - 1)] = vec(
+                        m[0, l], m[1, l], m[2, l], m[3, l])
+
+    return fixed_advance

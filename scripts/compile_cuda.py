@@ -1,0 +1,64 @@
+"""Compile every CUDA path of the map kernels ahead of time (NVRTC, no GPU needed).
+
+``python scripts/compile_cuda.py [--arch 90] [--quick]``: builds the CUDA form of every
+map's advance and start kernels (each observer, float32 and float64, refill on and off,
+fast math on and off; ``--quick``: refill on, accurate maths only) and of the
+fixed-length kernel, and compiles each module with ``wp.compile_aot_module``; a CUDA-only
+compile error fails here, with the kernel's name.
+"""
+
+import argparse
+import sys
+import tempfile
+import time
+
+import warp as wp
+
+from dpwarp.kernels.driver import KernelOptions, make_fixed_kernel, make_map_kernels
+from dpwarp.kernels.flip import FLIP
+from dpwarp.kernels.integrators import INTEGRATORS
+from dpwarp.kernels.models import MODELS
+from dpwarp.kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arch", type=int, default=90)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--integrators", default="rk4")
+    a = ap.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    out = tempfile.mkdtemp(prefix="dpwarp_aot_")
+    model = MODELS["rod"]
+    jobs = []
+    for name in a.integrators.split(","):
+        integ = INTEGRATORS[name]
+        for scalar in (wp.float32, wp.float64):
+            for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
+                for refill in ((True,) if a.quick else (True, False)):
+                    for fast in ((False,) if a.quick else (False, True)):
+                        k = make_map_kernels(model, integ, scalar, obs, "cuda", KernelOptions(fast_math=fast, refill=refill))
+                        tag = f"{obs.name} {name} {scalar.__name__} refill={refill} fast={fast}"
+                        jobs.append((tag + " advance", k.advance))
+                        jobs.append((tag + " start", k.start))
+            jobs.append((f"fixed {name} {scalar.__name__}", make_fixed_kernel(model, integ, scalar, device="cuda")))
+    seen = set()
+    failed = 0
+    for tag, kernel in jobs:
+        if id(kernel.module) in seen:
+            continue
+        seen.add(id(kernel.module))
+        t0 = time.perf_counter()
+        try:
+            wp.compile_aot_module(kernel.module, arch=a.arch, module_dir=out)
+            print(f"ok   {tag} ({time.perf_counter() - t0:.1f} s)", flush=True)
+        except Exception as e:  # noqa: BLE001 - report every failing kernel, then fail
+            failed += 1
+            print(f"FAIL {tag}: {e}", flush=True)
+    print(f"{len(seen) - failed} of {len(seen)} modules compiled for sm_{a.arch}", flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
