@@ -293,6 +293,30 @@ class Observer:
         raise NotImplementedError
 
 
+@wp.func
+def no_period(op: Any):
+    """``period`` of an observer without checkpoints."""
+    return int(0)
+
+
+@wp.func
+def no_checkpoint(op: Any, ov: Any, z: Any, index: wp.int64, last: bool):
+    """``checkpoint`` that changes nothing."""
+    return ov, z, ACTIVE
+
+
+@wp.func
+def no_event(op: Any, ov: Any, z0: Any, z1: Any, kv: Any):
+    """``observe`` of an observer that only acts at checkpoints."""
+    return ov, ACTIVE
+
+
+@wp.func
+def no_resolve(op: Any, ov: Any, z0: Any, z1: Any, index: wp.int64, h: Any, code: int):
+    """``resolve`` of an observer whose events carry no value."""
+    return ov
+
+
 # --- the driver ---------------------------------------------------------------------------------
 
 

@@ -29,6 +29,8 @@ from .driver import (  # noqa: F401  (re-exported: the flip map's kernel options
     Observer,
     make_fixed_kernel,
     make_map_kernels,
+    no_checkpoint,
+    no_period,
     patch_pixel,
 )
 from .status import ACTIVE, FLIPPED, LOW_ENERGY, NO_FLIP, NONFINITE
@@ -148,19 +150,11 @@ def _flip_funcs(model, scalar, time_at):
         return o
 
     @wp.func
-    def period(op: FlipParams):
-        return int(0)
-
-    @wp.func
-    def checkpoint(op: FlipParams, ov: Any, z: Any, index: wp.int64, last: bool):
-        return ov, z, ACTIVE
-
-    @wp.func
     def finish(op: FlipParams, ov: Any, z: Any):
         return ov, NO_FLIP
 
-    return {"start": start, "observe": observe, "resolve": resolve, "period": period,
-            "checkpoint": checkpoint, "finish": finish}
+    return {"start": start, "observe": observe, "resolve": resolve, "period": no_period,
+            "checkpoint": no_checkpoint, "finish": finish}
 
 
 def make_flip_kernels(model, integrator, scalar, *, device="cpu", fast_math=False, trig="auto", layout="patch",

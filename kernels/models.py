@@ -162,31 +162,30 @@ SINCOS = {"native": sincos_native, "poly": sincos_poly}
 """Ways to compute ``(sin x, cos x)``, by name (``make_flip_kernels(trig=...)``)."""
 
 
+@wp.func(inline=True)
+def two_link_accelerations(y: Any, s1: Any, c1: Any, s2: Any, c2: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``(α1, α2)`` at ``y`` from sin/cos of θ1 and θ2 (Cramer's rule on the 2×2 system):
+    ``sin Δ`` and ``cos Δ`` from the angle-difference identities, one division."""
+    sd = s1 * c2 - c1 * s2
+    cd = c1 * c2 + s1 * s2
+    w1 = y[2]
+    w2 = y[3]
+    m12 = c * cd
+    f1 = -c * w2 * w2 * sd - d * s1
+    f2 = c * w1 * w1 * sd - e * s2
+    inv_det = type(a)(1.0) / (a * b - m12 * m12)
+    return (b * f1 - m12 * f2) * inv_det, (a * f2 - m12 * f1) * inv_det
+
+
 def _make_two_link_rhs(sincos, inline):
     @wp.func(inline=inline)
     def two_link_rhs(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
-        """Time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the coefficients ``a..e``.
-
-        Uses two sin/cos pairs (of θ1 and θ2); ``sin Δ`` and ``cos Δ`` follow from the
-        angle-difference identities, and one division (the 2×2 determinant).
-        """
+        """Time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the coefficients ``a..e`` (two
+        sin/cos pairs, of θ1 and θ2, and one division)."""
         sc1 = sincos(y[0])
         sc2 = sincos(y[1])
-        s1 = sc1[0]
-        c1 = sc1[1]
-        s2 = sc2[0]
-        c2 = sc2[1]
-        sd = s1 * c2 - c1 * s2
-        cd = c1 * c2 + s1 * s2
-        w1 = y[2]
-        w2 = y[3]
-        m12 = c * cd
-        f1 = -c * w2 * w2 * sd - d * s1
-        f2 = c * w1 * w1 * sd - e * s2
-        inv_det = type(a)(1.0) / (a * b - m12 * m12)
-        alpha1 = (b * f1 - m12 * f2) * inv_det
-        alpha2 = (a * f2 - m12 * f1) * inv_det
-        return type(y)(w1, w2, alpha1, alpha2)
+        alpha1, alpha2 = two_link_accelerations(y, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        return type(y)(y[2], y[3], alpha1, alpha2)
 
     return two_link_rhs
 
@@ -332,22 +331,9 @@ def coefficient_rhs_tangent(trig: str = "native"):
         v = wp.vector(z[4], z[5], z[6], z[7])
         sc1 = sincos(y[0])
         sc2 = sincos(y[1])
-        s1 = sc1[0]
-        c1 = sc1[1]
-        s2 = sc2[0]
-        c2 = sc2[1]
-        sd = s1 * c2 - c1 * s2
-        cd = c1 * c2 + s1 * s2
-        w1 = y[2]
-        w2 = y[3]
-        m12 = c * cd
-        f1 = -c * w2 * w2 * sd - d * s1
-        f2 = c * w1 * w1 * sd - e * s2
-        inv_det = type(a)(1.0) / (a * b - m12 * m12)
-        alpha1 = (b * f1 - m12 * f2) * inv_det
-        alpha2 = (a * f2 - m12 * f1) * inv_det
-        jv = _jvp_from_trig(y, v, alpha1, alpha2, s1, c1, s2, c2, a, b, c, d, e)
-        return type(z)(w1, w2, alpha1, alpha2, jv[0], jv[1], jv[2], jv[3])
+        alpha1, alpha2 = two_link_accelerations(y, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        jv = _jvp_from_trig(y, v, alpha1, alpha2, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        return type(z)(z[2], z[3], alpha1, alpha2, jv[0], jv[1], jv[2], jv[3])
 
     return rhs_tangent
 

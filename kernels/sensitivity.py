@@ -39,7 +39,7 @@ from typing import Any
 
 import warp as wp
 
-from .driver import Observer
+from .driver import Observer, no_checkpoint, no_event, no_period, no_resolve
 from .flip import finite_flag
 from .models import PendulumParams, coefficient_energy
 from .status import ACTIVE, DONE, NONFINITE, NOT_SEPARATED, SEPARATED
@@ -99,24 +99,19 @@ def angle_distance(z: Any):
     return wp.sqrt(d1 * d1 + d2 * d2)
 
 
+@wp.func
+def finish_done(op: SensitivityParams, ov: Any, z: Any):
+    return ov, DONE
+
+
+@wp.func
+def renorm_period(op: SensitivityParams):
+    return int(op.renorm)
+
+
 def _funcs(**kw):
-    @wp.func
-    def period_none(op: SensitivityParams):
-        return int(0)
-
-    @wp.func
-    def checkpoint_none(op: SensitivityParams, ov: Any, z: Any, index: wp.int64, last: bool):
-        return ov, z, ACTIVE
-
-    @wp.func
-    def resolve_none(op: SensitivityParams, ov: Any, z0: Any, z1: Any, index: wp.int64, h: Any, code: int):
-        return ov
-
-    @wp.func
-    def finish_done(op: SensitivityParams, ov: Any, z: Any):
-        return ov, DONE
-
-    d = {"period": period_none, "checkpoint": checkpoint_none, "resolve": resolve_none, "finish": finish_done}
+    d = {"observe": no_event, "period": no_period, "checkpoint": no_checkpoint, "resolve": no_resolve,
+         "finish": finish_done}
     d.update(kw)
     return d
 
@@ -167,14 +162,6 @@ class TangentFTLE(Observer):
             z = vec8(scalar(y0[0]), scalar(y0[1]), scalar(y0[2]), scalar(y0[3]), one, zero, zero, zero)
             return z, ovec(), ACTIVE
 
-        @wp.func(inline=True)
-        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
-            return ov, ACTIVE
-
-        @wp.func
-        def period(op: SensitivityParams):
-            return int(op.renorm)
-
         @wp.func
         def checkpoint(op: SensitivityParams, ov: Any, z: Any, index: wp.int64, last: bool):
             v = second_half(z)
@@ -186,7 +173,7 @@ class TangentFTLE(Observer):
             v = v * (scalar(1.0) / nv)
             return o, vec8(z[0], z[1], z[2], z[3], v[0], v[1], v[2], v[3]), ACTIVE
 
-        return _funcs(start=start, observe=observe, period=period, checkpoint=checkpoint)
+        return _funcs(start=start, period=renorm_period, checkpoint=checkpoint)
 
 
 class TwinFTLE(Observer):
@@ -198,14 +185,6 @@ class TwinFTLE(Observer):
 
     def build(self, model, scalar, trig, time_at):
         vec8 = wp.types.vector(8, scalar)
-
-        @wp.func(inline=True)
-        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
-            return ov, ACTIVE
-
-        @wp.func
-        def period(op: SensitivityParams):
-            return int(op.renorm)
 
         @wp.func
         def checkpoint(op: SensitivityParams, ov: Any, z: Any, index: wp.int64, last: bool):
@@ -225,7 +204,7 @@ class TwinFTLE(Observer):
                 return o, zb, NONFINITE
             return o, zb, ACTIVE
 
-        return _funcs(start=_twin_start(scalar, 2), observe=observe, period=period, checkpoint=checkpoint)
+        return _funcs(start=_twin_start(scalar, 2), period=renorm_period, checkpoint=checkpoint)
 
 
 class Horizon(Observer):
