@@ -16,6 +16,7 @@ defined; statuses are :class:`~dpwarp.kernels.status.Status` /
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import warp as wp
@@ -34,8 +35,9 @@ from .params import RunParams
 SCALARS = {"float32": wp.float32, "float64": wp.float64}
 
 #: CUDA threads per streaming multiprocessor that a refilling launch keeps busy (each takes
-#: new pixels from the tile's counter as its pixels finish).
-REFILL_THREADS_PER_SM = 1024
+#: new pixels from the tile's counter as its pixels finish); ``DPWARP_REFILL_THREADS_PER_SM``
+#: overrides it (``scripts/gpu_driver.sh`` sweeps it).
+REFILL_THREADS_PER_SM = int(os.environ.get("DPWARP_REFILL_THREADS_PER_SM", "1024"))
 
 
 def pendulum_params(params: RunParams) -> PendulumParams:

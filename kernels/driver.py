@@ -122,11 +122,14 @@ class KernelOptions:
 
     def resolved(self, integrator, scalar, device_kind: str = "cpu", dim: int = 4) -> "KernelOptions":
         """Defaults filled in; on CUDA ``lanes`` is 1 and ``trig`` never ``auto``.  Systems of
-        ``dim`` = 8 components (tangent, twin) get half the solver's lanes by default: the
-        same register footprint, and half the code to compile."""
+        ``dim`` = 8 components (tangent, twin) get at most 8 lanes by default (16 float32
+        lanes of 8 components took minutes to compile; 4 float64 lanes ran ~1.5× slower
+        than 8 in the horizon map, measured on the 2-core CPU)."""
         if device_kind not in DEVICE_KINDS:
             raise ValueError(f"device kind must be one of {DEVICE_KINDS}, got {device_kind!r}")
-        lanes = self.lanes if self.lanes is not None else max(1, integrator.cpu_lanes(scalar) * 4 // dim)
+        lanes = self.lanes if self.lanes is not None else integrator.cpu_lanes(scalar)
+        if self.lanes is None and dim > 4:
+            lanes = min(lanes, 8)
         if device_kind == "cuda":
             lanes = 1
         lane_rows = self.lane_rows

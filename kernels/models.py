@@ -212,8 +212,8 @@ def coefficient_rhs(trig: str = "native"):
     return rhs
 
 
-def _make_two_link_energy(cos):
-    @wp.func
+def _make_two_link_energy(cos, inline=None):
+    @wp.func(inline=inline)
     def two_link_energy(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
         """Total energy ``T + V`` of ``y`` for the coefficients ``a..e`` (zero of V at the pivot)."""
         w1 = y[2]
@@ -225,26 +225,40 @@ def _make_two_link_energy(cos):
     return two_link_energy
 
 
-@wp.func(inline=True)
-def cos_poly(x: Any):
-    """``cos x`` from :func:`sincos_poly` (no library call)."""
-    return sincos_poly(x)[1]
-
-
 two_link_energy = _make_two_link_energy(wp.cos)
 
 
 @functools.lru_cache(maxsize=None)
 def coefficient_energy(trig: str = "native"):
-    """``@wp.func energy(y, k)``: :func:`two_link_energy` with ``k = vector(a, b, c, d, e)``;
-    ``trig`` ``native`` uses the library cos, ``poly`` the polynomial one (vectorisable)."""
-    energy5 = two_link_energy if trig == "native" else _make_two_link_energy(cos_poly)
+    """``@wp.func energy(y, k)``: the total energy with ``k = vector(a, b, c, d, e)``.
 
-    @wp.func
-    def energy(y: Any, k: Any):
-        return energy5(y, k[0], k[1], k[2], k[3], k[4])
+    ``native``: :func:`two_link_energy` (library cos of θ1 − θ2, θ1, θ2).  ``poly``: one
+    :func:`sincos_poly` pair per angle and cos(θ1 − θ2) = cos θ1 cos θ2 + sin θ1 sin θ2
+    (vectorisable, two reductions instead of three; equal to the library form to a few ulps
+    of the energy).  Inlined: the energy map evaluates it in the vectorised lane loop,
+    where a call would keep the lanes in memory.
+    """
+    if trig == "native":
+        energy5 = _make_two_link_energy(wp.cos, True)
 
-    return energy
+        @wp.func(inline=True)
+        def energy(y: Any, k: Any):
+            return energy5(y, k[0], k[1], k[2], k[3], k[4])
+
+        return energy
+
+    @wp.func(inline=True)
+    def energy_poly(y: Any, k: Any):
+        sc1 = sincos_poly(y[0])
+        sc2 = sincos_poly(y[1])
+        w1 = y[2]
+        w2 = y[3]
+        half = type(k[0])(0.5)
+        cd = sc1[1] * sc2[1] + sc1[0] * sc2[0]
+        t = half * k[0] * w1 * w1 + half * k[1] * w2 * w2 + k[2] * w1 * w2 * cd
+        return t - k[3] * sc1[1] - k[4] * sc2[1]
+
+    return energy_poly
 
 
 # --- tangent (variational) equations --------------------------------------------------
@@ -338,7 +352,7 @@ def coefficient_rhs_tangent(trig: str = "native"):
     return rhs_tangent
 
 
-@wp.func
+@wp.func(inline=True)
 def point_coefficients(p: PendulumParams, like: Any):
     """``(a, b, c, d, e)`` of the point-mass model, in the scalar type of ``like``."""
     m1 = type(like)(p.m1)
@@ -349,7 +363,7 @@ def point_coefficients(p: PendulumParams, like: Any):
     return (m1 + m2) * l1 * l1, m2 * l2 * l2, m2 * l1 * l2, (m1 + m2) * g * l1, m2 * g * l2
 
 
-@wp.func
+@wp.func(inline=True)
 def rod_coefficients(p: PendulumParams, like: Any):
     """``(a, b, c, d, e)`` of the uniform-rod model, in the scalar type of ``like``."""
     m1 = type(like)(p.m1)
@@ -413,7 +427,7 @@ class Model:
         (computed once per thread by the map kernels, not once per stage)."""
         coefficients = self.coefficients
 
-        @wp.func
+        @wp.func(inline=True)
         def coefficient_vector(p: PendulumParams, like: Any):
             a, b, c, d, e = coefficients(p, like)
             return wp.vector(a, b, c, d, e)

@@ -76,7 +76,7 @@ def twin_offset_sign(th1: wp.float64, th2: wp.float64, mode: int):
     return one
 
 
-@wp.func
+@wp.func(inline=True)
 def as_float64(y: Any):
     return wp.vector(wp.float64(y[0]), wp.float64(y[1]), wp.float64(y[2]), wp.float64(y[3]))
 

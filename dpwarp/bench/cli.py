@@ -6,6 +6,7 @@ NumPy, PyTorch (eager, ``torch.compile``), JAX and CUDA C (CuPy) against dpwarp'
 kernel on the same grid; accuracy of each at a short horizon; the arithmetic floor;
 a resolution sweep (cost per pixel-step and peak memory).  ``--suite variants``:
 the kernel's options one at a time, launch sizes, lane efficiency of patch shapes.
+``--suite driver``: every map kind's rate (beside ``--old-src``), lane refill on/off.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ def build_parser() -> CleanParser:
     p.add_argument("--baselines", default=None, help="comma list of baselines to run (default: all that import)")
     p.add_argument("--budget", type=float, default=None, metavar="SECONDS",
                    help="start no new measurement after this many seconds; what was left out is listed as skipped (default: no limit)")
+    p.add_argument("--old-src", default=None, metavar="DIR",
+                   help="driver suite: a source tree of an older revision (git archive REV | tar -x -C DIR) measured beside each map")
     p.add_argument("--out", default="bench", help="output prefix: OUT.json and OUT.png (default %(default)s)")
     return p
 
@@ -60,6 +63,10 @@ def main(argv=None) -> int:
         if not a.budget > 0:
             raise ParamError("--budget", f"must be > 0 seconds, got {a.budget}")
         kw["budget_s"] = a.budget
+    if a.old_src is not None:
+        if not Path(a.old_src, "dpwarp", "maps.py").is_file():
+            raise ParamError("--old-src", f"{a.old_src!r} holds no dpwarp source tree")
+        kw["old_src"] = str(Path(a.old_src).resolve())
     prefix = check_writable(a.out)
     found, skipped = available_devices()
     if a.device == "all":

@@ -28,10 +28,10 @@ from ..kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, make_fli
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams
-from . import baselines, floor, timing
+from . import baselines, driver_rows, floor, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
-SUITES = ("main", "variants")
+SUITES = ("main", "variants", "driver")
 
 
 @dataclasses.dataclass
@@ -56,10 +56,20 @@ class Settings:
     baselines: tuple = tuple(baselines.IMPLS)
     accuracy_steps: int = 200
     budget_s: float | None = None  # stop starting new measurements after this many seconds
+    old_src: str | None = None  # driver suite: a source tree of an older revision, measured beside
+    driver_res_cpu: int = 128
+    driver_res_cuda: int = 1024
+    driver_t_max: float = 20.0
+    refill_t_max_cpu: tuple = (100.0,)
+    refill_t_max_cuda: tuple = (100.0, 10000.0)
+    refill_res_cpu: int = 128
+    refill_res_cuda: int = 1024
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
+                    driver_res_cpu=16, driver_res_cuda=64, driver_t_max=2.0, refill_t_max_cpu=(4.0,), refill_t_max_cuda=(4.0,),
+                    refill_res_cpu=16, refill_res_cuda=64,
                     repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
@@ -130,6 +140,8 @@ class Bench:
         self.accuracy: list[dict] = []
         self.variants: list[dict] = []
         self.divergence: list[dict] = []
+        self.driver_maps: list[dict] = []
+        self.driver_refill: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -484,10 +496,31 @@ class Bench:
                 for name, fn in (("compile", self.compile_all), ("baselines", self.main_baselines), ("floor", self.main_floor),
                                  ("sweep", self.main_sweep), ("engine runs", self.main_engine)):  # the long matrix last
                     self.section(name, fn, d)
+            elif self.s.suite == "driver":
+                for name, fn in (("driver refill", self.driver_refill_rows), ("driver maps", self.driver_map_rows)):
+                    self.section(name, fn, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
                     self.section(name, fn, d)
+
+    # ------------------------------------------------------------------ driver
+
+    def driver_map_rows(self, device: str) -> None:
+        """Every map kind's rate (rk4, point model), beside the same runs of ``old_src``."""
+        cuda = device.startswith("cuda")
+        res = self.s.driver_res_cuda if cuda else self.s.driver_res_cpu
+        self.driver_maps += driver_rows.map_rates(device, res, self.s.driver_t_max, max(1, self.s.repeats // 2),
+                                                  self.s.old_src, log, precisions=self.s.precisions,
+                                                  stop=lambda: self.out_of_time("driver maps"))
+
+    def driver_refill_rows(self, device: str) -> None:
+        """The flip map with lane refill on and off: effective vs fixed-length rate, useful lanes."""
+        cuda = device.startswith("cuda")
+        res = self.s.refill_res_cuda if cuda else self.s.refill_res_cpu
+        tmaxes = self.s.refill_t_max_cuda if cuda else self.s.refill_t_max_cpu
+        self.driver_refill += driver_rows.refill_rows(device, res, tmaxes, max(1, self.s.repeats // 2), log,
+                                                      stop=lambda: self.out_of_time("driver refill"))
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -512,6 +545,8 @@ class Bench:
             "sweep": self.sweeps,
             "variants": self.variants,
             "lane_efficiency": self.divergence,
+            "driver_maps": self.driver_maps,
+            "driver_refill": self.driver_refill,
             "skipped": self.skipped,
         }
 
@@ -552,6 +587,7 @@ def table(rep: dict) -> str:
                      f"Msteps/s, achieved {f['achieved'] or 0:.0%}")
     for v in rep["variants"]:
         lines.append(f"variant {v['device']:7s} {v['precision']:8s} {v['mode']:5s} {v['variant']:34s} {v['steps_per_s'] / 1e6:10.1f} Msteps/s")
+    lines += driver_rows.table_lines(rep)
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

@@ -1,0 +1,167 @@
+"""Benchmark rows of the advance driver (``bench.py --suite driver``).
+
+* **map rates**: every map kind's pendulum-steps per second through the engine (rk4,
+  point model, float32 and float64), with the same numbers measured by the code of an
+  older revision in a subprocess right after each (``--old-src DIR``: a source tree of
+  that revision, e.g. ``git archive REV | tar -x -C DIR``), so that both share the
+  machine's load of the moment;
+* **refill**: the flip map at a long ``t_max`` with lane refill on and off: the
+  effective rate (pixel-steps the map needs ÷ wall time) against the same kernel's
+  fixed-length rate (every pixel integrated ``n`` steps, no test, no exit), and the
+  useful fraction of the lane-steps computed (counted by the kernel: per CUDA warp
+  32 × its busiest lane, per CPU lane group the lock-step iterations × lanes).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from ..engine import run_map
+from ..grid import Tile
+from ..kernels.driver import KernelOptions
+from ..map_jobs import FlipTile
+from ..maps import MapOptions, compute_map
+from ..params import RunParams
+from . import timing
+from .jobs import FixedTile, factory
+
+KINDS = (("flip", {}), ("ftle", {}), ("horizon", {}), ("energy", {}), ("trust", {}))
+
+_OLD_SNIPPET = r"""
+import json, sys, time
+from dpwarp.params import RunParams
+kind, params, reps, device, opts = sys.argv[1], json.loads(sys.argv[2]), int(sys.argv[3]), sys.argv[4], json.loads(sys.argv[5])
+p = RunParams(**params)
+if kind == "flip":
+    from dpwarp.flipmap import compute_flip_map
+    run = lambda: compute_flip_map(p, device)
+else:
+    from dpwarp.maps import MapOptions, compute_map
+    run = lambda: compute_map(kind, p, MapOptions(**opts), device)
+run()
+out = []
+for _ in range(reps):
+    r = run()
+    out.append((r.elapsed_s, r.pendulum_steps))
+print(json.dumps(out))
+"""
+
+
+def _median_run(fn, repeats):
+    fn()  # warm-up: kernels compiled and loaded
+    runs = [fn() for _ in range(repeats)]
+    st = timing.stats([r.elapsed_s for r in runs])
+    st.update(pendulum_steps=int(runs[-1].pendulum_steps), steps_per_s=runs[-1].pendulum_steps / st["median_s"])
+    return st, runs[-1]
+
+
+def old_rate(old_src: str, kind: str, params: RunParams, opts: dict, repeats: int, device: str) -> dict:
+    """The same map computed by the source tree ``old_src`` in a subprocess: median of ``repeats``."""
+    env = dict(os.environ, PYTHONPATH=old_src)
+    cmd = [sys.executable, "-c", _OLD_SNIPPET, kind, json.dumps(params.to_dict()), str(repeats), device, json.dumps(opts)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=3600, cwd=old_src)
+    if out.returncode != 0:
+        raise RuntimeError(f"old code failed: {out.stderr.strip().splitlines()[-1] if out.stderr.strip() else out.returncode}")
+    runs = json.loads(out.stdout.strip().splitlines()[-1])
+    st = timing.stats([t for t, _ in runs])
+    st.update(pendulum_steps=int(runs[-1][1]), steps_per_s=runs[-1][1] / st["median_s"])
+    return st
+
+
+def map_rates(device: str, res: int, t_max: float, repeats: int, old_src: str | None, log, precisions=("float32", "float64"),
+              kinds=KINDS, stop=lambda: False) -> list[dict]:
+    rows = []
+    for prec in precisions:
+        for kind, opts in kinds:
+            if stop():
+                return rows
+            if kind == "horizon" and prec == "float32":
+                opts = dict(opts, delta0=1e-3, tol=1e-1)  # a float32 twin needs δ0 ≥ 1024 ulps of π
+            p = RunParams(model="point", res=res, t_max=t_max, dt=0.01, precision=prec)
+            st, r = _median_run(lambda: compute_map(kind, p, MapOptions(**opts), device), repeats)
+            row = dict(device=device, kind=kind, precision=prec, res=res, t_max=t_max, code="new", **st)
+            rows.append(row)
+            msg = f"map {kind:7s} {prec} {res}² t_max {t_max:g}: new {st['steps_per_s']:.3e} steps/s"
+            if old_src:
+                try:
+                    so = old_rate(old_src, kind, p, opts, repeats, device)
+                    rows.append(dict(device=device, kind=kind, precision=prec, res=res, t_max=t_max, code="old", **so))
+                    row["speedup_over_old"] = st["steps_per_s"] / so["steps_per_s"]
+                    msg += f", old {so['steps_per_s']:.3e}: {row['speedup_over_old']:.2f}x"
+                except Exception as e:  # noqa: BLE001 - reported in the row
+                    row["old_error"] = str(e)
+                    msg += f", old failed: {e}"
+            log(msg)
+    return rows
+
+
+class CountingFlipTile(FlipTile):
+    """A flip tile that also sums the lane-steps its launches computed (see the module docstring)."""
+
+    def __init__(self, params, tile, device, kernel=KernelOptions()):
+        super().__init__(params, tile, device, kernel)
+        self.lane_steps = 0
+
+    def step(self, n):
+        active = super().step(n)
+        work = self.state.work.numpy()[: self.threads].astype(np.int64)
+        if self.kernels.device_kind == "cuda" and self.kernels.options.lanes == 1:
+            pad = (-len(work)) % 32
+            w = np.concatenate([work, np.zeros(pad, dtype=np.int64)]).reshape(-1, 32)
+            self.lane_steps += int(32 * w.max(axis=1).sum())
+        else:
+            self.lane_steps += int(work.sum())
+        return active
+
+
+def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="float32", model="rod",
+                stop=lambda: False) -> list[dict]:
+    """Flip map with refill on and off at each ``t_max``: effective and fixed-length rates, useful lane fraction."""
+    rows = []
+    for t_max in t_maxes:
+        if stop():
+            return rows
+        p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision)
+        # fixed-length rate of the same kernel options, over enough steps for ~the same time
+        pf = p.replace(t_max=min(t_max, 20.0))
+        stf, _ = _median_run(lambda: run_map(pf, factory(FixedTile, None), device), repeats)
+        for refill in (False, True):
+            ko = KernelOptions(refill=refill)
+            st, r = _median_run(lambda: run_map(p, lambda pp, t, d: FlipTile(pp, t, d, ko), device), repeats)
+            job = CountingFlipTile(p, Tile(0, 0, 0, res, res), device, ko)
+            job.start()
+            while job.steps_done < job.n_total and job.step(job.n_total) > 0:
+                pass
+            useful = int(job.state.steps.numpy().astype(np.int64).sum())
+            frac = useful / max(1, job.lane_steps)
+            row = dict(device=device, precision=precision, model=model, res=res, t_max=t_max, refill=refill,
+                       effective_steps_per_s=st["steps_per_s"], fixed_steps_per_s=stf["steps_per_s"],
+                       effective_over_fixed=st["steps_per_s"] / stf["steps_per_s"], useful_lane_fraction=frac,
+                       wall_s=st["median_s"], spread=st["spread"], pendulum_steps=st["pendulum_steps"])
+            rows.append(row)
+            log(f"refill={'on ' if refill else 'off'} {device} {precision} {res}² t_max {t_max:g}: effective "
+                f"{row['effective_steps_per_s']:.3e} vs fixed {row['fixed_steps_per_s']:.3e} steps/s "
+                f"({row['effective_over_fixed']:.2f}), useful lanes {frac:.2f}, wall {st['median_s']:.2f} s")
+    return rows
+
+
+def table_lines(rep: dict) -> list[str]:
+    lines = []
+    for r in rep.get("driver_maps", []):
+        if r["code"] != "new":
+            continue
+        sp = r.get("speedup_over_old")
+        lines.append(f"map {r['kind']:7s} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
+                     f"{r['steps_per_s'] / 1e6:9.1f} Msteps/s" + (f"  {sp:5.2f}x the old code" if sp else ""))
+    for r in rep.get("driver_refill", []):
+        lines.append(f"refill {'on ' if r['refill'] else 'off'} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
+                     f"effective/fixed {r['effective_over_fixed']:.2f}, useful lanes {r['useful_lane_fraction']:.2f}, "
+                     f"{r['effective_steps_per_s'] / 1e6:.1f} Msteps/s")
+    return lines
+
+
