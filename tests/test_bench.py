@@ -55,6 +55,22 @@ def test_quick_run_writes_json_and_png(tmp_path):
     assert any(line.startswith("numpy") for line in r.stdout.splitlines())
 
 
+def test_quick_driver_suite_measures_every_map_and_refill(tmp_path):
+    """``--suite driver``: every map kind's rate and the refill rows; the lane-step count the
+    kernel reports is at least the useful steps (fraction in (0, 1]) and refill does not lower it."""
+    r = bench(["--quick", "--suite", "driver", "--device", "cpu", "--out", str(tmp_path / "d")], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((tmp_path / "d.json").read_text())
+    assert {m["kind"] for m in rep["driver_maps"]} == {"flip", "ftle", "horizon", "energy", "trust"}
+    assert all(m["steps_per_s"] > 0 for m in rep["driver_maps"])
+    rows = {row["refill"]: row for row in rep["driver_refill"]}
+    assert set(rows) == {False, True}
+    for row in rows.values():
+        assert 0 < row["useful_lane_fraction"] <= 1 and row["effective_steps_per_s"] > 0 and row["fixed_steps_per_s"] > 0
+    assert rows[True]["useful_lane_fraction"] >= rows[False]["useful_lane_fraction"]
+    assert rows[True]["pendulum_steps"] == rows[False]["pendulum_steps"]  # the same map, the same work
+
+
 def test_bad_option_is_one_error_line_and_no_output(tmp_path):
     r = bench(["--quick", "--res", "3", "--out", str(tmp_path / "x")], tmp_path)
     assert r.returncode == 2

@@ -74,7 +74,7 @@ def old_rate(old_src: str, kind: str, params: RunParams, opts: dict, repeats: in
 
 
 def map_rates(device: str, res: int, t_max: float, repeats: int, old_src: str | None, log, precisions=("float32", "float64"),
-              kinds=KINDS, stop=lambda: False) -> list[dict]:
+              kinds=KINDS, stop=lambda: False, model="point") -> list[dict]:
     rows = []
     for prec in precisions:
         for kind, opts in kinds:
@@ -82,15 +82,15 @@ def map_rates(device: str, res: int, t_max: float, repeats: int, old_src: str | 
                 return rows
             if kind == "horizon" and prec == "float32":
                 opts = dict(opts, delta0=1e-3, tol=1e-1)  # a float32 twin needs δ0 ≥ 1024 ulps of π
-            p = RunParams(model="point", res=res, t_max=t_max, dt=0.01, precision=prec)
+            p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=prec)
             st, r = _median_run(lambda: compute_map(kind, p, MapOptions(**opts), device), repeats)
-            row = dict(device=device, kind=kind, precision=prec, res=res, t_max=t_max, code="new", **st)
+            row = dict(device=device, kind=kind, model=model, precision=prec, res=res, t_max=t_max, code="new", **st)
             rows.append(row)
-            msg = f"map {kind:7s} {prec} {res}² t_max {t_max:g}: new {st['steps_per_s']:.3e} steps/s"
+            msg = f"map {kind:7s} {model:5s} {prec} {res}² t_max {t_max:g}: new {st['steps_per_s']:.3e} steps/s"
             if old_src:
                 try:
                     so = old_rate(old_src, kind, p, opts, repeats, device)
-                    rows.append(dict(device=device, kind=kind, precision=prec, res=res, t_max=t_max, code="old", **so))
+                    rows.append(dict(device=device, kind=kind, model=model, precision=prec, res=res, t_max=t_max, code="old", **so))
                     row["speedup_over_old"] = st["steps_per_s"] / so["steps_per_s"]
                     msg += f", old {so['steps_per_s']:.3e}: {row['speedup_over_old']:.2f}x"
                 except Exception as e:  # noqa: BLE001 - reported in the row
@@ -156,7 +156,7 @@ def table_lines(rep: dict) -> list[str]:
         if r["code"] != "new":
             continue
         sp = r.get("speedup_over_old")
-        lines.append(f"map {r['kind']:7s} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
+        lines.append(f"map {r['kind']:7s} {r['model']:5s} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
                      f"{r['steps_per_s'] / 1e6:9.1f} Msteps/s" + (f"  {sp:5.2f}x the old code" if sp else ""))
     for r in rep.get("driver_refill", []):
         lines.append(f"refill {'on ' if r['refill'] else 'off'} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "

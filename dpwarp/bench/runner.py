@@ -60,6 +60,8 @@ class Settings:
     driver_res_cpu: int = 128
     driver_res_cuda: int = 1024
     driver_t_max: float = 20.0
+    driver_long: tuple = ((128, 100.0, "rod"), (64, 10000.0, "rod"))  # CPU flip rows: (res, t_max, model)
+    driver_long_cuda: tuple = ((1024, 100.0, "rod"), (1024, 10000.0, "rod"))
     refill_t_max_cpu: tuple = (100.0,)
     refill_t_max_cuda: tuple = (100.0, 10000.0)
     refill_res_cpu: int = 128
@@ -68,7 +70,8 @@ class Settings:
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
-                    driver_res_cpu=16, driver_res_cuda=64, driver_t_max=2.0, refill_t_max_cpu=(4.0,), refill_t_max_cuda=(4.0,),
+                    driver_res_cpu=16, driver_res_cuda=64, driver_t_max=2.0, driver_long=((16, 4.0, "rod"),),
+                    driver_long_cuda=((64, 4.0, "rod"),), refill_t_max_cpu=(4.0,), refill_t_max_cuda=(4.0,),
                     refill_res_cpu=16, refill_res_cuda=64,
                     repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
@@ -510,9 +513,15 @@ class Bench:
         """Every map kind's rate (rk4, point model), beside the same runs of ``old_src``."""
         cuda = device.startswith("cuda")
         res = self.s.driver_res_cuda if cuda else self.s.driver_res_cpu
-        self.driver_maps += driver_rows.map_rates(device, res, self.s.driver_t_max, max(1, self.s.repeats // 2),
-                                                  self.s.old_src, log, precisions=self.s.precisions,
-                                                  stop=lambda: self.out_of_time("driver maps"))
+        reps = max(1, self.s.repeats // 2)
+        stop = lambda: self.out_of_time("driver maps")  # noqa: E731
+        for lres, ltmax, lmodel in (self.s.driver_long_cuda if cuda else self.s.driver_long):
+            # the flip map where refill matters: long runs (Wikipedia's image is rod, t_max 10000)
+            self.driver_maps += driver_rows.map_rates(device, lres, ltmax, 1 if ltmax > 1000 else reps, self.s.old_src,
+                                                      log, precisions=("float32",), kinds=(("flip", {}),), stop=stop,
+                                                      model=lmodel)
+        self.driver_maps += driver_rows.map_rates(device, res, self.s.driver_t_max, reps, self.s.old_src, log,
+                                                  precisions=self.s.precisions, stop=stop)
 
     def driver_refill_rows(self, device: str) -> None:
         """The flip map with lane refill on and off: effective vs fixed-length rate, useful lanes."""
