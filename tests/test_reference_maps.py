@@ -26,12 +26,14 @@ def _same(a, b):
     return np.array_equal(a, b, equal_nan=True)
 
 
-NATIVE = KernelOptions(trig="native")
+# one pixel per thread (with refill): the CPU lanes compute the same bits (test_optimised_kernels)
+# and, with library sin/cos in them, take minutes to compile
+NATIVE = KernelOptions(trig="native", lanes=1)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_map_matches_reference_bitwise(case):
-    """CPU lanes with refill (the default form) and the platform sin/cos: the old bits.
+    """The driver with refill and the platform sin/cos: the old bits.
 
     The trust map now runs the judged map's own kernels twice and compares afterwards, so
     its reference run is no longer stopped early: its step count is larger, its values
