@@ -39,7 +39,7 @@ To add a model, write its ``<name>_coefficients`` ``@wp.func`` and register a
 
 import dataclasses
 import functools
-from typing import Any, Callable
+from typing import Any
 
 import warp as wp
 
@@ -387,14 +387,13 @@ class Model:
     """A double-pendulum model: its coefficient function and the device functions built on it.
 
     ``coefficients`` is a ``@wp.func (PendulumParams, like) -> (a, b, c, d, e)``;
-    ``host_coefficients`` computes the same five numbers in Python float64 (used for
-    the energy bound and for documentation; tests check that both agree).
+    :meth:`host_coefficients` runs the same function in Python float64 (Warp functions
+    are callable from Python), so host and device never disagree on a model.
     """
 
     name: str
     description: str
     coefficients: Any
-    host_coefficients: Callable[[float, float, float, float, float], tuple]
     rhs: Any = dataclasses.field(init=False, repr=False, compare=False)
     energy: Any = dataclasses.field(init=False, repr=False, compare=False)
     jacobian: Any = dataclasses.field(init=False, repr=False, compare=False)
@@ -434,6 +433,12 @@ class Model:
 
         return coefficient_vector
 
+    def host_coefficients(self, m1: float, m2: float, l1: float, l2: float, g: float) -> tuple:
+        """``(a, b, c, d, e)`` in Python float64: the device function itself, run on the host."""
+        p = PendulumParams()
+        p.m1, p.m2, p.l1, p.l2, p.g = float(m1), float(m2), float(l1), float(l2), float(g)
+        return tuple(float(x) for x in self.coefficients(p, 0.0))
+
     def flip_energy(self, m1: float, m2: float, l1: float, l2: float, g: float) -> float:
         """Least total energy at which either arm can reach the upright position.
 
@@ -446,31 +451,15 @@ class Model:
         return -abs(d - e)
 
 
-def _point_host(m1, m2, l1, l2, g):
-    return ((m1 + m2) * l1 * l1, m2 * l2 * l2, m2 * l1 * l2, (m1 + m2) * g * l1, m2 * g * l2)
-
-
-def _rod_host(m1, m2, l1, l2, g):
-    return (
-        (m1 / 3.0 + m2) * l1 * l1,
-        m2 * l2 * l2 / 3.0,
-        0.5 * m2 * l1 * l2,
-        (0.5 * m1 + m2) * g * l1,
-        0.5 * m2 * g * l2,
-    )
-
-
 POINT = Model(
     "point",
     "point masses m1, m2 on massless rods l1, l2 (the paper's system)",
     point_coefficients,
-    _point_host,
 )
 ROD = Model(
     "rod",
     "uniform rods of masses m1, m2 and lengths l1, l2 (Wikipedia's flip-time image)",
     rod_coefficients,
-    _rod_host,
 )
 
 MODELS: dict[str, Model] = {m.name: m for m in (POINT, ROD)}
