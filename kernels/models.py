@@ -39,7 +39,7 @@ To add a model, write its ``<name>_coefficients`` ``@wp.func`` and register a
 
 import dataclasses
 import functools
-from typing import Any, Callable
+from typing import Any
 
 import warp as wp
 
@@ -162,31 +162,30 @@ SINCOS = {"native": sincos_native, "poly": sincos_poly}
 """Ways to compute ``(sin x, cos x)``, by name (``make_flip_kernels(trig=...)``)."""
 
 
+@wp.func(inline=True)
+def two_link_accelerations(y: Any, s1: Any, c1: Any, s2: Any, c2: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``(α1, α2)`` at ``y`` from sin/cos of θ1 and θ2 (Cramer's rule on the 2×2 system):
+    ``sin Δ`` and ``cos Δ`` from the angle-difference identities, one division."""
+    sd = s1 * c2 - c1 * s2
+    cd = c1 * c2 + s1 * s2
+    w1 = y[2]
+    w2 = y[3]
+    m12 = c * cd
+    f1 = -c * w2 * w2 * sd - d * s1
+    f2 = c * w1 * w1 * sd - e * s2
+    inv_det = type(a)(1.0) / (a * b - m12 * m12)
+    return (b * f1 - m12 * f2) * inv_det, (a * f2 - m12 * f1) * inv_det
+
+
 def _make_two_link_rhs(sincos, inline):
     @wp.func(inline=inline)
     def two_link_rhs(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
-        """Time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the coefficients ``a..e``.
-
-        Uses two sin/cos pairs (of θ1 and θ2); ``sin Δ`` and ``cos Δ`` follow from the
-        angle-difference identities, and one division (the 2×2 determinant).
-        """
+        """Time derivative ``(ω1, ω2, α1, α2)`` of ``y`` for the coefficients ``a..e`` (two
+        sin/cos pairs, of θ1 and θ2, and one division)."""
         sc1 = sincos(y[0])
         sc2 = sincos(y[1])
-        s1 = sc1[0]
-        c1 = sc1[1]
-        s2 = sc2[0]
-        c2 = sc2[1]
-        sd = s1 * c2 - c1 * s2
-        cd = c1 * c2 + s1 * s2
-        w1 = y[2]
-        w2 = y[3]
-        m12 = c * cd
-        f1 = -c * w2 * w2 * sd - d * s1
-        f2 = c * w1 * w1 * sd - e * s2
-        inv_det = type(a)(1.0) / (a * b - m12 * m12)
-        alpha1 = (b * f1 - m12 * f2) * inv_det
-        alpha2 = (a * f2 - m12 * f1) * inv_det
-        return type(y)(w1, w2, alpha1, alpha2)
+        alpha1, alpha2 = two_link_accelerations(y, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        return type(y)(y[2], y[3], alpha1, alpha2)
 
     return two_link_rhs
 
@@ -213,17 +212,147 @@ def coefficient_rhs(trig: str = "native"):
     return rhs
 
 
+def _make_two_link_energy(cos, inline=None):
+    @wp.func(inline=inline)
+    def two_link_energy(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+        """Total energy ``T + V`` of ``y`` for the coefficients ``a..e`` (zero of V at the pivot)."""
+        w1 = y[2]
+        w2 = y[3]
+        half = type(a)(0.5)
+        t = half * a * w1 * w1 + half * b * w2 * w2 + c * w1 * w2 * cos(y[0] - y[1])
+        return t - d * cos(y[0]) - e * cos(y[1])
+
+    return two_link_energy
+
+
+two_link_energy = _make_two_link_energy(wp.cos)
+
+
+@functools.lru_cache(maxsize=None)
+def coefficient_energy(trig: str = "native"):
+    """``@wp.func energy(y, k)``: the total energy with ``k = vector(a, b, c, d, e)``.
+
+    ``native``: :func:`two_link_energy` (library cos of θ1 − θ2, θ1, θ2).  ``poly``: one
+    :func:`sincos_poly` pair per angle and cos(θ1 − θ2) = cos θ1 cos θ2 + sin θ1 sin θ2
+    (vectorisable, two reductions instead of three; equal to the library form to a few ulps
+    of the energy).  Inlined: the energy map evaluates it in the vectorised lane loop,
+    where a call would keep the lanes in memory.
+    """
+    if trig == "native":
+        energy5 = _make_two_link_energy(wp.cos, True)
+
+        @wp.func(inline=True)
+        def energy(y: Any, k: Any):
+            return energy5(y, k[0], k[1], k[2], k[3], k[4])
+
+        return energy
+
+    @wp.func(inline=True)
+    def energy_poly(y: Any, k: Any):
+        sc1 = sincos_poly(y[0])
+        sc2 = sincos_poly(y[1])
+        w1 = y[2]
+        w2 = y[3]
+        half = type(k[0])(0.5)
+        cd = sc1[1] * sc2[1] + sc1[0] * sc2[0]
+        t = half * k[0] * w1 * w1 + half * k[1] * w2 * w2 + k[2] * w1 * w2 * cd
+        return t - k[3] * sc1[1] - k[4] * sc2[1]
+
+    return energy_poly
+
+
+# --- tangent (variational) equations --------------------------------------------------
+#
+# Differentiating ``M α = F`` along a tangent vector ``v = (δθ1, δθ2, δω1, δω2)`` gives
+# ``M δα = δF − (δM) α``: one more 2×2 solve with the same matrix.  With δΔ = δθ1 − δθ2::
+#
+#     δF1 = −c ω2² cos Δ δΔ − d cos θ1 δθ1 − 2 c ω2 sin Δ δω2
+#     δF2 =  c ω1² cos Δ δΔ − e cos θ2 δθ2 + 2 c ω1 sin Δ δω1
+#     δM  = −c sin Δ δΔ · [[0, 1], [1, 0]]
+#     r   = δF − δM α = δF + c sin Δ δΔ (α2, α1)
+#     J v = (δω1, δω2, M⁻¹ r)
+#
+# Only the coefficient form enters, so every model gets its exact Jacobian.  ``f`` is
+# odd, so ``J`` is even: a mirrored trajectory carries a bitwise identical tangent.
+
+
 @wp.func
-def two_link_energy(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
-    """Total energy ``T + V`` of ``y`` for the coefficients ``a..e`` (zero of V at the pivot)."""
+def _jvp_from_trig(y: Any, v: Any, al1: Any, al2: Any, s1: Any, c1: Any, s2: Any, c2: Any,
+                   a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``J(y) v`` given the accelerations ``al1, al2`` and sin/cos of θ1, θ2 at ``y``."""
+    sd = s1 * c2 - c1 * s2
+    cd = c1 * c2 + s1 * s2
     w1 = y[2]
     w2 = y[3]
-    half = type(a)(0.5)
-    t = half * a * w1 * w1 + half * b * w2 * w2 + c * w1 * w2 * wp.cos(y[0] - y[1])
-    return t - d * wp.cos(y[0]) - e * wp.cos(y[1])
+    two = type(a)(2.0)
+    m12 = c * cd
+    dd = v[0] - v[1]
+    csd = c * sd * dd
+    r1 = -c * w2 * w2 * cd * dd - d * c1 * v[0] - two * c * w2 * sd * v[3] + csd * al2
+    r2 = c * w1 * w1 * cd * dd - e * c2 * v[1] + two * c * w1 * sd * v[2] + csd * al1
+    inv_det = type(a)(1.0) / (a * b - m12 * m12)
+    da1 = (b * r1 - m12 * r2) * inv_det
+    da2 = (a * r2 - m12 * r1) * inv_det
+    return type(y)(v[2], v[3], da1, da2)
 
 
 @wp.func
+def two_link_jvp(y: Any, v: Any, f: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """``J(y) v`` (``d/dε f(y + ε v)`` at ε = 0) for the coefficients ``a..e``; ``f`` must be
+    ``two_link_rhs(y, a..e)``.  Same vector type as ``y``."""
+    sc1 = sincos_native(y[0])
+    sc2 = sincos_native(y[1])
+    return _jvp_from_trig(y, v, f[2], f[3], sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+
+
+@wp.func
+def two_link_jacobian(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
+    """The 4×4 Jacobian ``∂f/∂y`` (row i = component i of f, column j = component j of y)."""
+    f = two_link_rhs(y, a, b, c, d, e)
+    one = type(a)(1.0)
+    zero = type(a)(0.0)
+    j0 = two_link_jvp(y, type(y)(one, zero, zero, zero), f, a, b, c, d, e)
+    j1 = two_link_jvp(y, type(y)(zero, one, zero, zero), f, a, b, c, d, e)
+    j2 = two_link_jvp(y, type(y)(zero, zero, one, zero), f, a, b, c, d, e)
+    j3 = two_link_jvp(y, type(y)(zero, zero, zero, one), f, a, b, c, d, e)
+    m = wp.matrix(shape=(4, 4), dtype=type(a))
+    for i in range(4):
+        m[i, 0] = j0[i]
+        m[i, 1] = j1[i]
+        m[i, 2] = j2[i]
+        m[i, 3] = j3[i]
+    return m
+
+
+@functools.lru_cache(maxsize=None)
+def coefficient_rhs_tangent(trig: str = "native"):
+    """``@wp.func rhs(z, k)`` of the 8-vector ``z = (y, v)``: ``(f(y), J(y) v)`` with one
+    sin/cos pair per angle for both; ``k = vector(a, b, c, d, e)``.
+
+    ``f`` is computed with the expressions of :func:`two_link_rhs`, in the same order, so
+    the state part of a tangent step is bitwise the plain step.
+    """
+    sincos = SINCOS[trig]
+
+    @wp.func(inline=True)
+    def rhs_tangent(z: Any, k: Any):
+        a = k[0]
+        b = k[1]
+        c = k[2]
+        d = k[3]
+        e = k[4]
+        y = wp.vector(z[0], z[1], z[2], z[3])
+        v = wp.vector(z[4], z[5], z[6], z[7])
+        sc1 = sincos(y[0])
+        sc2 = sincos(y[1])
+        alpha1, alpha2 = two_link_accelerations(y, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        jv = _jvp_from_trig(y, v, alpha1, alpha2, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        return type(z)(z[2], z[3], alpha1, alpha2, jv[0], jv[1], jv[2], jv[3])
+
+    return rhs_tangent
+
+
+@wp.func(inline=True)
 def point_coefficients(p: PendulumParams, like: Any):
     """``(a, b, c, d, e)`` of the point-mass model, in the scalar type of ``like``."""
     m1 = type(like)(p.m1)
@@ -234,7 +363,7 @@ def point_coefficients(p: PendulumParams, like: Any):
     return (m1 + m2) * l1 * l1, m2 * l2 * l2, m2 * l1 * l2, (m1 + m2) * g * l1, m2 * g * l2
 
 
-@wp.func
+@wp.func(inline=True)
 def rod_coefficients(p: PendulumParams, like: Any):
     """``(a, b, c, d, e)`` of the uniform-rod model, in the scalar type of ``like``."""
     m1 = type(like)(p.m1)
@@ -258,16 +387,16 @@ class Model:
     """A double-pendulum model: its coefficient function and the device functions built on it.
 
     ``coefficients`` is a ``@wp.func (PendulumParams, like) -> (a, b, c, d, e)``;
-    ``host_coefficients`` computes the same five numbers in Python float64 (used for
-    the energy bound and for documentation; tests check that both agree).
+    :meth:`host_coefficients` runs the same function in Python float64 (Warp functions
+    are callable from Python), so host and device never disagree on a model.
     """
 
     name: str
     description: str
     coefficients: Any
-    host_coefficients: Callable[[float, float, float, float, float], tuple]
     rhs: Any = dataclasses.field(init=False, repr=False, compare=False)
     energy: Any = dataclasses.field(init=False, repr=False, compare=False)
+    jacobian: Any = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         coefficients = self.coefficients
@@ -282,8 +411,33 @@ class Model:
             a, b, c, d, e = coefficients(p, y[0])
             return two_link_energy(y, a, b, c, d, e)
 
+        @wp.func
+        def jacobian(y: Any, p: PendulumParams):
+            a, b, c, d, e = coefficients(p, y[0])
+            return two_link_jacobian(y, a, b, c, d, e)
+
         object.__setattr__(self, "rhs", rhs)
         object.__setattr__(self, "energy", energy)
+        object.__setattr__(self, "jacobian", jacobian)
+
+    @functools.cached_property
+    def coefficient_vector(self):
+        """``@wp.func (PendulumParams, like) -> vector(a, b, c, d, e)`` in ``like``'s scalar type
+        (computed once per thread by the map kernels, not once per stage)."""
+        coefficients = self.coefficients
+
+        @wp.func(inline=True)
+        def coefficient_vector(p: PendulumParams, like: Any):
+            a, b, c, d, e = coefficients(p, like)
+            return wp.vector(a, b, c, d, e)
+
+        return coefficient_vector
+
+    def host_coefficients(self, m1: float, m2: float, l1: float, l2: float, g: float) -> tuple:
+        """``(a, b, c, d, e)`` in Python float64: the device function itself, run on the host."""
+        p = PendulumParams()
+        p.m1, p.m2, p.l1, p.l2, p.g = float(m1), float(m2), float(l1), float(l2), float(g)
+        return tuple(float(x) for x in self.coefficients(p, 0.0))
 
     def flip_energy(self, m1: float, m2: float, l1: float, l2: float, g: float) -> float:
         """Least total energy at which either arm can reach the upright position.
@@ -297,31 +451,15 @@ class Model:
         return -abs(d - e)
 
 
-def _point_host(m1, m2, l1, l2, g):
-    return ((m1 + m2) * l1 * l1, m2 * l2 * l2, m2 * l1 * l2, (m1 + m2) * g * l1, m2 * g * l2)
-
-
-def _rod_host(m1, m2, l1, l2, g):
-    return (
-        (m1 / 3.0 + m2) * l1 * l1,
-        m2 * l2 * l2 / 3.0,
-        0.5 * m2 * l1 * l2,
-        (0.5 * m1 + m2) * g * l1,
-        0.5 * m2 * g * l2,
-    )
-
-
 POINT = Model(
     "point",
     "point masses m1, m2 on massless rods l1, l2 (the paper's system)",
     point_coefficients,
-    _point_host,
 )
 ROD = Model(
     "rod",
     "uniform rods of masses m1, m2 and lengths l1, l2 (Wikipedia's flip-time image)",
     rod_coefficients,
-    _rod_host,
 )
 
 MODELS: dict[str, Model] = {m.name: m for m in (POINT, ROD)}

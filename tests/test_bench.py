@@ -62,6 +62,22 @@ def test_quick_run_writes_json_and_png(tmp_path):
     assert any(line.startswith("numpy") for line in r.stdout.splitlines())
 
 
+def test_quick_driver_suite_measures_every_map_and_refill(tmp_path):
+    """``--suite driver``: every map kind's rate and the refill rows; the lane-step count the
+    kernel reports is at least the useful steps (fraction in (0, 1]) and refill does not lower it."""
+    r = bench(["--quick", "--suite", "driver", "--device", "cpu", "--out", str(tmp_path / "d")], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((tmp_path / "d.json").read_text())
+    assert {m["kind"] for m in rep["driver_maps"]} == {"flip", "ftle", "horizon", "energy", "trust"}
+    assert all(m["steps_per_s"] > 0 for m in rep["driver_maps"])
+    rows = {row["refill"]: row for row in rep["driver_refill"]}
+    assert set(rows) == {False, True}
+    for row in rows.values():
+        assert 0 < row["useful_lane_fraction"] <= 1 and row["effective_steps_per_s"] > 0 and row["fixed_steps_per_s"] > 0
+    assert rows[True]["useful_lane_fraction"] >= rows[False]["useful_lane_fraction"]
+    assert rows[True]["pendulum_steps"] == rows[False]["pendulum_steps"]  # the same map, the same work
+
+
 def test_bad_option_is_one_error_line_and_no_output(tmp_path):
     r = bench(["--quick", "--res", "3", "--out", str(tmp_path / "x")], tmp_path)
     assert r.returncode == 2
@@ -77,11 +93,14 @@ def test_bad_option_is_one_error_line_and_no_output(tmp_path):
 @pytest.mark.parametrize("integrator, div, sincos", [("rk4", 4, 8), ("dopri5", 6, 12), ("gauss4", 21, 42)])
 def test_operations_are_counted_from_the_generated_kernel(integrator, div, sincos):
     """One division and two sincos per right-hand side evaluation (gauss4: 1 + 2 × 10 sweeps)."""
-    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS[integrator], wp.float32)
-    k.module.load(wp.get_device("cpu"))
-    native = count_step_ops(k, "native")
+    counts = {}
+    for trig in ("native", "poly"):  # each CPU module holds only the trig it was built with
+        k = make_fixed_kernel(MODELS["rod"], INTEGRATORS[integrator], wp.float32, trig=trig)
+        k.module.load(wp.get_device("cpu"))
+        counts[trig] = count_step_ops(k, trig)
+    native = counts["native"]
     assert native["div"] == div and native["sincos"] == sincos and native["flops"] > 20 * div
-    poly = count_step_ops(k, "poly")  # the polynomial sin/cos are plain arithmetic: more flops, no sincos
+    poly = counts["poly"]  # the polynomial sin/cos are plain arithmetic: more flops, no sincos
     assert poly["div"] == div and poly["sincos"] == 0 and poly["flops"] > native["flops"]
 
 

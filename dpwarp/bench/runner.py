@@ -29,10 +29,10 @@ from ..kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, make_fli
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams
-from . import baselines, floor, timing
+from . import baselines, driver_rows, floor, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
-SUITES = ("main", "variants")
+SUITES = ("main", "variants", "driver")
 
 
 @dataclasses.dataclass
@@ -57,10 +57,23 @@ class Settings:
     baselines: tuple = tuple(baselines.IMPLS)
     accuracy_steps: int = 200
     budget_s: float | None = None  # stop starting new measurements after this many seconds
+    old_src: str | None = None  # driver suite: a source tree of an older revision, measured beside
+    driver_res_cpu: int = 128
+    driver_res_cuda: int = 1024
+    driver_t_max: float = 20.0
+    driver_long: tuple = ((128, 100.0, "rod"), (64, 10000.0, "rod"))  # CPU flip rows: (res, t_max, model)
+    driver_long_cuda: tuple = ((1024, 100.0, "rod"), (1024, 10000.0, "rod"))
+    refill_t_max_cpu: tuple = (100.0,)
+    refill_t_max_cuda: tuple = (100.0, 10000.0)
+    refill_res_cpu: int = 128
+    refill_res_cuda: int = 1024
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
+                    driver_res_cpu=16, driver_res_cuda=64, driver_t_max=2.0, driver_long=((16, 4.0, "rod"),),
+                    driver_long_cuda=((64, 4.0, "rod"),), refill_t_max_cpu=(4.0,), refill_t_max_cuda=(4.0,),
+                    refill_res_cpu=16, refill_res_cuda=64,
                     repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
@@ -131,6 +144,8 @@ class Bench:
         self.accuracy: list[dict] = []
         self.variants: list[dict] = []
         self.divergence: list[dict] = []
+        self.driver_maps: list[dict] = []
+        self.driver_refill: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -152,10 +167,11 @@ class Bench:
             for integ in self.s.integrators:
                 for model in self.s.models:
                     m, i = MODELS[model], INTEGRATORS[integ]
-                    fs, fa = make_flip_kernels(m, i, sc, fast_math=fast)
-                    jobs.append((f"flip_advance {model} {integ} {prec}{' fast' if fast else ''}", fa))
-                    jobs.append((f"fixed_advance {model} {integ} {prec}{' fast' if fast else ''}", make_fixed_kernel(m, i, sc, fast_math=fast)))
-                    jobs.append((f"flip_start {model} {integ} {prec}", fs))
+                    fk = make_flip_kernels(m, i, sc, device=device, fast_math=fast)
+                    jobs.append((f"flip_advance {model} {integ} {prec}{' fast' if fast else ''}", fk.advance))
+                    jobs.append((f"fixed_advance {model} {integ} {prec}{' fast' if fast else ''}",
+                                 make_fixed_kernel(m, i, sc, device=device, fast_math=fast)))
+                    jobs.append((f"flip_start {model} {integ} {prec}", fk.start))
         self.load_kernels(device, jobs)
 
     def load_kernels(self, device: str, jobs: list) -> None:
@@ -339,7 +355,7 @@ class Bench:
             self.peaks.append(dict(device=device, precision=prec, fast_math=fast, **pk))
             opt = KernelOptions(fast_math=fast)
             trig = opt.trig_for(device.startswith("cuda"))
-            k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[prec], fast_math=fast)
+            k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[prec], device=device, fast_math=fast)
             ops = floor.count_step_ops(k, trig)
             if ops is None:
                 self.skipped.append({"what": "op count", "device": device, "reason": "kernel source not in Warp's cache"})
@@ -432,9 +448,10 @@ class Bench:
         jobs = []
         for prec, name, opts in todo:
             sc = SCALARS[prec]
-            fs, fa = make_flip_kernels(MODELS["rod"], INTEGRATORS["rk4"], sc, **opts)
-            jobs += [(f"flip_advance {prec} {name}", fa), (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], sc, **opts)),
-                     (f"flip_start {prec}", fs)]
+            fk = make_flip_kernels(MODELS["rod"], INTEGRATORS["rk4"], sc, device=device, **opts)
+            jobs += [(f"flip_advance {prec} {name}", fk.advance),
+                     (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], sc, device=device, **opts)),
+                     (f"flip_start {prec}", fk.start)]
         self.load_kernels(device, jobs)
         for prec, name, opts in todo:
             if self.out_of_time("variants"):
@@ -479,7 +496,7 @@ class Bench:
             while job.steps_done < job.n_total:
                 if job.step(job.n_total) == 0:
                     break
-            steps = job.steps.numpy().astype(np.float64)
+            steps = job.state.steps.numpy().astype(np.float64)
             for ph, pw in ((1, 32), (4, 8), (8, 4), (1, 16), (4, 4), (2, 4), (16, 16), (1, 256)):
                 if res % ph or res % pw:
                     continue
@@ -510,10 +527,37 @@ class Bench:
                 for name, fn in (("compile", self.compile_all), ("baselines", self.main_baselines), ("floor", self.main_floor),
                                  ("sweep", self.main_sweep), ("engine runs", self.main_engine)):  # the long matrix last
                     self.section(name, fn, d)
+            elif self.s.suite == "driver":
+                for name, fn in (("driver refill", self.driver_refill_rows), ("driver maps", self.driver_map_rows)):
+                    self.section(name, fn, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
                     self.section(name, fn, d)
+
+    # ------------------------------------------------------------------ driver
+
+    def driver_map_rows(self, device: str) -> None:
+        """Every map kind's rate (rk4, point model), beside the same runs of ``old_src``."""
+        cuda = device.startswith("cuda")
+        res = self.s.driver_res_cuda if cuda else self.s.driver_res_cpu
+        reps = max(1, self.s.repeats // 2)
+        stop = lambda: self.out_of_time("driver maps")  # noqa: E731
+        for lres, ltmax, lmodel in (self.s.driver_long_cuda if cuda else self.s.driver_long):
+            # the flip map where refill matters: long runs (Wikipedia's image is rod, t_max 10000)
+            self.driver_maps += driver_rows.map_rates(device, lres, ltmax, 1 if ltmax > 1000 else reps, self.s.old_src,
+                                                      log, precisions=("float32",), kinds=(("flip", {}),), stop=stop,
+                                                      model=lmodel)
+        self.driver_maps += driver_rows.map_rates(device, res, self.s.driver_t_max, reps, self.s.old_src, log,
+                                                  precisions=self.s.precisions, stop=stop)
+
+    def driver_refill_rows(self, device: str) -> None:
+        """The flip map with lane refill on and off: effective vs fixed-length rate, useful lanes."""
+        cuda = device.startswith("cuda")
+        res = self.s.refill_res_cuda if cuda else self.s.refill_res_cpu
+        tmaxes = self.s.refill_t_max_cuda if cuda else self.s.refill_t_max_cpu
+        self.driver_refill += driver_rows.refill_rows(device, res, tmaxes, max(1, self.s.repeats // 2), log,
+                                                      stop=lambda: self.out_of_time("driver refill"))
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -538,6 +582,8 @@ class Bench:
             "sweep": self.sweeps,
             "variants": self.variants,
             "lane_efficiency": self.divergence,
+            "driver_maps": self.driver_maps,
+            "driver_refill": self.driver_refill,
             "skipped": self.skipped,
         }
 
@@ -593,6 +639,7 @@ def table(rep: dict) -> str:
                      + (f"; kernel loop {kc['arith']} arith ({kc['fma']} FMA, {_bits(kc['widths_bits'])} bit) per {kc['lanes']} lanes" if kc else ""))
     for v in rep["variants"]:
         lines.append(f"variant {v['device']:7s} {v['precision']:8s} {v['mode']:5s} {v['variant']:34s} {v['steps_per_s'] / 1e6:10.1f} Msteps/s")
+    lines += driver_rows.table_lines(rep)
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)
