@@ -240,8 +240,12 @@ def test_a_request_that_goes_away_stops_its_tile(server):
     before = dict(server.explorer.scheduler.counts)
     host, port = server.url.split("//")[1].rstrip("/").split(":")
     s = socket.create_connection((host, int(port)))
-    s.sendall("GET /tile/4/11/3.png?map=ftle&t_max=400&res=16&lo=0&hi=1 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
-    time.sleep(1.0)
+    # 64² pixels × 2e5 steps: minutes of work on a CPU, so the tile is still running when the client leaves
+    s.sendall("GET /tile/4/11/3.png?map=ftle&t_max=2000&res=64&lo=0&hi=1 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+    for _ in range(100):
+        if server.explorer.scheduler.running == 1:
+            break
+        time.sleep(0.1)
     assert server.explorer.scheduler.running == 1
     s.close()
     for _ in range(100):

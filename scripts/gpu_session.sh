@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Every GPU measurement of the project in one lease, in priority order, each step bounded in time.
+# Start it detached on the GPU machine and poll the log (the lease tool's calls are at most 10 min):
+#   setsid nohup bash scripts/gpu_session.sh /tmp/gpu > /tmp/gpu/session.log 2>&1 &
+# Each step's full output is OUTDIR/STEP.log (sub-scripts write their own files under OUTDIR/STEP/);
+# session.log holds each step's exit code, wall time and last lines; OUTDIR/DONE marks the end.
+# Warp on the GPU machine has no CPU compiler, so only the CUDA half of the suite runs there.
+set -uo pipefail
+O=${1:?usage: gpu_session.sh OUTDIR}; mkdir -p "$O"
+export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-$PWD}
+step() {  # name, limit in seconds, command...
+    local name=$1 lim=$2; shift 2
+    [ -e "$O/SKIP_$name" ] && { echo "== $name skipped"; return; }
+    local s=$(date +%s); echo "== $name (limit ${lim}s) start $(date -u +%T)"
+    timeout "$lim" "$@" > "$O/$name.log" 2>&1; local rc=$?
+    echo "== $name rc=$rc wall=$(( $(date +%s) - s ))s"; grep -v "^Module " "$O/$name.log" | tail -n "${TAIL:-30}"
+}
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv,noheader
+python -c "import warp as wp; wp.init(); print('warp', wp.__version__, wp.get_cuda_devices())" 2>&1 | grep -v "^Warp"
+step cuda_tests 420 env DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q -p no:cacheprovider -k cuda -rfE tests
+step driver 240 bash scripts/gpu_driver.sh "$O/driver"
+[ -f scripts/gpu_adaptive.sh ] && step adaptive 300 bash scripts/gpu_adaptive.sh "$O"
+step flipmaps 240 env SKIP_TESTS=1 bash scripts/gpu_check.sh "$O/flipmaps"
+step animate 200 bash scripts/gpu_animate.sh "$O"
+step explore 120 python scripts/explore_latency.py --device cuda:0 --view 1024 --tile-px 512 --t-max 100 --out "$O/explore_latency.json"
+step bench_main 260 python scripts/bench.py --suite main --device cuda:0 --budget 200 --out "$O/bench_main"
+step maps 240 bash scripts/gpu_maps.sh "$O"
+touch "$O/DONE"; echo "== all done $(date -u +%T)"
