@@ -194,7 +194,7 @@ def run_map_dask(
             t = by_key.pop(fut.key)
             fut.release()
             if store is not None:
-                store.save(t, r.values, r.status, r.steps, where)
+                store.save(t, r.values, r.status, r.steps, where, rejected=r.rejected, rhs_evaluations=r.rhs_evaluations)
             if keep_map:
                 rs, cs = t.slices
                 values[rs, cs] = r.values

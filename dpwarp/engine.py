@@ -45,11 +45,15 @@ from .progress import Progress
 @dataclasses.dataclass
 class TileResult:
     """One tile's maps: ``values`` float64 (rows, cols), ``status`` int32 (rows, cols)
-    with :class:`~dpwarp.kernels.status.Status` codes, ``steps`` = pendulum-steps taken."""
+    with :class:`~dpwarp.kernels.status.Status` codes, ``steps`` = pendulum-steps taken
+    (accepted steps of an adaptive run; ``rejected`` its rejected steps and
+    ``rhs_evaluations`` its right-hand-side evaluations, 0 for fixed steps)."""
 
     values: np.ndarray
     status: np.ndarray
     steps: int
+    rejected: int = 0
+    rhs_evaluations: int = 0
 
 
 class TileJob(Protocol):
@@ -87,6 +91,8 @@ class MapResult:
     tile_size: int
     tiles_computed: int = 0
     tiles_reused: int = 0
+    rejected_steps: int = 0  # adaptive runs: rejected steps and rhs evaluations (this call's tiles)
+    rhs_evaluations: int = 0
 
     @property
     def steps_per_second(self) -> float:
@@ -218,6 +224,7 @@ def run_map(
     stop = threading.Event()
     errors: list[BaseException] = []
     steps_total = [0]
+    adaptive_total = [0, 0]  # rejected steps, rhs evaluations
     done = [0]
     lock = threading.Lock()
 
@@ -239,13 +246,15 @@ def run_map(
                     r = run_tile(job, chunk, launch_seconds, max_chunk, bar.update, stop)
                     del job
                     if store is not None:
-                        store.save(t, r.values, r.status, r.steps, dev)
+                        store.save(t, r.values, r.status, r.steps, dev, rejected=r.rejected, rhs_evaluations=r.rhs_evaluations)
                     if keep_map:
                         rs, cs = t.slices
                         values[rs, cs] = r.values
                         status[rs, cs] = r.status
                     with lock:
                         steps_total[0] += r.steps
+                        adaptive_total[0] += r.rejected
+                        adaptive_total[1] += r.rhs_evaluations
                         done[0] += 1
                     if on_tile is not None:
                         on_tile(t, r, dev)
@@ -279,4 +288,5 @@ def run_map(
     if errors:
         raise errors[0]
     return MapResult(params, values, status, steps_total[0], elapsed, devs, ts,
-                     tiles_computed=done[0], tiles_reused=len(all_tiles) - len(pending))
+                     tiles_computed=done[0], tiles_reused=len(all_tiles) - len(pending),
+                     rejected_steps=adaptive_total[0], rhs_evaluations=adaptive_total[1])

@@ -95,9 +95,17 @@ class FlipTile:
         return TileResult(values, status, int(self.steps.numpy().astype(np.int64).sum()))
 
 
+def flip_job(params: RunParams, tile: Tile, device: str):
+    """The flip-map tile job of ``params``: :class:`FlipTile` (fixed step) or, for an
+    embedded pair, :class:`~dpwarp.adaptive.AdaptiveFlipTile` (adaptive steps)."""
+    from .adaptive import AdaptiveFlipTile, is_adaptive
+
+    return AdaptiveFlipTile(params, tile, device) if is_adaptive(params) else FlipTile(params, tile, device)
+
+
 def compute_flip_map(params: RunParams, device: str | None = "auto", **kw) -> MapResult:
     """Flip-time map of ``params``: ``values[i, j]`` = flip time (time units) or NaN.
 
     Keyword arguments go to :func:`dpwarp.engine.run_map` (tile_size, progress, workers …).
     """
-    return run_map(params, FlipTile, device, description="flip map", **kw)
+    return run_map(params, flip_job, device, description="flip map", **kw)

@@ -34,7 +34,7 @@ import numpy as np
 import warp as wp
 
 from .engine import MapResult, TileResult, run_map
-from .flipmap import SCALARS, FlipTile, flip_energy_bound, pendulum_params
+from .flipmap import SCALARS, FlipTile, flip_energy_bound, flip_job, pendulum_params
 from .grid import Tile, tile_grid
 from .kernels.divergence import (
     TWIN_OUTWARD,
@@ -47,6 +47,7 @@ from .kernels.divergence import (
     make_twin_ftle_kernels,
     make_twin_start,
 )
+from .kernels.embedded import EMBEDDED
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
 from .kernels.status import Status
@@ -123,6 +124,11 @@ def check_options(kind: str, params: RunParams, options: MapOptions) -> None:
     """Cross-checks of ``options`` against ``params`` for map ``kind``; raises ParamError."""
     if kind not in MAP_KINDS:
         raise ParamError("--map", f"unknown map {kind!r}; choose from {', '.join(MAP_KINDS)}")
+    if kind not in ("flip", "trust") and params.integrator in EMBEDDED:
+        raise ParamError("--integrator", f"{params.integrator} (adaptive) computes --map flip and trust; "
+                         f"the {kind} map takes a fixed-step integrator ({', '.join(INTEGRATORS)})")
+    if kind == "trust" and params.integrator in EMBEDDED and options.trust_on != "flip":
+        raise ParamError("--trust-on", "adaptive integrators judge flip times (--trust-on flip)")
     uses_twin = kind == "horizon" or (kind == "ftle" and options.ftle_method == "twin")
     if uses_twin:
         eps = float(np.finfo(np.float32 if params.precision == "float32" else np.float64).eps)
@@ -399,6 +405,17 @@ def _bind(cls):
     return lambda options: functools.partial(cls, options=options)
 
 
+def _trust_job(options):
+    def job(params, tile, device):
+        if params.integrator in EMBEDDED:  # rtol against rtol/10 (or float64 at the same rtol)
+            from .adaptive import AdaptiveTrustTile
+
+            return AdaptiveTrustTile(params, tile, device, options=options)
+        return TrustTile(params, tile, device, options=options)
+
+    return job
+
+
 def _ftle_job(options):
     return functools.partial(TwinFTLETile if options.ftle_method == "twin" else FTLETile, options=options)
 
@@ -406,7 +423,7 @@ def _ftle_job(options):
 MAP_KINDS: dict[str, MapKind] = {
     k.name: k
     for k in (
-        MapKind("flip", "flip time", "flip time", lambda options: FlipTile, lambda p, o: time_label(p),
+        MapKind("flip", "flip time", "flip time", lambda options: flip_job, lambda p, o: time_label(p),
                 "no flip within t_max (or energy too low to ever flip)", "log", "viridis", (0, 0, 0),
                 tuple(Status), "no flip by t_max"),
         MapKind("ftle", "finite-time Lyapunov exponent", "lambda", _ftle_job, lambda p, o: "1/" + time_label(p),
@@ -419,7 +436,7 @@ MAP_KINDS: dict[str, MapKind] = {
                 lambda p, o: "maxV-minV" if o.energy_scale == "range" else "energy unit",
                 "state became non-finite", "log", "magma", (255, 255, 255),
                 (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE), "non-finite"),
-        MapKind("trust", "numerical trust", "trust", _bind(TrustTile),
+        MapKind("trust", "numerical trust", "trust", _trust_job,
                 lambda p, o: (time_label(p) if o.trust_on == "flip" else "rad"),
                 "not compared (no flip in one or both runs, low energy, or non-finite)", "categorical", "", (0, 0, 0),
                 (Status.ACTIVE, Status.LOW_ENERGY, Status.NONFINITE, MapStatus.TRUSTED, MapStatus.TRUSTED_NO_FLIP,

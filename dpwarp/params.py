@@ -6,6 +6,7 @@ import dataclasses
 import math
 from typing import Any
 
+from .kernels.embedded import EMBEDDED
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
 
@@ -76,13 +77,25 @@ class RunParams:
     time_unit: str = "natural"
     energy_skip: bool = True
     fast_math: bool = False
+    # adaptive integrators (EMBEDDED: dopri54, dop853): per-pendulum error tolerances, state
+    # units (radians, radians per time unit); None: 1e-8 (float64) or 1e-5 (float32), atol = rtol/100.
+    # With them --dt sets only the progress granularity.
+    rtol: float | None = None
+    atol: float | None = None
 
     def __post_init__(self):
+        if self.rtol is None:
+            object.__setattr__(self, "rtol", 1e-5 if self.precision == "float32" else 1e-8)
+        object.__setattr__(self, "rtol", _positive("--rtol", self.rtol))
+        object.__setattr__(self, "atol", _positive("--atol", self.rtol / 100 if self.atol is None else self.atol))
+        eps = 2.0**-23 if self.precision == "float32" else 2.0**-52
+        if self.integrator in EMBEDDED and self.rtol < 10 * eps:
+            raise ParamError("--rtol", f"{self.rtol:g} is below 10 ulp of {self.precision} ({10 * eps:.3g}): unreachable")
         if self.model not in MODELS:
             raise ParamError("--model", f"unknown model {self.model!r}; choose from {', '.join(MODELS)}")
-        if self.integrator not in INTEGRATORS:
+        if self.integrator not in INTEGRATORS and self.integrator not in EMBEDDED:
             raise ParamError(
-                "--integrator", f"unknown integrator {self.integrator!r}; choose from {', '.join(INTEGRATORS)}"
+                "--integrator", f"unknown integrator {self.integrator!r}; choose from {', '.join([*INTEGRATORS, *EMBEDDED])}"
             )
         if self.precision not in PRECISIONS:
             raise ParamError("--precision", f"unknown precision {self.precision!r}; choose from {', '.join(PRECISIONS)}")

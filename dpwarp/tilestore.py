@@ -108,6 +108,8 @@ class TileRecord:
     finite_max: float | None
     finite_count: int
     status_counts: dict  # {code (int): pixels}
+    rejected: int = 0  # rejected steps (adaptive runs)
+    rhs_evaluations: int = 0  # right-hand-side evaluations (adaptive runs; 0: steps × the integrator's)
 
     @property
     def values_bytes(self) -> int:
@@ -126,7 +128,7 @@ class TileRecord:
 class StoreStats:
     """Totals over the finished tiles: ``finite_min``/``finite_max`` of the values (None
     when no value is finite), ``finite_count``, ``status_counts`` {code: pixels},
-    ``steps`` (pendulum-steps), ``tiles_done``."""
+    ``steps`` (pendulum-steps), ``tiles_done``; ``rejected`` / ``rhs_evaluations`` of adaptive runs."""
 
     finite_min: float | None
     finite_max: float | None
@@ -134,6 +136,8 @@ class StoreStats:
     status_counts: dict
     steps: int
     tiles_done: int
+    rejected: int = 0
+    rhs_evaluations: int = 0
 
 
 class TileStore:
@@ -153,6 +157,8 @@ class TileStore:
         n = len(self.tiles)
         self._done = np.zeros(n, dtype=bool)
         self._steps = np.zeros(n, dtype=np.int64)
+        self._rejected = np.zeros(n, dtype=np.int64)
+        self._rhs = np.zeros(n, dtype=np.int64)
         self._fmin = np.full(n, np.nan)
         self._fmax = np.full(n, np.nan)
         self._fcount = np.zeros(n, dtype=np.int64)
@@ -327,6 +333,7 @@ class TileStore:
             values_sha256=str(h["values_sha256"]), status_sha256=str(h["status_sha256"]),
             finite_min=h["finite_min"], finite_max=h["finite_max"], finite_count=int(h["finite_count"]),
             status_counts={int(k): int(v) for k, v in h["status_counts"].items()},
+            rejected=int(h.get("rejected", 0)), rhs_evaluations=int(h.get("rhs_evaluations", 0)),
         )
         if (rec.index, rec.row0, rec.col0, rec.rows, rec.cols) != (tile.index, tile.row0, tile.col0, tile.rows, tile.cols):
             raise ValueError("tile geometry does not match the manifest")
@@ -343,6 +350,8 @@ class TileStore:
             i = rec.index
             self._done[i] = True
             self._steps[i] = rec.steps
+            self._rejected[i] = rec.rejected
+            self._rhs[i] = rec.rhs_evaluations
             self._fmin[i] = np.nan if rec.finite_min is None else rec.finite_min
             self._fmax[i] = np.nan if rec.finite_max is None else rec.finite_max
             self._fcount[i] = rec.finite_count
@@ -395,13 +404,17 @@ class TileStore:
                 status_counts={c: n for c, n in counts.items() if n},
                 steps=int(self._steps[d].sum()),
                 tiles_done=int(d.sum()),
+                rejected=int(self._rejected[d].sum()),
+                rhs_evaluations=int(self._rhs[d].sum()),
             )
 
     # writing -------------------------------------------------------------------------
 
-    def save(self, tile: Tile, values: np.ndarray, status: np.ndarray, steps: int, device: str = "") -> TileRecord:
+    def save(self, tile: Tile, values: np.ndarray, status: np.ndarray, steps: int, device: str = "", *,
+             rejected: int = 0, rhs_evaluations: int = 0) -> TileRecord:
         """Write one finished tile: ``values`` float64 (rows, cols), ``status`` integer codes
-        (rows, cols), ``steps`` pendulum-steps taken; atomically (temporary file + rename)."""
+        (rows, cols), ``steps`` pendulum-steps taken (``rejected`` steps and
+        ``rhs_evaluations`` of adaptive runs); atomically (temporary file + rename)."""
         shape = (tile.rows, tile.cols)
         v = np.ascontiguousarray(values, dtype="<f8")
         s = np.asarray(status)
@@ -424,6 +437,9 @@ class TileStore:
             "finite_count": n_fin,
             "status_counts": {str(int(c)): int(n) for c, n in zip(codes, counts)},
         }
+        if rejected or rhs_evaluations:
+            header["rejected"] = int(rejected)
+            header["rhs_evaluations"] = int(rhs_evaluations)
         # the payload offset depends on the header length, which depends on the offset's digits
         header["payload_offset"] = 0
         for _ in range(3):
@@ -446,6 +462,7 @@ class TileStore:
         with self._mutex:
             self._done[index] = False
             self._steps[index] = self._fcount[index] = 0
+            self._rejected[index] = self._rhs[index] = 0
             self._fmin[index] = self._fmax[index] = np.nan
             self._counts[index] = 0
         with contextlib.suppress(FileNotFoundError):

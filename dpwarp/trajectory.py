@@ -76,3 +76,42 @@ def integrate(
         kernel = make_advance_kernel(MODELS[model], INTEGRATORS[integrator], scalar)
         wp.launch(kernel, dim=ys.shape[0], inputs=[_params(constants), h, n, ys], device=device)
     return ys.numpy().astype(np.float64)
+
+
+def integrate_adaptive(
+    model: str,
+    y0,
+    t: float,
+    constants=DEFAULT_CONSTANTS,
+    integrator: str = "dop853",
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    precision: str = "float64",
+    device: str = "cpu",
+    controller=None,
+    h_min: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """States (N, 4) after time ``t`` from ``y0`` (N, 4) with an embedded pair's adaptive steps.
+
+    Returns ``(y, accepted, rejected, status)``: accepted / rejected step counts (N,)
+    int32 and :class:`~dpwarp.kernels.status.Status` codes (``NO_FLIP``: reached ``t``;
+    ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
+    default :class:`~dpwarp.kernels.embedded.StepController`.
+    """
+    from .kernels.adaptive import make_adaptive_advance_kernel
+    from .kernels.embedded import EMBEDDED
+
+    devices.init()
+    if not t > 0:
+        raise ValueError("need t > 0")
+    pair = EMBEDDED[integrator]
+    scalar = SCALARS[precision]
+    ys = _states(y0, scalar, device)
+    n = ys.shape[0]
+    acc = wp.zeros(n, dtype=wp.int32, device=device)
+    rej = wp.zeros(n, dtype=wp.int32, device=device)
+    st = wp.zeros(n, dtype=wp.int32, device=device)
+    ctl = pair.control(rtol, atol, h_min, float(t), controller)
+    kernel = make_adaptive_advance_kernel(MODELS[model], pair, scalar)
+    wp.launch(kernel, dim=n, inputs=[_params(constants), ctl, float(t), ys], outputs=[acc, rej, st], device=device)
+    return ys.numpy().astype(np.float64), acc.numpy(), rej.numpy(), st.numpy()

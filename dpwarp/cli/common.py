@@ -8,6 +8,7 @@ import sys
 from typing import Callable
 
 from ..devices import DeviceError
+from ..kernels.embedded import EMBEDDED
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..output import OutputError
@@ -69,8 +70,14 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
     g.add_argument("--t-max", type=finite_float, default=default_t_max, help="longest time integrated (default %(default)s)")
     g.add_argument("--dt", type=finite_float, default=0.01, help="largest step; the run uses t_max/ceil(t_max/dt) (default %(default)s)")
     g.add_argument("--time-unit", choices=TIME_UNITS, default="natural", help="default %(default)s")
-    g.add_argument("--integrator", choices=sorted(INTEGRATORS), default="rk4",
-                   help="; ".join(f"{k}: {v.description}" for k, v in INTEGRATORS.items()) + " (default %(default)s)")
+    g.add_argument("--integrator", choices=sorted([*INTEGRATORS, *EMBEDDED]), default="rk4",
+                   help="; ".join(f"{k}: {v.description}" for k, v in {**INTEGRATORS, **EMBEDDED}.items()) + " (default %(default)s)")
+    # adaptive integrators: per-pendulum error control (docs/adaptive.md)
+    g.add_argument("--rtol", type=finite_float, default=None,
+                   help=f"{'/'.join(EMBEDDED)}: relative error tolerance per step (default 1e-8, float32 1e-5)")
+    g.add_argument("--atol", type=finite_float, default=None,
+                   help=f"{'/'.join(EMBEDDED)}: absolute error tolerance per step, rad and rad per time unit "
+                   "(default rtol/100); with these --dt sets only the progress granularity")
     g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
     g.add_argument("--fast-math", action="store_true",
                    help="CUDA fast math for the flip kernels: faster, less accurate (see docs/performance.md)")
@@ -109,7 +116,7 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
         model=a.model, m1=a.m1, m2=a.m2, l1=a.l1, l2=a.l2, g=a.g, omega1=a.omega1, omega2=a.omega2,
         center1=a.center[0], center2=a.center[1], span1=a.span[0], span2=a.span[1],
         res=a.res, t_max=a.t_max, dt=a.dt, integrator=a.integrator, precision=a.precision,
-        time_unit=a.time_unit, fast_math=a.fast_math, **extra,
+        time_unit=a.time_unit, fast_math=a.fast_math, rtol=a.rtol, atol=a.atol, **extra,
     )
 
 
@@ -146,7 +153,12 @@ def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, resu
 
     from .. import __version__, devices
 
+    adaptive = {}
+    if params.integrator in EMBEDDED:  # accepted steps are the pendulum-steps
+        adaptive = {"adaptive": {"rtol": params.rtol, "atol": params.atol, "accepted_steps": stats.steps,
+                                 "rejected_steps": stats.rejected, "rhs_evaluations": stats.rhs_evaluations}}
     return {
+        **adaptive,
         "program": prog,
         "dpwarp_version": __version__,
         "warp_version": wp.config.version,

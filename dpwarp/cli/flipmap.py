@@ -6,7 +6,7 @@ import json
 import sys
 
 from ..cluster import TiledRun
-from ..flipmap import FlipTile
+from ..flipmap import flip_job
 from ..kernels.status import Status
 from ..maps import MAP_KINDS, add_map_arguments, options_from_args
 from ..output import check_writable
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     prefix = check_writable(a.out)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     # tiles go to OUT.tiles/ (resumable); the outputs are assembled from them (docs/scale.md)
-    run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, FlipTile,
+    run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, flip_job,
                              description="flip map", log=log)
     with run:
         return _compute_and_write(a, argv, params, never, prefix, run)
