@@ -151,7 +151,7 @@ class AdaptiveTrustTile:
         return self.a.step(n) + self.b.step(n)
 
     def result(self) -> TileResult:
-        from .kernels.divergence import MapStatus
+        from .kernels.status import MapStatus
 
         ra, rb = self.a.result(), self.b.result()
         sa, sb = ra.status, rb.status

@@ -27,6 +27,7 @@ from typing import Any
 
 import warp as wp
 
+from .driver import LANE_CPU_FLAGS  # the lane kernels' clang flags (why: see there)
 from .embedded import StepControl, dense_eval_for, propose_step
 from .grid import TileGrid, initial_state
 from .models import PendulumParams, coefficient_rhs
@@ -334,11 +335,6 @@ def _lane_funcs(model, pair, scalar, trig, lanes, lane_rows):
     return advance_lanes
 
 
-# Warp's default CPU flags stop clang's SLP vectoriser on the lanes' long expression trees;
-# the same flags as the fixed-step lane kernels (kernels/flip.py).
-LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
-
-
 def default_lanes(pair, scalar) -> int:
     """CPU pixels per thread: 8 in float32, 4 in float64 (dop853's 13-stage step is long:
     more lanes only lengthened compile time)."""
@@ -366,7 +362,7 @@ def make_adaptive_flip_kernels(model, pair, scalar, cuda: bool, lanes: int | Non
 
 @functools.lru_cache(maxsize=None)
 def _adaptive_flip_kernels(model, pair, scalar, cuda, lanes):
-    from .flip import patch_pixel  # the CUDA 8×4 patch order shared with the fixed-step kernels
+    from .driver import patch_pixel  # the CUDA 8×4 patch order of the driver
 
     vec = wp.types.vector(4, scalar)
     trig = "native" if cuda else "poly"

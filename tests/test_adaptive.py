@@ -272,7 +272,7 @@ def test_adaptive_trust_map_compares_rtol_with_rtol_over_10(device):
     """The trust map of an adaptive run: the map's rtol against rtol/10, each the flip map's own
     job; early flips are trusted, their difference is the flip-time difference of the two maps."""
     from dpwarp.engine import run_map
-    from dpwarp.kernels.divergence import MapStatus
+    from dpwarp.kernels.status import MapStatus
     from dpwarp.maps import MapOptions, check_options, job_factory
 
     params = _flip_params(res=6, rtol=1e-7, atol=1e-9, t_max=5.0, integrator="dopri54")
@@ -284,7 +284,7 @@ def test_adaptive_trust_map_compares_rtol_with_rtol_over_10(device):
         check_options("ftle", params, MapOptions())
     r = run_map(params, job_factory("trust", options), device, tile_size=4)
     a = compute_flip_map(params, device).values
-    b = compute_flip_map(params.replace(rtol=1e-8, atol=1e-10), device).values
+    b = compute_flip_map(params.replace(rtol=1e-8), device).values  # the same atol
     trusted = r.status == MapStatus.TRUSTED
     assert trusted.sum() >= 5
     assert np.array_equal(r.values[trusted], np.abs(a - b)[trusted])
