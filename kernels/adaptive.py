@@ -39,7 +39,7 @@ class AdaptiveClock:
     """Per-pixel clock of an adaptive tile, arrays of shape (rows, cols).
 
     ``t`` float64 time reached (time units); ``h`` float64 next trial step (time units);
-    ``err_prev`` float64 last accepted error norm (≥ 1e-4, the PI memory);
+    ``err_prev`` float64 last accepted squared error norm (≥ 1e-8, the PI memory);
     ``accepted`` / ``rejected`` int32 step counts.
     """
 
@@ -392,7 +392,7 @@ def _adaptive_flip_kernels(model, pair, scalar, cuda, lanes):
         f[r, c] = f0
         clock.t[r, c] = wp.float64(0.0)
         clock.h[r, c] = wp.min(wp.float64(h0), ctl.h_max)
-        clock.err_prev[r, c] = wp.float64(1e-4)
+        clock.err_prev[r, c] = wp.float64(1e-8)
         clock.accepted[r, c] = 0
         clock.rejected[r, c] = 0
         t_flip[r, c] = wp.float64(0.0)
@@ -447,7 +447,7 @@ def make_adaptive_advance_kernel(model, pair, scalar):
         fc = model.rhs(yc, params)
         h = wp.min(initial_step(yc, fc, params, rtol, atol, scalar(t_end)), scalar(ctl.h_max))
         t = wp.float64(0.0)
-        ep = scalar(1e-4)
+        ep = scalar(1e-8)
         acc = int(0)
         rej = int(0)
         st = ACTIVE

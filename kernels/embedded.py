@@ -14,7 +14,8 @@ PI controller (Hairer §IV.2 / Gustafsson)::
 
     fac = clamp(safety · err^(−α) · err_prev^β, min_factor, max_factor),   α = 1/(q+1) − 0.75 β
 
-(``q`` the estimator's order, ``err_prev`` the last accepted ``err``, at least 1e-4); after
+(``q`` the estimator's order, ``err_prev`` the last accepted ``err``, at least 1e-4; the
+kernels carry squared norms, which needs no square root); after
 a rejection the factor is at most 1 until the next accepted step.  β = 0 is the plain
 I-controller of SciPy's ``solve_ivp``.  A proposed step below ``h_min`` (after an accepted
 or a rejected step; not the last step, clipped to ``t_max``) ends the pendulum with status
@@ -305,10 +306,11 @@ class EmbeddedRK:
         return s
 
     def build_attempt(self, rhs):
-        """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err)`` for ``rhs(y, p)``.
+        """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` for ``rhs(y, p)``.
 
         ``f0 = rhs(y, p)``; ``y1`` the propagated solution, ``f1 = rhs(y1, p)`` (FSAL),
-        ``err`` the scaled error norm (accept when ≤ 1; +inf when ``y1`` is not finite).
+        ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when ``y1`` is
+        not finite): no square root, so the CPU lanes stay free of calls.
         """
         return _build_attempt(self.tableau, rhs)
 
@@ -405,14 +407,12 @@ def _build_attempt(tab: EmbeddedTableau, rhs):
             n5 = _rms_scaled(ev, y, y1, rtol, atol)
             n3 = _rms_scaled(ev3, y, y1, rtol, atol)
             den = n5 + type(h)(0.01) * n3
-            if den > zero:
-                err = wp.abs(h) * n5 / wp.sqrt(type(h)(4.0) * den)
+            err = wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero)
         else:
-            err = wp.abs(h) * wp.sqrt(_rms_scaled(ev, y, y1, rtol, atol) * type(h)(0.25))
-        # x·0 is 0 for finite x and NaN otherwise
-        if not (y1[0] * zero + y1[1] * zero + y1[2] * zero + y1[3] * zero == zero and err == err):
-            err = type(h)(wp.inf)
-        return y1, f1, err
+            err = h * h * _rms_scaled(ev, y, y1, rtol, atol) * type(h)(0.25)
+        # selects, no branch (the CPU lanes inline this); x·0 is 0 for finite x, NaN otherwise
+        fin = y1[0] * zero + y1[1] * zero + y1[2] * zero + y1[3] * zero + err * zero == zero
+        return y1, f1, wp.where(fin, err, type(h)(wp.inf))
 
     return attempt
 
@@ -514,31 +514,81 @@ def _build_initial_step(error_order: int, rhs):
     return initial_step
 
 
-@wp.func
-def propose_step(h: Any, err: Any, err_prev: Any, rejected: bool, ctl: StepControl):
-    """``(accept, h_next, err_prev_next)`` after a trial step of ``h`` with error norm ``err``.
+_SH = (64.0, 32.0, 16.0, 8.0, 4.0, 2.0, 1.0)
+_ATANH = tuple(1.0 / (2 * j + 1) for j in range(9, -1, -1))  # 1/19 … 1/1
+_TAYLOR = tuple(1.0 / math.factorial(15 - i) for i in range(16))  # 1/15! … 1/0!
+
+
+@wp.func(inline=True)
+def log2_positive(x: Any):
+    """log2 x for x > 0, clamped to [1e-30, 1e30], in plain arithmetic and selects (no call,
+    no branch: vectorisable).  Binary range reduction to m ∈ [1/2, 2), then
+    ln m = 2 atanh((m − 1)/(m + 1)) by its series to u²¹ (relative error < 1e-11)."""
+    m = wp.clamp(x, type(x)(1e-30), type(x)(1e30))
+    e = type(x)(0.0)
+    for k in range(7):
+        sh = type(x)(wp.static(_SH[k]))
+        big = type(x)(wp.static(2.0 ** _SH[k]))
+        inv = type(x)(wp.static(2.0 ** -_SH[k]))
+        up = m >= big
+        m = wp.where(up, m * inv, m)
+        e = wp.where(up, e + sh, e)
+        dn = m < inv
+        m = wp.where(dn, m * big, m)
+        e = wp.where(dn, e - sh, e)
+    u = (m - type(x)(1.0)) / (m + type(x)(1.0))
+    u2 = u * u
+    acc = type(x)(wp.static(1.0 / 21.0))
+    for j in range(10):
+        acc = acc * u2 + type(x)(wp.static(_ATANH[j]))
+    return e + type(x)(wp.static(2.0 / math.log(2.0))) * u * acc
+
+
+@wp.func(inline=True)
+def exp2_bounded(z: Any):
+    """2^z for |z| < 64 in plain arithmetic and selects (no call, no branch): binary
+    reduction to |w| < 1, then exp(w ln 2) by Taylor to degree 16 (relative error < 1e-14)."""
+    w = wp.clamp(z, type(z)(-63.0), type(z)(63.0))
+    r = type(z)(1.0)
+    for k in range(6):
+        sh = type(z)(wp.static(_SH[k + 1]))
+        big = type(z)(wp.static(2.0 ** _SH[k + 1]))
+        inv = type(z)(wp.static(2.0 ** -_SH[k + 1]))
+        up = w >= sh
+        w = wp.where(up, w - sh, w)
+        r = wp.where(up, r * big, r)
+        dn = w <= -sh
+        w = wp.where(dn, w + sh, w)
+        r = wp.where(dn, r * inv, r)
+    x = w * type(z)(wp.static(math.log(2.0)))
+    acc = type(z)(wp.static(1.0 / math.factorial(16)))
+    for j in range(16):
+        acc = acc * x + type(z)(wp.static(_TAYLOR[j]))
+    return r * acc
+
+
+@wp.func(inline=True)
+def propose_step(h: Any, err2: Any, err_prev2: Any, rejected: bool, ctl: StepControl):
+    """``(accept, h_next, err_prev2_next)`` after a trial step of ``h`` whose squared error
+    norm is ``err2`` (``err_prev2``: the last accepted one, the PI memory).
 
     Accept when err ≤ 1; the factor is ``safety · err^(−α) · err_prev^β`` clamped to
-    [min_factor, max_factor] (at most 1 right after a rejection; ``min_factor`` when err
-    is not finite), and the step is capped at ``h_max``.
+    [min_factor, max_factor] (``max_factor`` at err = 0, at most 1 right after a rejection,
+    ``min_factor`` when err is not finite), and the step is capped at ``h_max``.  Selects
+    only, with :func:`log2_positive` / :func:`exp2_bounded` for the powers (Warp's pow is a
+    library call, which keeps clang from vectorising the CPU lanes).
     """
     one = type(h)(1.0)
-    accept = err <= one
+    accept = err2 <= one
     lo = type(h)(ctl.min_factor)
     hi = type(h)(ctl.max_factor)
-    fac = hi
-    if err > type(h)(0.0):
-        fac = type(h)(ctl.safety) * wp.pow(err, -type(h)(ctl.alpha))
-        if ctl.beta > wp.float64(0.0):
-            fac = fac * wp.pow(err_prev, type(h)(ctl.beta))
-        fac = wp.clamp(fac, lo, hi)
-    if not (err <= type(h)(1e30)):  # inf or NaN
-        fac = lo
-    e_next = err_prev
-    if accept:
-        if rejected:
-            fac = wp.min(fac, one)
-        e_next = wp.max(err, type(h)(1e-4))
+    half = type(h)(0.5)
+    z = -half * type(h)(ctl.alpha) * log2_positive(err2) + half * type(h)(ctl.beta) * log2_positive(err_prev2)
+    fac = wp.clamp(type(h)(ctl.safety) * exp2_bounded(z), lo, hi)
+    fac = wp.where(err2 > type(h)(0.0), fac, hi)
+    fac = wp.where(err2 <= type(h)(1e30), fac, lo)  # inf or NaN
+    fac = wp.where(accept, wp.where(rejected, wp.min(fac, one), fac), fac)
+    e_next = wp.where(accept, wp.max(err2, type(h)(1e-8)), err_prev2)
     return accept, wp.min(h * fac, type(h)(ctl.h_max)), e_next
 
 

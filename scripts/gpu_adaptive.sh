@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Adaptive steps on a GPU: the adaptive tests on CUDA, then the equal-accuracy cost table
 # (512² point-model flip map to t_max 30, flip times within 1e-8 of a dop853 reference on trusted
-# pixels: fixed-step RK4 against dopri54 and dop853).  Each command is bounded in time.
+# pixels: fixed-step RK4 against dopri54 and dop853).  Bounded: 130 s + 100 s (the bench log
+# keeps every row measured before a timeout).
 # Usage: D=cuda:0 R=512 bash scripts/gpu_adaptive.sh OUTDIR
 set -uo pipefail
 D=${D:-cuda:0}; R=${R:-512}; O=${1:?usage: gpu_adaptive.sh OUTDIR}/adaptive; mkdir -p "$O"
 export PYTHONPATH=${PYTHONPATH:-$PWD}
 s=$(date +%s)
-DPWARP_TEST_DEVICES=$D timeout 150 python -m pytest -q -k "adaptive and cuda" tests/test_adaptive.py >$O/tests.log 2>&1
+DPWARP_TEST_DEVICES=$D timeout 130 python -m pytest -q -k "adaptive and cuda" tests/test_adaptive.py >$O/tests.log 2>&1
 echo "tests (rc $?, $(( $(date +%s)-s )) s): $(tail -1 $O/tests.log)"
 s=$(date +%s)
-timeout 200 python scripts/bench_adaptive.py --res $R --t-max 30 --device $D --json $O/bench.json >$O/bench.md 2>$O/bench.log
+timeout 100 python scripts/bench_adaptive.py --res $R --t-max 30 --device $D --json $O/bench.json >$O/bench.md 2>$O/bench.log
 echo "bench (rc $?, $(( $(date +%s)-s )) s):"; cat $O/bench.log $O/bench.md

@@ -8,7 +8,9 @@ For one window (point model by default, t_max 30) the benchmark
 2. for each method, searches the coarsest setting that brings the largest flip-time error on
    trusted pixels under ``target`` (and the same flip / no-flip verdict there): RK4's step
    (error ∝ dt⁴) and the pairs' rtol (error ∝ rtol, atol = rtol / 100), each next guess
-   extrapolated from the last measured error;
+   extrapolated from the last measured error, then three geometric bisections between the
+   last setting that missed and the first that reached it (the cheapest one that reaches it
+   is reported);
 3. reports for the run that reaches it: wall time, pendulum-steps, rejected steps and
    right-hand-side evaluations (the fair unit between fixed and adaptive steps).
 
@@ -79,8 +81,8 @@ def measure(base: RunParams, device: str, target: float, methods, log=print, max
             setting, order = 0.01, 4.0
         else:
             setting, order = 1e-8, 1.0
-        best = None
-        for _ in range(max_tries):
+
+        def attempt(setting):
             if method == "rk4":
                 p = base.replace(integrator="rk4", dt=setting)
                 label = f"dt={p.h:.3g}"
@@ -90,19 +92,33 @@ def measure(base: RunParams, device: str, target: float, methods, log=print, max
             r, rhs = _run(p, device)
             err, mism = _error(r, ref.values, ref.status, trusted)
             ok = err <= target and mism == 0
-            row = Row(method, label, err, mism, r.elapsed_s, r.pendulum_steps, r.rejected_steps, rhs, ok)
             log(f"  {method:8s} {label:14s} max error {err:.2e}, {mism} verdicts differ, {r.elapsed_s:.2f} s, "
                 f"{rhs:.3e} rhs")
-            if ok:
-                best = row
+            return Row(method, label, err, mism, r.elapsed_s, r.pendulum_steps, r.rejected_steps, rhs, ok)
+
+        best, miss, hit = None, None, None
+        for _ in range(max_tries):
+            row = attempt(setting)
+            if row.reached:
+                best, hit = row, setting
                 break
+            best, miss = row, setting
             # next guess from the measured error (aim at a third of the target)
-            ratio = max(err, target) / (target / 3)
-            factor = min(0.5, ratio ** (-1.0 / order)) if err > 0 else 0.5
-            setting *= factor
+            ratio = max(row.max_error, target) / (target / 3)
+            # (at most 100× at a time: a loose run may miss a crossing entirely, a huge error)
+            setting *= max(0.01, min(0.5, ratio ** (-1.0 / order))) if row.max_error > 0 else 0.5
             if method != "rk4" and setting < 1e-13:
                 break
-            best = row
+        if hit is not None and miss is not None:
+            for _ in range(3):
+                mid = math.sqrt(hit * miss)
+                row = attempt(mid)
+                if row.reached:
+                    hit = mid
+                    if row.rhs_evaluations <= best.rhs_evaluations:
+                        best = row
+                else:
+                    miss = mid
         rows.append(best)
     return rows, int(trusted.sum())
 
