@@ -3,8 +3,19 @@
 from __future__ import annotations
 
 from .engine import MapResult, run_map
+from .grid import Tile
 from .map_jobs import SCALARS, FlipTile, flip_energy_bound, pendulum_params  # noqa: F401  (the flip map's pieces)
 from .params import RunParams
+
+
+def flip_job(params: RunParams, tile: Tile, device: str, **kw):
+    """The flip-map tile job of ``params``: :class:`FlipTile` (fixed step) or, for an
+    embedded pair, :class:`~dpwarp.adaptive.AdaptiveFlipTile` (adaptive steps)."""
+    from .adaptive import AdaptiveFlipTile, is_adaptive
+
+    if is_adaptive(params):
+        return AdaptiveFlipTile(params, tile, device)
+    return FlipTile(params, tile, device, **kw)
 
 
 def compute_flip_map(params: RunParams, device: str | None = "auto", **kw) -> MapResult:
@@ -12,4 +23,4 @@ def compute_flip_map(params: RunParams, device: str | None = "auto", **kw) -> Ma
 
     Keyword arguments go to :func:`dpwarp.engine.run_map` (tile_size, progress, workers …).
     """
-    return run_map(params, FlipTile, device, description="flip map", **kw)
+    return run_map(params, flip_job, device, description="flip map", **kw)

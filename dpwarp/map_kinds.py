@@ -9,6 +9,7 @@ from typing import Callable
 
 import numpy as np
 
+from .kernels.embedded import EMBEDDED
 from .kernels.status import MapStatus, Status
 from .map_jobs import EnergyTile, FlipTile, FTLETile, HorizonTile, TrustTile, TwinFTLETile, energy_scale
 from .map_options import KIND_NAMES, MapOptions
@@ -190,6 +191,23 @@ def _bind(cls):
     return lambda options: functools.partial(cls, options=options)
 
 
+def _flip_job(params, tile, device, **kw):
+    from .flipmap import flip_job  # fixed step or adaptive (embedded pairs)
+
+    return flip_job(params, tile, device, **kw)
+
+
+def _trust_job(options):
+    def job(params, tile, device, **kw):
+        if params.integrator in EMBEDDED:  # rtol against rtol/10 (or float64 at the same rtol)
+            from .adaptive import AdaptiveTrustTile
+
+            return AdaptiveTrustTile(params, tile, device, options=options)
+        return TrustTile(params, tile, device, options=options, **kw)
+
+    return job
+
+
 def _ftle_job(options):
     return functools.partial(TwinFTLETile if options.ftle_method == "twin" else FTLETile, options=options)
 
@@ -200,7 +218,7 @@ _horizon_fit, _horizon_fit_range = _time_scale(lambda p: p.h * 1e-3, lambda p: p
 MAP_KINDS: dict[str, MapKind] = {
     k.name: k
     for k in (
-        MapKind("flip", "flip time", "flip time", lambda options: FlipTile, lambda p, o: time_label(p),
+        MapKind("flip", "flip time", "flip time", lambda options: _flip_job, lambda p, o: time_label(p),
                 "no flip within t_max (or energy too low to ever flip)", "log", "viridis", (0, 0, 0),
                 tuple(Status), "no flip by t_max", _flip_fit, _flip_fit_range, _flip_image),
         MapKind("ftle", "finite-time Lyapunov exponent", "lambda", _ftle_job, lambda p, o: "1/" + time_label(p),
@@ -216,7 +234,7 @@ MAP_KINDS: dict[str, MapKind] = {
                 "state became non-finite", "log", "magma", (255, 255, 255),
                 (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE), "non-finite", _energy_fit, _energy_fit_range,
                 details=_energy_details),
-        MapKind("trust", "numerical trust", "trust", _bind(TrustTile),
+        MapKind("trust", "numerical trust", "trust", _trust_job,
                 lambda p, o: (time_label(p) if o.trust_on == "flip" else "rad"),
                 "not compared (no flip in one or both runs, low energy, or non-finite)", "categorical", "", (0, 0, 0),
                 (Status.ACTIVE, Status.LOW_ENERGY, Status.NONFINITE, MapStatus.TRUSTED, MapStatus.TRUSTED_NO_FLIP,

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from .kernels.embedded import EMBEDDED
+from .kernels.integrators import INTEGRATORS
 from .params import ParamError, RunParams
 
 #: The map kinds dpwarp draws (the registry, :data:`dpwarp.map_kinds.MAP_KINDS`, holds one of each).
@@ -84,6 +86,11 @@ def check_options(kind: str, params: RunParams, options: MapOptions) -> None:
     """Cross-checks of ``options`` against ``params`` for map ``kind``; raises ParamError."""
     if kind not in KIND_NAMES:
         raise ParamError("--map", f"unknown map {kind!r}; choose from {', '.join(KIND_NAMES)}")
+    if kind not in ("flip", "trust") and params.integrator in EMBEDDED:
+        raise ParamError("--integrator", f"{params.integrator} (adaptive) computes --map flip and trust; "
+                         f"the {kind} map takes a fixed-step integrator ({', '.join(INTEGRATORS)})")
+    if kind == "trust" and params.integrator in EMBEDDED and options.trust_on != "flip":
+        raise ParamError("--trust-on", "adaptive integrators judge flip times (--trust-on flip)")
     uses_twin = kind == "horizon" or (kind == "ftle" and options.ftle_method == "twin")
     if uses_twin:
         eps = float(np.finfo(np.float32 if params.precision == "float32" else np.float64).eps)

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from .kernels.embedded import EMBEDDED
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
 
@@ -115,15 +116,27 @@ class RunParams:
     time_unit: str = "natural"
     energy_skip: bool = True
     fast_math: bool = False
+    # adaptive integrators (EMBEDDED: dopri54, dop853): per-pendulum error tolerances, state
+    # units (radians, radians per time unit); None: 1e-8 (float64) or 1e-5 (float32), atol = rtol/100.
+    # With them --dt sets only the progress granularity.
+    rtol: float | None = None
+    atol: float | None = None
 
     def __post_init__(self):
         set_ = functools.partial(object.__setattr__, self)
         set_("model", _choice("model", self.model, tuple(MODELS)))
-        set_("integrator", _choice("integrator", self.integrator, tuple(INTEGRATORS)))
+        set_("integrator", _choice("integrator", self.integrator, (*INTEGRATORS, *EMBEDDED)))
         set_("precision", _choice("precision", self.precision, PRECISIONS))
         set_("time_unit", _choice("time_unit", self.time_unit, TIME_UNITS))
         for name in ("energy_skip", "fast_math"):
             set_(name, _flag(name, getattr(self, name)))
+        if self.rtol is None:
+            set_("rtol", 1e-5 if self.precision == "float32" else 1e-8)
+        set_("rtol", _positive("rtol", self.rtol))
+        set_("atol", _positive("atol", self.rtol / 100 if self.atol is None else self.atol))
+        eps = 2.0**-23 if self.precision == "float32" else 2.0**-52
+        if self.integrator in EMBEDDED and self.rtol < 10 * eps:
+            raise _error("rtol", f"{self.rtol:g} is below 10 ulp of {self.precision} ({10 * eps:.3g}): unreachable")
         for name in ("m1", "m2", "l1", "l2", "g", "t_max", "dt"):
             set_(name, _positive(name, getattr(self, name)))
         for name in ("omega1", "omega2", "center1", "center2"):
