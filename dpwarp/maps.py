@@ -69,4 +69,5 @@ def compute_map(kind: str, params: RunParams, options: MapOptions = MapOptions()
     the status says so), ``status`` int32.  ``kernel``: :class:`~dpwarp.kernels.driver.KernelOptions`
     (default: the fast form).  Keyword arguments go to :func:`dpwarp.engine.run_map`."""
     check_options(kind, params, options)
-    return run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map", **kw)
+    return run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map", kind=kind,
+                   options=options, **kw)
