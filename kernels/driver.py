@@ -85,6 +85,17 @@ from .status import ACTIVE
 # the SLP scheduling budget (the default made dopri5's flip lanes scalar again: 4× slower).
 LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
 
+# ``fast_math`` on the CPU: let clang fuse a·b + c into one FMA (Warp writes one C++ statement
+# per operation, which clang's default contraction never fuses) and use 512-bit vectors where
+# the core has them.  Counted in the rk4 lanes' hot loop: float32 784 256-bit instructions with
+# no FMA became 256 512-bit ones, 136 of them FMAs; float64 1026 became 328 (184 FMAs); rates
+# 1.5-2x (docs/cpu-peak.md).  An FMA rounds once where a·b + c rounds twice, so the last bits
+# change: it is the CPU half of fast math, off by default.  Contraction without the 512-bit
+# vectors made the float64 flip lanes 3x slower, so the two go together.  Float64 only: the
+# float32 flip lanes ran 3x slower with them (128² rod flip map, t_max 100, 2-core CPU: 9.6e7
+# → 3.2e7 steps/s, while float64 went 4.6e7 → 5.6e7 and its fixed-length kernel 3.1e7 → 9.1e7).
+FAST_CPU_FLAGS = "-ffp-contract=fast -mprefer-vector-width=512"
+
 LAYOUTS = ("patch", "rows")
 TRIGS = ("auto", "native", "poly")
 DEVICE_KINDS = ("cpu", "cuda")
@@ -99,8 +110,9 @@ class KernelOptions:
     ``layout``: CUDA thread order, ``patch`` (8×4 per warp) or ``rows``.
     ``lanes``: pixels per CPU thread, ``None`` for the solver's default
     (:meth:`cpu_lanes`); their patch is ``lane_rows`` × ``lanes / lane_rows``.
-    ``fast_math``: Warp's ``fast_math`` module option (CUDA ``--use_fast_math``; Warp's
-    CPU compiler has no fast-math mode).  ``refill``: finished lanes take new pixels.
+    ``fast_math``: CUDA ``--use_fast_math`` (Warp's ``fast_math`` module option); on the
+    CPU, FMA contraction and 512-bit vectors (:data:`FAST_CPU_FLAGS`); both change the
+    last bits.  ``refill``: finished lanes take new pixels.
     """
 
     trig: str = "auto"
@@ -150,12 +162,23 @@ REFERENCE = KernelOptions(trig="native", layout="rows", lanes=1, refill=False)
 """The plain form: one pixel per thread in Warp's order, platform sin/cos, accurate maths, no refill."""
 
 
-def module_options(opt: KernelOptions) -> dict:
+def cpu_flags(lanes: int, fast_math: bool, scalar=wp.float64) -> str | None:
+    """clang flags of a CPU module (None: Warp's defaults); see :data:`LANE_CPU_FLAGS` and
+    :data:`FAST_CPU_FLAGS`."""
+    if fast_math and scalar == wp.float64:
+        return LANE_CPU_FLAGS + " " + FAST_CPU_FLAGS
+    return LANE_CPU_FLAGS if lanes > 1 else None
+
+
+def module_options(opt: KernelOptions, scalar=wp.float64) -> dict:
+    """Warp module options of a kernel built with ``opt`` for ``scalar`` (a CUDA module
+    ignores the CPU flags)."""
     options = {}
     if opt.fast_math:
         options["fast_math"] = True
-    if opt.lanes > 1:
-        options["cpu_compiler_flags"] = LANE_CPU_FLAGS
+    flags = cpu_flags(opt.lanes, opt.fast_math, scalar)
+    if flags:
+        options["cpu_compiler_flags"] = flags
     return options
 
 
@@ -430,7 +453,7 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
     else:
         run = _lanes(step, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill)
 
-    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt))
+    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar))
     def map_advance(sa: SA, ts: TS, op: observer.Params):
         tid = wp.tid()
         kv = coefficient_vector(sa.params, scalar(0.0))
@@ -735,7 +758,7 @@ def _fixed_kernel(model, integrator, scalar, kind, opt: KernelOptions):
             k += 1
         return m
 
-    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt))
+    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar))
     def fixed_advance(params: PendulumParams, h: scalar, n_steps: wp.int32, y: wp.array2d(dtype=vec)):
         r, c = wp.tid()
         kv = coefficient_vector(params, scalar(0.0))

@@ -177,15 +177,21 @@ def test_every_map_is_the_same_with_and_without_refill_and_lanes(kind, opts, dev
         assert base.pendulum_steps == other.pendulum_steps
 
 
-@pytest.mark.cuda
 def test_fast_math_keeps_early_flips(device):
-    """CUDA fast math (approximate sin/cos/division): early flips still agree to 1e-2 time units."""
-    if not device.startswith("cuda"):
-        pytest.skip("fast math is a CUDA option")
-    p = MAP.replace(precision="float32")
-    ref = flip_map(p, device, REF)
+    """Fast math keeps the early flips.  CUDA (approximate sin/cos/division, float32): within
+    1e-2 time units.  CPU (FMA contraction in the float64 lanes: one rounding instead of two
+    per fused operation): within 1e-9, since before t = 3 the chaos has amplified the last
+    bits by far less than 1e6."""
+    if device.startswith("cuda"):
+        p, tol = MAP.replace(precision="float32"), 1e-2
+        ref = flip_map(p, device, REF)
+    else:
+        p, tol = MAP, 1e-9
+        ref = flip_map(p, device, {})
     fast = flip_map(p, device, {"fast_math": True})
-    _compare(ref, fast, horizon=3.0, tol=1e-2, min_agree=0.95)
+    _compare(ref, fast, horizon=3.0, tol=tol, min_agree=0.95)
+    if not device.startswith("cuda"):
+        assert not np.array_equal(ref.values, fast.values, equal_nan=True)  # the flags took effect
 
 
 def test_options_are_validated():

@@ -88,7 +88,7 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
                    "(default rtol/100); with these --dt sets only the progress granularity")
     g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
     g.add_argument("--fast-math", action="store_true",
-                   help="CUDA fast math for the flip kernels: faster, less accurate (see docs/performance.md)")
+                   help="fast math: CUDA --use_fast_math; on the CPU, FMA contraction and 512-bit vectors in float64 (faster, last bits differ; see docs/performance.md)")
     g.add_argument("--device", default="auto", type=device_spec,
                    help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N, all (every CUDA device), or a comma "
                    "list such as cuda:0,cuda:1: tiles are dealt to every listed device (default auto)")
