@@ -154,10 +154,16 @@ def query_error(option: str, message: str) -> ParamError:
     return ParamError(_OPTION_KEYS.get(option, option.lstrip("-").replace("-", "_")), message)
 
 
-def number(query: Mapping[str, str], key: str, default: str | None = None) -> float:
+def _text(query: Mapping[str, str], key: str, default: str | None) -> str:
+    """The query's value of ``key`` (or ``default``); a 400 naming ``key`` when neither is there."""
     text = query.get(key, default)
     if text is None:
         raise ParamError(key, "is missing")
+    return text
+
+
+def number(query: Mapping[str, str], key: str, default: str | None = None) -> float:
+    text = _text(query, key, default)
     try:
         v = float(text)
     except (TypeError, ValueError):
@@ -168,9 +174,7 @@ def number(query: Mapping[str, str], key: str, default: str | None = None) -> fl
 
 
 def integer(query: Mapping[str, str], key: str, lo: int, hi: int, default: str | None = None) -> int:
-    text = query.get(key, default)
-    if text is None:
-        raise ParamError(key, "is missing")
+    text = _text(query, key, default)
     try:
         v = int(text)
     except (TypeError, ValueError):
