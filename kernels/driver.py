@@ -467,71 +467,101 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
 
 
 def _pixels(step, f, scalar, dim, nv, pend, patch, refill):
-    """One pixel per thread (CUDA; the CPU with ``lanes=1``), taking more pixels with ``refill``."""
+    """One pixel per thread (CUDA; the CPU with ``lanes=1``), taking more pixels with ``refill``.
+
+    One flat loop of steps: each pass steps the thread's current pixel, and a pixel that
+    finishes (or spends the launch's budget) is stored and replaced by the next one in the
+    same pass.  A loop over pixels around a loop over steps would make a CUDA warp wait at
+    the inner loop's end for its slowest lane before any lane took a new pixel: refill then
+    gained little (measured on an H100, rod model, t_max 10000: 0.34 of the fixed-length
+    rate); here only the store and load diverge, the steps of all lanes stay together.
+    """
     observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
 
     @wp.func
-    def pixel(i: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
-        rows = ts.status.shape[0]
-        cols = ts.status.shape[1]
+    def where(i: int, rows: int, cols: int):
         r = i // cols
         c = i - r * cols
         if wp.static(patch):
             r, c = patch_index(i, rows, cols)
-        if ts.status[r, c] != ACTIVE:
-            return 0, wp.int32(0)
+        return r, c
+
+    @wp.func
+    def take(ts: Any, first: int):
+        """The first ACTIVE pixel from index ``first`` on (further indices from the counter
+        with refill); −1 for none."""
+        rows = ts.status.shape[0]
+        cols = ts.status.shape[1]
+        j = first
+        while j >= 0 and j < rows * cols:
+            r, c = where(j, rows, cols)
+            if ts.status[r, c] == ACTIVE:
+                return j
+            if wp.static(not refill):
+                return -1
+            j = wp.atomic_add(ts.counter, 0, 1)
+        return -1
+
+    @wp.func
+    def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
+        rows = ts.status.shape[0]
+        cols = ts.status.shape[1]
+        still = int(0)
+        work = wp.int64(0)
+        i = take(ts, tid)
+        if i < 0:
+            return still, work
         h = sa.h
+        per = period(op)
+        ph0 = int(0)
+        if per > 0:
+            ph0 = wp.int32(sa.step0 % wp.int64(per))
+        r, c = where(i, rows, cols)
         z = ts.z[r, c]
         o = ts.ov[r, c]
-        per = period(op)
-        ph = int(0)
-        if per > 0:
-            ph = wp.int32(sa.step0 % wp.int64(per))
-        st = ACTIVE
+        ph = ph0
         k = wp.int32(0)
-        while k < n:
+        while i >= 0:
             z1 = step(z, h, kv)
             k += 1
             index = sa.step0 + wp.int64(k)
             o1, code = observe(op, o, z, z1, kv)
+            st = ACTIVE
+            done = bool(False)
             if code != ACTIVE:
                 o = resolve(op, o1, z, z1, index - wp.int64(1), h, code)
-                z = z1
                 st = code
-                break
-            o = o1
+                done = True
+            else:
+                o = o1
+                last = index == sa.n_total
+                ph += 1
+                if ph == per or last:
+                    ph = 0
+                    o, z1, st = checkpoint(op, o, z1, index, last)
+                    if st != ACTIVE:
+                        done = True
+                if last and not done:
+                    o, st = finish(op, o, z1)
+                    done = True
             z = z1
-            last = index == sa.n_total
-            ph += 1
-            if ph == per or last:
-                ph = 0
-                o, z, st = checkpoint(op, o, z, index, last)
-                if st != ACTIVE:
-                    break
-            if last:
-                o, st = finish(op, o, z)
-                break
-        ts.z[r, c] = z
-        ts.ov[r, c] = o
-        ts.steps[r, c] = ts.steps[r, c] + k * wp.static(pend)
-        ts.status[r, c] = st
-        if st == ACTIVE:
-            return 1, k
-        return 0, k
-
-    @wp.func
-    def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
-        npix = ts.status.shape[0] * ts.status.shape[1]
-        still = int(0)
-        work = wp.int64(0)
-        i = tid
-        while i < npix:
-            s, k = pixel(i, sa, ts, op, kv, n)
-            still += s
-            work += wp.int64(k)
-            if wp.static(not refill):
-                break
-            i = wp.atomic_add(ts.counter, 0, 1)
+            if done or k == n:
+                ts.z[r, c] = z
+                ts.ov[r, c] = o
+                ts.steps[r, c] = ts.steps[r, c] + k * wp.static(pend)
+                ts.status[r, c] = st
+                if st == ACTIVE:
+                    still += 1
+                work += wp.int64(k)
+                i = -1
+                if wp.static(refill):
+                    i = take(ts, wp.atomic_add(ts.counter, 0, 1))
+                if i >= 0:
+                    r, c = where(i, rows, cols)
+                    z = ts.z[r, c]
+                    o = ts.ov[r, c]
+                    ph = ph0
+                    k = wp.int32(0)
         return still, work
 
     return run
