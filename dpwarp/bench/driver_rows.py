@@ -9,7 +9,10 @@
   effective rate (pixel-steps the map needs ÷ wall time) against the same kernel's
   fixed-length rate (every pixel integrated ``n`` steps, no test, no exit), and the
   useful fraction of the lane-steps computed (counted by the kernel: per CUDA warp
-  32 × its busiest lane, per CPU lane group the lock-step iterations × lanes).
+  32 × its busiest lane, per CPU lane group the lock-step iterations × lanes);
+* **CUDA C early exit** (CUDA with CuPy): the same flip map's steps by the hand-written RK4
+  of :mod:`~dpwarp.bench.cuda_source` with a plain per-thread exit at the flip (row order,
+  no refill), the baseline refill has to beat on a real map.
 """
 
 from __future__ import annotations
@@ -18,11 +21,13 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 
 from ..engine import run_map
 from ..grid import Tile
+from ..kernels.status import Status
 from ..kernels.driver import KernelOptions
 from ..map_jobs import FlipTile
 from ..maps import MapOptions, compute_map
@@ -147,7 +152,64 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
             log(f"refill={'on ' if refill else 'off'} {device} {precision} {res}² t_max {t_max:g}: effective "
                 f"{row['effective_steps_per_s']:.3e} vs fixed {row['fixed_steps_per_s']:.3e} steps/s "
                 f"({row['effective_over_fixed']:.2f}), useful lanes {frac:.2f}, wall {st['median_s']:.2f} s")
+            if refill and device.startswith("cuda"):
+                flipped = job.state.status.numpy() == int(Status.FLIPPED)
+                try:
+                    cc = cuda_c_flip_row(device, p, repeats, log, flipped)
+                except RuntimeError as e:
+                    log(f"cuda-c early exit skipped: {e}")
+                else:
+                    row["over_cuda_c_early_exit"] = cc["wall_s"] / st["median_s"]
+                    cc["fixed_steps_per_s"] = stf["steps_per_s"]
+                    rows.append(cc)
     return rows
+
+
+def cuda_c_flip_row(device: str, p: RunParams, repeats: int, log, flipped_new: np.ndarray | None = None) -> dict:
+    """The flip map of ``p`` by the hand-written CUDA C kernel ``rk4_flip`` (CuPy), from dpwarp's
+    own starts and energy skip: wall time (median of ``repeats`` after a warm-up launch), the
+    pixel-steps it needed ÷ wall, and the fraction of starts whose flipped/unflipped verdict
+    agrees with dpwarp's (``flipped_new``, bool (res, res)).  Raises ``RuntimeError`` without CuPy."""
+    try:
+        import cupy
+    except ImportError as e:
+        raise RuntimeError(f"CuPy not installed ({e})") from None
+    from ..kernels.models import MODELS
+    from .cuda_source import cuda_source
+
+    job = FlipTile(p, Tile(0, 0, 0, p.res, p.res), device)
+    job.start()
+    y0 = job.state.z.numpy().reshape(-1, 4)
+    active = (job.state.status.numpy().reshape(-1) == int(Status.ACTIVE)).astype(np.int32)
+    real = np.float32 if p.precision == "float32" else np.float64
+    coeffs = MODELS[p.model].host_coefficients(*p.physical_constants())
+    index = int(device.split(":")[1]) if ":" in device else 0
+    n = len(y0)
+    with cupy.cuda.Device(index):
+        kernel = cupy.RawModule(code=cuda_source(p.precision), options=("--std=c++17",)).get_function("rk4_flip")
+        y = cupy.asarray(np.ascontiguousarray(y0, dtype=real))
+        act = cupy.asarray(active)
+        out = cupy.zeros(n, dtype=np.int32)
+        args = (y, act, out, np.int32(n), np.int32(p.n_steps), real(p.h)) + tuple(real(c) for c in coeffs)
+
+        def launch():
+            t0 = time.perf_counter()
+            kernel(((n + 255) // 256,), (256,), args)
+            cupy.cuda.Device(index).synchronize()
+            return time.perf_counter() - t0
+
+        launch()
+        walls = [launch() for _ in range(repeats)]
+        flip = cupy.asnumpy(out)
+    st = timing.stats(walls)
+    needed = int(np.where(flip != 0, np.abs(flip), p.n_steps * active).astype(np.int64).sum())
+    row = dict(device=device, precision=p.precision, model=p.model, res=p.res, t_max=p.t_max, code="cuda-c early exit",
+               wall_s=st["median_s"], spread=st["spread"], pendulum_steps=needed, effective_steps_per_s=needed / st["median_s"])
+    if flipped_new is not None:
+        row["verdict_agreement"] = float(np.mean((flip > 0) == flipped_new.reshape(-1)))
+    log(f"cuda-c early exit {device} {p.precision} {p.res}² t_max {p.t_max:g}: {row['effective_steps_per_s']:.3e} "
+        f"needed steps/s, wall {st['median_s']:.2f} s" + (f", verdicts agree {row['verdict_agreement']:.4f}" if flipped_new is not None else ""))
+    return row
 
 
 def table_lines(rep: dict) -> list[str]:
@@ -159,9 +221,14 @@ def table_lines(rep: dict) -> list[str]:
         lines.append(f"map {r['kind']:7s} {r['model']:5s} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
                      f"{r['steps_per_s'] / 1e6:9.1f} Msteps/s" + (f"  {sp:5.2f}x the old code" if sp else ""))
     for r in rep.get("driver_refill", []):
+        if r.get("code") == "cuda-c early exit":
+            lines.append(f"cuda-c early exit {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
+                         f"wall {r['wall_s']:.3f} s, {r['effective_steps_per_s'] / 1e6:.1f} Msteps/s")
+            continue
         lines.append(f"refill {'on ' if r['refill'] else 'off'} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
                      f"effective/fixed {r['effective_over_fixed']:.2f}, useful lanes {r['useful_lane_fraction']:.2f}, "
-                     f"{r['effective_steps_per_s'] / 1e6:.1f} Msteps/s")
+                     f"{r['effective_steps_per_s'] / 1e6:.1f} Msteps/s"
+                     + (f", {r['over_cuda_c_early_exit']:.2f}x the CUDA C early exit" if "over_cuda_c_early_exit" in r else ""))
     return lines
 
 
