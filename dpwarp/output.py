@@ -176,17 +176,21 @@ class Commit:
 # single files ------------------------------------------------------------------------
 
 
-def _atomic(path: Path, write: Callable[[object], None]) -> None:
+def atomic_write(path: Path, write: Callable[[object], None], fsync: bool = True, kind: str = "atomic") -> None:
+    """Call ``write(f)`` on a new temporary file beside ``path`` (unique per writer, ``kind`` in
+    its name), flush it to disk with ``fsync``, then rename it over ``path``; the temporary is
+    removed on any failure."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
-    fd, tmp = create_temp(folder, path.name, "atomic")
+    fd, tmp = create_temp(folder, path.name, kind)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
-            f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -204,7 +208,7 @@ def encode_png(image: np.ndarray) -> bytes:
 
 def write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temporary file, fsync, rename)."""
-    _atomic(Path(path), lambda f: f.write(data))
+    atomic_write(Path(path), lambda f: f.write(data))
 
 
 def write_json(path: Path, obj: dict) -> None:

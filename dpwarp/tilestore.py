@@ -59,7 +59,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .grid import Tile, tiles
-from .output import create_temp
+from .output import atomic_write
 from .params import ParamError
 
 FORMAT = "dpwarp-tiles"
@@ -728,19 +728,13 @@ def _write_atomic(path: Path, data, fsync: bool) -> None:
     """Write ``data`` (bytes or a list of bytes) to a temporary file beside ``path``, then
     rename.  The temporary is created with mode 0666 so the kernel applies the umask
     (the process umask is never touched: tiles are saved from several threads at once)."""
-    fd, tmp = create_temp(path.parent, path.name, "tile")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            for part in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
-                f.write(part)
-            if fsync:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    parts = [data] if isinstance(data, (bytes, bytearray, memoryview)) else data
+
+    def write(f):
+        for part in parts:
+            f.write(part)
+
+    atomic_write(path, write, fsync, "tile")
 
 
 def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | None:
