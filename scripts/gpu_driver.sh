@@ -4,12 +4,12 @@
 # needed / wall time, against the same kernel's fixed-length rate; useful lane fraction counted by the
 # kernel), and Wikipedia's t_max = 10000 map (rod, 1024²) with 512 and 2048 refill threads per SM
 # (the default 1024 is in the bench rows).  Most of the time is NVRTC compiling ~20 modules.
-# Usage: bash scripts/gpu_driver.sh OUTDIR   (needs `import warp` and `import dpwarp` to work)
+# Usage: [BUDGET=seconds] bash scripts/gpu_driver.sh OUTDIR   (needs `import warp` and `import dpwarp` to work)
 set -uo pipefail
 out=${1:?usage: gpu_driver.sh OUTDIR}; mkdir -p "$out"
 D=${D:-cuda:0}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
-timeout 190 python scripts/bench.py --suite driver --device "$D" --repeats 2 --budget 140 --out "$out/bench_driver" 2>&1 \
+timeout $(( ${BUDGET:-140} + 50 )) python scripts/bench.py --suite driver --device "$D" --repeats 2 --budget ${BUDGET:-140} --out "$out/bench_driver" 2>&1 \
   | grep -v "^Module" | tee "$out/bench_driver.txt"
 timeout 50 python - "$D" <<'PY' 2>&1 | grep -v "^Module" | tee "$out/refill_threads.txt"
 import os, subprocess, sys
