@@ -47,3 +47,23 @@ def test_map_matches_reference_bitwise(case):
         assert r.pendulum_steps >= int(REF[name + "/steps"])
     else:
         assert r.pendulum_steps == int(REF[name + "/steps"])
+
+
+from reference import make_adaptive_reference as adaptive_reference  # noqa: E402
+
+AREF = np.load(os.path.join(os.path.dirname(__file__), "reference", "adaptive_maps.npz"))
+
+
+@pytest.mark.parametrize("case", adaptive_reference.CASES, ids=[c[0] for c in adaptive_reference.CASES])
+def test_adaptive_map_matches_reference_bitwise(case):
+    """Adaptive flip and trust maps (the default CPU kernels): the bits of the reference
+    written before adaptive steps moved onto the advance driver, values, statuses, accepted
+    and rejected step counts.  The per-pixel arithmetic (attempt, controller, dense-output
+    root) is unchanged, so nothing less than bitwise equality is accepted."""
+    name, kind = case[0], case[1]
+    r = compute_map(kind, adaptive_reference.params_of(case), adaptive_reference.options_of(case), "cpu",
+                    tile_size=16)
+    assert _same(r.status, AREF[name + "/status"])
+    assert _same(r.values, AREF[name + "/values"])
+    assert r.pendulum_steps == int(AREF[name + "/steps"])
+    assert r.rejected_steps == int(AREF[name + "/rejected"])

@@ -1,0 +1,67 @@
+"""Write tests/reference/adaptive_maps.npz: adaptive (embedded-pair) flip and trust maps of a
+fixed set of small CPU runs.
+
+Run from the repository root (``PYTHONPATH=$PWD python3 tests/reference/make_adaptive_reference.py``).
+The file was written by the flip-only adaptive kernels as they stood before adaptive steps
+moved onto the advance driver (commit "Tests: reference maps of the flip-only adaptive
+kernels"); ``tests/test_reference_maps.py`` checks that today's code still computes them.
+Each case of :data:`CASES` is (name, kind, RunParams fields, MapOptions fields); the npz
+holds ``<name>/values`` (float64), ``<name>/status`` (int32), ``<name>/steps`` (int64,
+accepted pendulum-steps) and ``<name>/rejected`` (int64, rejected steps).
+"""
+
+import os
+import sys
+
+import numpy as np
+
+CASES = [
+    # flip: both pairs, both models, both precisions
+    ("aflip_dopri54_point_f64", "flip", dict(integrator="dopri54", model="point", precision="float64", rtol=1e-9, atol=1e-11), {}),
+    ("aflip_dopri54_rod_f32", "flip", dict(integrator="dopri54", model="rod", precision="float32", rtol=1e-5, atol=1e-7), {}),
+    ("aflip_dop853_point_f32", "flip", dict(integrator="dop853", model="point", precision="float32", rtol=1e-5, atol=1e-7), {}),
+    ("aflip_dop853_rod_f64", "flip", dict(integrator="dop853", model="rod", precision="float64", rtol=1e-10, atol=1e-12), {}),
+    ("aflip_dopri54_rod_f64", "flip", dict(integrator="dopri54", model="rod", precision="float64"), {}),
+    ("aflip_dop853_point_f64", "flip", dict(integrator="dop853", model="point", precision="float64"), {}),
+    # trust (flip mode): rtol against rtol/10, and float32 against float64 at the same rtol
+    ("atrust_dopri54_point_f64", "trust", dict(integrator="dopri54", model="point", precision="float64", rtol=1e-8, atol=1e-10), dict(trust_tol=1e-5)),
+    ("atrust_dop853_rod_f32", "trust", dict(integrator="dop853", model="rod", precision="float32", rtol=1e-5, atol=1e-7), dict(trust_tol=1e-3)),
+    ("atrust_dop853_point_fp64ref", "trust", dict(integrator="dop853", model="point", precision="float32", rtol=1e-5, atol=1e-7), dict(trust_ref="fp64", trust_tol=1e-3)),
+]
+
+#: Shared run settings: 24² pixels over most of the window, 12 time units in progress
+#: segments of 0.5 (launch granularity only: adaptive maps do not depend on it).
+BASE = dict(res=24, span1=2.9, span2=2.9, t_max=12.0, dt=0.5)
+
+
+def params_of(case):
+    from dpwarp.params import RunParams
+
+    _, _, run, _ = case
+    return RunParams(**{**BASE, **run})
+
+
+def options_of(case):
+    from dpwarp.maps import MapOptions
+
+    return MapOptions(**case[3])
+
+
+def main(path):
+    from dpwarp.maps import compute_map
+
+    out = {}
+    for case in CASES:
+        name, kind = case[0], case[1]
+        r = compute_map(kind, params_of(case), options_of(case), "cpu", tile_size=16)
+        out[name + "/values"] = r.values
+        out[name + "/status"] = r.status
+        out[name + "/steps"] = np.int64(r.pendulum_steps)
+        out[name + "/rejected"] = np.int64(r.rejected_steps)
+        print(name, "statuses", dict(zip(*np.unique(r.status, return_counts=True))), "steps", r.pendulum_steps,
+              "rejected", r.rejected_steps, "rhs", r.rhs_evaluations, file=sys.stderr)
+    np.savez_compressed(path, **out)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(__file__), "adaptive_maps.npz"))
