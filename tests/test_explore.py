@@ -181,7 +181,7 @@ def test_command_reproduces_the_view(server):
     assert p.span1 == p.span2 == WORLD_HALF
 
 
-def _slow_tile(res=16, t_max=400.0):
+def _slow_tile(res=16, t_max=1600.0):
     """An FTLE tile: every pixel runs to t_max (seconds of work on a CPU core)."""
     layer = parse_layer({"map": "ftle", "t_max": str(t_max)}, Limits(tile_px=16))
     return layer.tile_params(4, 11, 3, res)
