@@ -9,12 +9,8 @@ from .params import RunParams
 
 
 def flip_job(params: RunParams, tile: Tile, device: str, **kw):
-    """The flip-map tile job of ``params``: :class:`FlipTile` (fixed step) or, for an
-    embedded pair, :class:`~dpwarp.adaptive.AdaptiveFlipTile` (adaptive steps)."""
-    from .adaptive import AdaptiveFlipTile, is_adaptive
-
-    if is_adaptive(params):
-        return AdaptiveFlipTile(params, tile, device)
+    """The flip-map tile job of ``params``: :class:`FlipTile` (fixed steps, or an embedded
+    pair's adaptive steps: the same driver)."""
     return FlipTile(params, tile, device, **kw)
 
 

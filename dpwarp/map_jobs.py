@@ -24,6 +24,7 @@ import warp as wp
 from .engine import TileResult
 from .grid import Tile, tile_grid
 from .kernels.driver import KernelOptions, device_kind, make_map_kernels
+from .kernels.embedded import EMBEDDED
 from .kernels.flip import FLIP, FlipParams
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS, PendulumParams
@@ -64,44 +65,82 @@ def _resident_threads(device: str) -> int:
     return max(1, d.sm_count) * REFILL_THREADS_PER_SM if d.is_cuda else 1
 
 
+def is_adaptive(params: RunParams) -> bool:
+    """Whether ``params``' integrator is an adaptive pair (:data:`~dpwarp.kernels.embedded.EMBEDDED`)."""
+    return params.integrator in EMBEDDED
+
+
+def step_control(params: RunParams, rtol: float | None = None):
+    """The kernels' :class:`~dpwarp.kernels.embedded.StepControl` of ``params`` (``rtol`` overrides).
+
+    ``h_min`` is ``1e-12 · t_max``, ``h_max`` is ``t_max`` (time units): steps are set by the
+    tolerances only.
+    """
+    pair = EMBEDDED[params.integrator]
+    return pair.control(params.rtol if rtol is None else rtol, params.atol, 1e-12 * params.t_max, params.t_max)
+
+
 class ObserverTile:
     """One tile of one observer's run on one device.
 
     Arrays (rows, cols) in :attr:`state` (the driver's ``TileState``): ``z`` the system
-    state, ``ov`` the observer's float64 values, ``status`` and ``steps`` int32.
-    ``precision`` and ``substeps`` (steps of ``h / substeps`` per step of the run, e.g. the
-    trust map's dt/2 reference) default to the run's own; ``kernel`` are the
-    :class:`~dpwarp.kernels.driver.KernelOptions` (``params.fast_math`` is added).
+    state, ``ov`` the observer's float64 values, ``status`` and ``steps`` int32 (accepted
+    pendulum-steps).  ``precision`` and ``substeps`` (steps of ``h / substeps`` per step of
+    the run, e.g. the trust map's dt/2 reference) default to the run's own; ``kernel`` are
+    the :class:`~dpwarp.kernels.driver.KernelOptions` (``params.fast_math`` is added).
+
+    With an adaptive integrator (an embedded pair) every pixel keeps its own clock in the
+    state as well (``f``, ``t``, ``h``, ``err``, ``rejected``, ``rhs``: see
+    :func:`~dpwarp.kernels.driver.tile_state`), ``rtol`` overrides ``params.rtol`` (the
+    trust map's reference), ``substeps`` must be 1, and ``step(n)`` advances every
+    unfinished pixel by whole accepted steps until its clock passes the end of the next
+    ``n`` progress segments of ``t_max / n_steps`` time units (``--dt``: progress and launch
+    granularity, never a step).  A pixel's steps never depend on where a launch ends, so
+    the map is the same under any tiling, launch size or resume.
     """
 
     def __init__(self, params: RunParams, tile: Tile, device: str, observer, op, kernel: KernelOptions = KernelOptions(),
-                 *, precision: str | None = None, substeps: int = 1):
+                 *, precision: str | None = None, substeps: int = 1, rtol: float | None = None):
         self.params = params
         self.tile = tile
         self.device = device
         self.observer = observer
         self.op = op
         self.scalar = SCALARS[precision or params.precision]
+        self.adaptive = is_adaptive(params)
+        if self.adaptive and substeps != 1:
+            raise ValueError("adaptive steps take no substeps (their reference is a tighter rtol)")
         self.substeps = substeps
         self.h = params.h / substeps
         self.n_total = params.n_steps * substeps
         kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math))
-        self.kernels = make_map_kernels(MODELS[params.model], INTEGRATORS[params.integrator], self.scalar, observer,
-                                        device_kind(device), kernel)
+        solver = EMBEDDED[params.integrator] if self.adaptive else INTEGRATORS[params.integrator]
+        self.kernels = make_map_kernels(MODELS[params.model], solver, self.scalar, observer, device_kind(device), kernel)
         k = self.kernels
         self.shape = (tile.rows, tile.cols)
         ts = k.TileState()
-        ts.z = wp.empty(self.shape, dtype=wp.types.vector(k.dim, self.scalar), device=device)
+        vec = wp.types.vector(k.dim, self.scalar)
+        ts.z = wp.empty(self.shape, dtype=vec, device=device)
         ts.ov = wp.zeros(self.shape, dtype=wp.types.vector(k.nv, wp.float64), device=device)
         ts.status = wp.empty(self.shape, dtype=wp.int32, device=device)
         ts.steps = wp.empty(self.shape, dtype=wp.int32, device=device)
         ts.active = wp.zeros(1, dtype=wp.int32, device=device)
         ts.counter = wp.zeros(1, dtype=wp.int32, device=device)
-        self.state = ts
         self.sa = k.StepArgs()
         self.sa.params = pendulum_params(params)
-        self.sa.h = self.scalar(self.h)
-        self.sa.n_total = self.n_total
+        if self.adaptive:
+            ts.f = wp.empty(self.shape, dtype=vec, device=device)
+            for name in ("t", "h", "err"):
+                setattr(ts, name, wp.empty(self.shape, dtype=wp.float64, device=device))
+            ts.rejected = wp.empty(self.shape, dtype=wp.int32, device=device)
+            ts.rhs = wp.empty(self.shape, dtype=wp.int32, device=device)
+            self.ctl = step_control(params, rtol)
+            self.sa.ctl = self.ctl
+            self.sa.t_end = float(params.t_max)
+        else:
+            self.sa.h = self.scalar(self.h)
+            self.sa.n_total = self.n_total
+        self.state = ts
         self.threads = k.threads(tile.rows, tile.cols, _resident_threads(device))
         ts.work = wp.zeros(self.threads, dtype=wp.int64, device=device)
         self._counter0 = np.array([self.threads * k.options.lanes], dtype=np.int32)
@@ -112,8 +151,10 @@ class ObserverTile:
         return self._step0
 
     def start(self) -> None:
-        wp.launch(self.kernels.start, dim=self.shape, inputs=[tile_grid(self.params, self.tile), self.sa.params,
-                                                              self.op, self.state], device=self.device)
+        inputs = [tile_grid(self.params, self.tile), self.sa.params, self.op, self.state]
+        if self.adaptive:
+            inputs += [self.ctl, float(self.params.t_max)]
+        wp.launch(self.kernels.start, dim=self.shape, inputs=inputs, device=self.device)
         self._step0 = 0
 
     def step(self, n: int) -> int:
@@ -121,8 +162,13 @@ class ObserverTile:
         ts = self.state
         ts.active.zero_()
         ts.counter.assign(self._counter0)
-        self.sa.step0 = self._step0
-        self.sa.n_steps = n
+        if self.adaptive:
+            seg = self._step0 + n
+            t_max = float(self.params.t_max)
+            self.sa.t_seg = t_max if seg >= self.n_total else t_max * seg / self.n_total
+        else:
+            self.sa.step0 = self._step0
+            self.sa.n_steps = n
         wp.launch(self.kernels.advance, dim=self.threads, inputs=[self.sa, ts, self.op], device=self.device)
         self._step0 += n
         return int(ts.active.numpy()[0])
@@ -132,6 +178,15 @@ class ObserverTile:
         ts = self.state
         steps = int(ts.steps.numpy().astype(np.int64).sum())  # pendulum-steps (twins count two)
         return ts.status.numpy(), ts.ov.numpy().reshape(self.shape + (self.kernels.nv,)), steps
+
+    def costs(self) -> tuple[int, int]:
+        """``(rejected pendulum-steps, rhs evaluations)`` of an adaptive run (pendulum units:
+        a twin's step or evaluation counts two); ``(0, 0)`` for fixed steps."""
+        if not self.adaptive:
+            return 0, 0
+        ts = self.state
+        rej = int(ts.rejected.numpy().astype(np.int64).sum()) * self.kernels.pendulums
+        return rej, int(ts.rhs.numpy().astype(np.int64).sum())
 
     def states(self) -> np.ndarray:
         """The system states (rows, cols, D) as float64."""
@@ -165,7 +220,9 @@ class _MapTile(ObserverTile):
 
     def result(self) -> TileResult:
         status, ov, steps = self.arrays()
-        return TileResult(np.where(status == self.valid, self.value(ov), np.nan), status, steps)
+        rejected, rhs = self.costs()
+        return TileResult(np.where(status == self.valid, self.value(ov), np.nan), status, steps, rejected=rejected,
+                          rhs_evaluations=rhs)
 
 
 class FlipTile(_MapTile):
@@ -185,6 +242,8 @@ class FTLETile(_MapTile):
         super().__init__(params, tile, device, FTLE, _sensitivity_params(params, options), kernel)
 
     def value(self, ov):
+        if self.adaptive:
+            return ov[..., 0] / self.params.t_max
         return ov[..., 0] / (self.n_total * self.params.h)
 
 
@@ -306,17 +365,24 @@ def trust_status(params: RunParams, tol: float, ha: float, sub: int, a, b) -> tu
 class TrustTile:
     """Numerical trust: the judged map's own run (its dt and precision, its kernels) against
     a reference run (dt/2 in the same precision, or float64 at the same dt), per pixel.
+    With an adaptive integrator the reference is the same pair at ``rtol/10`` (same atol),
+    or float64 at the same tolerances.
 
-    ``trust_on="flip"``: two flip-map runs, compared by :func:`trust_status`; the value is
-    |ta − tb| (time units) where both flipped.  ``"state"``: two runs to t_max (the
-    final-state observer); the value is the torus distance of the final (θ1, θ2) (rad),
-    ``TRUSTED`` if ≤ ``trust_tol``.  ``steps`` counts both runs' pendulum-steps.
+    ``trust_on="flip"``: two flip-map runs, compared by :func:`trust_status` (fixed steps)
+    or :func:`adaptive_trust_status`; the value is |ta − tb| (time units) where both
+    flipped.  ``"state"``: two runs to t_max (the final-state observer); the value is the
+    torus distance of the final (θ1, θ2) (rad), ``TRUSTED`` if ≤ ``trust_tol``.  ``steps``
+    counts both runs' pendulum-steps (and rejected steps, rhs evaluations: both runs').
     """
 
     def __init__(self, params, tile, device, options: MapOptions = MapOptions(), kernel: KernelOptions = KernelOptions()):
         self.params, self.tile, self.device, self.options = params, tile, device, options
+        adaptive = is_adaptive(params)
+        rtol_b = None
         if options.trust_ref == "fp64":
             prec_b, self.sub = "float64", 1
+        elif adaptive:
+            prec_b, self.sub, rtol_b = params.precision, 1, params.rtol / 10
         else:
             prec_b, self.sub = params.precision, 2
         self.on_state = options.trust_on == "state"
@@ -325,7 +391,7 @@ class TrustTile:
         else:
             obs, op = FLIP, _flip_params(params)
         self.a = ObserverTile(params, tile, device, obs, op, kernel)
-        self.b = ObserverTile(params, tile, device, obs, op, kernel, precision=prec_b, substeps=self.sub)
+        self.b = ObserverTile(params, tile, device, obs, op, kernel, precision=prec_b, substeps=self.sub, rtol=rtol_b)
         self.n_total = params.n_steps
 
     @property
@@ -345,19 +411,41 @@ class TrustTile:
         sb, ovb, stepsb = self.b.arrays()
         za, zb = self.a.states(), self.b.states()
         steps = stepsa + stepsb
+        cost = [x + y for x, y in zip(self.a.costs(), self.b.costs())]
         if self.on_state:
             d = torus_distance(za, zb)
             bad = (sa == Status.NONFINITE) | (sb == Status.NONFINITE)
             status = np.where(d <= self.options.trust_tol, int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED))
-            status = np.where(bad, int(Status.NONFINITE), status).astype(np.int32)
-            compared = ~bad
-            return TileResult(np.where(compared, d, np.nan), status, steps)
-        na = self.a.state.steps.numpy()
-        nb = self.b.state.steps.numpy()
-        ha = float(self.a.sa.h)
-        status, diff = trust_status(self.params, self.options.trust_tol, ha, self.sub,
-                                    (sa, ova[..., 0], na, np.isfinite(za).all(axis=-1)),
-                                    (sb, ovb[..., 0], nb, np.isfinite(zb).all(axis=-1)))
+            status = np.where(bad, int(Status.NONFINITE), status)
+            limit = (sa == Status.STEP_LIMIT) | (sb == Status.STEP_LIMIT)
+            status = np.where(limit, int(Status.STEP_LIMIT), status).astype(np.int32)
+            compared = ~bad & ~limit
+            return TileResult(np.where(compared, d, np.nan), status, steps, *cost)
+        if self.a.adaptive:
+            status, diff = adaptive_trust_status(self.options.trust_tol, sa, ova[..., 0], sb, ovb[..., 0])
+        else:
+            na = self.a.state.steps.numpy()
+            nb = self.b.state.steps.numpy()
+            ha = float(self.a.sa.h)
+            status, diff = trust_status(self.params, self.options.trust_tol, ha, self.sub,
+                                        (sa, ova[..., 0], na, np.isfinite(za).all(axis=-1)),
+                                        (sb, ovb[..., 0], nb, np.isfinite(zb).all(axis=-1)))
         compared = (status == MapStatus.TRUSTED) | (status == MapStatus.UNTRUSTED)
-        return TileResult(np.where(compared, diff, np.nan), status, steps)
+        return TileResult(np.where(compared, diff, np.nan), status, steps, *cost)
 
+
+def adaptive_trust_status(tol: float, sa, ta, sb, tb) -> tuple[np.ndarray, np.ndarray]:
+    """``(status, diff)`` of the flip-mode trust map of two adaptive runs (statuses ``sa``,
+    ``sb``, flip times ``ta``, ``tb``): both flipped within ``tol`` of each other →
+    ``TRUSTED`` (diff = |ta − tb|), farther apart → ``UNTRUSTED``, neither by t_max →
+    ``TRUSTED_NO_FLIP``, only one → ``UNTRUSTED_ONE_FLIP``; ``STEP_LIMIT`` where either run
+    hit the minimum step, ``LOW_ENERGY`` as in the flip map.  (The runs' steps have no common
+    clock, so unlike :func:`trust_status` both are compared at their ends.)"""
+    fa, fb = sa == Status.FLIPPED, sb == Status.FLIPPED
+    diff = np.abs(ta - tb)
+    st = np.full(sa.shape, int(MapStatus.UNTRUSTED_ONE_FLIP), dtype=np.int32)
+    st[fa & fb] = np.where(diff[fa & fb] <= tol, int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED))
+    st[(sa == Status.NO_FLIP) & (sb == Status.NO_FLIP)] = int(MapStatus.TRUSTED_NO_FLIP)
+    st[(sa == Status.STEP_LIMIT) | (sb == Status.STEP_LIMIT)] = int(Status.STEP_LIMIT)
+    st[sa == Status.LOW_ENERGY] = int(Status.LOW_ENERGY)
+    return st, diff

@@ -125,7 +125,13 @@ def _energy_details(params, options):
 
 
 def _trust_details(params, options):
-    return {"definition": ("run at dt vs " + ("dt/2" if options.trust_ref == "halfdt" else "float64 at the same dt")
+    if params.integrator in EMBEDDED:
+        ref = "rtol/10" if options.trust_ref == "halfdt" else "float64 at the same rtol"
+        run = "run at rtol vs "
+    else:
+        ref = "dt/2" if options.trust_ref == "halfdt" else "float64 at the same dt"
+        run = "run at dt vs "
+    return {"definition": (run + ref
                            + (": |flip time difference|" if options.trust_on == "flip" else
                               ": torus distance of the final (theta1, theta2)")),
             "trust_on": options.trust_on, "trust_ref": options.trust_ref, "trust_tol": options.trust_tol,
@@ -198,14 +204,7 @@ def _flip_job(params, tile, device, **kw):
 
 
 def _trust_job(options):
-    def job(params, tile, device, **kw):
-        if params.integrator in EMBEDDED:  # rtol against rtol/10 (or float64 at the same rtol)
-            from .adaptive import AdaptiveTrustTile
-
-            return AdaptiveTrustTile(params, tile, device, options=options)
-        return TrustTile(params, tile, device, options=options, **kw)
-
-    return job
+    return functools.partial(TrustTile, options=options)
 
 
 def _ftle_job(options):
@@ -223,21 +222,22 @@ MAP_KINDS: dict[str, MapKind] = {
                 tuple(Status), "no flip by t_max", _flip_fit, _flip_fit_range, _flip_image),
         MapKind("ftle", "finite-time Lyapunov exponent", "lambda", _ftle_job, lambda p, o: "1/" + time_label(p),
                 "state or tangent became non-finite", "linear", "inferno", (255, 255, 255),
-                (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE), "non-finite", _ftle_fit, _ftle_fit_range,
+                (Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), "non-finite", _ftle_fit, _ftle_fit_range,
                 details=_ftle_details),
         MapKind("horizon", "predictability horizon", "horizon", _bind(HorizonTile), lambda p, o: time_label(p),
                 "twin still within tol at t_max (or non-finite)", "log", "viridis", (215, 215, 215),
-                (Status.ACTIVE, Status.NONFINITE, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED), "> t_max",
+                (Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED), "> t_max",
                 _horizon_fit, _horizon_fit_range, details=_horizon_details),
         MapKind("energy", "energy drift", "max|E-E0|", _bind(EnergyTile),
                 lambda p, o: "maxV-minV" if o.energy_scale == "range" else "energy unit",
                 "state became non-finite", "log", "magma", (255, 255, 255),
-                (Status.ACTIVE, Status.NONFINITE, MapStatus.DONE), "non-finite", _energy_fit, _energy_fit_range,
+                (Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), "non-finite", _energy_fit, _energy_fit_range,
                 details=_energy_details),
         MapKind("trust", "numerical trust", "trust", _trust_job,
                 lambda p, o: (time_label(p) if o.trust_on == "flip" else "rad"),
                 "not compared (no flip in one or both runs, low energy, or non-finite)", "categorical", "", (0, 0, 0),
-                (Status.ACTIVE, Status.LOW_ENERGY, Status.NONFINITE, MapStatus.TRUSTED, MapStatus.TRUSTED_NO_FLIP,
+                (Status.ACTIVE, Status.LOW_ENERGY, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.TRUSTED,
+                 MapStatus.TRUSTED_NO_FLIP,
                  MapStatus.UNTRUSTED, MapStatus.UNTRUSTED_ONE_FLIP), image=_trust_image, details=_trust_details),
     )
 }

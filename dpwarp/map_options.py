@@ -8,7 +8,6 @@ import math
 import numpy as np
 
 from .kernels.embedded import EMBEDDED
-from .kernels.integrators import INTEGRATORS
 from .params import ParamError, RunParams
 
 #: The map kinds dpwarp draws (the registry, :data:`dpwarp.map_kinds.MAP_KINDS`, holds one of each).
@@ -86,11 +85,6 @@ def check_options(kind: str, params: RunParams, options: MapOptions) -> None:
     """Cross-checks of ``options`` against ``params`` for map ``kind``; raises ParamError."""
     if kind not in KIND_NAMES:
         raise ParamError("--map", f"unknown map {kind!r}; choose from {', '.join(KIND_NAMES)}")
-    if kind not in ("flip", "trust") and params.integrator in EMBEDDED:
-        raise ParamError("--integrator", f"{params.integrator} (adaptive) computes --map flip and trust; "
-                         f"the {kind} map takes a fixed-step integrator ({', '.join(INTEGRATORS)})")
-    if kind == "trust" and params.integrator in EMBEDDED and options.trust_on != "flip":
-        raise ParamError("--trust-on", "adaptive integrators judge flip times (--trust-on flip)")
     uses_twin = kind == "horizon" or (kind == "ftle" and options.ftle_method == "twin")
     if uses_twin:
         eps = float(np.finfo(np.float32 if params.precision == "float32" else np.float64).eps)
@@ -98,7 +92,9 @@ def check_options(kind: str, params: RunParams, options: MapOptions) -> None:
         if options.delta0 < need:
             raise ParamError("--delta0", f"{options.delta0:g} rad is too small for {params.precision} states "
                              f"(at least {need:.1e} rad, {_DELTA0_ULPS} ulps of π); raise it or use --precision float64")
-    if kind == "ftle":
+    if kind == "ftle" and params.integrator not in EMBEDDED:
+        # (adaptive: renorm counts accepted steps, whose length the tolerance sets; a
+        # tangent that overflows between renormalisations ends its pixel with NONFINITE)
         span = options.renorm * params.h
         limit = _MAX_RENORM_TIME[params.precision]
         if span > limit:

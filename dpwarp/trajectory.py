@@ -112,7 +112,7 @@ def integrate_adaptive(
     ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
     default :class:`~dpwarp.kernels.embedded.StepController`.
     """
-    from .kernels.adaptive import make_adaptive_advance_kernel
+    from .kernels.embedded import make_adaptive_advance_kernel
     from .kernels.embedded import EMBEDDED
 
     devices.init()

@@ -75,9 +75,10 @@ from typing import Any
 
 import warp as wp
 
+from .embedded import EmbeddedRK, StepControl, dense_eval_for, propose_step
 from .grid import TileGrid, initial_state
 from .models import PendulumParams, coefficient_rhs, coefficient_rhs_tangent
-from .status import ACTIVE
+from .status import ACTIVE, NONFINITE, STEP_LIMIT
 
 # Warp 1.19's default CPU flags add ``-mllvm -slp-recursion-max-depth=4``, which stops
 # clang's SLP vectoriser from packing the lanes' long expression trees (measured 5×
@@ -284,11 +285,64 @@ def system_step(system: str, integrator, trig: str):
     return twin_step
 
 
+@functools.lru_cache(maxsize=None)
+def system_rhs(system: str, trig: str):
+    """``@wp.func rhs(z, kv)`` of ``system``'s whole state (the adaptive pairs step it as one vector)."""
+    if system == "tangent":
+        return coefficient_rhs_tangent(trig)
+    rhs = coefficient_rhs(trig)
+    if system == "plain":
+        return rhs
+
+    @wp.func(inline=True)
+    def twin_rhs(z: Any, kv: Any):
+        a = rhs(wp.vector(z[0], z[1], z[2], z[3]), kv)
+        b = rhs(wp.vector(z[4], z[5], z[6], z[7]), kv)
+        return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+
+    return twin_rhs
+
+
+#: Pendulums whose error an adaptive step controls, per system: the twin's two trajectories
+#: are both real, each meets the tolerance as if alone; the tangent vector is linear in
+#: itself and renormalised, its relative error follows the state's steps (it is not
+#: controlled, so the state takes the steps the flip map would take).
+CONTROLLED = {"plain": 1, "tangent": 1, "twin": 2}
+
+
 @wp.func
-def fixed_step_time(index: wp.int64, h: Any, s: Any):
+def fixed_step_time(index: wp.int64, t0: wp.float64, h: Any, s: Any):
     """Time at fraction ``s`` of the fixed step number ``index`` (0-based) of length ``h``:
-    ``(index + s) · h`` in float64 (bitwise the same however the run is cut into launches)."""
+    ``(index + s) · h`` in float64 (bitwise the same however the run is cut into launches;
+    ``t0`` is not used)."""
     return (wp.float64(index) + wp.float64(s)) * wp.float64(h)
+
+
+@wp.func
+def adaptive_step_time(index: wp.int64, t0: wp.float64, h: Any, s: Any):
+    """Time at fraction ``s`` of an adaptive step of length ``h`` from ``t0``: ``t0 + s · h`` (float64)."""
+    return t0 + wp.float64(s) * wp.float64(h)
+
+
+@dataclasses.dataclass(frozen=True)
+class StepClock:
+    """What an observer knows of the solver's steps (see :meth:`Observer.build`).
+
+    ``time_at(index, t0, h, s)``: time (float64) at fraction ``s`` of the step ``index``
+    that starts at ``t0`` and has length ``h``.  ``dense_eval``: ``None`` for fixed steps,
+    else the pair's ``dense_eval(F, x)`` (:func:`~dpwarp.kernels.embedded.make_dense_eval`)
+    for the dense output ``F`` that ``resolve`` receives on an event step.
+    """
+
+    time_at: Any
+    dense_eval: Any = None
+
+    @property
+    def adaptive(self) -> bool:
+        return self.dense_eval is not None
+
+
+FIXED_CLOCK = StepClock(fixed_step_time)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -296,17 +350,22 @@ class Observer:
     """What a map observes along each pixel's run (a value; subclasses define the device code).
 
     ``system`` (see :data:`SYSTEMS`), ``nv`` float64 values per pixel, ``Params`` the
-    ``@wp.struct`` of its parameters.  :meth:`build` returns the device functions::
+    ``@wp.struct`` of its parameters.  :meth:`build` (``clock``: a :class:`StepClock`)
+    returns the device functions::
 
         start(op, p, y0) -> (z, ov, status)        y0: vector(4, float64), the pixel's start
         observe(op, ov, z0, z1, kv) -> (ov, code)  every accepted step; cheap and branch-free
-        resolve(op, ov, z0, z1, index, h, code) -> ov   at an event (code != ACTIVE)
+        resolve(op, ov, z0, z1, F, index, t0, h, code) -> ov   at an event (code != ACTIVE)
         period(op) -> int                          checkpoint every period steps (0: none)
         checkpoint(op, ov, z, index_end, last) -> (ov, z, code)
         finish(op, ov, z) -> (ov, status)          at the run's last step, still ACTIVE
 
-    ``observe`` and ``start`` are compiled per ``trig``; ``observe`` is inlined into the
-    vectorised lane loop, so it must not branch around its result (use ``wp.where``).
+    ``resolve`` gets the step ``z0 → z1`` (number ``index``, from time ``t0``, length ``h``)
+    and, with an adaptive clock, ``F`` the pair's dense output of that step (for any event
+    but ``NONFINITE``; with fixed steps ``F`` is a placeholder); its times are
+    ``clock.time_at(index, t0, h, s)``.  ``observe`` and ``start`` are compiled per
+    ``trig``; ``observe`` is inlined into the vectorised lane loop, so it must not branch
+    around its result (use ``wp.where``).
     """
 
     name: str = ""
@@ -315,7 +374,7 @@ class Observer:
     nv = 1
     Params = None
 
-    def build(self, model, scalar, trig: str, time_at):
+    def build(self, model, scalar, trig: str, clock: StepClock):
         raise NotImplementedError
 
 
@@ -338,7 +397,7 @@ def no_event(op: Any, ov: Any, z0: Any, z1: Any, kv: Any):
 
 
 @wp.func
-def no_resolve(op: Any, ov: Any, z0: Any, z1: Any, index: wp.int64, h: Any, code: int):
+def no_resolve(op: Any, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64, h: Any, code: int):
     """``resolve`` of an observer whose events carry no value."""
     return ov
 
@@ -352,21 +411,37 @@ def _struct(name: str, fields: dict):
 
 
 @functools.lru_cache(maxsize=None)
-def step_args(scalar):
-    """``StepArgs`` struct: ``params`` (PendulumParams), ``h`` (scalar, time units), ``step0``
-    (int64, global step of the launch's start), ``n_steps`` (int32 budget), ``n_total`` (int64)."""
+def step_args(scalar, adaptive: bool = False):
+    """``StepArgs`` struct.  Fixed steps: ``params`` (PendulumParams), ``h`` (scalar, time
+    units), ``step0`` (int64, global step of the launch's start), ``n_steps`` (int32 budget),
+    ``n_total`` (int64).  Adaptive steps: ``params``, ``ctl``
+    (:class:`~dpwarp.kernels.embedded.StepControl`), ``t_seg`` (float64, time units: a pixel
+    takes attempts while its ``t`` is below it, the launch's budget) and ``t_end`` (float64,
+    t_max: it clips the last step)."""
+    if adaptive:
+        return _struct(f"AdaptiveStepArgs_{scalar.__name__}", {
+            "params": PendulumParams, "ctl": StepControl, "t_seg": wp.float64, "t_end": wp.float64,
+        })
     return _struct(f"StepArgs_{scalar.__name__}", {
         "params": PendulumParams, "h": scalar, "step0": wp.int64, "n_steps": wp.int32, "n_total": wp.int64,
     })
 
 
 @functools.lru_cache(maxsize=None)
-def tile_state(scalar, dim: int, nv: int):
+def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
     """``TileState`` struct of a tile's arrays (rows, cols): ``z`` vector(dim, scalar), ``ov``
-    vector(nv, float64), ``status`` and ``steps`` int32; ``active`` and ``counter`` int32 (1,);
-    ``work`` int64 (threads,): the lane-steps each thread computed in the last launch (a CPU
-    lane group: lock-step iterations × lanes; a CUDA thread: its steps)."""
-    return _struct(f"TileState_{scalar.__name__}_{dim}_{nv}", {
+    vector(nv, float64), ``status`` and ``steps`` int32 (accepted pendulum-steps); ``active``
+    and ``counter`` int32 (1,); ``work`` int64 (threads,): the lane-steps each thread computed
+    in the last launch (a CPU lane group: lock-step iterations × lanes; a CUDA thread: its
+    attempts).
+
+    Adaptive steps add each pixel's clock, loaded and stored beside ``z`` so that its step
+    sequence never depends on where a launch ends: ``f`` vector(dim, scalar) the FSAL slope
+    ``rhs(z)``; ``t`` float64 time reached, ``h`` float64 next trial step (time units);
+    ``err`` float64 last accepted squared error norm (the PI memory, ≥ 1e-8); ``rejected``
+    int32 rejected attempts; ``rhs`` int32 right-hand-side evaluations (pendulum units: a
+    twin's evaluation counts two)."""
+    fields = {
         "z": wp.array2d(dtype=wp.types.vector(dim, scalar)),
         "ov": wp.array2d(dtype=wp.types.vector(nv, wp.float64)),
         "status": wp.array2d(dtype=wp.int32),
@@ -374,7 +449,17 @@ def tile_state(scalar, dim: int, nv: int):
         "active": wp.array(dtype=wp.int32),
         "counter": wp.array(dtype=wp.int32),
         "work": wp.array(dtype=wp.int64),
-    })
+    }
+    if adaptive:
+        fields.update({
+            "f": wp.array2d(dtype=wp.types.vector(dim, scalar)),
+            "t": wp.array2d(dtype=wp.float64),
+            "h": wp.array2d(dtype=wp.float64),
+            "err": wp.array2d(dtype=wp.float64),
+            "rejected": wp.array2d(dtype=wp.int32),
+            "rhs": wp.array2d(dtype=wp.int32),
+        })
+    return _struct(f"TileState_{scalar.__name__}_{dim}_{nv}{'_adaptive' if adaptive else ''}", fields)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -390,6 +475,7 @@ class MapKernels:
     dim: int
     nv: int
     pendulums: int
+    adaptive: bool = False
 
     def threads(self, rows: int, cols: int, resident: int) -> int:
         """Threads of one ``advance`` launch for a tile; ``resident``: threads the device keeps
@@ -407,76 +493,145 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
                      options: KernelOptions = KernelOptions()) -> MapKernels:
     """The ``start`` and ``advance`` kernels of ``observer``'s map (cached).
 
-    ``start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TileState)``,
-    dim (rows, cols): every pixel's initial ``z``, ``ov`` and status; ``steps`` = 0.
+    ``integrator``: a fixed-step solver (:data:`~dpwarp.kernels.integrators.INTEGRATORS`) or
+    an adaptive pair (:data:`~dpwarp.kernels.embedded.EMBEDDED`).
 
-    ``advance(sa: StepArgs, ts: TileState, op)``, dim ``MapKernels.threads(...)``: every
-    active pixel advances by up to ``sa.n_steps`` steps from global step ``sa.step0``;
-    ``ts.active[0]`` (zeroed by the host) counts the pixels still active at the end;
-    ``ts.counter[0]`` must hold ``threads × lanes`` (the first pixel left for refill).
+    ``start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TileState)``,
+    dim (rows, cols): every pixel's initial ``z``, ``ov`` and status; ``steps`` = 0.  An
+    adaptive start takes ``ctl: StepControl, t_end: float64`` as well and sets the clock:
+    ``f = rhs(z)``, ``t = 0``, the initial trial step (Hairer's rule, at most ``ctl.h_max``;
+    the smaller of a twin's two), ``err = 1e-8``, ``rejected = 0``, ``rhs`` = 2 per pendulum.
+
+    ``advance(sa: StepArgs, ts: TileState, op)``, dim ``MapKernels.threads(...)``: fixed steps:
+    every active pixel advances by up to ``sa.n_steps`` steps from global step ``sa.step0``;
+    adaptive: every active pixel whose ``t`` is below ``sa.t_seg`` takes attempts until it
+    is not.  ``ts.active[0]`` (zeroed by the host) counts the pixels still active at the
+    end; ``ts.counter[0]`` must hold ``threads × lanes`` (the first pixel left for refill).
     """
     opt = options.resolved(integrator, scalar, device_kind, SYSTEMS[observer.system][0])
     return _make_map_kernels(model, integrator, scalar, observer, device_kind, opt)
 
 
+def _clock(integrator) -> StepClock:
+    if isinstance(integrator, EmbeddedRK):
+        return StepClock(adaptive_step_time, dense_eval_for(integrator))
+    return FIXED_CLOCK
+
+
 @functools.lru_cache(maxsize=None)
-def _start_kernel(model, scalar, observer, trig):
-    dim, _ = SYSTEMS[observer.system]
-    TS = tile_state(scalar, dim, observer.nv)
-    funcs = observer.build(model, scalar, trig, fixed_step_time)
+def _start_kernel(model, scalar, observer, trig, integrator=None):
+    dim, pend = SYSTEMS[observer.system]
+    adaptive = isinstance(integrator, EmbeddedRK)
+    TS = tile_state(scalar, dim, observer.nv, adaptive)
+    funcs = observer.build(model, scalar, trig, _clock(integrator))
     start = funcs["start"]
+    if not adaptive:
+
+        @wp.kernel(enable_backward=False, module="unique")
+        def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
+            r, c = wp.tid()
+            z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
+            ts.z[r, c] = z
+            ts.ov[r, c] = o
+            ts.status[r, c] = st
+            ts.steps[r, c] = 0
+
+        return map_start
+
+    rhs = system_rhs(observer.system, trig)
+    initial_step = integrator.build_initial_step(coefficient_rhs(trig))
+    coefficient_vector = model.coefficient_vector
+    vec = wp.types.vector(dim, scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
+    def adaptive_map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS, ctl: StepControl,
+                           t_end: wp.float64):
         r, c = wp.tid()
         z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
         ts.z[r, c] = z
         ts.ov[r, c] = o
         ts.status[r, c] = st
         ts.steps[r, c] = 0
+        ts.t[r, c] = wp.float64(0.0)
+        ts.err[r, c] = wp.float64(1e-8)
+        ts.rejected[r, c] = 0
+        f = vec()
+        h0 = ctl.h_max
+        n = int(0)
+        if st == ACTIVE:  # f(z0) and the initial-step probe: one rhs each per pendulum
+            kv = coefficient_vector(params, scalar(0.0))
+            f = rhs(z, kv)
+            rtol = scalar(ctl.rtol)
+            atol = scalar(ctl.atol)
+            ya = wp.vector(z[0], z[1], z[2], z[3])
+            h0 = wp.min(wp.float64(initial_step(ya, wp.vector(f[0], f[1], f[2], f[3]), kv, rtol, atol, scalar(t_end))), h0)
+            if wp.static(observer.system == "twin"):
+                yb = wp.vector(z[4], z[5], z[6], z[7])
+                h0 = wp.min(wp.float64(initial_step(yb, wp.vector(f[4], f[5], f[6], f[7]), kv, rtol, atol, scalar(t_end))), h0)
+            n = 2 * wp.static(pend)
+        ts.f[r, c] = f
+        ts.h[r, c] = h0
+        ts.rhs[r, c] = n
 
-    return map_start
+    return adaptive_map_start
 
 
 @functools.lru_cache(maxsize=None)
 def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
     dim, pend = SYSTEMS[observer.system]
     nv = observer.nv
-    SA = step_args(scalar)
-    TS = tile_state(scalar, dim, nv)
-    funcs = observer.build(model, scalar, opt.trig, fixed_step_time)
-    step = system_step(observer.system, integrator, opt.trig)
+    adaptive = isinstance(integrator, EmbeddedRK)
+    SA = step_args(scalar, adaptive)
+    TS = tile_state(scalar, dim, nv, adaptive)
+    funcs = observer.build(model, scalar, opt.trig, _clock(integrator))
+    if adaptive:
+        rhs = system_rhs(observer.system, opt.trig)
+        solver = {"attempt": integrator.build_attempt(rhs, dim, CONTROLLED[observer.system]),
+                  "dense": integrator.build_dense(rhs, dim), "rhs": rhs, "dense_rows": len(integrator.tableau.dense_rows),
+                  "attempt_rhs": integrator.rhs_per_step * pend, "event_rhs": integrator.event_evaluations * pend}
+    else:
+        solver = {"step": system_step(observer.system, integrator, opt.trig)}
     coefficient_vector = model.coefficient_vector
     cuda = kind == "cuda"
     if opt.lanes == 1 or cuda:
-        run = _pixels(step, funcs, scalar, dim, nv, pend, opt.layout == "patch" and cuda, opt.refill)
+        run = _pixels(solver, funcs, scalar, dim, nv, pend, opt.layout == "patch" and cuda, opt.refill, adaptive)
     else:
-        run = _lanes(step, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill)
+        run = _lanes(solver, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill, adaptive)
 
     @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar))
     def map_advance(sa: SA, ts: TS, op: observer.Params):
         tid = wp.tid()
         kv = coefficient_vector(sa.params, scalar(0.0))
-        n = wp.int32(wp.min(wp.int64(sa.n_steps), sa.n_total - sa.step0))
+        n = wp.int32(0)
+        if wp.static(not adaptive):
+            n = wp.int32(wp.min(wp.int64(sa.n_steps), sa.n_total - sa.step0))
         still, work = run(tid, sa, ts, op, kv, n)
         ts.work[tid] = work
         if still > 0:
             wp.atomic_add(ts.active, 0, still)
 
-    return MapKernels(_start_kernel(model, scalar, observer, opt.trig), map_advance, SA, TS, opt, kind, dim, nv, pend)
+    return MapKernels(_start_kernel(model, scalar, observer, opt.trig, integrator if adaptive else None), map_advance,
+                      SA, TS, opt, kind, dim, nv, pend, adaptive)
 
 
-def _pixels(step, f, scalar, dim, nv, pend, patch, refill):
+def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
     """One pixel per thread (CUDA; the CPU with ``lanes=1``), taking more pixels with ``refill``.
 
-    One flat loop of steps: each pass steps the thread's current pixel, and a pixel that
-    finishes (or spends the launch's budget) is stored and replaced by the next one in the
-    same pass.  A loop over pixels around a loop over steps would make a CUDA warp wait at
-    the inner loop's end for its slowest lane before any lane took a new pixel: refill then
-    gained little (measured on an H100, rod model, t_max 10000: 0.34 of the fixed-length
-    rate); here only the store and load diverge, the steps of all lanes stay together.
+    One flat loop of steps: each pass steps the thread's current pixel (one attempt of an
+    adaptive pair), and a pixel that finishes (or spends the launch's budget) is stored and
+    replaced by the next one in the same pass.  A loop over pixels around a loop over steps
+    would make a CUDA warp wait at the inner loop's end for its slowest lane before any
+    lane took a new pixel: refill then gained little (measured on an H100, rod model, t_max
+    10000: 0.34 of the fixed-length rate); here only the store and load diverge, the steps
+    of all lanes stay together (adaptive lanes also diverge on accept / reject).
     """
     observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
+    step = solver.get("step")
+    attempt, dense, sys_rhs = solver.get("attempt"), solver.get("dense"), solver.get("rhs")
+    attempt_rhs, event_rhs = solver.get("attempt_rhs", 0), solver.get("event_rhs", 0)
+    renormed = adaptive and dim > 4  # a checkpoint may move z: its FSAL slope is recomputed
+    vec = wp.types.vector(dim, scalar)
+    fmat = wp.types.matrix((solver.get("dense_rows", 1), dim), scalar)
 
     @wp.func
     def where(i: int, rows: int, cols: int):
@@ -487,20 +642,27 @@ def _pixels(step, f, scalar, dim, nv, pend, patch, refill):
         return r, c
 
     @wp.func
-    def take(ts: Any, first: int):
-        """The first ACTIVE pixel from index ``first`` on (further indices from the counter
-        with refill); −1 for none."""
+    def take(ts: Any, first: int, t_seg: wp.float64):
+        """The first ACTIVE pixel (adaptive: with ``t < t_seg``) from index ``first`` on
+        (further indices from the counter with refill), −1 for none; and the number of
+        ACTIVE pixels passed over (adaptive: already at ``t_seg``, still active)."""
         rows = ts.status.shape[0]
         cols = ts.status.shape[1]
         j = first
+        passed = int(0)
         while j >= 0 and j < rows * cols:
             r, c = where(j, rows, cols)
             if ts.status[r, c] == ACTIVE:
-                return j
+                if wp.static(adaptive):
+                    if ts.t[r, c] < t_seg:
+                        return j, passed
+                    passed += 1
+                else:
+                    return j, passed
             if wp.static(not refill):
-                return -1
+                return -1, passed
             j = wp.atomic_add(ts.counter, 0, 1)
-        return -1
+        return -1, passed
 
     @wp.func
     def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
@@ -508,66 +670,165 @@ def _pixels(step, f, scalar, dim, nv, pend, patch, refill):
         cols = ts.status.shape[1]
         still = int(0)
         work = wp.int64(0)
-        i = take(ts, tid)
+        t_seg = wp.float64(0.0)
+        if wp.static(adaptive):
+            t_seg = sa.t_seg
+        i, still = take(ts, tid, t_seg)
         if i < 0:
             return still, work
-        h = sa.h
         per = period(op)
-        ph0 = int(0)
-        if per > 0:
-            ph0 = wp.int32(sa.step0 % wp.int64(per))
+        h = scalar(0.0)
+        index0 = wp.int64(0)
+        if wp.static(not adaptive):
+            h = sa.h
+            index0 = sa.step0
         r, c = where(i, rows, cols)
         z = ts.z[r, c]
         o = ts.ov[r, c]
-        ph = ph0
+        # the adaptive clock (unused with fixed steps)
+        fz = vec()
+        t = wp.float64(0.0)
+        ep = scalar(0.0)
+        rej = int(0)
+        nrhs = int(0)
+        rjf = bool(False)
+        rtol = scalar(0.0)
+        atol = scalar(0.0)
+        if wp.static(adaptive):
+            rtol = scalar(sa.ctl.rtol)
+            atol = scalar(sa.ctl.atol)
+            fz = ts.f[r, c]
+            t = ts.t[r, c]
+            h = scalar(ts.h[r, c])
+            ep = scalar(ts.err[r, c])
+            rej = ts.rejected[r, c]
+            nrhs = ts.rhs[r, c]
+            index0 = wp.int64(ts.steps[r, c] // wp.static(pend))
+        ph = int(0)
+        if per > 0:
+            ph = wp.int32(index0 % wp.int64(per))
         k = wp.int32(0)
+        attempts = wp.int32(0)
         while i >= 0:
-            z1 = step(z, h, kv)
-            k += 1
-            index = sa.step0 + wp.int64(k)
-            o1, code = observe(op, o, z, z1, kv)
             st = ACTIVE
             done = bool(False)
-            if code != ACTIVE:
-                o = resolve(op, o1, z, z1, index - wp.int64(1), h, code)
-                st = code
-                done = True
+            ok = bool(True)
+            last = bool(False)
+            ht = h
+            z1 = z
+            f1 = fz
+            hn = h
+            en = ep
+            if wp.static(adaptive):
+                last = wp.float64(h) >= sa.t_end - t
+                if last:
+                    ht = scalar(sa.t_end - t)
+                z1, f1, err = attempt(z, fz, ht, kv, rtol, atol)
+                ok, hn, en = propose_step(ht, err, ep, rjf, sa.ctl)
+                nrhs += wp.static(attempt_rhs)
             else:
-                o = o1
-                last = index == sa.n_total
-                ph += 1
-                if ph == per or last:
-                    ph = 0
-                    o, z1, st = checkpoint(op, o, z1, index, last)
-                    if st != ACTIVE:
-                        done = True
-                if last and not done:
-                    o, st = finish(op, o, z1)
+                z1 = step(z, h, kv)
+            attempts += 1
+            if ok:
+                k += 1
+                index = index0 + wp.int64(k)
+                if wp.static(not adaptive):
+                    last = index == sa.n_total
+                o1, code = observe(op, o, z, z1, kv)
+                if code != ACTIVE:
+                    if wp.static(adaptive):
+                        F = fmat()
+                        if code != NONFINITE:  # the pair's dense output locates the event
+                            F = dense(z, fz, ht, kv)
+                            nrhs += wp.static(event_rhs)
+                        o = resolve(op, o1, z, z1, F, index - wp.int64(1), t, ht, code)
+                    else:
+                        o = resolve(op, o1, z, z1, z, index - wp.int64(1), t, ht, code)
+                    st = code
                     done = True
-            z = z1
-            if done or k == n:
+                else:
+                    o = o1
+                    ph += 1
+                    if ph == per or last:
+                        ph = 0
+                        o, z1, st = checkpoint(op, o, z1, index, last)
+                        if st != ACTIVE:
+                            done = True
+                        elif wp.static(renormed):
+                            if not last:
+                                f1 = sys_rhs(z1, kv)
+                                nrhs += wp.static(pend)
+                    if last and not done:
+                        o, st = finish(op, o, z1)
+                        done = True
+                z = z1
+                if wp.static(adaptive):
+                    fz = f1
+                    ep = en
+                    rjf = False
+                    if last:
+                        t = sa.t_end
+                    else:
+                        t = t + wp.float64(ht)
+                        h = hn
+                        if st == ACTIVE and wp.float64(hn) < sa.ctl.h_min:
+                            st = STEP_LIMIT
+                            done = True
+            elif wp.static(adaptive):  # rejected: the pixel keeps its state, tries a shorter step
+                rej += 1
+                rjf = True
+                h = hn
+                if wp.float64(hn) < sa.ctl.h_min:
+                    st = STEP_LIMIT
+                    done = True
+            budget = bool(False)
+            if wp.static(adaptive):
+                budget = t >= t_seg
+            else:
+                budget = k == n
+            if done or budget:
                 ts.z[r, c] = z
                 ts.ov[r, c] = o
                 ts.steps[r, c] = ts.steps[r, c] + k * wp.static(pend)
                 ts.status[r, c] = st
+                if wp.static(adaptive):
+                    ts.f[r, c] = fz
+                    ts.t[r, c] = t
+                    ts.h[r, c] = wp.float64(h)
+                    ts.err[r, c] = wp.float64(ep)
+                    ts.rejected[r, c] = rej
+                    ts.rhs[r, c] = nrhs
                 if st == ACTIVE:
                     still += 1
-                work += wp.int64(k)
+                work += wp.int64(attempts)
                 i = -1
                 if wp.static(refill):
-                    i = take(ts, wp.atomic_add(ts.counter, 0, 1))
+                    i, passed = take(ts, wp.atomic_add(ts.counter, 0, 1), t_seg)
+                    still += passed
                 if i >= 0:
                     r, c = where(i, rows, cols)
                     z = ts.z[r, c]
                     o = ts.ov[r, c]
-                    ph = ph0
+                    if wp.static(adaptive):
+                        fz = ts.f[r, c]
+                        t = ts.t[r, c]
+                        h = scalar(ts.h[r, c])
+                        ep = scalar(ts.err[r, c])
+                        rej = ts.rejected[r, c]
+                        nrhs = ts.rhs[r, c]
+                        rjf = False
+                        index0 = wp.int64(ts.steps[r, c] // wp.static(pend))
+                    ph = int(0)
+                    if per > 0:
+                        ph = wp.int32(index0 % wp.int64(per))
                     k = wp.int32(0)
+                    attempts = wp.int32(0)
         return still, work
 
     return run
 
 
-def _lanes(step, f, scalar, dim, nv, pend, L, lane_rows, refill):
+def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
     """A patch of ``L`` pixels per CPU thread in lock step; finished lanes take new pixels.
 
     The lane state is a (dim, L) matrix, component-major: once the step is inlined for
@@ -575,15 +836,24 @@ def _lanes(step, f, scalar, dim, nv, pend, L, lane_rows, refill):
     into SIMD registers.  Nothing in ``inner`` branches around the lane matrices and
     nothing there is a call (either stops the vectoriser: measured 4× and 1.5× slower),
     so per lane and step the updates are selects; an idle lane keeps computing and its
-    results are dropped.
+    results are dropped.  With an adaptive pair every lane attempts its own step size and
+    accepting or rejecting is a select too (a rejected lane keeps its state): lanes with
+    different steps stay in lock step, masked, not serialised.
     """
     observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
+    step = solver.get("step")
+    attempt, dense, sys_rhs = solver.get("attempt"), solver.get("dense"), solver.get("rhs")
+    attempt_rhs, event_rhs = solver.get("attempt_rhs", 0), solver.get("event_rhs", 0)
+    renormed = adaptive and dim > 4
     pw = L // lane_rows
     vec = wp.types.vector(dim, scalar)
     ovec = wp.types.vector(nv, wp.float64)
     mat = wp.types.matrix((dim, L), scalar)
     omat = wp.types.matrix((nv, L), wp.float64)
     ivec = wp.types.vector(L, wp.int32)
+    svec = wp.types.vector(L, scalar)
+    dvec = wp.types.vector(L, wp.float64)
+    fmat = wp.types.matrix((solver.get("dense_rows", 1), dim), scalar)
 
     @wp.func(inline=False)
     def inner(m0: mat, ov0: omat, k0: ivec, ph0: ivec, live: ivec, per: int, step0: wp.int64, n: wp.int32,
@@ -632,96 +902,269 @@ def _lanes(step, f, scalar, dim, nv, pend, L, lane_rows, refill):
                 go = 0
         return m, prev, ov, k, ph, code, flag, it
 
+    @wp.func(inline=False)
+    def inner_adaptive(m0: mat, fm0: mat, ov0: omat, tv0: dvec, hv0: svec, ev0: svec, rjf0: ivec, rej0: ivec,
+                       k0: ivec, ph0: ivec, live: ivec, per: int, t_seg: wp.float64, t_end: wp.float64, kv: Any,
+                       op: Any, ctl: StepControl):
+        # one attempt per lane and pass, until a live lane has an event, a checkpoint, its
+        # last step, the launch's budget or a step below h_min
+        rtol = scalar(ctl.rtol)
+        atol = scalar(ctl.atol)
+        m = m0
+        fm = fm0
+        prev = m0
+        pf = fm0
+        ov = ov0
+        tv = tv0
+        pt = tv0
+        hv = hv0
+        hs = hv0
+        ev = ev0
+        rjf = rjf0
+        rej = rej0
+        k = k0
+        ph = ph0
+        code = ivec()
+        okv = ivec()
+        lastv = ivec()
+        flag = ivec()
+        go = int(0)
+        it = int(0)
+        for l in range(wp.static(L)):
+            go += live[l]
+        while go > 0:
+            it += 1
+            prev = m
+            pf = fm
+            pt = tv
+            nflag = int(0)
+            for l in range(wp.static(L)):
+                z0 = vec()
+                f0 = vec()
+                for q in range(wp.static(dim)):
+                    z0[q] = m[q, l]
+                    f0[q] = fm[q, l]
+                o0 = ovec()
+                for q in range(wp.static(nv)):
+                    o0[q] = ov[q, l]
+                a = live[l]
+                t = tv[l]
+                h = hv[l]
+                last = wp.where(wp.float64(h) >= t_end - t, 1, 0)
+                ht = wp.where(last != 0, scalar(t_end - t), h)
+                z1, f1, err = attempt(z0, f0, ht, kv, rtol, atol)
+                ok, hn, en = propose_step(ht, err, ev[l], rjf[l] != 0, ctl)
+                o1, cd = observe(op, o0, z0, z1, kv)
+                acc = a * wp.where(ok, 1, 0)
+                bad = a - acc
+                pp = ph[l] + acc
+                ck = wp.where(pp == per, 1, 0)
+                ph[l] = wp.where(ck != 0, 0, pp)
+                k[l] = k[l] + acc
+                tn = wp.where(last != 0, t_end, t + wp.float64(ht))
+                for q in range(wp.static(dim)):
+                    m[q, l] = wp.where(acc != 0, z1[q], m[q, l])
+                    fm[q, l] = wp.where(acc != 0, f1[q], fm[q, l])
+                for q in range(wp.static(nv)):
+                    ov[q, l] = wp.where(acc != 0, o1[q], ov[q, l])
+                tv[l] = wp.where(acc != 0, tn, t)
+                ev[l] = wp.where(acc != 0, en, ev[l])
+                hv[l] = wp.where(a * (1 - acc * last) != 0, hn, h)
+                hs[l] = ht
+                rej[l] = rej[l] + bad
+                rjf[l] = wp.where(acc != 0, 0, wp.where(bad != 0, 1, rjf[l]))
+                lim = wp.where(wp.float64(hn) < ctl.h_min, 1, 0)
+                evt = wp.where(cd != ACTIVE, 1, 0) | ck | last | wp.where(tn >= t_seg, 1, 0) | lim
+                fl = (acc & evt) | (bad & lim)
+                code[l] = wp.where(acc != 0, cd, ACTIVE)
+                okv[l] = acc
+                lastv[l] = last
+                flag[l] = fl
+                nflag += fl
+            if nflag > 0:
+                go = 0
+        return m, fm, prev, pf, ov, tv, pt, hv, hs, ev, rjf, rej, k, ph, code, okv, lastv, flag, it
+
     @wp.func
-    def take(ts: Any, first: int, refill_now: int):
-        """The first ACTIVE pixel from index ``first`` on, drawing further indices from the
-        counter with ``refill_now``; −1 for none."""
+    def take(ts: Any, first: int, refill_now: int, t_seg: wp.float64):
+        """The first ACTIVE pixel (adaptive: with ``t < t_seg``) from index ``first`` on,
+        drawing further indices from the counter with ``refill_now``, −1 for none; and the
+        number of ACTIVE pixels passed over (adaptive: already at ``t_seg``)."""
         rows = ts.status.shape[0]
         cols = ts.status.shape[1]
         npix = rows * cols
         j = first
+        passed = int(0)
         while j >= 0 and j < npix:
             r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
             if ts.status[r, c] == ACTIVE:
-                return j
+                if wp.static(adaptive):
+                    if ts.t[r, c] < t_seg:
+                        return j, passed
+                    passed += 1
+                else:
+                    return j, passed
             if refill_now == 0:
-                return -1
+                return -1, passed
             j = wp.atomic_add(ts.counter, 0, 1)
-        return -1
+        return -1, passed
 
     @wp.func
     def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
         rows = ts.status.shape[0]
         cols = ts.status.shape[1]
-        h = sa.h
         per = period(op)
+        h = scalar(0.0)
+        t_seg = wp.float64(0.0)
         ph_start = int(0)
-        if per > 0:
-            ph_start = wp.int32(sa.step0 % wp.int64(per))
+        if wp.static(adaptive):
+            t_seg = sa.t_seg
+        else:
+            h = sa.h
+            if per > 0:
+                ph_start = wp.int32(sa.step0 % wp.int64(per))
         m = mat()
         ov = omat()
         k = ivec()
         ph = ivec()
         live = ivec()
         pix = ivec()
+        # the adaptive lanes' clocks (unused with fixed steps)
+        fm = mat()
+        tv = dvec()
+        hv = svec()
+        ev = svec()
+        rjf = ivec()
+        rej = ivec()
+        rej_in = ivec()
+        acc_in = ivec()
+        extra = ivec()
         nlive = int(0)
+        still = int(0)
         # the per-lane bookkeeping is scalar code: ``while`` loops (never unrolled) keep it
         # one copy, not one per lane (unrolled, the module took minutes to compile)
         l = int(0)
         while l < wp.static(L):
-            j = take(ts, tid * wp.static(L) + l, wp.static(1 if refill else 0))
+            j, passed = take(ts, tid * wp.static(L) + l, wp.static(1 if refill else 0), t_seg)
+            still += passed
             pix[l] = j
             if j >= 0:
                 r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
                 z = ts.z[r, c]
                 o = ts.ov[r, c]
+                g = ts.z[r, c]
+                if wp.static(adaptive):
+                    g = ts.f[r, c]
+                    tv[l] = ts.t[r, c]
+                    hv[l] = scalar(ts.h[r, c])
+                    ev[l] = scalar(ts.err[r, c])
+                    rej[l] = ts.rejected[r, c]
+                    rej_in[l] = rej[l]
+                    acc_in[l] = ts.steps[r, c] // wp.static(pend)
+                    if per > 0:
+                        ph[l] = acc_in[l] % per
+                else:
+                    ph[l] = ph_start
                 for q in range(wp.static(dim)):
                     m[q, l] = z[q]
+                    fm[q, l] = g[q]
                 for q in range(wp.static(nv)):
                     ov[q, l] = o[q]
                 live[l] = 1
-                ph[l] = ph_start
                 nlive += 1
             l += 1
-        still = int(0)
         work = wp.int64(0)
         while nlive > 0:
-            m, prev, ov, k, ph, code, flag, it = inner(m, ov, k, ph, live, per, sa.step0, n, sa.n_total, h, kv, op)
+            prev = m
+            pf = fm
+            pt = tv
+            hs = hv
+            okv = ivec()
+            lastv = ivec()
+            code = ivec()
+            flag = ivec()
+            it = int(0)
+            if wp.static(adaptive):
+                m, fm, prev, pf, ov, tv, pt, hv, hs, ev, rjf, rej, k, ph, code, okv, lastv, flag, it = inner_adaptive(
+                    m, fm, ov, tv, hv, ev, rjf, rej, k, ph, live, per, t_seg, sa.t_end, kv, op, sa.ctl)
+            else:
+                m, prev, ov, k, ph, code, flag, it = inner(m, ov, k, ph, live, per, sa.step0, n, sa.n_total, h, kv, op)
             work += wp.int64(it) * wp.int64(L)
             l = int(0)
             while l < wp.static(L):
                 if flag[l] != 0:
                     z1 = vec()
                     z0 = vec()
+                    f1 = vec()
                     for q in range(wp.static(dim)):
                         z1[q] = m[q, l]
                         z0[q] = prev[q, l]
+                        f1[q] = fm[q, l]
                     o = ovec()
                     for q in range(wp.static(nv)):
                         o[q] = ov[q, l]
-                    index = sa.step0 + wp.int64(k[l])
-                    last = index == sa.n_total
+                    index = wp.int64(acc_in[l] + k[l])
+                    last = bool(False)
+                    accepted = bool(True)
+                    if wp.static(adaptive):
+                        last = lastv[l] != 0
+                        accepted = okv[l] != 0
+                    else:
+                        index = sa.step0 + wp.int64(k[l])
+                        last = index == sa.n_total
                     st = code[l]
-                    if st != ACTIVE:
-                        o = resolve(op, o, z0, z1, index - wp.int64(1), h, st)
+                    if not accepted:
+                        st = STEP_LIMIT  # a rejected lane is flagged only for that
+                    elif st != ACTIVE:
+                        if wp.static(adaptive):
+                            F = fmat()
+                            if st != NONFINITE:
+                                f0 = vec()
+                                for q in range(wp.static(dim)):
+                                    f0[q] = pf[q, l]
+                                F = dense(z0, f0, hs[l], kv)
+                                extra[l] = extra[l] + wp.static(event_rhs)
+                            o = resolve(op, o, z0, z1, F, index - wp.int64(1), pt[l], hs[l], st)
+                        else:
+                            o = resolve(op, o, z0, z1, z0, index - wp.int64(1), pt[l], h, st)
                     else:
                         if ph[l] == 0 and per > 0 or last:
                             o, z1, st = checkpoint(op, o, z1, index, last)
+                            if wp.static(renormed):
+                                if st == ACTIVE and not last:
+                                    f1 = sys_rhs(z1, kv)
+                                    extra[l] = extra[l] + wp.static(pend)
                         if st == ACTIVE and last:
                             o, st = finish(op, o, z1)
-                    if st != ACTIVE or k[l] == n:
+                        if wp.static(adaptive):
+                            if st == ACTIVE and not last and wp.float64(hv[l]) < sa.ctl.h_min:
+                                st = STEP_LIMIT
+                    budget = bool(False)
+                    if wp.static(adaptive):
+                        budget = tv[l] >= t_seg
+                    else:
+                        budget = k[l] == n
+                    if st != ACTIVE or budget:
                         r, c = block_pixel(pix[l], rows, cols, wp.static(lane_rows), wp.static(pw))
                         ts.z[r, c] = z1
                         ts.ov[r, c] = o
                         ts.steps[r, c] = ts.steps[r, c] + k[l] * wp.static(pend)
                         ts.status[r, c] = st
+                        if wp.static(adaptive):
+                            ts.f[r, c] = f1
+                            ts.t[r, c] = tv[l]
+                            ts.h[r, c] = wp.float64(hv[l])
+                            ts.err[r, c] = wp.float64(ev[l])
+                            ts.rejected[r, c] = rej[l]
+                            ts.rhs[r, c] = ts.rhs[r, c] + (k[l] + rej[l] - rej_in[l]) * wp.static(attempt_rhs) + extra[l]
                         if st == ACTIVE:
                             still += 1
                         live[l] = 0
                         nlive -= 1
                         j = int(-1)
                         if wp.static(refill):
-                            j = take(ts, wp.atomic_add(ts.counter, 0, 1), 1)
+                            j, passed = take(ts, wp.atomic_add(ts.counter, 0, 1), 1, t_seg)
+                            still += passed
                         pix[l] = j
                         if j >= 0:
                             r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
@@ -731,8 +1174,21 @@ def _lanes(step, f, scalar, dim, nv, pend, L, lane_rows, refill):
                             nlive += 1
                             k[l] = 0
                             ph[l] = ph_start
+                            if wp.static(adaptive):
+                                f1 = ts.f[r, c]
+                                tv[l] = ts.t[r, c]
+                                hv[l] = scalar(ts.h[r, c])
+                                ev[l] = scalar(ts.err[r, c])
+                                rej[l] = ts.rejected[r, c]
+                                rej_in[l] = rej[l]
+                                acc_in[l] = ts.steps[r, c] // wp.static(pend)
+                                rjf[l] = 0
+                                extra[l] = 0
+                                if per > 0:
+                                    ph[l] = acc_in[l] % per
                     for q in range(wp.static(dim)):
                         m[q, l] = z1[q]
+                        fm[q, l] = f1[q]
                     for q in range(wp.static(nv)):
                         ov[q, l] = o[q]
                 l += 1

@@ -51,6 +51,8 @@ from typing import Any
 import warp as wp
 
 from . import dop853_coefficients as _d853
+from .models import PendulumParams
+from .status import ACTIVE, NO_FLIP, STEP_LIMIT
 
 _TOL = 1e-12
 
@@ -305,20 +307,37 @@ class EmbeddedRK:
         s.h_min, s.h_max = float(h_min), float(h_max)
         return s
 
-    def build_attempt(self, rhs):
-        """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` for ``rhs(y, p)``.
+    def cpu_lanes(self, scalar) -> int:
+        """CPU pixels per thread: 8 in float32, 4 in float64 (dop853's 13-stage step is long:
+        more lanes only lengthened compile time)."""
+        return 8 if scalar == wp.float32 else 4
+
+    def build_attempt(self, rhs, dim: int = 4, groups: int = 1):
+        """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` for ``rhs(y, p)``
+        on states of ``dim`` components.
 
         ``f0 = rhs(y, p)``; ``y1`` the propagated solution, ``f1 = rhs(y1, p)`` (FSAL),
-        ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when ``y1`` is
-        not finite): no square root, so the CPU lanes stay free of calls.
+        ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when a
+        controlled component of ``y1`` is not finite): no square root, so the CPU lanes stay
+        free of calls.  The norm is Hairer's RMS over components 0–3 (one pendulum); with
+        ``groups=2`` also over 4–7 (a second pendulum), and ``err2`` is the larger of the two,
+        so each pendulum meets the tolerance as it would alone.  Components past ``4·groups``
+        (a tangent vector) follow the steps without being controlled.
         """
-        return _build_attempt(self.tableau, rhs)
+        return _build_attempt(self.tableau, rhs, dim, groups)
 
-    def build_dense(self, rhs):
-        """``@wp.func dense(y, f0, h, p) -> F`` (matrix rows × 4): the interpolant of the step
+    def build_dense(self, rhs, dim: int = 4):
+        """``@wp.func dense(y, f0, h, p) -> F`` (matrix rows × dim): the interpolant of the step
         ``y → y1`` of length ``h``; evaluate with :func:`dense_eval`.  Recomputes the step's
-        stages (same code as ``attempt``, so the same values) and the extra dense stages."""
-        return _build_dense(self.tableau, rhs)
+        stages (same code as ``attempt``, so the same values: ``stages − 1`` rhs evaluations)
+        and the extra dense stages (:attr:`dense_evaluations`)."""
+        return _build_dense(self.tableau, rhs, dim)
+
+    @property
+    def event_evaluations(self) -> int:
+        """rhs evaluations of the dense output of one step (:meth:`build_dense`), paid on the
+        step where an event (flip, separation) is located."""
+        return self.tableau.stages - 1 + self.tableau.dense_stages
 
     def build_initial_step(self, rhs):
         """``@wp.func initial_step(y, f0, p, rtol, atol, t_span) -> h0`` (Hairer's / SciPy's rule, one rhs)."""
@@ -329,15 +348,21 @@ class EmbeddedRK:
         return self.tableau.dense_alternating
 
 
-@wp.func
-def _rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any):
-    """``Σ_j (ev_j / (atol + rtol·max(|y0_j|, |y1_j|)))²`` over the 4 components (not yet /4)."""
-    acc = type(rtol)(0.0)
-    for j in range(4):
-        sc = atol + rtol * wp.max(wp.abs(y0[j]), wp.abs(y1[j]))
-        q = ev[j] / sc
-        acc = acc + q * q
-    return acc
+@functools.lru_cache(maxsize=None)
+def _rms_scaled_at(j0: int):
+    """``@wp.func`` of ``Σ_j (ev_j / (atol + rtol·max(|y0_j|, |y1_j|)))²`` over the 4 components
+    ``j0 … j0 + 3`` (one pendulum of a system's state; not yet /4)."""
+
+    @wp.func(inline=True)
+    def rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any):
+        acc = type(rtol)(0.0)
+        for j in range(4):
+            sc = atol + rtol * wp.max(wp.abs(y0[j + wp.static(j0)]), wp.abs(y1[j + wp.static(j0)]))
+            q = ev[j + wp.static(j0)] / sc
+            acc = acc + q * q
+        return acc
+
+    return rms_scaled
 
 
 def _stage_code(a, n_from, n_to):
@@ -346,8 +371,8 @@ def _stage_code(a, n_from, n_to):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_stages(tab: EmbeddedTableau, rhs):
-    """``stages(y, f0, h, p) -> k`` (s × 4 matrix; k[0] = f0, k[s−1] = f(y1) for FSAL pairs).
+def _build_stages(tab: EmbeddedTableau, rhs, dim: int = 4):
+    """``stages(y, f0, h, p) -> k`` (s × dim matrix; k[0] = f0, k[s−1] = f(y1) for FSAL pairs).
 
     For an FSAL pair the last stage's argument *is* y1 (same sums in the same order), so
     that ``f1`` is exactly ``rhs(y1)``.
@@ -357,7 +382,7 @@ def _build_stages(tab: EmbeddedTableau, rhs):
 
     @wp.func(inline=True)
     def stages(y: Any, f0: Any, h: Any, p: Any):
-        k = wp.matrix(shape=(s, 4), dtype=type(h))
+        k = wp.matrix(shape=(s, dim), dtype=type(h))
         k[0] = f0
         for i in range(1, wp.static(s)):
             yi = y
@@ -371,7 +396,7 @@ def _build_stages(tab: EmbeddedTableau, rhs):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_attempt(tab: EmbeddedTableau, rhs):
+def _build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
     s = tab.stages
     b = tab.b
     fsal = tab.fsal
@@ -379,7 +404,9 @@ def _build_attempt(tab: EmbeddedTableau, rhs):
     two = len(errors) == 2
     e0 = errors[0]
     e1 = errors[1] if two else errors[0]
-    stages = _build_stages(tab, rhs)
+    stages = _build_stages(tab, rhs, dim)
+    norm_a = _rms_scaled_at(0)
+    norm_b = _rms_scaled_at(4)
 
     @wp.func(inline=True)
     def attempt(y: Any, f0: Any, h: Any, p: Any, rtol: Any, atol: Any):
@@ -404,32 +431,43 @@ def _build_attempt(tab: EmbeddedTableau, rhs):
             for i in range(wp.static(s)):
                 if wp.static(e1[i] != 0.0):
                     ev3 = ev3 + type(h)(wp.static(e1[i])) * k[i]
-            n5 = _rms_scaled(ev, y, y1, rtol, atol)
-            n3 = _rms_scaled(ev3, y, y1, rtol, atol)
+            n5 = norm_a(ev, y, y1, rtol, atol)
+            n3 = norm_a(ev3, y, y1, rtol, atol)
             den = n5 + type(h)(0.01) * n3
             err = wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero)
+            if wp.static(groups == 2):  # the second pendulum of a twin system, controlled alike
+                n5 = norm_b(ev, y, y1, rtol, atol)
+                n3 = norm_b(ev3, y, y1, rtol, atol)
+                den = n5 + type(h)(0.01) * n3
+                err = wp.max(err, wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero))
         else:
-            err = h * h * _rms_scaled(ev, y, y1, rtol, atol) * type(h)(0.25)
-        # selects, no branch (the CPU lanes inline this); x·0 is 0 for finite x, NaN otherwise
-        fin = y1[0] * zero + y1[1] * zero + y1[2] * zero + y1[3] * zero + err * zero == zero
+            err = h * h * norm_a(ev, y, y1, rtol, atol) * type(h)(0.25)
+            if wp.static(groups == 2):
+                err = wp.max(err, h * h * norm_b(ev, y, y1, rtol, atol) * type(h)(0.25))
+        # selects, no branch (the CPU lanes inline this); x·0 is 0 for finite x, NaN otherwise;
+        # over the controlled components (a tangent vector's overflow is the observer's business)
+        chk = err * zero
+        for j in range(wp.static(4 * groups)):
+            chk = chk + y1[j] * zero
+        fin = chk == zero
         return y1, f1, wp.where(fin, err, type(h)(wp.inf))
 
     return attempt
 
 
 @functools.lru_cache(maxsize=None)
-def _build_dense(tab: EmbeddedTableau, rhs):
+def _build_dense(tab: EmbeddedTableau, rhs, dim: int = 4):
     s = tab.stages
     n = s + tab.dense_stages
     da = tab.dense_a
     rows = tab.dense_rows
     m = len(rows)
-    stages = _build_stages(tab, rhs)
+    stages = _build_stages(tab, rhs, dim)
 
     @wp.func
     def dense(y: Any, f0: Any, h: Any, p: Any):
         k = stages(y, f0, h, p)
-        kx = wp.matrix(shape=(n, 4), dtype=type(h))
+        kx = wp.matrix(shape=(n, dim), dtype=type(h))
         for i in range(wp.static(s)):
             kx[i] = k[i]
         for i in range(wp.static(n - s)):
@@ -438,7 +476,7 @@ def _build_dense(tab: EmbeddedTableau, rhs):
                 if wp.static(da[i][j] != 0.0):
                     yi = yi + (h * type(h)(wp.static(da[i][j]))) * kx[j]
             kx[wp.static(s) + i] = rhs(yi, p)
-        F = wp.matrix(shape=(m, 4), dtype=type(h))
+        F = wp.matrix(shape=(m, dim), dtype=type(h))
         for r in range(wp.static(m)):
             acc = type(y)()
             for i in range(wp.static(n)):
@@ -477,6 +515,41 @@ def make_dense_eval(alternating: bool, m: int):
 
 def dense_eval_for(pair: EmbeddedRK):
     return make_dense_eval(pair.tableau.dense_alternating, len(pair.tableau.dense_rows))
+
+
+@functools.lru_cache(maxsize=None)
+def make_dense_crossing(dense_eval):
+    """``@wp.func dense_crossing(F, th0, q, target) -> x``: the fraction x ∈ [0, 1] of a step
+    where component ``q`` of the dense output ``F`` (start value ``th0``) reaches ``target``,
+    which lies between its values at x = 0 and 1; safeguarded Newton (16 iterations)."""
+
+    @wp.func
+    def dense_crossing(F: Any, th0: Any, q: int, target: Any):
+        one = type(th0)(1.0)
+        zero = type(th0)(0.0)
+        end, _d = dense_eval(F, one)
+        th1 = th0 + end[q]
+        sg = one
+        if th1 < th0:  # mirror a falling angle (keeps θ → −θ symmetry exact)
+            sg = -one
+        lo = zero
+        hi = one
+        x = wp.clamp((target - th0) / (th1 - th0), zero, one)
+        for _ in range(16):
+            v, dv = dense_eval(F, x)
+            g = sg * (th0 + v[q] - target)
+            dg = sg * dv[q]
+            if g < zero:
+                lo = x
+            else:
+                hi = x
+            xn = x - g / dg
+            if dg == zero or xn < lo or xn > hi:  # (a converged x = hi or lo stays)
+                xn = type(th0)(0.5) * (lo + hi)
+            x = xn
+        return x
+
+    return dense_crossing
 
 
 @wp.func
@@ -605,3 +678,92 @@ SCIPY_CONTROLLER = StepController(0.9, 0.2, 10.0, 0.0)
 """The controller of SciPy's ``solve_ivp`` (RK45, DOP853): same steps as SciPy up to rounding."""
 
 EMBEDDED: dict[str, EmbeddedRK] = {m.name: m for m in (DOPRI54, DOP853)}
+
+
+# --- kernels of whole trajectories (tests, dpwarp.trajectory; maps run on the advance driver) ---
+
+
+@functools.lru_cache(maxsize=None)
+def make_adaptive_advance_kernel(model, pair, scalar):
+    """``adaptive_advance(params, ctl, t_end, y, accepted, rejected, status)``: integrate every
+    state of ``y`` (1D, vector(4, scalar)) from t = 0 to ``t_end`` adaptively, in place
+    (initial step by Hairer's rule); ``status`` NO_FLIP when it reached ``t_end``,
+    STEP_LIMIT when the step fell below ``ctl.h_min``.  No flip test."""
+    vec = wp.types.vector(4, scalar)
+    attempt = pair.build_attempt(model.rhs)
+    initial_step = pair.build_initial_step(model.rhs)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def adaptive_advance(
+        params: PendulumParams, ctl: StepControl, t_end: wp.float64, y: wp.array(dtype=vec),
+        accepted: wp.array(dtype=wp.int32), rejected: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        rtol = scalar(ctl.rtol)
+        atol = scalar(ctl.atol)
+        yc = y[i]
+        fc = model.rhs(yc, params)
+        h = wp.min(initial_step(yc, fc, params, rtol, atol, scalar(t_end)), scalar(ctl.h_max))
+        t = wp.float64(0.0)
+        ep = scalar(1e-8)
+        acc = int(0)
+        rej = int(0)
+        st = ACTIVE
+        rejected_now = bool(False)
+        while st == ACTIVE:
+            last = wp.float64(h) >= t_end - t
+            ht = h
+            if last:
+                ht = scalar(t_end - t)
+            y1, f1, err = attempt(yc, fc, ht, params, rtol, atol)
+            ok, hn, en = propose_step(ht, err, ep, rejected_now, ctl)
+            if ok:
+                acc += 1
+                t = t + wp.float64(ht)
+                yc = y1
+                fc = f1
+                ep = en
+                rejected_now = bool(False)
+                if last:
+                    st = NO_FLIP
+                elif wp.float64(hn) < ctl.h_min:
+                    st = STEP_LIMIT
+            else:
+                rej += 1
+                rejected_now = True
+                if wp.float64(hn) < ctl.h_min:
+                    st = STEP_LIMIT
+            h = hn
+        y[i] = yc
+        accepted[i] = acc
+        rejected[i] = rej
+        status[i] = st
+
+    return adaptive_advance
+
+
+@functools.lru_cache(maxsize=None)
+def make_dense_probe_kernel(model, pair, scalar):
+    """``dense_probe(params, h, x, y0, y1, yx)``: one step of ``h`` from each ``y0[i]`` (``y1[i]``
+    its end) and the dense output at fractions ``x[j]``: ``yx[i, j]``."""
+    vec = wp.types.vector(4, scalar)
+    stages_attempt = pair.build_attempt(model.rhs)
+    dense = pair.build_dense(model.rhs)
+    dense_eval = dense_eval_for(pair)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def dense_probe(
+        params: PendulumParams, h: scalar, x: wp.array(dtype=scalar), y0: wp.array(dtype=vec),
+        y1: wp.array(dtype=vec), yx: wp.array2d(dtype=vec),
+    ):
+        i = wp.tid()
+        yi = y0[i]
+        fi = model.rhs(yi, params)
+        yn, _f, _e = stages_attempt(yi, fi, h, params, scalar(1e-6), scalar(1e-6))
+        y1[i] = yn
+        F = dense(yi, fi, h, params)
+        for j in range(x.shape[0]):
+            v, _d = dense_eval(F, x[j])
+            yx[i, j] = yi + v
+
+    return dense_probe

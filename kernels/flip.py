@@ -4,7 +4,8 @@ A flip is the first time either arm passes through the upright position, i.e.
 its continuous angle reaches an odd multiple of π.  Starts lie inside (−π, π),
 so the first flip is the first time ``|θ1|`` or ``|θ2|`` reaches π.  Its time is
 found inside the step by a root of the cubic Hermite interpolant of θ(t) through
-both step ends (θ and θ' = ω are in the state), accurate to O(h⁴).
+both step ends (θ and θ' = ω are in the state), accurate to O(h⁴); with an adaptive
+pair, by a root of the pair's own dense output (order 4 for dopri54, 7 for dop853).
 
 Starts whose energy (float64, from the angles as rounded to the run's precision) is
 below the flip bound ``e_flip`` can never flip and get ``LOW_ENERGY`` without being
@@ -33,6 +34,7 @@ from .driver import (  # noqa: F401  (re-exported: the flip map's kernel options
     no_period,
     patch_pixel,
 )
+from .embedded import make_dense_crossing
 from .status import ACTIVE, FLIPPED, LOW_ENERGY, NO_FLIP, NONFINITE
 
 
@@ -113,14 +115,42 @@ class FlipObserver(Observer):
     nv = 1
     Params = FlipParams
 
-    def build(self, model, scalar, trig, time_at):
-        return _flip_funcs(model, scalar, time_at)
+    def build(self, model, scalar, trig, clock):
+        return _flip_funcs(model, scalar, clock)
 
 
 FLIP = FlipObserver("flip")
 
 
-def _flip_funcs(model, scalar, time_at):
+def _flip_fraction(clock):
+    """``@wp.func fraction(F, z0, z1, h)``: where in the step ``z0 → z1`` an arm reaches ±π:
+    the Hermite root for fixed steps, the root of the pair's dense output ``F`` (order 4 or
+    7, as accurate as the solution) for adaptive ones."""
+    if not clock.adaptive:
+
+        @wp.func
+        def hermite_fraction(F: Any, z0: Any, z1: Any, h: Any):
+            return flip_fraction(z0, z1, h)
+
+        return hermite_fraction
+    crossing = make_dense_crossing(clock.dense_eval)
+
+    @wp.func
+    def dense_fraction(F: Any, z0: Any, z1: Any, h: Any):
+        pi = type(h)(wp.pi)
+        x = type(h)(1.0)
+        if wp.abs(z1[0]) >= pi:
+            x = wp.min(x, crossing(F, z0[0], 0, wp.sign(z1[0]) * pi))
+        if wp.abs(z1[1]) >= pi:
+            x = wp.min(x, crossing(F, z0[1], 1, wp.sign(z1[1]) * pi))
+        return x
+
+    return dense_fraction
+
+
+def _flip_funcs(model, scalar, clock):
+    time_at = clock.time_at
+    fraction = _flip_fraction(clock)
     energy = model.energy
     vec = wp.types.vector(4, scalar)
     ovec = wp.types.vector(1, wp.float64)
@@ -143,10 +173,11 @@ def _flip_funcs(model, scalar, time_at):
         return ov, code
 
     @wp.func
-    def resolve(op: FlipParams, ov: Any, z0: Any, z1: Any, index: wp.int64, h: Any, code: int):
+    def resolve(op: FlipParams, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64, h: Any,
+                code: int):
         o = ov
         if code == FLIPPED:
-            o[0] = time_at(index, h, flip_fraction(z0, z1, h))
+            o[0] = time_at(index, t0, h, fraction(F, z0, z1, h))
         return o
 
     @wp.func

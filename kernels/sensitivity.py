@@ -24,7 +24,8 @@ integration units; Benettin et al. 1980); λ = growth / (n_total h).  Twin FTLE:
 same steps ``growth += ln(‖yt − y‖ / dist)``, the twin is pulled back to ``delta0``
 along ``yt − y`` and ``dist`` becomes the new actual (rounded) separation.  Horizon: the
 first step where the (θ1, θ2) distance of twin and state (continuous angles, float64)
-exceeds ``tol``; the time is interpolated linearly in the distance inside the step.
+exceeds ``tol``; the time is interpolated linearly in the distance inside the step (with
+an adaptive pair: the root of the distance along the pair's dense output).
 Energy: after every step ``drift = max(drift, |E(y) − E(0)|)`` in float64.
 
 Mirror symmetry.  ``f(−y) = −f(y)`` and IEEE arithmetic is sign-symmetric, so the
@@ -151,7 +152,7 @@ class TangentFTLE(Observer):
     nv = 1
     Params = SensitivityParams
 
-    def build(self, model, scalar, trig, time_at):
+    def build(self, model, scalar, trig, clock):
         vec8 = wp.types.vector(8, scalar)
         ovec = wp.types.vector(1, wp.float64)
 
@@ -183,7 +184,7 @@ class TwinFTLE(Observer):
     nv = 2
     Params = SensitivityParams
 
-    def build(self, model, scalar, trig, time_at):
+    def build(self, model, scalar, trig, clock):
         vec8 = wp.types.vector(8, scalar)
 
         @wp.func
@@ -207,6 +208,50 @@ class TwinFTLE(Observer):
         return _funcs(start=_twin_start(scalar, 2), period=renorm_period, checkpoint=checkpoint)
 
 
+def _separation_fraction(clock):
+    """``@wp.func fraction(op, F, z0, z1) -> s`` (float64): where in the step ``z0 → z1`` the
+    twin's (θ1, θ2) distance reaches ``op.tol``: linear in the distance for fixed steps; for
+    adaptive ones the root of the distance along the pair's dense output ``F`` (safeguarded
+    Newton from the linear guess, 16 iterations)."""
+
+    @wp.func
+    def linear(op: SensitivityParams, F: Any, z0: Any, z1: Any):
+        d_prev = angle_distance(z0)
+        d = angle_distance(z1)
+        return (op.tol - d_prev) / (d - d_prev)
+
+    if not clock.adaptive:
+        return linear
+    dense_eval = clock.dense_eval
+
+    @wp.func
+    def dense_root(op: SensitivityParams, F: Any, z0: Any, z1: Any):
+        zero = wp.float64(0.0)
+        one = wp.float64(1.0)
+        lo = zero
+        hi = one
+        x = wp.clamp(linear(op, F, z0, z1), zero, one)
+        for _ in range(16):
+            v, dv = dense_eval(F, type(z0[0])(x))
+            z = z0 + v
+            d1 = wp.float64(z[4]) - wp.float64(z[0])
+            d2 = wp.float64(z[5]) - wp.float64(z[1])
+            d = wp.sqrt(d1 * d1 + d2 * d2)
+            g = d - op.tol
+            dg = (d1 * (wp.float64(dv[4]) - wp.float64(dv[0])) + d2 * (wp.float64(dv[5]) - wp.float64(dv[1]))) / d
+            if g < zero:
+                lo = x
+            else:
+                hi = x
+            xn = x - g / dg
+            if not (xn >= lo and xn <= hi):  # also NaN (d = 0 or dg = 0)
+                xn = wp.float64(0.5) * (lo + hi)
+            x = xn
+        return x
+
+    return dense_root
+
+
 class Horizon(Observer):
     """Predictability horizon: the first time the twin is more than ``tol`` away in (θ1, θ2)."""
 
@@ -214,7 +259,7 @@ class Horizon(Observer):
     nv = 1
     Params = SensitivityParams
 
-    def build(self, model, scalar, trig, time_at):
+    def build(self, model, scalar, trig, clock):
         @wp.func(inline=True)
         def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
             d = angle_distance(z1)
@@ -222,13 +267,15 @@ class Horizon(Observer):
             code = wp.where(fin == 0, NONFINITE, wp.where(d > op.tol, SEPARATED, ACTIVE))
             return ov, code
 
+        time_at = clock.time_at
+        fraction = _separation_fraction(clock)
+
         @wp.func
-        def resolve(op: SensitivityParams, ov: Any, z0: Any, z1: Any, index: wp.int64, h: Any, code: int):
+        def resolve(op: SensitivityParams, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64,
+                    h: Any, code: int):
             o = ov
             if code == SEPARATED:
-                d_prev = angle_distance(z0)
-                d = angle_distance(z1)
-                o[0] = time_at(index, h, (op.tol - d_prev) / (d - d_prev))
+                o[0] = time_at(index, t0, h, fraction(op, F, z0, z1))
             return o
 
         @wp.func
@@ -245,7 +292,7 @@ class EnergyDrift(Observer):
     nv = 2
     Params = SensitivityParams
 
-    def build(self, model, scalar, trig, time_at):
+    def build(self, model, scalar, trig, clock):
         energy = coefficient_energy(trig)
         coefficient_vector = model.coefficient_vector
         vec = wp.types.vector(4, scalar)
@@ -275,7 +322,7 @@ class FinalState(Observer):
     nv = 1
     Params = SensitivityParams
 
-    def build(self, model, scalar, trig, time_at):
+    def build(self, model, scalar, trig, clock):
         @wp.func(inline=True)
         def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
             return ov, wp.where(finite_flag(z1) != 0, ACTIVE, NONFINITE)

@@ -26,7 +26,7 @@ def main(argv=None):
     ap.add_argument("--arch", type=int, default=90)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--integrators", default="rk4")
-    ap.add_argument("--pairs", default="dopri54,dop853", help="adaptive flip kernels of these pairs ('' for none)")
+    ap.add_argument("--pairs", default="dopri54,dop853", help="adaptive kernels (every observer) of these pairs ('' for none)")
     a = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -44,14 +44,14 @@ def main(argv=None):
                         jobs.append((tag + " advance", k.advance))
                         jobs.append((tag + " start", k.start))
             jobs.append((f"fixed {name} {scalar.__name__}", make_fixed_kernel(model, integ, scalar, device="cuda")))
-    from dpwarp.kernels.adaptive import make_adaptive_flip_kernels
     from dpwarp.kernels.embedded import EMBEDDED
 
-    for name in filter(None, a.pairs.split(",")):
+    for name in filter(None, a.pairs.split(",")):  # adaptive pairs: the same driver, every observer
         for scalar in (wp.float32, wp.float64):
-            start, advance = make_adaptive_flip_kernels(model, EMBEDDED[name], scalar, True)
-            jobs += [(f"adaptive flip {name} {scalar.__name__} advance", advance),
-                     (f"adaptive flip {name} {scalar.__name__} start", start)]
+            for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
+                k = make_map_kernels(model, EMBEDDED[name], scalar, obs, "cuda", KernelOptions())
+                tag = f"adaptive {obs.name} {name} {scalar.__name__}"
+                jobs += [(tag + " advance", k.advance), (tag + " start", k.start)]
     seen = set()
     failed = 0
     for tag, kernel in jobs:

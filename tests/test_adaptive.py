@@ -10,7 +10,7 @@ import warp as wp
 from scipy.integrate import solve_ivp
 
 from dpwarp.flipmap import compute_flip_map
-from dpwarp.kernels.adaptive import make_dense_probe_kernel
+from dpwarp.kernels.embedded import make_dense_probe_kernel
 from dpwarp.kernels.embedded import (DOP853_TABLEAU, DOPRI54_TABLEAU, EMBEDDED, SCIPY_CONTROLLER, EmbeddedTableau,
                                      StepController)
 from dpwarp.kernels.models import MODELS, PendulumParams
@@ -222,14 +222,14 @@ def test_adaptive_float32_flip_times(name, device):
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_adaptive_map_invariant_under_tiling_launches_and_lanes(precision, device):
     """Bitwise the same map under tile size, launch length and (CPU) lanes per thread."""
-    from dpwarp.adaptive import AdaptiveFlipTile
     from dpwarp.engine import run_map
+    from dpwarp.map_jobs import FlipTile  # the driver's flip job, here with adaptive steps
 
     params = _flip_params(precision=precision, res=10, rtol=1e-5 if precision == "float32" else 1e-9, atol=1e-8,
                           t_max=6.0, integrator="dopri54")
-    a = run_map(params, AdaptiveFlipTile, device, tile_size=10)
-    b = run_map(params, AdaptiveFlipTile, device, tile_size=3, max_chunk=1, workers=1)
-    c = run_map(params, AdaptiveFlipTile, device, tile_size=4, launch_seconds=1e-6, max_chunk=7)
+    a = run_map(params, FlipTile, device, tile_size=10)
+    b = run_map(params, FlipTile, device, tile_size=3, max_chunk=1, workers=1)
+    c = run_map(params, FlipTile, device, tile_size=4, launch_seconds=1e-6, max_chunk=7)
     for r in (b, c):
         assert np.array_equal(a.values, r.values, equal_nan=True)
         assert np.array_equal(a.status, r.status)
@@ -237,7 +237,9 @@ def test_adaptive_map_invariant_under_tiling_launches_and_lanes(precision, devic
     if device == "cpu" and precision == "float64":
         import functools
 
-        d = run_map(params, functools.partial(AdaptiveFlipTile, lanes=1), device, tile_size=10)
+        from dpwarp.kernels.driver import KernelOptions
+
+        d = run_map(params, functools.partial(FlipTile, kernel=KernelOptions(lanes=1)), device, tile_size=10)
         assert np.array_equal(a.values, d.values, equal_nan=True)
         assert np.array_equal(a.status, d.status)
 
@@ -278,10 +280,6 @@ def test_adaptive_trust_map_compares_rtol_with_rtol_over_10(device):
     params = _flip_params(res=6, rtol=1e-7, atol=1e-9, t_max=5.0, integrator="dopri54")
     options = MapOptions(trust_tol=1e-4)
     check_options("trust", params, options)
-    with pytest.raises(ParamError, match="trust-on"):
-        check_options("trust", params, MapOptions(trust_on="state"))
-    with pytest.raises(ParamError, match="adaptive"):
-        check_options("ftle", params, MapOptions())
     r = run_map(params, job_factory("trust", options), device, tile_size=4)
     a = compute_flip_map(params, device).values
     b = compute_flip_map(params.replace(rtol=1e-8), device).values  # the same atol
