@@ -289,3 +289,166 @@ def test_adaptive_trust_map_compares_rtol_with_rtol_over_10(device):
     assert (r.values[trusted] <= 1e-4).all()
     both_none = np.isnan(a) & np.isnan(b) & (r.status != Status.LOW_ENERGY)
     assert (r.status[both_none] == MapStatus.TRUSTED_NO_FLIP).all()
+
+
+# --- every map kind on the advance driver ---------------------------------------------------
+
+KIND_CASES = {  # name: (map kind, MapOptions fields)
+    "flip": ("flip", {}),
+    "ftle": ("ftle", {}),
+    "twin_ftle": ("ftle", dict(ftle_method="twin", delta0=1e-7)),
+    "horizon": ("horizon", dict(delta0=1e-3, tol=1e-2)),
+    "energy": ("energy", {}),
+    "trust_flip": ("trust", dict(trust_tol=1e-6)),
+    "trust_state": ("trust", dict(trust_on="state", trust_tol=1e-6)),
+}
+
+
+def _kind_params(name, precision="float64", **kw):
+    rtol = 1e-5 if precision == "float32" else 1e-8
+    base = dict(model="rod", res=8, span1=2.9, span2=2.9, t_max=6.0, dt=0.5, integrator=name, precision=precision,
+                rtol=rtol, atol=rtol / 100)
+    base.update(kw)
+    return RunParams(**base)
+
+
+def _same_map(a, b):
+    assert np.array_equal(a.values, b.values, equal_nan=True)
+    assert np.array_equal(a.status, b.status)
+    assert (a.pendulum_steps, a.rejected_steps, a.rhs_evaluations) == (b.pendulum_steps, b.rejected_steps,
+                                                                       b.rhs_evaluations)
+
+
+@pytest.mark.parametrize("case", list(KIND_CASES))
+@pytest.mark.parametrize("name", ["dopri54", "dop853"])
+def test_every_map_kind_is_adaptive_and_invariant(case, name, device):
+    """Every map kind with an adaptive pair: every pixel ends (no ACTIVE left), the step counts
+    reach the result (rhs evaluations ≥ the pair's per attempt), and the map is bitwise the
+    same under tile size and launch length, and (CPU) one pixel per thread without refill
+    against the default lanes with refill."""
+    from dpwarp.kernels.driver import KernelOptions
+    from dpwarp.maps import MapOptions, compute_map
+
+    kind, fields = KIND_CASES[case]
+    params, options = _kind_params(name), MapOptions(**fields)
+    a = compute_map(kind, params, options, device, tile_size=8)
+    assert not (a.status == Status.ACTIVE).any()
+    assert a.pendulum_steps > 0 and a.rejected_steps >= 0
+    assert a.rhs_evaluations >= EMBEDDED[name].rhs_per_step * (a.pendulum_steps + a.rejected_steps)
+    if kind != "trust":
+        assert np.isfinite(a.values).any()
+    b = compute_map(kind, params, options, device, tile_size=3, max_chunk=1, workers=1)
+    _same_map(a, b)
+    if device == "cpu":
+        c = compute_map(kind, params, options, device, kernel=KernelOptions(lanes=1, refill=False), tile_size=5,
+                        launch_seconds=1e-6, max_chunk=3)
+        _same_map(a, c)
+
+
+@pytest.mark.parametrize("case", ["ftle", "horizon", "energy"])
+def test_float32_map_kinds_match_float64(case, device):
+    """float32 adaptive maps (dopri54, rtol 1e-5) against float64 (rtol 1e-10): FTLE within
+    1e-3, horizon times within 1e-2 where both separated, energy drift of float32's size."""
+    from dpwarp.maps import MapOptions, compute_map
+
+    kind, fields = KIND_CASES[case]
+    options = MapOptions(**fields)
+    a = compute_map(kind, _kind_params("dopri54", "float32"), options, device)
+    b = compute_map(kind, _kind_params("dopri54", "float64", rtol=1e-10, atol=1e-12), options, device)
+    assert not (a.status == Status.ACTIVE).any()
+    if case == "ftle":
+        assert np.nanmax(np.abs(a.values - b.values)) < 1e-3
+    elif case == "horizon":
+        both = np.isfinite(a.values) & np.isfinite(b.values)
+        assert both.sum() >= 3 and np.abs(a.values - b.values)[both].max() < 1e-2
+    else:
+        assert np.nanmax(a.values) < 1e-3 and np.nanmax(b.values) < 1e-7
+
+
+def test_tangent_follows_the_states_accepted_steps(device):
+    """The FTLE run controls the state's error only, so its state takes the steps of the plain
+    run: the same accepted and rejected counts and, at t_max, bitwise the same state (the
+    tangent rhs computes f(y) with the plain rhs's expressions; renormalisation rescales the
+    tangent part of the FSAL slope by recomputing it)."""
+    from dpwarp.grid import tiles
+    from dpwarp.kernels.status import MapStatus
+    from dpwarp.map_jobs import FINAL, FTLE, ObserverTile, _sensitivity_params
+    from dpwarp.maps import MapOptions
+
+    params = _kind_params("dop853", res=6, rtol=1e-9, atol=1e-11)
+    op = _sensitivity_params(params, MapOptions(renorm=3))
+    tile = tiles(params.res, params.res)[0]
+    runs = []
+    for obs in (FTLE, FINAL):
+        job = ObserverTile(params, tile, device, obs, op)
+        job.start()
+        while job.steps_done < job.n_total:
+            job.step(3)
+        runs.append(job)
+    ftle, plain = runs
+    assert np.array_equal(ftle.state.steps.numpy(), plain.state.steps.numpy())
+    assert np.array_equal(ftle.state.rejected.numpy(), plain.state.rejected.numpy())
+    assert np.array_equal(ftle.states()[..., :4], plain.states())
+    assert (ftle.state.status.numpy() == MapStatus.DONE).all()
+
+
+def test_adaptive_ftle_and_horizon_match_fixed_steps_at_small_dt(device):
+    """dop853 at rtol 1e-11 against RK4 at dt 1e-3 (both far more accurate than the maps'
+    spread): the tangent FTLE within 1e-6; the twin FTLE within 1e-5 (a finite difference
+    of δ0 = 1e-7 renormalised every 10 steps, at other times in each run: its own
+    nonlinearity, measured 2e-6); horizon times within 1e-5 (RK4's separation time is
+    interpolated linearly in the distance: O(dt²))."""
+    from dpwarp.maps import MapOptions, compute_map
+
+    ad = _kind_params("dop853", rtol=1e-11, atol=1e-13)
+    fx = ad.replace(integrator="rk4", dt=1e-3)
+    for case in ("ftle", "twin_ftle", "horizon"):
+        kind, fields = KIND_CASES[case]
+        options = MapOptions(**fields)
+        a = compute_map(kind, ad, options, device)
+        b = compute_map(kind, fx, options, device)
+        assert np.array_equal(a.status, b.status), case
+        ok = np.isfinite(b.values)
+        assert ok.sum() >= (5 if case == "horizon" else 40), case
+        bound = 1e-6 if case == "ftle" else 1e-5
+        assert np.abs(a.values - b.values)[ok].max() < bound, (case, np.abs(a.values - b.values)[ok].max())
+        assert a.rhs_evaluations < 12 * b.pendulum_steps  # and at a fraction of RK4's 4 rhs per step
+
+
+def test_adaptive_trust_state_compares_rtol_with_rtol_over_10(device):
+    """The state-mode trust map of an adaptive run: the final-state distance of the run at rtol
+    and at rtol/10 falls with the tolerance (∝ rtol: the ratio between rtol 1e-7 and 1e-9 on
+    the pixels trusted at both is near 100) and is far below the rtol/10 run's own error."""
+    from dpwarp.kernels.status import MapStatus
+    from dpwarp.maps import MapOptions, compute_map
+
+    options = MapOptions(trust_on="state", trust_tol=1e-2)
+    r7 = compute_map("trust", _kind_params("dopri54", t_max=2.0, rtol=1e-7, atol=1e-9), options, device)
+    r9 = compute_map("trust", _kind_params("dopri54", t_max=2.0, rtol=1e-9, atol=1e-11), options, device)
+    both = (r7.status == MapStatus.TRUSTED) & (r9.status == MapStatus.TRUSTED)
+    assert both.sum() >= 40
+    ratio = np.median(r7.values[both] / r9.values[both])
+    assert 20 < ratio < 500, ratio
+    assert r7.rejected_steps > 0 and r7.rhs_evaluations > r9.rhs_evaluations / 10
+
+
+def test_adaptive_resume_reuses_tiles_and_counts(tmp_path, python_exe):
+    """An adaptive FTLE map resumed from its tile store (half its tiles deleted) writes the
+    same bytes and the same accepted / rejected / rhs counts as the uninterrupted run."""
+    import subprocess
+    from pathlib import Path
+
+    out = tmp_path / "m"
+    cmd = [python_exe, "scripts/flipmap.py", "--map", "ftle", "--res", "12", "--tile", "4", "--t-max", "3",
+           "--integrator", "dopri54", "--rtol", "1e-8", "--device", "cpu", "--out", str(out), "--quiet"]
+    assert subprocess.run(cmd, capture_output=True, text=True).returncode == 0
+    ref = (out.with_suffix(".npy").read_bytes(), json.loads(out.with_suffix(".json").read_text())["adaptive"])
+    assert ref[1]["rejected_steps"] >= 0 and ref[1]["rhs_evaluations"] > 6 * ref[1]["accepted_steps"]
+    tiles = sorted((Path(str(out) + ".tiles") / "tiles").iterdir())
+    assert len(tiles) == 9
+    for p in tiles[::2]:
+        p.unlink()
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert out.with_suffix(".npy").read_bytes() == ref[0]
+    assert json.loads(out.with_suffix(".json").read_text())["adaptive"] == ref[1]
