@@ -151,10 +151,11 @@ class ObserverTile:
         return self._step0
 
     def start(self) -> None:
-        inputs = [tile_grid(self.params, self.tile), self.sa.params, self.op, self.state]
+        wp.launch(self.kernels.start, dim=self.shape, inputs=[tile_grid(self.params, self.tile), self.sa.params,
+                                                              self.op, self.state], device=self.device)
         if self.adaptive:
-            inputs += [self.ctl, float(self.params.t_max)]
-        wp.launch(self.kernels.start, dim=self.shape, inputs=inputs, device=self.device)
+            wp.launch(self.kernels.clock_start, dim=self.shape,
+                      inputs=[self.sa.params, self.ctl, float(self.params.t_max), self.state], device=self.device)
         self._step0 = 0
 
     def step(self, n: int) -> int:

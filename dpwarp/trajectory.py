@@ -112,8 +112,10 @@ def integrate_adaptive(
     ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
     default :class:`~dpwarp.kernels.embedded.StepController`.
     """
-    from .kernels.embedded import make_adaptive_advance_kernel
+    from .kernels.driver import KernelOptions, make_map_kernels
     from .kernels.embedded import EMBEDDED
+    from .kernels.sensitivity import FINAL, SensitivityParams
+    from .kernels.status import MapStatus, Status
 
     devices.init()
     if not isinstance(integrator, str) or integrator not in EMBEDDED:
@@ -125,13 +127,31 @@ def integrate_adaptive(
     scalar = SCALARS[precision]
     ys = _states(y0, scalar, device)
     n = ys.shape[0]
-    acc = wp.zeros(n, dtype=wp.int32, device=device)
-    rej = wp.zeros(n, dtype=wp.int32, device=device)
-    st = wp.zeros(n, dtype=wp.int32, device=device)
-    ctl = pair.control(rtol, atol, h_min, float(t), controller)
-    kernel = make_adaptive_advance_kernel(MODELS[model], pair, scalar)
-    wp.launch(kernel, dim=n, inputs=[_params(constants), ctl, float(t), ys], outputs=[acc, rej, st], device=device)
-    return ys.numpy().astype(np.float64), acc.numpy(), rej.numpy(), st.numpy()
+    # the maps' own driver (final-state observer, one pixel per thread, platform sin/cos) on a
+    # 1 × n tile whose states are written here
+    k = make_map_kernels(MODELS[model], pair, scalar, FINAL, "cuda" if str(device).startswith("cuda") else "cpu",
+                         KernelOptions(trig="native", layout="rows", lanes=1, refill=False))
+    ts = k.TileState()
+    shape = (1, n)
+    ts.z = ys.reshape(shape)
+    ts.f = wp.empty(shape, dtype=ys.dtype, device=device)
+    ts.ov = wp.zeros(shape, dtype=wp.types.vector(1, wp.float64), device=device)
+    for name in ("status", "steps", "rejected", "rhs"):
+        setattr(ts, name, wp.zeros(shape, dtype=wp.int32, device=device))
+    for name in ("t", "h", "err"):
+        setattr(ts, name, wp.zeros(shape, dtype=wp.float64, device=device))
+    ts.active = wp.zeros(1, dtype=wp.int32, device=device)
+    ts.counter = wp.zeros(1, dtype=wp.int32, device=device)
+    ts.work = wp.zeros(n, dtype=wp.int64, device=device)
+    sa = k.StepArgs()
+    sa.params = _params(constants)
+    sa.ctl = pair.control(rtol, atol, h_min, float(t), controller)
+    sa.t_seg = sa.t_end = float(t)
+    wp.launch(k.clock_start, dim=shape, inputs=[sa.params, sa.ctl, float(t), ts], device=device)
+    wp.launch(k.advance, dim=n, inputs=[sa, ts, SensitivityParams()], device=device)
+    st = ts.status.numpy()[0]
+    st = np.where(st == MapStatus.DONE, int(Status.NO_FLIP), st).astype(np.int32)
+    return ys.numpy().astype(np.float64), ts.steps.numpy()[0], ts.rejected.numpy()[0], st
 
 
 def _check_names(model: str, integrator: str = "rk4", precision: str = "float64") -> None:

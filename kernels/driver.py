@@ -23,11 +23,11 @@ accepted steps of this pixel.  The observer's own parameters are one ``@wp.struc
 What the driver does for every pixel, one launch (``advance``)::
 
     load z, ov                                # status must be ACTIVE
-    repeat up to n = min(n_steps, n_total - step0) times:
-        z1 = solver step of z                 # the solver's per-pixel hook
+    repeat up to n = min(n_steps, n_total - step0) times (adaptive: while t < t_seg):
+        z1 = solver step of z                 # adaptive: an attempt; a rejection retries
         ov, code = observe(op, ov, z, z1, kv)      # cheap, branch-free: an event?
         if code != ACTIVE:                    # event inside the step: flip, separation, NaN
-            ov = resolve(op, ov, z, z1, index, h, code)     # e.g. the Hermite root
+            ov = resolve(op, ov, z, z1, F, index, t0, h, code)    # e.g. the Hermite root
             stop with status code
         z = z1
         if index + 1 is a multiple of period(op) or the last step:
@@ -38,17 +38,16 @@ What the driver does for every pixel, one launch (``advance``)::
 ``index`` is the pixel's clock: the global index of the accepted step (0-based at its
 start).  The fixed-step solver's clock is the global step index, so times are bitwise
 ``(step0 + k − 1 + s) · h`` (:func:`fixed_step_time`) however the run is cut into
-launches, and periodic work is keyed to it.
+launches, and periodic work is keyed to it (adaptive: each pixel's accepted steps).
 
-**To add an adaptive solver**: give it a per-pixel clock (time ``t``, trial step ``h``,
-accepted and rejected counts: extra ``TileState`` fields, loaded and stored beside
-``z``), make its hook return ``(z1, accepted, t, h_taken)`` for one attempt, and call the
-observer only on accepted attempts with ``(z, z1)`` and that step's ``h``; pass a
-``time_at(index, t0, h, s)`` that returns ``t0 + s·h`` instead of
-:func:`fixed_step_time` when building the observer (``Observer.build(..., time_at)``).
-Periodic checkpoints keep counting accepted steps (``index``); ``last`` becomes "the
-step reached t_max".  In the CPU lanes the attempt is a select per lane like the rest
-(a rejected lane keeps its state), so lanes with different step sizes stay in lock step.
+**Adaptive pairs** (:data:`~dpwarp.kernels.embedded.EMBEDDED`): each pixel also keeps its
+FSAL slope and clock (``TileState`` fields ``f``, ``t``, ``h``, ``err``, ``rejected``,
+``rhs``), loaded and stored beside ``z``; one attempt per loop pass, observers see accepted
+steps only (``index`` = accepted steps, ``last`` = the step that reached t_max), events
+are located on the pair's dense output at ``t0 + s·h`` (:class:`StepClock`), and a launch
+advances a pixel while its ``t`` is below ``t_seg``, so its step sequence never depends on
+where a launch ends.  In the CPU lanes accepting is a select per lane (a rejected lane
+keeps its state), so lanes with different step sizes stay in lock step.
 
 **Layouts.**  CUDA (and the CPU with ``lanes=1``): one pixel per thread, in 8×4 warp
 patches (``layout="patch"``) or Warp's row order.  CPU, ``lanes`` > 1: one thread
@@ -303,18 +302,15 @@ def system_rhs(system: str, trig: str):
     return twin_rhs
 
 
-#: Pendulums whose error an adaptive step controls, per system: the twin's two trajectories
-#: are both real, each meets the tolerance as if alone; the tangent vector is linear in
-#: itself and renormalised, its relative error follows the state's steps (it is not
-#: controlled, so the state takes the steps the flip map would take).
+#: Pendulums an adaptive step's error norm controls (docs/adaptive.md): both of a twin; of the
+#: tangent system the state only (the tangent vector follows the state's steps).
 CONTROLLED = {"plain": 1, "tangent": 1, "twin": 2}
 
 
 @wp.func
 def fixed_step_time(index: wp.int64, t0: wp.float64, h: Any, s: Any):
     """Time at fraction ``s`` of the fixed step number ``index`` (0-based) of length ``h``:
-    ``(index + s) · h`` in float64 (bitwise the same however the run is cut into launches;
-    ``t0`` is not used)."""
+    ``(index + s) · h`` in float64, bitwise the same however the run is cut (``t0`` unused)."""
     return (wp.float64(index) + wp.float64(s)) * wp.float64(h)
 
 
@@ -326,13 +322,10 @@ def adaptive_step_time(index: wp.int64, t0: wp.float64, h: Any, s: Any):
 
 @dataclasses.dataclass(frozen=True)
 class StepClock:
-    """What an observer knows of the solver's steps (see :meth:`Observer.build`).
-
-    ``time_at(index, t0, h, s)``: time (float64) at fraction ``s`` of the step ``index``
-    that starts at ``t0`` and has length ``h``.  ``dense_eval``: ``None`` for fixed steps,
-    else the pair's ``dense_eval(F, x)`` (:func:`~dpwarp.kernels.embedded.make_dense_eval`)
-    for the dense output ``F`` that ``resolve`` receives on an event step.
-    """
+    """What an observer knows of the solver's steps: ``time_at(index, t0, h, s)`` the time
+    (float64) at fraction ``s`` of step ``index`` (from ``t0``, length ``h``), and
+    ``dense_eval`` (None for fixed steps) the pair's :func:`~dpwarp.kernels.embedded.make_dense_eval`
+    for the dense output ``F`` that ``resolve`` receives on an event step."""
 
     time_at: Any
     dense_eval: Any = None
@@ -414,10 +407,8 @@ def _struct(name: str, fields: dict):
 def step_args(scalar, adaptive: bool = False):
     """``StepArgs`` struct.  Fixed steps: ``params`` (PendulumParams), ``h`` (scalar, time
     units), ``step0`` (int64, global step of the launch's start), ``n_steps`` (int32 budget),
-    ``n_total`` (int64).  Adaptive steps: ``params``, ``ctl``
-    (:class:`~dpwarp.kernels.embedded.StepControl`), ``t_seg`` (float64, time units: a pixel
-    takes attempts while its ``t`` is below it, the launch's budget) and ``t_end`` (float64,
-    t_max: it clips the last step)."""
+    ``n_total`` (int64).  Adaptive: ``params``, ``ctl`` (StepControl), ``t_seg`` (float64 time:
+    the launch's budget, attempts while ``t < t_seg``), ``t_end`` (float64, t_max)."""
     if adaptive:
         return _struct(f"AdaptiveStepArgs_{scalar.__name__}", {
             "params": PendulumParams, "ctl": StepControl, "t_seg": wp.float64, "t_end": wp.float64,
@@ -435,12 +426,10 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
     in the last launch (a CPU lane group: lock-step iterations × lanes; a CUDA thread: its
     attempts).
 
-    Adaptive steps add each pixel's clock, loaded and stored beside ``z`` so that its step
-    sequence never depends on where a launch ends: ``f`` vector(dim, scalar) the FSAL slope
-    ``rhs(z)``; ``t`` float64 time reached, ``h`` float64 next trial step (time units);
-    ``err`` float64 last accepted squared error norm (the PI memory, ≥ 1e-8); ``rejected``
-    int32 rejected attempts; ``rhs`` int32 right-hand-side evaluations (pendulum units: a
-    twin's evaluation counts two)."""
+    Adaptive steps add each pixel's clock: ``f`` vector(dim, scalar) the FSAL slope ``rhs(z)``;
+    ``t``, ``h`` float64 time reached and next trial step (time units); ``err`` float64 the PI
+    memory (last accepted squared error norm, ≥ 1e-8); ``rejected`` int32 rejected attempts;
+    ``rhs`` int32 rhs evaluations (pendulum units: a twin's evaluation counts two)."""
     fields = {
         "z": wp.array2d(dtype=wp.types.vector(dim, scalar)),
         "ov": wp.array2d(dtype=wp.types.vector(nv, wp.float64)),
@@ -451,14 +440,8 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
         "work": wp.array(dtype=wp.int64),
     }
     if adaptive:
-        fields.update({
-            "f": wp.array2d(dtype=wp.types.vector(dim, scalar)),
-            "t": wp.array2d(dtype=wp.float64),
-            "h": wp.array2d(dtype=wp.float64),
-            "err": wp.array2d(dtype=wp.float64),
-            "rejected": wp.array2d(dtype=wp.int32),
-            "rhs": wp.array2d(dtype=wp.int32),
-        })
+        fields.update(f=wp.array2d(dtype=wp.types.vector(dim, scalar)), rejected=wp.array2d(dtype=wp.int32),
+                      rhs=wp.array2d(dtype=wp.int32), **{k: wp.array2d(dtype=wp.float64) for k in ("t", "h", "err")})
     return _struct(f"TileState_{scalar.__name__}_{dim}_{nv}{'_adaptive' if adaptive else ''}", fields)
 
 
@@ -475,7 +458,11 @@ class MapKernels:
     dim: int
     nv: int
     pendulums: int
-    adaptive: bool = False
+    clock_start: Any = None
+
+    @property
+    def adaptive(self) -> bool:
+        return self.clock_start is not None
 
     def threads(self, rows: int, cols: int, resident: int) -> int:
         """Threads of one ``advance`` launch for a tile; ``resident``: threads the device keeps
@@ -495,12 +482,13 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
 
     ``integrator``: a fixed-step solver (:data:`~dpwarp.kernels.integrators.INTEGRATORS`) or
     an adaptive pair (:data:`~dpwarp.kernels.embedded.EMBEDDED`).
-
     ``start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TileState)``,
     dim (rows, cols): every pixel's initial ``z``, ``ov`` and status; ``steps`` = 0.  An
-    adaptive start takes ``ctl: StepControl, t_end: float64`` as well and sets the clock:
-    ``f = rhs(z)``, ``t = 0``, the initial trial step (Hairer's rule, at most ``ctl.h_max``;
-    the smaller of a twin's two), ``err = 1e-8``, ``rejected = 0``, ``rhs`` = 2 per pendulum.
+    adaptive pair's kernels have ``clock_start(params, ctl: StepControl, t_end: float64,
+    ts)`` too, launched after ``start`` (or on states written by the caller): the clock of
+    every ACTIVE pixel from its ``z``: ``f = rhs(z)``, ``t = 0``, the initial trial step
+    (Hairer's rule, at most ``ctl.h_max``; the smaller of a twin's two), ``err = 1e-8``,
+    ``rejected = 0``, ``rhs`` = 2 per pendulum.
 
     ``advance(sa: StepArgs, ts: TileState, op)``, dim ``MapKernels.threads(...)``: fixed steps:
     every active pixel advances by up to ``sa.n_steps`` steps from global step ``sa.step0``;
@@ -519,61 +507,57 @@ def _clock(integrator) -> StepClock:
 
 
 @functools.lru_cache(maxsize=None)
-def _start_kernel(model, scalar, observer, trig, integrator=None):
-    dim, pend = SYSTEMS[observer.system]
-    adaptive = isinstance(integrator, EmbeddedRK)
+def _start_kernel(model, scalar, observer, trig, adaptive):
+    dim, _ = SYSTEMS[observer.system]
     TS = tile_state(scalar, dim, observer.nv, adaptive)
-    funcs = observer.build(model, scalar, trig, _clock(integrator))
-    start = funcs["start"]
-    if not adaptive:
-
-        @wp.kernel(enable_backward=False, module="unique")
-        def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
-            r, c = wp.tid()
-            z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
-            ts.z[r, c] = z
-            ts.ov[r, c] = o
-            ts.status[r, c] = st
-            ts.steps[r, c] = 0
-
-        return map_start
-
-    rhs = system_rhs(observer.system, trig)
-    initial_step = integrator.build_initial_step(coefficient_rhs(trig))
-    coefficient_vector = model.coefficient_vector
-    vec = wp.types.vector(dim, scalar)
+    start = observer.build(model, scalar, trig, FIXED_CLOCK)["start"]  # (start does not use the clock)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def adaptive_map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS, ctl: StepControl,
-                           t_end: wp.float64):
+    def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
         r, c = wp.tid()
         z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
         ts.z[r, c] = z
         ts.ov[r, c] = o
         ts.status[r, c] = st
         ts.steps[r, c] = 0
+
+    return map_start
+
+
+@functools.lru_cache(maxsize=None)
+def _clock_kernel(model, integrator, scalar, system, nv, trig):
+    dim, pend = SYSTEMS[system]
+    TS = tile_state(scalar, dim, nv, True)
+    rhs = system_rhs(system, trig)
+    initial_step = integrator.build_initial_step(coefficient_rhs(trig))
+    coefficient_vector = model.coefficient_vector
+    vec = wp.types.vector(dim, scalar)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def clock_start(params: PendulumParams, ctl: StepControl, t_end: wp.float64, ts: TS):
+        r, c = wp.tid()
+        z = ts.z[r, c]
         ts.t[r, c] = wp.float64(0.0)
         ts.err[r, c] = wp.float64(1e-8)
         ts.rejected[r, c] = 0
         f = vec()
         h0 = ctl.h_max
         n = int(0)
-        if st == ACTIVE:  # f(z0) and the initial-step probe: one rhs each per pendulum
+        if ts.status[r, c] == ACTIVE:  # f(z0) and the initial-step probe: one rhs each per pendulum
             kv = coefficient_vector(params, scalar(0.0))
             f = rhs(z, kv)
             rtol = scalar(ctl.rtol)
             atol = scalar(ctl.atol)
-            ya = wp.vector(z[0], z[1], z[2], z[3])
-            h0 = wp.min(wp.float64(initial_step(ya, wp.vector(f[0], f[1], f[2], f[3]), kv, rtol, atol, scalar(t_end))), h0)
-            if wp.static(observer.system == "twin"):
-                yb = wp.vector(z[4], z[5], z[6], z[7])
-                h0 = wp.min(wp.float64(initial_step(yb, wp.vector(f[4], f[5], f[6], f[7]), kv, rtol, atol, scalar(t_end))), h0)
+            for g in range(wp.static(pend)):  # (a twin's two pendulums: the shorter step)
+                y = wp.vector(z[4 * g], z[4 * g + 1], z[4 * g + 2], z[4 * g + 3])
+                fy = wp.vector(f[4 * g], f[4 * g + 1], f[4 * g + 2], f[4 * g + 3])
+                h0 = wp.min(wp.float64(initial_step(y, fy, kv, rtol, atol, scalar(t_end))), h0)
             n = 2 * wp.static(pend)
         ts.f[r, c] = f
         ts.h[r, c] = h0
         ts.rhs[r, c] = n
 
-    return adaptive_map_start
+    return clock_start
 
 
 @functools.lru_cache(maxsize=None)
@@ -610,8 +594,69 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
         if still > 0:
             wp.atomic_add(ts.active, 0, still)
 
-    return MapKernels(_start_kernel(model, scalar, observer, opt.trig, integrator if adaptive else None), map_advance,
-                      SA, TS, opt, kind, dim, nv, pend, adaptive)
+    clock = _clock_kernel(model, integrator, scalar, observer.system, nv, opt.trig) if adaptive else None
+    return MapKernels(_start_kernel(model, scalar, observer, opt.trig, adaptive), map_advance, SA, TS, opt, kind, dim,
+                      nv, pend, clock)
+
+
+def _taker(where, adaptive):
+    """``take(ts, first, refill_now, t_seg) -> (j, passed)``: the first ACTIVE pixel (adaptive:
+    ``t < t_seg``) from index ``first`` on (``where(i, rows, cols)`` its pixel), then from the
+    counter if ``refill_now``; −1 for none.  ``passed``: ACTIVE pixels skipped at ``t_seg``."""
+
+    @wp.func
+    def take(ts: Any, first: int, refill_now: int, t_seg: wp.float64):
+        rows = ts.status.shape[0]
+        cols = ts.status.shape[1]
+        j = first
+        passed = int(0)
+        while j >= 0 and j < rows * cols:
+            r, c = where(j, rows, cols)
+            if ts.status[r, c] == ACTIVE:
+                if wp.static(adaptive):
+                    if ts.t[r, c] < t_seg:
+                        return j, passed
+                    passed += 1
+                else:
+                    return j, passed
+            if refill_now == 0:
+                return -1, passed
+            j = wp.atomic_add(ts.counter, 0, 1)
+        return -1, passed
+
+    return take
+
+
+def _loader(vec, scalar, pend, adaptive):
+    """``load(ts, sa, r, c, per)``: pixel ``(r, c)``'s ``z``, ``ov``, clock (``f, t, h, err,
+    rejected, rhs``; fixed: ``sa.h``), accepted steps and phase in the checkpoint period."""
+
+    @wp.func
+    def load(ts: Any, sa: Any, r: int, c: int, per: int):
+        fz = vec()
+        t = wp.float64(0.0)
+        h = scalar(0.0)
+        ep = scalar(0.0)
+        rej = int(0)
+        nrhs = int(0)
+        index0 = wp.int64(0)
+        if wp.static(adaptive):
+            fz = ts.f[r, c]
+            t = ts.t[r, c]
+            h = scalar(ts.h[r, c])
+            ep = scalar(ts.err[r, c])
+            rej = ts.rejected[r, c]
+            nrhs = ts.rhs[r, c]
+            index0 = wp.int64(ts.steps[r, c] // wp.static(pend))
+        else:
+            h = sa.h
+            index0 = sa.step0
+        ph = int(0)
+        if per > 0:
+            ph = wp.int32(index0 % wp.int64(per))
+        return ts.z[r, c], ts.ov[r, c], fz, t, h, ep, rej, nrhs, index0, ph
+
+    return load
 
 
 def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
@@ -641,28 +686,9 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
             r, c = patch_index(i, rows, cols)
         return r, c
 
-    @wp.func
-    def take(ts: Any, first: int, t_seg: wp.float64):
-        """The first ACTIVE pixel (adaptive: with ``t < t_seg``) from index ``first`` on
-        (further indices from the counter with refill), −1 for none; and the number of
-        ACTIVE pixels passed over (adaptive: already at ``t_seg``, still active)."""
-        rows = ts.status.shape[0]
-        cols = ts.status.shape[1]
-        j = first
-        passed = int(0)
-        while j >= 0 and j < rows * cols:
-            r, c = where(j, rows, cols)
-            if ts.status[r, c] == ACTIVE:
-                if wp.static(adaptive):
-                    if ts.t[r, c] < t_seg:
-                        return j, passed
-                    passed += 1
-                else:
-                    return j, passed
-            if wp.static(not refill):
-                return -1, passed
-            j = wp.atomic_add(ts.counter, 0, 1)
-        return -1, passed
+    take = _taker(where, adaptive)
+
+    load = _loader(vec, scalar, pend, adaptive)
 
     @wp.func
     def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
@@ -673,40 +699,18 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
         t_seg = wp.float64(0.0)
         if wp.static(adaptive):
             t_seg = sa.t_seg
-        i, still = take(ts, tid, t_seg)
+        i, still = take(ts, tid, wp.static(1 if refill else 0), t_seg)
         if i < 0:
             return still, work
         per = period(op)
-        h = scalar(0.0)
-        index0 = wp.int64(0)
-        if wp.static(not adaptive):
-            h = sa.h
-            index0 = sa.step0
-        r, c = where(i, rows, cols)
-        z = ts.z[r, c]
-        o = ts.ov[r, c]
-        # the adaptive clock (unused with fixed steps)
-        fz = vec()
-        t = wp.float64(0.0)
-        ep = scalar(0.0)
-        rej = int(0)
-        nrhs = int(0)
-        rjf = bool(False)
         rtol = scalar(0.0)
         atol = scalar(0.0)
         if wp.static(adaptive):
             rtol = scalar(sa.ctl.rtol)
             atol = scalar(sa.ctl.atol)
-            fz = ts.f[r, c]
-            t = ts.t[r, c]
-            h = scalar(ts.h[r, c])
-            ep = scalar(ts.err[r, c])
-            rej = ts.rejected[r, c]
-            nrhs = ts.rhs[r, c]
-            index0 = wp.int64(ts.steps[r, c] // wp.static(pend))
-        ph = int(0)
-        if per > 0:
-            ph = wp.int32(index0 % wp.int64(per))
+        r, c = where(i, rows, cols)
+        z, o, fz, t, h, ep, rej, nrhs, index0, ph = load(ts, sa, r, c, per)
+        rjf = bool(False)
         k = wp.int32(0)
         attempts = wp.int32(0)
         while i >= 0:
@@ -781,11 +785,9 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
                 if wp.float64(hn) < sa.ctl.h_min:
                     st = STEP_LIMIT
                     done = True
-            budget = bool(False)
+            budget = k == n
             if wp.static(adaptive):
                 budget = t >= t_seg
-            else:
-                budget = k == n
             if done or budget:
                 ts.z[r, c] = z
                 ts.ov[r, c] = o
@@ -803,24 +805,12 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
                 work += wp.int64(attempts)
                 i = -1
                 if wp.static(refill):
-                    i, passed = take(ts, wp.atomic_add(ts.counter, 0, 1), t_seg)
+                    i, passed = take(ts, wp.atomic_add(ts.counter, 0, 1), 1, t_seg)
                     still += passed
                 if i >= 0:
                     r, c = where(i, rows, cols)
-                    z = ts.z[r, c]
-                    o = ts.ov[r, c]
-                    if wp.static(adaptive):
-                        fz = ts.f[r, c]
-                        t = ts.t[r, c]
-                        h = scalar(ts.h[r, c])
-                        ep = scalar(ts.err[r, c])
-                        rej = ts.rejected[r, c]
-                        nrhs = ts.rhs[r, c]
-                        rjf = False
-                        index0 = wp.int64(ts.steps[r, c] // wp.static(pend))
-                    ph = int(0)
-                    if per > 0:
-                        ph = wp.int32(index0 % wp.int64(per))
+                    z, o, fz, t, h, ep, rej, nrhs, index0, ph = load(ts, sa, r, c, per)
+                    rjf = False
                     k = wp.int32(0)
                     attempts = wp.int32(0)
         return still, work
@@ -856,9 +846,12 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
     fmat = wp.types.matrix((solver.get("dense_rows", 1), dim), scalar)
 
     @wp.func(inline=False)
-    def inner(m0: mat, ov0: omat, k0: ivec, ph0: ivec, live: ivec, per: int, step0: wp.int64, n: wp.int32,
-              n_total: wp.int64, h: scalar, kv: Any, op: Any):
-        # runs until a live lane has an event, a checkpoint, its last step or its budget
+    def inner(m0: mat, fm0: mat, ov0: omat, tv0: dvec, hv0: svec, ev0: svec, rjf0: ivec, rej0: ivec, k0: ivec,
+              ph0: ivec, live: ivec, per: int, step0: wp.int64, n: wp.int32, n_total: wp.int64, h: scalar,
+              t_seg: wp.float64, t_end: wp.float64, kv: Any, op: Any, ctl: Any):
+        # one step (adaptive: one attempt) per lane and pass, until a live lane has an event,
+        # a checkpoint, its last step, the launch's budget or (adaptive) a step below h_min;
+        # fixed steps use neither the clocks (fm0 … rej0, t_seg, t_end) nor ``ctl``
         m = m0
         prev = m0
         ov = ov0
@@ -866,55 +859,8 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         ph = ph0
         code = ivec()
         flag = ivec()
-        go = int(0)
-        it = int(0)
-        for l in range(wp.static(L)):
-            go += live[l]
-        while go > 0:
-            it += 1
-            prev = m
-            nflag = int(0)
-            for l in range(wp.static(L)):
-                z0 = vec()
-                for q in range(wp.static(dim)):
-                    z0[q] = m[q, l]
-                o0 = ovec()
-                for q in range(wp.static(nv)):
-                    o0[q] = ov[q, l]
-                z1 = step(z0, h, kv)
-                o1, cd = observe(op, o0, z0, z1, kv)
-                a = live[l]
-                kk = k[l] + a
-                pp = ph[l] + a
-                ck = wp.where(pp == per, 1, 0)
-                ph[l] = wp.where(ck != 0, 0, pp)
-                k[l] = kk
-                ev = wp.where(cd != ACTIVE, 1, 0) | ck | wp.where(step0 + wp.int64(kk) == n_total, 1, 0) | wp.where(kk == n, 1, 0)
-                fl = a & ev
-                for q in range(wp.static(dim)):
-                    m[q, l] = wp.where(a != 0, z1[q], m[q, l])
-                for q in range(wp.static(nv)):
-                    ov[q, l] = wp.where(a != 0, o1[q], ov[q, l])
-                code[l] = wp.where(a != 0, cd, ACTIVE)
-                flag[l] = fl
-                nflag += fl
-            if nflag > 0:
-                go = 0
-        return m, prev, ov, k, ph, code, flag, it
-
-    @wp.func(inline=False)
-    def inner_adaptive(m0: mat, fm0: mat, ov0: omat, tv0: dvec, hv0: svec, ev0: svec, rjf0: ivec, rej0: ivec,
-                       k0: ivec, ph0: ivec, live: ivec, per: int, t_seg: wp.float64, t_end: wp.float64, kv: Any,
-                       op: Any, ctl: StepControl):
-        # one attempt per lane and pass, until a live lane has an event, a checkpoint, its
-        # last step, the launch's budget or a step below h_min
-        rtol = scalar(ctl.rtol)
-        atol = scalar(ctl.atol)
-        m = m0
         fm = fm0
-        prev = m0
         pf = fm0
-        ov = ov0
         tv = tv0
         pt = tv0
         hv = hv0
@@ -922,12 +868,13 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         ev = ev0
         rjf = rjf0
         rej = rej0
-        k = k0
-        ph = ph0
-        code = ivec()
         okv = ivec()
         lastv = ivec()
-        flag = ivec()
+        rtol = scalar(0.0)
+        atol = scalar(0.0)
+        if wp.static(adaptive):
+            rtol = scalar(ctl.rtol)
+            atol = scalar(ctl.atol)
         go = int(0)
         it = int(0)
         for l in range(wp.static(L)):
@@ -935,50 +882,71 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         while go > 0:
             it += 1
             prev = m
-            pf = fm
-            pt = tv
+            if wp.static(adaptive):
+                pf = fm
+                pt = tv
             nflag = int(0)
             for l in range(wp.static(L)):
                 z0 = vec()
                 f0 = vec()
                 for q in range(wp.static(dim)):
                     z0[q] = m[q, l]
-                    f0[q] = fm[q, l]
+                    if wp.static(adaptive):
+                        f0[q] = fm[q, l]
                 o0 = ovec()
                 for q in range(wp.static(nv)):
                     o0[q] = ov[q, l]
                 a = live[l]
-                t = tv[l]
-                h = hv[l]
-                last = wp.where(wp.float64(h) >= t_end - t, 1, 0)
-                ht = wp.where(last != 0, scalar(t_end - t), h)
-                z1, f1, err = attempt(z0, f0, ht, kv, rtol, atol)
-                ok, hn, en = propose_step(ht, err, ev[l], rjf[l] != 0, ctl)
+                acc = a
+                z1 = z0
+                f1 = f0
+                t = wp.float64(0.0)
+                hl = h
+                ht = h
+                hn = h
+                en = h
+                last = int(0)
+                if wp.static(adaptive):
+                    t = tv[l]
+                    hl = hv[l]
+                    last = wp.where(wp.float64(hl) >= t_end - t, 1, 0)
+                    ht = wp.where(last != 0, scalar(t_end - t), hl)
+                    z1, f1, err = attempt(z0, f0, ht, kv, rtol, atol)
+                    ok, hn, en = propose_step(ht, err, ev[l], rjf[l] != 0, ctl)
+                    acc = a * wp.where(ok, 1, 0)
+                else:
+                    z1 = step(z0, h, kv)
                 o1, cd = observe(op, o0, z0, z1, kv)
-                acc = a * wp.where(ok, 1, 0)
-                bad = a - acc
+                kk = k[l] + acc
                 pp = ph[l] + acc
                 ck = wp.where(pp == per, 1, 0)
                 ph[l] = wp.where(ck != 0, 0, pp)
-                k[l] = k[l] + acc
-                tn = wp.where(last != 0, t_end, t + wp.float64(ht))
+                k[l] = kk
+                fl = int(0)
+                if wp.static(adaptive):
+                    bad = a - acc
+                    tn = wp.where(last != 0, t_end, t + wp.float64(ht))
+                    for q in range(wp.static(dim)):
+                        fm[q, l] = wp.where(acc != 0, f1[q], fm[q, l])
+                    tv[l] = wp.where(acc != 0, tn, t)
+                    ev[l] = wp.where(acc != 0, en, ev[l])
+                    hv[l] = wp.where(a * (1 - acc * last) != 0, hn, hl)
+                    hs[l] = ht
+                    rej[l] = rej[l] + bad
+                    rjf[l] = wp.where(acc != 0, 0, wp.where(bad != 0, 1, rjf[l]))
+                    lim = wp.where(wp.float64(hn) < ctl.h_min, 1, 0)
+                    evt = wp.where(cd != ACTIVE, 1, 0) | ck | last | wp.where(tn >= t_seg, 1, 0) | lim
+                    fl = (acc & evt) | (bad & lim)
+                    okv[l] = acc
+                    lastv[l] = last
+                else:
+                    ev_ = wp.where(cd != ACTIVE, 1, 0) | ck | wp.where(step0 + wp.int64(kk) == n_total, 1, 0) | wp.where(kk == n, 1, 0)
+                    fl = a & ev_
                 for q in range(wp.static(dim)):
                     m[q, l] = wp.where(acc != 0, z1[q], m[q, l])
-                    fm[q, l] = wp.where(acc != 0, f1[q], fm[q, l])
                 for q in range(wp.static(nv)):
                     ov[q, l] = wp.where(acc != 0, o1[q], ov[q, l])
-                tv[l] = wp.where(acc != 0, tn, t)
-                ev[l] = wp.where(acc != 0, en, ev[l])
-                hv[l] = wp.where(a * (1 - acc * last) != 0, hn, h)
-                hs[l] = ht
-                rej[l] = rej[l] + bad
-                rjf[l] = wp.where(acc != 0, 0, wp.where(bad != 0, 1, rjf[l]))
-                lim = wp.where(wp.float64(hn) < ctl.h_min, 1, 0)
-                evt = wp.where(cd != ACTIVE, 1, 0) | ck | last | wp.where(tn >= t_seg, 1, 0) | lim
-                fl = (acc & evt) | (bad & lim)
                 code[l] = wp.where(acc != 0, cd, ACTIVE)
-                okv[l] = acc
-                lastv[l] = last
                 flag[l] = fl
                 nflag += fl
             if nflag > 0:
@@ -986,28 +954,11 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         return m, fm, prev, pf, ov, tv, pt, hv, hs, ev, rjf, rej, k, ph, code, okv, lastv, flag, it
 
     @wp.func
-    def take(ts: Any, first: int, refill_now: int, t_seg: wp.float64):
-        """The first ACTIVE pixel (adaptive: with ``t < t_seg``) from index ``first`` on,
-        drawing further indices from the counter with ``refill_now``, −1 for none; and the
-        number of ACTIVE pixels passed over (adaptive: already at ``t_seg``)."""
-        rows = ts.status.shape[0]
-        cols = ts.status.shape[1]
-        npix = rows * cols
-        j = first
-        passed = int(0)
-        while j >= 0 and j < npix:
-            r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
-            if ts.status[r, c] == ACTIVE:
-                if wp.static(adaptive):
-                    if ts.t[r, c] < t_seg:
-                        return j, passed
-                    passed += 1
-                else:
-                    return j, passed
-            if refill_now == 0:
-                return -1, passed
-            j = wp.atomic_add(ts.counter, 0, 1)
-        return -1, passed
+    def where(i: int, rows: int, cols: int):
+        return block_pixel(i, rows, cols, wp.static(lane_rows), wp.static(pw))
+
+    take = _taker(where, adaptive)
+    load = _loader(vec, scalar, pend, adaptive)
 
     @wp.func
     def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
@@ -1016,13 +967,10 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         per = period(op)
         h = scalar(0.0)
         t_seg = wp.float64(0.0)
-        ph_start = int(0)
         if wp.static(adaptive):
             t_seg = sa.t_seg
         else:
             h = sa.h
-            if per > 0:
-                ph_start = wp.int32(sa.step0 % wp.int64(per))
         m = mat()
         ov = omat()
         k = ivec()
@@ -1039,56 +987,62 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         rej_in = ivec()
         acc_in = ivec()
         extra = ivec()
+        need = ivec()
+        for l in range(wp.static(L)):
+            need[l] = 1
+        first = int(1)
         nlive = int(0)
         still = int(0)
-        # the per-lane bookkeeping is scalar code: ``while`` loops (never unrolled) keep it
-        # one copy, not one per lane (unrolled, the module took minutes to compile)
-        l = int(0)
-        while l < wp.static(L):
-            j, passed = take(ts, tid * wp.static(L) + l, wp.static(1 if refill else 0), t_seg)
-            still += passed
-            pix[l] = j
-            if j >= 0:
-                r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
-                z = ts.z[r, c]
-                o = ts.ov[r, c]
-                g = ts.z[r, c]
-                if wp.static(adaptive):
-                    g = ts.f[r, c]
-                    tv[l] = ts.t[r, c]
-                    hv[l] = scalar(ts.h[r, c])
-                    ev[l] = scalar(ts.err[r, c])
-                    rej[l] = ts.rejected[r, c]
-                    rej_in[l] = rej[l]
-                    acc_in[l] = ts.steps[r, c] // wp.static(pend)
-                    if per > 0:
-                        ph[l] = acc_in[l] % per
-                else:
-                    ph[l] = ph_start
-                for q in range(wp.static(dim)):
-                    m[q, l] = z[q]
-                    fm[q, l] = g[q]
-                for q in range(wp.static(nv)):
-                    ov[q, l] = o[q]
-                live[l] = 1
-                nlive += 1
-            l += 1
         work = wp.int64(0)
-        while nlive > 0:
-            prev = m
-            pf = fm
-            pt = tv
-            hs = hv
-            okv = ivec()
-            lastv = ivec()
-            code = ivec()
-            flag = ivec()
-            it = int(0)
+        while nlive >= 0:  # (left by the break below, once no lane holds a pixel)
+            # every lane that needs one takes a pixel (its own on the first pass, then with
+            # refill the counter's next); the per-lane bookkeeping is scalar code: ``while``
+            # loops (never unrolled) keep it one copy, not one per lane (unrolled, the module
+            # took minutes to compile)
+            l = int(0)
+            while l < wp.static(L):
+                if need[l] != 0:
+                    need[l] = 0
+                    j = int(-1)
+                    passed = int(0)
+                    if first != 0:
+                        j, passed = take(ts, tid * wp.static(L) + l, wp.static(1 if refill else 0), t_seg)
+                    elif wp.static(refill):
+                        j, passed = take(ts, wp.atomic_add(ts.counter, 0, 1), 1, t_seg)
+                    still += passed
+                    pix[l] = j
+                    if j >= 0:
+                        r, c = where(j, rows, cols)
+                        z, o, g, t0, h0, e0, rj, _n, a0, p0 = load(ts, sa, r, c, per)
+                        tv[l] = t0
+                        hv[l] = h0
+                        ev[l] = e0
+                        ph[l] = p0
+                        rej[l] = rj
+                        rej_in[l] = rj
+                        acc_in[l] = wp.int32(a0)
+                        rjf[l] = 0
+                        extra[l] = 0
+                        for q in range(wp.static(dim)):
+                            m[q, l] = z[q]
+                            fm[q, l] = g[q]
+                        for q in range(wp.static(nv)):
+                            ov[q, l] = o[q]
+                        live[l] = 1
+                        k[l] = 0
+                        nlive += 1
+                l += 1
+            first = 0
+            if nlive == 0:
+                break
             if wp.static(adaptive):
-                m, fm, prev, pf, ov, tv, pt, hv, hs, ev, rjf, rej, k, ph, code, okv, lastv, flag, it = inner_adaptive(
-                    m, fm, ov, tv, hv, ev, rjf, rej, k, ph, live, per, t_seg, sa.t_end, kv, op, sa.ctl)
+                m, fm, prev, pf, ov, tv, pt, hv, hs, ev, rjf, rej, k, ph, code, okv, lastv, flag, it = inner(
+                    m, fm, ov, tv, hv, ev, rjf, rej, k, ph, live, per, wp.int64(0), n, wp.int64(0), h, t_seg, sa.t_end,
+                    kv, op, sa.ctl)
             else:
-                m, prev, ov, k, ph, code, flag, it = inner(m, ov, k, ph, live, per, sa.step0, n, sa.n_total, h, kv, op)
+                m, fm, prev, pf, ov, tv, pt, hv, hs, ev, rjf, rej, k, ph, code, okv, lastv, flag, it = inner(
+                    m, fm, ov, tv, hv, ev, rjf, rej, k, ph, live, per, sa.step0, n, sa.n_total, h, t_seg, t_seg, kv, op,
+                    kv)
             work += wp.int64(it) * wp.int64(L)
             l = int(0)
             while l < wp.static(L):
@@ -1139,13 +1093,11 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
                         if wp.static(adaptive):
                             if st == ACTIVE and not last and wp.float64(hv[l]) < sa.ctl.h_min:
                                 st = STEP_LIMIT
-                    budget = bool(False)
+                    budget = k[l] == n
                     if wp.static(adaptive):
                         budget = tv[l] >= t_seg
-                    else:
-                        budget = k[l] == n
                     if st != ACTIVE or budget:
-                        r, c = block_pixel(pix[l], rows, cols, wp.static(lane_rows), wp.static(pw))
+                        r, c = where(pix[l], rows, cols)
                         ts.z[r, c] = z1
                         ts.ov[r, c] = o
                         ts.steps[r, c] = ts.steps[r, c] + k[l] * wp.static(pend)
@@ -1161,36 +1113,13 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
                             still += 1
                         live[l] = 0
                         nlive -= 1
-                        j = int(-1)
-                        if wp.static(refill):
-                            j, passed = take(ts, wp.atomic_add(ts.counter, 0, 1), 1, t_seg)
-                            still += passed
-                        pix[l] = j
-                        if j >= 0:
-                            r, c = block_pixel(j, rows, cols, wp.static(lane_rows), wp.static(pw))
-                            z1 = ts.z[r, c]
-                            o = ts.ov[r, c]
-                            live[l] = 1
-                            nlive += 1
-                            k[l] = 0
-                            ph[l] = ph_start
-                            if wp.static(adaptive):
-                                f1 = ts.f[r, c]
-                                tv[l] = ts.t[r, c]
-                                hv[l] = scalar(ts.h[r, c])
-                                ev[l] = scalar(ts.err[r, c])
-                                rej[l] = ts.rejected[r, c]
-                                rej_in[l] = rej[l]
-                                acc_in[l] = ts.steps[r, c] // wp.static(pend)
-                                rjf[l] = 0
-                                extra[l] = 0
-                                if per > 0:
-                                    ph[l] = acc_in[l] % per
-                    for q in range(wp.static(dim)):
-                        m[q, l] = z1[q]
-                        fm[q, l] = f1[q]
-                    for q in range(wp.static(nv)):
-                        ov[q, l] = o[q]
+                        need[l] = 1
+                    else:
+                        for q in range(wp.static(dim)):
+                            m[q, l] = z1[q]
+                            fm[q, l] = f1[q]
+                        for q in range(wp.static(nv)):
+                            ov[q, l] = o[q]
                 l += 1
         return still, work
 

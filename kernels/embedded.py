@@ -51,8 +51,6 @@ from typing import Any
 import warp as wp
 
 from . import dop853_coefficients as _d853
-from .models import PendulumParams
-from .status import ACTIVE, NO_FLIP, STEP_LIMIT
 
 _TOL = 1e-12
 
@@ -319,10 +317,8 @@ class EmbeddedRK:
         ``f0 = rhs(y, p)``; ``y1`` the propagated solution, ``f1 = rhs(y1, p)`` (FSAL),
         ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when a
         controlled component of ``y1`` is not finite): no square root, so the CPU lanes stay
-        free of calls.  The norm is Hairer's RMS over components 0–3 (one pendulum); with
-        ``groups=2`` also over 4–7 (a second pendulum), and ``err2`` is the larger of the two,
-        so each pendulum meets the tolerance as it would alone.  Components past ``4·groups``
-        (a tangent vector) follow the steps without being controlled.
+        free of calls.  Hairer's RMS over each of the first ``groups`` pendulums (components
+        0–3, 4–7), the largest; later components (a tangent vector) are not controlled.
         """
         return _build_attempt(self.tableau, rhs, dim, groups)
 
@@ -348,21 +344,16 @@ class EmbeddedRK:
         return self.tableau.dense_alternating
 
 
-@functools.lru_cache(maxsize=None)
-def _rms_scaled_at(j0: int):
-    """``@wp.func`` of ``Σ_j (ev_j / (atol + rtol·max(|y0_j|, |y1_j|)))²`` over the 4 components
-    ``j0 … j0 + 3`` (one pendulum of a system's state; not yet /4)."""
-
-    @wp.func(inline=True)
-    def rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any):
-        acc = type(rtol)(0.0)
-        for j in range(4):
-            sc = atol + rtol * wp.max(wp.abs(y0[j + wp.static(j0)]), wp.abs(y1[j + wp.static(j0)]))
-            q = ev[j + wp.static(j0)] / sc
-            acc = acc + q * q
-        return acc
-
-    return rms_scaled
+@wp.func(inline=True)
+def _rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any, j0: int):
+    """``Σ_j (ev_j / (atol + rtol·max(|y0_j|, |y1_j|)))²`` over the 4 components ``j0 … j0 + 3``
+    (one pendulum of a system's state; not yet /4)."""
+    acc = type(rtol)(0.0)
+    for j in range(4):
+        sc = atol + rtol * wp.max(wp.abs(y0[j0 + j]), wp.abs(y1[j0 + j]))
+        q = ev[j0 + j] / sc
+        acc = acc + q * q
+    return acc
 
 
 def _stage_code(a, n_from, n_to):
@@ -405,8 +396,6 @@ def _build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
     e0 = errors[0]
     e1 = errors[1] if two else errors[0]
     stages = _build_stages(tab, rhs, dim)
-    norm_a = _rms_scaled_at(0)
-    norm_b = _rms_scaled_at(4)
 
     @wp.func(inline=True)
     def attempt(y: Any, f0: Any, h: Any, p: Any, rtol: Any, atol: Any):
@@ -423,27 +412,24 @@ def _build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
         for i in range(wp.static(s)):
             if wp.static(e0[i] != 0.0):
                 ev = ev + type(h)(wp.static(e0[i])) * k[i]
-        err = zero
+        ev3 = type(y)()
         if wp.static(two):
-            # Hairer's DOP853 estimate: e5 (order 5) damped by e3 (order 3) so that the
-            # result behaves as h⁸; |h| ‖e5‖² / sqrt(4 (‖e5‖² + 0.01 ‖e3‖²))
-            ev3 = type(y)()
             for i in range(wp.static(s)):
                 if wp.static(e1[i] != 0.0):
                     ev3 = ev3 + type(h)(wp.static(e1[i])) * k[i]
-            n5 = norm_a(ev, y, y1, rtol, atol)
-            n3 = norm_a(ev3, y, y1, rtol, atol)
-            den = n5 + type(h)(0.01) * n3
-            err = wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero)
-            if wp.static(groups == 2):  # the second pendulum of a twin system, controlled alike
-                n5 = norm_b(ev, y, y1, rtol, atol)
-                n3 = norm_b(ev3, y, y1, rtol, atol)
+        err = zero
+        for g in range(wp.static(groups)):  # each controlled pendulum; the step must satisfy all
+            e = zero
+            if wp.static(two):
+                # Hairer's DOP853 estimate: e5 (order 5) damped by e3 (order 3) so that the
+                # result behaves as h⁸; |h| ‖e5‖² / sqrt(4 (‖e5‖² + 0.01 ‖e3‖²))
+                n5 = _rms_scaled(ev, y, y1, rtol, atol, 4 * g)
+                n3 = _rms_scaled(ev3, y, y1, rtol, atol, 4 * g)
                 den = n5 + type(h)(0.01) * n3
-                err = wp.max(err, wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero))
-        else:
-            err = h * h * norm_a(ev, y, y1, rtol, atol) * type(h)(0.25)
-            if wp.static(groups == 2):
-                err = wp.max(err, h * h * norm_b(ev, y, y1, rtol, atol) * type(h)(0.25))
+                e = wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero)
+            else:
+                e = h * h * _rms_scaled(ev, y, y1, rtol, atol, 4 * g) * type(h)(0.25)
+            err = wp.max(err, e)
         # selects, no branch (the CPU lanes inline this); x·0 is 0 for finite x, NaN otherwise;
         # over the controlled components (a tangent vector's overflow is the observer's business)
         chk = err * zero
@@ -679,91 +665,3 @@ SCIPY_CONTROLLER = StepController(0.9, 0.2, 10.0, 0.0)
 
 EMBEDDED: dict[str, EmbeddedRK] = {m.name: m for m in (DOPRI54, DOP853)}
 
-
-# --- kernels of whole trajectories (tests, dpwarp.trajectory; maps run on the advance driver) ---
-
-
-@functools.lru_cache(maxsize=None)
-def make_adaptive_advance_kernel(model, pair, scalar):
-    """``adaptive_advance(params, ctl, t_end, y, accepted, rejected, status)``: integrate every
-    state of ``y`` (1D, vector(4, scalar)) from t = 0 to ``t_end`` adaptively, in place
-    (initial step by Hairer's rule); ``status`` NO_FLIP when it reached ``t_end``,
-    STEP_LIMIT when the step fell below ``ctl.h_min``.  No flip test."""
-    vec = wp.types.vector(4, scalar)
-    attempt = pair.build_attempt(model.rhs)
-    initial_step = pair.build_initial_step(model.rhs)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def adaptive_advance(
-        params: PendulumParams, ctl: StepControl, t_end: wp.float64, y: wp.array(dtype=vec),
-        accepted: wp.array(dtype=wp.int32), rejected: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        rtol = scalar(ctl.rtol)
-        atol = scalar(ctl.atol)
-        yc = y[i]
-        fc = model.rhs(yc, params)
-        h = wp.min(initial_step(yc, fc, params, rtol, atol, scalar(t_end)), scalar(ctl.h_max))
-        t = wp.float64(0.0)
-        ep = scalar(1e-8)
-        acc = int(0)
-        rej = int(0)
-        st = ACTIVE
-        rejected_now = bool(False)
-        while st == ACTIVE:
-            last = wp.float64(h) >= t_end - t
-            ht = h
-            if last:
-                ht = scalar(t_end - t)
-            y1, f1, err = attempt(yc, fc, ht, params, rtol, atol)
-            ok, hn, en = propose_step(ht, err, ep, rejected_now, ctl)
-            if ok:
-                acc += 1
-                t = t + wp.float64(ht)
-                yc = y1
-                fc = f1
-                ep = en
-                rejected_now = bool(False)
-                if last:
-                    st = NO_FLIP
-                elif wp.float64(hn) < ctl.h_min:
-                    st = STEP_LIMIT
-            else:
-                rej += 1
-                rejected_now = True
-                if wp.float64(hn) < ctl.h_min:
-                    st = STEP_LIMIT
-            h = hn
-        y[i] = yc
-        accepted[i] = acc
-        rejected[i] = rej
-        status[i] = st
-
-    return adaptive_advance
-
-
-@functools.lru_cache(maxsize=None)
-def make_dense_probe_kernel(model, pair, scalar):
-    """``dense_probe(params, h, x, y0, y1, yx)``: one step of ``h`` from each ``y0[i]`` (``y1[i]``
-    its end) and the dense output at fractions ``x[j]``: ``yx[i, j]``."""
-    vec = wp.types.vector(4, scalar)
-    stages_attempt = pair.build_attempt(model.rhs)
-    dense = pair.build_dense(model.rhs)
-    dense_eval = dense_eval_for(pair)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def dense_probe(
-        params: PendulumParams, h: scalar, x: wp.array(dtype=scalar), y0: wp.array(dtype=vec),
-        y1: wp.array(dtype=vec), yx: wp.array2d(dtype=vec),
-    ):
-        i = wp.tid()
-        yi = y0[i]
-        fi = model.rhs(yi, params)
-        yn, _f, _e = stages_attempt(yi, fi, h, params, scalar(1e-6), scalar(1e-6))
-        y1[i] = yn
-        F = dense(yi, fi, h, params)
-        for j in range(x.shape[0]):
-            v, _d = dense_eval(F, x[j])
-            yx[i, j] = yi + v
-
-    return dense_probe

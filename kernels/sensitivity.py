@@ -211,14 +211,13 @@ class TwinFTLE(Observer):
 def _separation_fraction(clock):
     """``@wp.func fraction(op, F, z0, z1) -> s`` (float64): where in the step ``z0 → z1`` the
     twin's (θ1, θ2) distance reaches ``op.tol``: linear in the distance for fixed steps; for
-    adaptive ones the root of the distance along the pair's dense output ``F`` (safeguarded
-    Newton from the linear guess, 16 iterations)."""
+    adaptive ones the crossing of the distance along the pair's dense output ``F``
+    (bisection to 2⁻⁴⁰ of the step: once per pixel, no derivative to go wrong)."""
 
     @wp.func
     def linear(op: SensitivityParams, F: Any, z0: Any, z1: Any):
         d_prev = angle_distance(z0)
-        d = angle_distance(z1)
-        return (op.tol - d_prev) / (d - d_prev)
+        return (op.tol - d_prev) / (angle_distance(z1) - d_prev)
 
     if not clock.adaptive:
         return linear
@@ -226,28 +225,16 @@ def _separation_fraction(clock):
 
     @wp.func
     def dense_root(op: SensitivityParams, F: Any, z0: Any, z1: Any):
-        zero = wp.float64(0.0)
-        one = wp.float64(1.0)
-        lo = zero
-        hi = one
-        x = wp.clamp(linear(op, F, z0, z1), zero, one)
-        for _ in range(16):
-            v, dv = dense_eval(F, type(z0[0])(x))
-            z = z0 + v
-            d1 = wp.float64(z[4]) - wp.float64(z[0])
-            d2 = wp.float64(z[5]) - wp.float64(z[1])
-            d = wp.sqrt(d1 * d1 + d2 * d2)
-            g = d - op.tol
-            dg = (d1 * (wp.float64(dv[4]) - wp.float64(dv[0])) + d2 * (wp.float64(dv[5]) - wp.float64(dv[1]))) / d
-            if g < zero:
+        lo = wp.float64(0.0)
+        hi = wp.float64(1.0)
+        for _ in range(40):
+            x = wp.float64(0.5) * (lo + hi)
+            v, _dv = dense_eval(F, type(z0[0])(x))
+            if angle_distance(z0 + v) < op.tol:
                 lo = x
             else:
                 hi = x
-            xn = x - g / dg
-            if not (xn >= lo and xn <= hi):  # also NaN (d = 0 or dg = 0)
-                xn = wp.float64(0.5) * (lo + hi)
-            x = xn
-        return x
+        return wp.float64(0.5) * (lo + hi)
 
     return dense_root
 

@@ -2,6 +2,7 @@
 flip times against SciPy's DOP853, invariance of the map under tiling, launch size and lanes."""
 
 import dataclasses
+import functools
 import json
 
 import numpy as np
@@ -10,9 +11,8 @@ import warp as wp
 from scipy.integrate import solve_ivp
 
 from dpwarp.flipmap import compute_flip_map
-from dpwarp.kernels.embedded import make_dense_probe_kernel
 from dpwarp.kernels.embedded import (DOP853_TABLEAU, DOPRI54_TABLEAU, EMBEDDED, SCIPY_CONTROLLER, EmbeddedTableau,
-                                     StepController)
+                                     StepController, dense_eval_for)
 from dpwarp.kernels.models import MODELS, PendulumParams
 from dpwarp.kernels.status import Status
 from dpwarp.params import ParamError, RunParams
@@ -92,6 +92,33 @@ def test_adaptive_error_scales_with_tolerance(name, order, device):
     slope_n = np.polyfit(np.log(cost), np.log(errs), 1)[0]
     assert abs(slope_tol - 1.0) < 0.15, (errs, slope_tol)
     assert abs(-slope_n - order) < 1.0, (errs, cost, slope_n)
+
+
+@functools.lru_cache(maxsize=None)
+def make_dense_probe_kernel(model, pair, scalar):
+    """``dense_probe(params, h, x, y0, y1, yx)``: one step of ``h`` from each ``y0[i]`` (``y1[i]``
+    its end) and the dense output at fractions ``x[j]``: ``yx[i, j]``."""
+    vec = wp.types.vector(4, scalar)
+    stages_attempt = pair.build_attempt(model.rhs)
+    dense = pair.build_dense(model.rhs)
+    dense_eval = dense_eval_for(pair)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def dense_probe(
+        params: PendulumParams, h: scalar, x: wp.array(dtype=scalar), y0: wp.array(dtype=vec),
+        y1: wp.array(dtype=vec), yx: wp.array2d(dtype=vec),
+    ):
+        i = wp.tid()
+        yi = y0[i]
+        fi = model.rhs(yi, params)
+        yn, _f, _e = stages_attempt(yi, fi, h, params, scalar(1e-6), scalar(1e-6))
+        y1[i] = yn
+        F = dense(yi, fi, h, params)
+        for j in range(x.shape[0]):
+            v, _d = dense_eval(F, x[j])
+            yx[i, j] = yi + v
+
+    return dense_probe
 
 
 @pytest.mark.parametrize("name, dense_order", [("dopri54", 4), ("dop853", 7)])
@@ -235,7 +262,6 @@ def test_adaptive_map_invariant_under_tiling_launches_and_lanes(precision, devic
         assert np.array_equal(a.status, r.status)
         assert a.pendulum_steps == r.pendulum_steps
     if device == "cpu" and precision == "float64":
-        import functools
 
         from dpwarp.kernels.driver import KernelOptions
 
