@@ -51,7 +51,7 @@ def main(argv=None):
             for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
                 k = make_map_kernels(model, EMBEDDED[name], scalar, obs, "cuda", KernelOptions())
                 tag = f"adaptive {obs.name} {name} {scalar.__name__}"
-                jobs += [(tag + " advance", k.advance), (tag + " start", k.start)]
+                jobs += [(tag + " advance", k.advance), (tag + " start", k.start), (tag + " clock_start", k.clock_start)]
     seen = set()
     failed = 0
     for tag, kernel in jobs:
