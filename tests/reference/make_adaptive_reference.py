@@ -13,7 +13,10 @@ accepted pendulum-steps) and ``<name>/rejected`` (int64, rejected steps).
 import os
 import sys
 
-import numpy as np
+try:  # as a script (tests/reference on sys.path) or as the tests' package module
+    import make_reference
+except ImportError:
+    from . import make_reference
 
 CASES = [
     # flip: both pairs, both models, both precisions
@@ -35,33 +38,11 @@ BASE = dict(res=24, span1=2.9, span2=2.9, t_max=12.0, dt=0.5)
 
 
 def params_of(case):
-    from dpwarp.params import RunParams
-
-    _, _, run, _ = case
-    return RunParams(**{**BASE, **run})
+    return make_reference.params_of(case, BASE)
 
 
-def options_of(case):
-    from dpwarp.maps import MapOptions
-
-    return MapOptions(**case[3])
-
-
-def main(path):
-    from dpwarp.maps import compute_map
-
-    out = {}
-    for case in CASES:
-        name, kind = case[0], case[1]
-        r = compute_map(kind, params_of(case), options_of(case), "cpu", tile_size=16)
-        out[name + "/values"] = r.values
-        out[name + "/status"] = r.status
-        out[name + "/steps"] = np.int64(r.pendulum_steps)
-        out[name + "/rejected"] = np.int64(r.rejected_steps)
-        print(name, "statuses", dict(zip(*np.unique(r.status, return_counts=True))), "steps", r.pendulum_steps,
-              "rejected", r.rejected_steps, "rhs", r.rhs_evaluations, file=sys.stderr)
-    np.savez_compressed(path, **out)
-
+options_of = make_reference.options_of
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(__file__), "adaptive_maps.npz"))
+    make_reference.write(sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(__file__), "adaptive_maps.npz"),
+                         CASES, BASE, rejected=True)

@@ -43,11 +43,11 @@ CASES = [
 BASE = dict(res=24, span1=2.9, span2=2.9, t_max=6.0, dt=0.02)
 
 
-def params_of(case):
+def params_of(case, base=BASE):
     from dpwarp.params import RunParams
 
     _, _, run, _ = case
-    return RunParams(**{**BASE, **run})
+    return RunParams(**{**base, **run})
 
 
 def options_of(case):
@@ -56,19 +56,24 @@ def options_of(case):
     return MapOptions(**case[3])
 
 
-def main(path):
+def write(path, cases=CASES, base=BASE, rejected=False):
+    """Compute every case on the CPU (16² tiles) and save the npz; ``rejected``: also the
+    rejected steps (adaptive runs)."""
     from dpwarp.maps import compute_map
 
     out = {}
-    for case in CASES:
+    for case in cases:
         name, kind = case[0], case[1]
-        r = compute_map(kind, params_of(case), options_of(case), "cpu", tile_size=16)
+        r = compute_map(kind, params_of(case, base), options_of(case), "cpu", tile_size=16)
         out[name + "/values"] = r.values
         out[name + "/status"] = r.status
         out[name + "/steps"] = np.int64(r.pendulum_steps)
-        print(name, "statuses", dict(zip(*np.unique(r.status, return_counts=True))), file=sys.stderr)
+        if rejected:
+            out[name + "/rejected"] = np.int64(r.rejected_steps)
+        print(name, "statuses", dict(zip(*np.unique(r.status, return_counts=True))), "steps", r.pendulum_steps,
+              "rejected", r.rejected_steps, "rhs", r.rhs_evaluations, file=sys.stderr)
     np.savez_compressed(path, **out)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(__file__), "maps.npz"))
+    write(sys.argv[1] if len(sys.argv) > 1 else os.path.join(os.path.dirname(__file__), "maps.npz"))
