@@ -142,8 +142,9 @@ class ObserverTile:
             self.sa.n_total = self.n_total
         self.state = ts
         self.threads = k.threads(tile.rows, tile.cols, _resident_threads(device))
+        self.launch_threads = self.threads  # threads of the last launch (see step)
         ts.work = wp.zeros(self.threads, dtype=wp.int64, device=device)
-        self._counter0 = np.array([self.threads * k.options.lanes], dtype=np.int32)
+        self._active = None
         self._step0 = 0
 
     @property
@@ -156,13 +157,24 @@ class ObserverTile:
         if self.adaptive:
             wp.launch(self.kernels.clock_start, dim=self.shape,
                       inputs=[self.sa.params, self.ctl, float(self.params.t_max), self.state], device=self.device)
+        self._active = None
         self._step0 = 0
 
     def step(self, n: int) -> int:
         n = int(min(n, self.n_total - self._step0))
         ts = self.state
         ts.active.zero_()
-        ts.counter.assign(self._counter0)
+        # A refilling launch with many threads (CUDA) gets no more threads than the pixels left
+        # active by the last launch: its threads draw those pixels in order from the counter, so
+        # the few long-running pixels of a map's last launches fill whole warps instead of
+        # sitting one per warp in every warp (the flat loop over a compacted list of
+        # scripts/refill_model.py: useful lanes 0.94 against 0.85 on Wikipedia's t_max 10000
+        # map, 25000 steps per launch).  No pixel's arithmetic depends on its thread.
+        threads = self.threads
+        if self.kernels.options.refill and self._active is not None:
+            threads = max(1, min(threads, self._active))
+        self.launch_threads = threads
+        ts.counter.assign(np.array([threads * self.kernels.options.lanes], dtype=np.int32))
         if self.adaptive:
             seg = self._step0 + n
             t_max = float(self.params.t_max)
@@ -170,9 +182,10 @@ class ObserverTile:
         else:
             self.sa.step0 = self._step0
             self.sa.n_steps = n
-        wp.launch(self.kernels.advance, dim=self.threads, inputs=[self.sa, ts, self.op], device=self.device)
+        wp.launch(self.kernels.advance, dim=threads, inputs=[self.sa, ts, self.op], device=self.device)
         self._step0 += n
-        return int(ts.active.numpy()[0])
+        self._active = int(ts.active.numpy()[0])
+        return self._active
 
     def arrays(self):
         """``(status, values (rows, cols, nv) float64, steps int64 total)`` on the host."""

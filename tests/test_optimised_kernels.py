@@ -203,3 +203,37 @@ def test_options_are_validated():
         KernelOptions(lanes=0)
     with pytest.raises(ValueError, match="lane_rows"):
         KernelOptions(lanes=8, lane_rows=3)
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "dop853"])
+def test_refill_launches_shrink_to_the_active_pixels_and_change_no_bit(integrator, device):
+    """A refilling launch with many threads gets no more threads than the pixels the last launch
+    left active (so they fill whole warps); the map is bitwise the one of a single thread."""
+    from dpwarp.grid import Tile
+    from dpwarp.map_jobs import FlipTile
+
+    p = RunParams(model="rod", precision="float64", res=24, t_max=6.0, dt=0.02, integrator=integrator)
+    tile = Tile(0, 0, 0, 24, 24)
+
+    def run(threads):
+        job = FlipTile(p, tile, device, KernelOptions(trig="poly", lanes=1, layout="rows"))
+        if threads:
+            job.threads = threads
+            job.state.work = wp.zeros(threads, dtype=wp.int64, device=device)
+        job.start()
+        launched, active = [], []
+        while job.steps_done < job.n_total:
+            active.append(job.step(20))
+            launched.append(job.launch_threads)
+            if active[-1] == 0:
+                break
+        return job.arrays(), launched, active
+
+    (s0, v0, n0), _, _ = run(None)
+    (s1, v1, n1), launched, active = run(500)
+    np.testing.assert_array_equal(s0, s1)
+    np.testing.assert_array_equal(v0, v1)
+    assert n0 == n1
+    assert launched[0] == 500
+    assert launched[1:] == [max(1, min(500, a)) for a in active[:-1]]
+    assert min(launched) < 500  # the launches did shrink

@@ -114,7 +114,7 @@ class CountingFlipTile(FlipTile):
 
     def step(self, n):
         active = super().step(n)
-        work = self.state.work.numpy()[: self.threads].astype(np.int64)
+        work = self.state.work.numpy()[: self.launch_threads].astype(np.int64)
         if self.kernels.device_kind == "cuda" and self.kernels.options.lanes == 1:
             pad = (-len(work)) % 32
             w = np.concatenate([work, np.zeros(pad, dtype=np.int64)]).reshape(-1, 32)
