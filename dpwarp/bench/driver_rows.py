@@ -156,8 +156,8 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
                 flipped = job.state.status.numpy() == int(Status.FLIPPED)
                 try:
                     cc = cuda_c_flip_row(device, p, repeats, log, flipped)
-                except RuntimeError as e:
-                    log(f"cuda-c early exit skipped: {e}")
+                except Exception as e:  # noqa: BLE001 - a baseline that cannot run must not stop the refill rows
+                    log(f"cuda-c early exit skipped: {type(e).__name__}: {e}")
                 else:
                     row["over_cuda_c_early_exit"] = cc["wall_s"] / st["median_s"]
                     cc["fixed_steps_per_s"] = stf["steps_per_s"]
