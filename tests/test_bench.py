@@ -5,6 +5,7 @@ No timing thresholds: the numbers are only checked to be there, finite and posit
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -196,3 +197,66 @@ def test_floor_cannot_be_beaten(precision):
     assert chk["lane_loop_flop_capacity_per_step"] >= 0.95 * ops["flops"]  # the count is what the code does
     fl = floor.floor(ops, {"flops": 1e9, "theoretical_flops": 2e9, "div": 1e9, "sincos": 1e9})
     assert fl["flops_rate"] == 2e9 and fl["seconds_per_step"] == max(fl["parts_s"].values()) <= fl["serial_seconds_per_step"]
+
+
+_HOST_SHIM = r"""
+#include <cmath>
+#define __device__
+#define __global__
+#define __forceinline__ inline
+#define __restrict__
+struct D3 { int x; };
+static D3 blockIdx, blockDim, threadIdx;
+using std::fabs;
+using std::isfinite;
+inline void sincosf(float x, float* s, float* c) { *s = std::sin(x); *c = std::cos(x); }
+inline void sincos(double x, double* s, double* c) { *s = std::sin(x); *c = std::cos(x); }
+"""
+
+
+@pytest.mark.skipif(not shutil.which("g++"), reason="needs g++ to build the CUDA C baseline for the host")
+@pytest.mark.parametrize("model", ["rod", "point"])
+def test_cuda_c_flip_baseline_flips_where_dpwarp_does(model, tmp_path):
+    """The hand-written CUDA C flip kernel (``rk4_flip``), built for the host with C++ shims for
+    the CUDA keywords, flips the same starts at the same step as dpwarp's float64 flip map with
+    the platform sin/cos: the benchmark's early-exit baseline computes the same map."""
+    import ctypes
+
+    from dpwarp.bench.cuda_source import cuda_source
+    from dpwarp.grid import Tile
+    from dpwarp.kernels.driver import KernelOptions
+    from dpwarp.kernels.models import MODELS
+    from dpwarp.kernels.status import Status
+    from dpwarp.map_jobs import FlipTile
+    from dpwarp.params import RunParams
+
+    src = _HOST_SHIM + cuda_source("float64").replace('extern "C" __global__', "static") + r"""
+extern "C" void run_all(const real* y, const int* a, int* f, int n, int steps, real h,
+                        real ca, real cb, real cc, real cd, real ce)
+{
+    blockDim.x = 1; threadIdx.x = 0;
+    for (int i = 0; i < n; ++i) { blockIdx.x = i; rk4_flip(y, a, f, n, steps, h, ca, cb, cc, cd, ce); }
+}
+"""
+    (tmp_path / "k.cpp").write_text(src)
+    subprocess.run(["g++", "-O1", "-shared", "-fPIC", "-o", str(tmp_path / "k.so"), str(tmp_path / "k.cpp")], check=True)
+    lib = ctypes.CDLL(str(tmp_path / "k.so"))
+    lib.run_all.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int] * 2 + [ctypes.c_double] * 6
+
+    p = RunParams(model=model, res=32, t_max=15.0, dt=0.01, precision="float64")
+    job = FlipTile(p, Tile(0, 0, 0, 32, 32), "cpu", KernelOptions(trig="native"))
+    job.start()
+    y0 = job.state.z.numpy().reshape(-1, 4).copy()  # (a CPU array's numpy() is a view: copy before stepping)
+    active = (job.state.status.numpy().reshape(-1) == int(Status.ACTIVE)).astype(np.int32)
+    while job.steps_done < job.n_total and job.step(job.n_total) > 0:
+        pass
+    status = job.state.status.numpy().reshape(-1)
+    steps = job.state.steps.numpy().reshape(-1)
+    out = np.zeros(len(y0), np.int32)
+    lib.run_all(y0.ctypes.data, active.ctypes.data, out.ctypes.data, len(y0), p.n_steps, p.h,
+                *MODELS[model].host_coefficients(*p.physical_constants()))
+    flipped = status == int(Status.FLIPPED)
+    assert flipped.sum() > 100
+    np.testing.assert_array_equal(out > 0, flipped)
+    np.testing.assert_array_equal(out[flipped], steps[flipped])
+    assert (out[~flipped] == 0).all()
