@@ -659,6 +659,30 @@ def _loader(vec, scalar, pend, adaptive):
     return load
 
 
+def _storer(pend, adaptive):
+    """``store(ts, r, c, z, o, k, st, fz, t, h, ep, rej, nrhs)``: pixel ``(r, c)`` back after ``k``
+    accepted steps of this launch, with status ``st``; adaptive: its clock too (``fz`` the FSAL
+    slope, ``t``, ``h``, ``ep`` the PI memory, ``rej`` rejected attempts, ``nrhs`` rhs
+    evaluations so far; all unused with fixed steps).  The twin of :func:`_loader`."""
+
+    @wp.func
+    def store(ts: Any, r: int, c: int, z: Any, o: Any, k: wp.int32, st: int, fz: Any, t: wp.float64, h: Any, ep: Any,
+              rej: int, nrhs: int):
+        ts.z[r, c] = z
+        ts.ov[r, c] = o
+        ts.steps[r, c] = ts.steps[r, c] + k * wp.static(pend)
+        ts.status[r, c] = st
+        if wp.static(adaptive):
+            ts.f[r, c] = fz
+            ts.t[r, c] = t
+            ts.h[r, c] = wp.float64(h)
+            ts.err[r, c] = wp.float64(ep)
+            ts.rejected[r, c] = rej
+            ts.rhs[r, c] = nrhs
+
+    return store
+
+
 def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
     """One pixel per thread (CUDA; the CPU with ``lanes=1``), taking more pixels with ``refill``.
 
@@ -687,8 +711,8 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
         return r, c
 
     take = _taker(where, adaptive)
-
     load = _loader(vec, scalar, pend, adaptive)
+    store = _storer(pend, adaptive)
 
     @wp.func
     def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
@@ -789,17 +813,7 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
             if wp.static(adaptive):
                 budget = t >= t_seg
             if done or budget:
-                ts.z[r, c] = z
-                ts.ov[r, c] = o
-                ts.steps[r, c] = ts.steps[r, c] + k * wp.static(pend)
-                ts.status[r, c] = st
-                if wp.static(adaptive):
-                    ts.f[r, c] = fz
-                    ts.t[r, c] = t
-                    ts.h[r, c] = wp.float64(h)
-                    ts.err[r, c] = wp.float64(ep)
-                    ts.rejected[r, c] = rej
-                    ts.rhs[r, c] = nrhs
+                store(ts, r, c, z, o, k, st, fz, t, h, ep, rej, nrhs)
                 if st == ACTIVE:
                     still += 1
                 work += wp.int64(attempts)
@@ -959,6 +973,7 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
 
     take = _taker(where, adaptive)
     load = _loader(vec, scalar, pend, adaptive)
+    store = _storer(pend, adaptive)
 
     @wp.func
     def run(tid: int, sa: Any, ts: Any, op: Any, kv: Any, n: wp.int32):
@@ -1098,17 +1113,10 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
                         budget = tv[l] >= t_seg
                     if st != ACTIVE or budget:
                         r, c = where(pix[l], rows, cols)
-                        ts.z[r, c] = z1
-                        ts.ov[r, c] = o
-                        ts.steps[r, c] = ts.steps[r, c] + k[l] * wp.static(pend)
-                        ts.status[r, c] = st
+                        nrhs = int(0)
                         if wp.static(adaptive):
-                            ts.f[r, c] = f1
-                            ts.t[r, c] = tv[l]
-                            ts.h[r, c] = wp.float64(hv[l])
-                            ts.err[r, c] = wp.float64(ev[l])
-                            ts.rejected[r, c] = rej[l]
-                            ts.rhs[r, c] = ts.rhs[r, c] + (k[l] + rej[l] - rej_in[l]) * wp.static(attempt_rhs) + extra[l]
+                            nrhs = ts.rhs[r, c] + (k[l] + rej[l] - rej_in[l]) * wp.static(attempt_rhs) + extra[l]
+                        store(ts, r, c, z1, o, k[l], st, f1, tv[l], hv[l], ev[l], rej[l], nrhs)
                         if st == ACTIVE:
                             still += 1
                         live[l] = 0
