@@ -169,13 +169,12 @@ def cuda_c_flip_row(device: str, p: RunParams, repeats: int, log, flipped_new: n
     """The flip map of ``p`` by the hand-written CUDA C kernel ``rk4_flip`` (CuPy), from dpwarp's
     own starts and energy skip: wall time (median of ``repeats`` after a warm-up launch), the
     pixel-steps it needed ÷ wall, and the fraction of starts whose flipped/unflipped verdict
-    agrees with dpwarp's (``flipped_new``, bool (res, res)).  Raises ``RuntimeError`` without CuPy."""
-    try:
-        import cupy
-    except ImportError as e:
-        raise RuntimeError(f"CuPy not installed ({e})") from None
+    agrees with dpwarp's (``flipped_new``, bool (res, res)).  Raises
+    :class:`~dpwarp.bench.baselines.Unavailable` without CuPy."""
     from ..kernels.models import MODELS
-    from .cuda_source import cuda_source
+    from .baselines import cuda_c_kernel
+
+    cupy, index, kernel, _ = cuda_c_kernel(device, p.precision, "rk4_flip")
 
     job = FlipTile(p, Tile(0, 0, 0, p.res, p.res), device)
     job.start()
@@ -183,10 +182,8 @@ def cuda_c_flip_row(device: str, p: RunParams, repeats: int, log, flipped_new: n
     active = (job.state.status.numpy().reshape(-1) == int(Status.ACTIVE)).astype(np.int32)
     real = np.float32 if p.precision == "float32" else np.float64
     coeffs = MODELS[p.model].host_coefficients(*p.physical_constants())
-    index = int(device.split(":")[1]) if ":" in device else 0
     n = len(y0)
     with cupy.cuda.Device(index):
-        kernel = cupy.RawModule(code=cuda_source(p.precision), options=("--std=c++17",)).get_function("rk4_flip")
         y = cupy.asarray(np.ascontiguousarray(y0, dtype=real))
         act = cupy.asarray(active)
         out = cupy.zeros(n, dtype=np.int32)
