@@ -185,6 +185,81 @@ class JaxImpl(Impl):
     name = "jax-jit"
 
     def __init__(self, device, precision, fast_math, h, coefficients):
+        if not device.startswith("cuda"):
+            raise Unavailable("JAX baseline runs on CUDA devices only")
+        if fast_math:
+            raise Unavailable("JAX has no fast-math switch")
+        try:
+            import jax
+        except ImportError as e:
+            raise Unavailable(f"JAX not installed ({e})") from None
+        try:
+            gpus = jax.devices("gpu")
+        except RuntimeError as e:
+            raise Unavailable(f"JAX has no GPU backend ({e})") from None
+        index = int(device.split(":")[1]) if ":" in device else 0
+        if index >= len(gpus):
+            raise Unavailable(f"JAX sees {len(gpus)} GPU(s), not {device}")
+        if precision == "float64":
+            jax.config.update("jax_enable_x64", True)
+        super().__init__(device, precision, fast_math, h, coefficients)
+        import jax.numpy as jnp
+        from jax import lax
+
+        self.jax, self.jnp, self.gpu = jax, jnp, gpus[index]
+        t = _dtype(precision)
+        hh, k5, one = t(h), tuple(t(c) for c in self.coefficients), t(1.0)
+
+        def body(_i, y):
+            return _rk4(jnp, y, hh, k5, one)
+
+        self._run = jax.jit(lambda y, n: lax.fori_loop(0, n, body, y))
+
+    def load(self, y0):
+        t = _dtype(self.precision)
+        self.n = len(y0)
+        self.y = tuple(self.jax.device_put(np.ascontiguousarray(y0[:, i], dtype=t), self.gpu) for i in range(4))
+        t0 = time.perf_counter()
+        out = self._run(self.y, 1)
+        self.jax.block_until_ready(out)
+        self.compile_s = time.perf_counter() - t0
+
+    def run(self, steps):
+        self.y = self._run(self.y, steps)
+        self.jax.block_until_ready(self.y)
+
+    def state(self):
+        return np.stack([np.asarray(c, dtype=np.float64) for c in self.y], axis=1)
+
+
+def cuda_c_kernel(device: str, precision: str, name: str, fast_math: bool = False):
+    """``(cupy, device index, kernel, compile seconds)``: kernel ``name`` of
+    :func:`~dpwarp.bench.cuda_source.cuda_source` built by CuPy's NVRTC for ``device``
+    (``cuda:N``), accurate or with ``--use_fast_math``; :class:`Unavailable` where it cannot be."""
+    if not device.startswith("cuda"):
+        raise Unavailable("CUDA C runs on CUDA devices only")
+    try:
+        import cupy
+    except ImportError as e:
+        raise Unavailable(f"CuPy not installed ({e})") from None
+    index = int(device.split(":")[1]) if ":" in device else 0
+    options = ("--std=c++17",) + (("--use_fast_math",) if fast_math else ())
+    with cupy.cuda.Device(index):
+        t0 = time.perf_counter()
+        try:
+            kernel = cupy.RawModule(code=cuda_source(precision), options=options).get_function(name)
+            kernel.attributes  # forces compilation and load
+        except Exception as e:  # noqa: BLE001
+            raise Unavailable(f"CuPy could not build the kernel: {e}") from None
+        return cupy, index, kernel, time.perf_counter() - t0
+
+
+class CudaCImpl(Impl):
+    """The hand-written CUDA C of :mod:`dpwarp.bench.cuda_source` through CuPy's RawKernel."""
+
+    name = "cuda-c"
+
+    def __init__(self, device, precision, fast_math, h, coefficients):
         cp, index, kernel, compile_s = cuda_c_kernel(device, precision, "rk4_fixed", fast_math)
         super().__init__(device, precision, fast_math, h, coefficients)
         self.cp, self.index, self.kernel, self.compile_s = cp, index, kernel, compile_s
