@@ -21,12 +21,12 @@ python -c "import warp as wp; wp.init(); print('warp', wp.__version__, wp.get_cu
 # TESTS narrows it (e.g. TESTS="tests/test_optimised_kernels.py tests/test_reference_maps.py")
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
 step driver 250 bash scripts/gpu_driver.sh "$O/driver"
-step cuda_tests 330 env DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q $X -p no:cacheprovider -k cuda -rfE ${TESTS:-tests}
-[ -f scripts/gpu_adaptive.sh ] && step adaptive 240 bash scripts/gpu_adaptive.sh "$O"
 step bench_main 240 python scripts/bench.py --suite main --device cuda:0 --budget 180 --out "$O/bench_main"
+step cuda_tests 330 env DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q $X -p no:cacheprovider -k cuda -rfE ${TESTS:-tests}
 step bench_variants 200 python scripts/bench.py --suite variants --device cuda:0 --budget 150 --out "$O/bench_variants"
+step maps 200 bash scripts/gpu_maps.sh "$O"
+[ -f scripts/gpu_adaptive.sh ] && step adaptive 240 bash scripts/gpu_adaptive.sh "$O"
 step animate 180 bash scripts/gpu_animate.sh "$O"
 step flipmaps 180 env SKIP_TESTS=1 bash scripts/gpu_check.sh "$O/flipmaps"
 step explore 100 python scripts/explore_latency.py --device cuda:0 --view 1024 --tile-px 512 --t-max 100 --out "$O/explore_latency.json"
-step maps 200 bash scripts/gpu_maps.sh "$O"
 touch "$O/DONE"; echo "== all done $(date -u +%T)"
