@@ -61,6 +61,9 @@ class TileResult:
 
 class TileJob(Protocol):
     n_total: int
+    #: seconds the job's launches should take, if it wants shorter ones than the engine's
+    #: ``launch_seconds`` (a refilling CUDA launch: see ``map_jobs.REFILL_LAUNCH_SECONDS``); None: no wish
+    launch_seconds: float | None
 
     def start(self) -> None: ...
 
@@ -237,6 +240,8 @@ class _Cancelled(Exception):
 def run_tile(job: TileJob, chunk: list[int], launch_seconds: float, max_chunk: int, on_launch, stop) -> TileResult:
     """Drive one job to completion; ``chunk`` is a one-item list the worker keeps between tiles."""
     job.start()
+    if job.launch_seconds is not None:
+        launch_seconds = min(launch_seconds, job.launch_seconds)
     while job.steps_done < job.n_total:
         if stop.is_set():
             raise _Cancelled()

@@ -23,7 +23,7 @@ import warp as wp
 
 from .engine import TileResult
 from .grid import Tile, tile_grid
-from .kernels.driver import KernelOptions, device_kind, make_map_kernels
+from .kernels.driver import KernelOptions, active_flags, active_order, device_kind, make_map_kernels
 from .kernels.embedded import EMBEDDED
 from .kernels.flip import FLIP, FlipParams
 from .kernels.integrators import INTEGRATORS
@@ -39,6 +39,16 @@ SCALARS = {"float32": wp.float32, "float64": wp.float64}
 #: new pixels from the tile's counter as its pixels finish); ``DPWARP_REFILL_THREADS_PER_SM``
 #: overrides it (``scripts/gpu_driver.sh`` sweeps it).
 REFILL_THREADS_PER_SM = int(os.environ.get("DPWARP_REFILL_THREADS_PER_SM", "1024"))
+
+#: seconds a refilling CUDA launch aims at (the engine's launches otherwise grow to 0.25 s).
+#: Within a launch a warp runs as long as its busiest thread once no pixels are left to
+#: draw, so launches must be short next to the spread of the pixels' lifetimes: from a flip
+#: map's own per-pixel steps (rod, float32, 512², t_max 100; ``scripts/refill_model.py``)
+#: the useful lane fraction is 0.66 at 10000 steps per launch, 0.83 at 2500, 0.91 at 625 and
+#: 0.96 at 156 (a compacted list of the active pixels).  A launch costs some 0.1 ms beside
+#: its steps (the launches of the list, the counter, the count read back), 1 % of 10 ms.
+#: ``DPWARP_REFILL_LAUNCH_S`` overrides it.
+REFILL_LAUNCH_SECONDS = float(os.environ.get("DPWARP_REFILL_LAUNCH_S", "0.01"))
 
 
 def pendulum_params(params: RunParams) -> PendulumParams:
@@ -144,6 +154,13 @@ class ObserverTile:
         self.threads = k.threads(tile.rows, tile.cols, _resident_threads(device))
         self.launch_threads = self.threads  # threads of the last launch (see step)
         ts.work = wp.zeros(self.threads, dtype=wp.int64, device=device)
+        npix = tile.rows * tile.cols
+        ts.order = wp.empty(npix if k.listed else 1, dtype=wp.int32, device=device)
+        if k.listed:
+            self._flags = wp.empty(npix, dtype=wp.int32, device=device)
+            self._rank = wp.empty(npix, dtype=wp.int32, device=device)
+        #: the launch length this job asks the engine for (seconds; None: the engine's own)
+        self.launch_seconds = REFILL_LAUNCH_SECONDS if k.listed and k.device_kind == "cuda" else None
         self._active = None
         self._step0 = 0
 
@@ -175,6 +192,11 @@ class ObserverTile:
             threads = max(1, min(threads, self._active))
         self.launch_threads = threads
         ts.counter.assign(np.array([threads * self.kernels.options.lanes], dtype=np.int32))
+        if self.kernels.listed:  # the still-active pixels in the loop's order: threads draw no finished one
+            npix = self.shape[0] * self.shape[1]
+            wp.launch(active_flags, dim=npix, inputs=[ts.status, int(self.kernels.patch), self._flags], device=self.device)
+            wp.utils.array_scan(self._flags, self._rank, inclusive=True)
+            wp.launch(active_order, dim=npix, inputs=[self._flags, self._rank, ts.order], device=self.device)
         if self.adaptive:
             seg = self._step0 + n
             t_max = float(self.params.t_max)
@@ -407,6 +429,7 @@ class TrustTile:
         self.a = ObserverTile(params, tile, device, obs, op, kernel)
         self.b = ObserverTile(params, tile, device, obs, op, kernel, precision=prec_b, substeps=self.sub, rtol=rtol_b)
         self.n_total = params.n_steps
+        self.launch_seconds = self.a.launch_seconds
 
     @property
     def steps_done(self) -> int:

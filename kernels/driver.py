@@ -256,6 +256,35 @@ def patch_pixel(r: int, c: int, rows: int, cols: int):
     return patch_index(r * cols + c, rows, cols)
 
 
+# --- the refilling one-pixel loop's list of active pixels (built between launches) -----------
+
+
+@wp.kernel(enable_backward=False)
+def active_flags(status: wp.array2d(dtype=wp.int32), patch: int, flags: wp.array(dtype=wp.int32)):
+    """``flags[i]`` = 1 where the pixel of loop index ``i`` (row order, or :func:`patch_index`
+    if ``patch``) is ACTIVE, else 0; dim rows·cols."""
+    i = wp.tid()
+    rows = status.shape[0]
+    cols = status.shape[1]
+    r = i // cols
+    c = i - r * cols
+    if patch != 0:
+        r, c = patch_index(i, rows, cols)
+    flags[i] = wp.where(status[r, c] == ACTIVE, 1, 0)
+
+
+@wp.kernel(enable_backward=False)
+def active_order(flags: wp.array(dtype=wp.int32), rank: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32)):
+    """``order``: the flagged loop indices in increasing order, then −1 (``rank``: the inclusive
+    prefix sum of ``flags``); dim rows·cols.  The flagged indices fill the slots below their
+    count and thread ``i`` writes −1 to slot ``i`` above it: every slot is written once."""
+    i = wp.tid()
+    if flags[i] != 0:
+        order[rank[i] - 1] = i
+    if i >= rank[flags.shape[0] - 1]:
+        order[i] = -1
+
+
 # --- systems: what a pixel carries and how the solver steps it -------------------------------
 
 
@@ -424,7 +453,9 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
     vector(nv, float64), ``status`` and ``steps`` int32 (accepted pendulum-steps); ``active``
     and ``counter`` int32 (1,); ``work`` int64 (threads,): the lane-steps each thread computed
     in the last launch (a CPU lane group: lock-step iterations × lanes; a CUDA thread: its
-    attempts).
+    attempts); ``order`` int32 (rows·cols,): the refilling one-pixel loop's list of the
+    pixels to take, as indices in the loop's pixel order, −1 after the last
+    (:func:`list_active`; unused elsewhere, may then be empty).
 
     Adaptive steps add each pixel's clock: ``f`` vector(dim, scalar) the FSAL slope ``rhs(z)``;
     ``t``, ``h`` float64 time reached and next trial step (time units); ``err`` float64 the PI
@@ -438,6 +469,7 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
         "active": wp.array(dtype=wp.int32),
         "counter": wp.array(dtype=wp.int32),
         "work": wp.array(dtype=wp.int64),
+        "order": wp.array(dtype=wp.int32),
     }
     if adaptive:
         fields.update(f=wp.array2d(dtype=wp.types.vector(dim, scalar)), rejected=wp.array2d(dtype=wp.int32),
@@ -463,6 +495,23 @@ class MapKernels:
     @property
     def adaptive(self) -> bool:
         return self.clock_start is not None
+
+    @property
+    def one_pixel(self) -> bool:
+        """True where a thread steps one pixel at a time (CUDA, or one CPU lane)."""
+        return self.options.lanes == 1 or self.device_kind == "cuda"
+
+    @property
+    def listed(self) -> bool:
+        """True where ``advance`` takes its pixels from the list ``ts.order`` (refill on the
+        one-pixel loop): build it with :data:`active_flags` (``patch`` = :attr:`patch`), an
+        inclusive scan and :data:`active_order` before each launch."""
+        return self.options.refill and self.one_pixel
+
+    @property
+    def patch(self) -> bool:
+        """True where the one-pixel loop runs its pixels in :func:`patch_index` order."""
+        return self.options.layout == "patch" and self.device_kind == "cuda"
 
     def threads(self, rows: int, cols: int, resident: int) -> int:
         """Threads of one ``advance`` launch for a tile; ``resident``: threads the device keeps
@@ -494,7 +543,8 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
     every active pixel advances by up to ``sa.n_steps`` steps from global step ``sa.step0``;
     adaptive: every active pixel whose ``t`` is below ``sa.t_seg`` takes attempts until it
     is not.  ``ts.active[0]`` (zeroed by the host) counts the pixels still active at the
-    end; ``ts.counter[0]`` must hold ``threads × lanes`` (the first pixel left for refill).
+    end; ``ts.counter[0]`` must hold ``threads × lanes`` (the first pixel left for refill),
+    and where :attr:`MapKernels.listed`, ``ts.order`` the list of the pixels left active.
     """
     opt = options.resolved(integrator, scalar, device_kind, SYSTEMS[observer.system][0])
     return _make_map_kernels(model, integrator, scalar, observer, device_kind, opt)
@@ -577,7 +627,7 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
         solver = {"step": system_step(observer.system, integrator, opt.trig)}
     coefficient_vector = model.coefficient_vector
     cuda = kind == "cuda"
-    if opt.lanes == 1 or cuda:
+    if opt.lanes == 1 or cuda:  # (MapKernels.one_pixel, .patch, .listed)
         run = _pixels(solver, funcs, scalar, dim, nv, pend, opt.layout == "patch" and cuda, opt.refill, adaptive)
     else:
         run = _lanes(solver, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill, adaptive)
@@ -599,10 +649,12 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
                       nv, pend, clock)
 
 
-def _taker(where, adaptive):
-    """``take(ts, first, refill_now, t_seg) -> (j, passed)``: the first ACTIVE pixel (adaptive:
+def _taker(where, adaptive, listed=False):
+    """``take(ts, first, refill_now, t_seg) -> (i, passed)``: the first ACTIVE pixel (adaptive:
     ``t < t_seg``) from index ``first`` on (``where(i, rows, cols)`` its pixel), then from the
-    counter if ``refill_now``; −1 for none.  ``passed``: ACTIVE pixels skipped at ``t_seg``."""
+    counter if ``refill_now``; −1 for none.  ``passed``: ACTIVE pixels skipped at ``t_seg``.
+    ``listed``: the indices run over the list ``ts.order`` of the pixels left active (up to
+    its −1), so that no thread draws a finished pixel from the counter only to pass it."""
 
     @wp.func
     def take(ts: Any, first: int, refill_now: int, t_seg: wp.float64):
@@ -611,14 +663,19 @@ def _taker(where, adaptive):
         j = first
         passed = int(0)
         while j >= 0 and j < rows * cols:
-            r, c = where(j, rows, cols)
+            i = j
+            if wp.static(listed):
+                i = ts.order[j]
+                if i < 0:
+                    return -1, passed
+            r, c = where(i, rows, cols)
             if ts.status[r, c] == ACTIVE:
                 if wp.static(adaptive):
                     if ts.t[r, c] < t_seg:
-                        return j, passed
+                        return i, passed
                     passed += 1
                 else:
-                    return j, passed
+                    return i, passed
             if refill_now == 0:
                 return -1, passed
             j = wp.atomic_add(ts.counter, 0, 1)
@@ -710,7 +767,7 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
             r, c = patch_index(i, rows, cols)
         return r, c
 
-    take = _taker(where, adaptive)
+    take = _taker(where, adaptive, refill)
     load = _loader(vec, scalar, pend, adaptive)
     store = _storer(pend, adaptive)
 

@@ -29,4 +29,10 @@ for n in ("512", "2048"):
     except subprocess.TimeoutExpired:
         print(f"threads/SM {n}: over 24 s, stopped")
 PY
+# the same refill rows with the engine's ordinary 0.25 s launches (the refilling default is 10 ms)
+timeout 100 env DPWARP_REFILL_LAUNCH_S=0.25 python -c "
+import sys
+from dpwarp.bench.driver_rows import refill_rows
+refill_rows(sys.argv[1], 1024, (100.0, 10000.0), 1, lambda m: print('launch 0.25 s:', m, flush=True))" "$D" 2>&1 \
+  | grep -v "^Module" | tee "$out/refill_long_launches.txt"
 echo "done: $out"

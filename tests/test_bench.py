@@ -79,6 +79,17 @@ def test_quick_driver_suite_measures_every_map_and_refill(tmp_path):
     assert rows[True]["pendulum_steps"] == rows[False]["pendulum_steps"]  # the same map, the same work
 
 
+def test_occupancy_rows_rate_the_fixed_kernel_by_pixels_in_flight():
+    """The fixed-length rate per tile size, each against the best (the driver suite runs them on CUDA)."""
+    from dpwarp.bench.driver_rows import occupancy_rows
+
+    lines = []
+    rows = occupancy_rows("cpu", (16, 8), 1, lines.append, t_max=1.0)
+    assert [r["pixels"] for r in rows] == [256, 64] and len(lines) == 2
+    assert all(r["steps_per_s"] > 0 and 0 < r["of_best"] <= 1 for r in rows)
+    assert max(r["of_best"] for r in rows) == 1.0
+
+
 def test_bad_option_is_one_error_line_and_no_output(tmp_path):
     r = bench(["--quick", "--res", "3", "--out", str(tmp_path / "x")], tmp_path)
     assert r.returncode == 2

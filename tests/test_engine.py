@@ -122,3 +122,29 @@ def test_a_failing_tile_stops_the_run_and_keeps_finished_tiles(tmp_path):
         # a rerun computes what is missing
         r = run_map(P, FlipTile, "cpu", store=st, keep_map=False)
         assert st.complete and r.tiles_computed == 16 - r.tiles_reused
+
+
+def test_a_job_that_asks_for_shorter_launches_gets_them():
+    """A job's ``launch_seconds`` (a refilling CUDA launch asks for short ones) caps the engine's
+    launch length: many more, shorter launches, and the same map."""
+    launches = {}
+
+    def counting(wish):
+        def factory(params, tile, device):
+            job = FlipTile(params, tile, device)
+            job.launch_seconds = wish
+            step = job.step
+
+            def counted(n):
+                launches[wish] = launches.get(wish, 0) + 1
+                return step(n)
+
+            job.step = counted
+            return job
+        return factory
+
+    a = run_map(P, counting(None), "cpu", tile_size=48, workers=1, launch_seconds=10.0)
+    b = run_map(P, counting(1e-6), "cpu", tile_size=48, workers=1, launch_seconds=10.0)
+    same(a, b)
+    # 10 s launches: 16, 64, 256 steps then the rest (80 steps in all); 1 µs: 16 steps at most
+    assert launches[None] <= 4 + 1 and launches[1e-6] >= P.n_steps // 16

@@ -18,6 +18,7 @@ import warp as wp
 from dpwarp.bench.jobs import OptionFlipTile, factory
 from dpwarp.engine import run_map
 from dpwarp.kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, patch_pixel
+from dpwarp.kernels.driver import patch_index
 from dpwarp.maps import MapOptions, compute_map
 from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS, sincos_native, sincos_poly
@@ -237,3 +238,39 @@ def test_refill_launches_shrink_to_the_active_pixels_and_change_no_bit(integrato
     assert launched[0] == 500
     assert launched[1:] == [max(1, min(500, a)) for a in active[:-1]]
     assert min(launched) < 500  # the launches did shrink
+
+
+@wp.kernel
+def loop_pixel_kernel(rows: int, cols: int, patch: int, out: wp.array2d(dtype=wp.int32)):
+    i = wp.tid()
+    r = i // cols
+    c = i - r * cols
+    if patch != 0:
+        r, c = patch_index(i, rows, cols)
+    out[i, 0] = r
+    out[i, 1] = c
+
+
+@pytest.mark.parametrize("patch", [0, 1])
+@pytest.mark.parametrize("share", [0.0, 0.3, 1.0])
+def test_the_refill_list_holds_the_active_pixels_in_loop_order(patch, share, device):
+    """The list a refilling one-pixel launch draws from: the loop indices of the ACTIVE pixels,
+    increasing, then −1 to the end (odd tile, so the patch order has a row-ordered rim)."""
+    from dpwarp.kernels.driver import active_flags, active_order
+
+    rows, cols = 37, 50
+    n = rows * cols
+    rng = np.random.default_rng(7)
+    status = np.where(rng.random((rows, cols)) < share, int(Status.ACTIVE), int(Status.FLIPPED)).astype(np.int32)
+    flags, rank, order = (wp.empty(n, dtype=wp.int32, device=device) for _ in range(3))
+    wp.launch(active_flags, dim=n, inputs=[wp.array(status, device=device), patch, flags], device=device)
+    wp.utils.array_scan(flags, rank, inclusive=True)
+    wp.launch(active_order, dim=n, inputs=[flags, rank, order], device=device)
+    rc = wp.zeros((n, 2), dtype=wp.int32, device=device)
+    wp.launch(loop_pixel_kernel, dim=n, inputs=[rows, cols, patch, rc], device=device)
+    rc = rc.numpy()
+    want = np.flatnonzero(status[rc[:, 0], rc[:, 1]] == int(Status.ACTIVE))
+    got = order.numpy()
+    np.testing.assert_array_equal(got[: len(want)], want)
+    assert (got[len(want):] == -1).all()
+    assert len(want) == int(round(share * n)) or 0 < share < 1

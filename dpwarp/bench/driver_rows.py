@@ -138,12 +138,17 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
         for refill in (False, True):
             ko = KernelOptions(refill=refill)
             st, r = _median_run(lambda: run_map(p, lambda pp, t, d: FlipTile(pp, t, d, ko), device), repeats)
-            job = CountingFlipTile(p, Tile(0, 0, 0, res, res), device, ko)
-            job.start()
-            while job.steps_done < job.n_total and job.step(job.n_total) > 0:
-                pass
-            useful = int(job.state.steps.numpy().astype(np.int64).sum())
-            frac = useful / max(1, job.lane_steps)
+            # the lane-steps counted on the engine's own launch schedule (the count's read-back
+            # per launch is left out of the timed runs above)
+            jobs = []
+
+            def counting(pp, t, d):
+                jobs.append(CountingFlipTile(pp, t, d, ko))
+                return jobs[-1]
+
+            counted = run_map(p, counting, device)
+            lane_steps = sum(j.lane_steps for j in jobs if j.tile.pixels > 1)  # (not the one-pixel warm-up)
+            frac = counted.pendulum_steps / max(1, lane_steps)
             row = dict(device=device, precision=precision, model=model, res=res, t_max=t_max, refill=refill,
                        effective_steps_per_s=st["steps_per_s"], fixed_steps_per_s=stf["steps_per_s"],
                        effective_over_fixed=st["steps_per_s"] / stf["steps_per_s"], useful_lane_fraction=frac,
@@ -153,7 +158,7 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
                 f"{row['effective_steps_per_s']:.3e} vs fixed {row['fixed_steps_per_s']:.3e} steps/s "
                 f"({row['effective_over_fixed']:.2f}), useful lanes {frac:.2f}, wall {st['median_s']:.2f} s")
             if refill and device.startswith("cuda"):
-                flipped = job.state.status.numpy() == int(Status.FLIPPED)
+                flipped = counted.status == int(Status.FLIPPED)
                 try:
                     cc = cuda_c_flip_row(device, p, repeats, log, flipped)
                 except Exception as e:  # noqa: BLE001 - a baseline that cannot run must not stop the refill rows
@@ -162,6 +167,29 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
                     row["over_cuda_c_early_exit"] = cc["wall_s"] / st["median_s"]
                     cc["fixed_steps_per_s"] = stf["steps_per_s"]
                     rows.append(cc)
+    return rows
+
+
+def occupancy_rows(device: str, sizes, repeats: int, log, precision="float32", model="rod", t_max=20.0,
+                   stop=lambda: False) -> list[dict]:
+    """The fixed-length kernel's rate on one tile of each ``res`` in ``sizes`` (res² pixels
+    in flight): how many independent pixels the device needs for its full rate.  A map's
+    last launches run only the pixels that have not flipped (on Wikipedia's t_max 10000
+    map, about 3 % of the starts never flip and take 90 % of the steps), so where they are
+    fewer than that, no schedule can run them at the fixed-length rate."""
+    rows = []
+    for res in sizes:
+        if stop():
+            break
+        p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision)
+        st, _ = _median_run(lambda: run_map(p, factory(FixedTile, None), device, tile_size=res), repeats)
+        rows.append(dict(device=device, precision=precision, model=model, res=res, t_max=t_max, code="fixed, by pixels",
+                         pixels=res * res, wall_s=st["median_s"], spread=st["spread"], steps_per_s=st["steps_per_s"]))
+    top = max((r["steps_per_s"] for r in rows), default=0.0)
+    for r in rows:
+        r["of_best"] = r["steps_per_s"] / top
+        log(f"fixed-length {device} {precision} {r['pixels']:8d} pixels in flight: {r['steps_per_s']:.3e} steps/s "
+            f"({r['of_best']:.2f} of the best)")
     return rows
 
 
@@ -218,6 +246,10 @@ def table_lines(rep: dict) -> list[str]:
         lines.append(f"map {r['kind']:7s} {r['model']:5s} {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
                      f"{r['steps_per_s'] / 1e6:9.1f} Msteps/s" + (f"  {sp:5.2f}x the old code" if sp else ""))
     for r in rep.get("driver_refill", []):
+        if r.get("code") == "fixed, by pixels":
+            lines.append(f"fixed-length {r['device']:7s} {r['precision']} {r['pixels']:8d} pixels in flight: "
+                         f"{r['steps_per_s'] / 1e6:9.1f} Msteps/s ({r['of_best']:.2f} of the best)")
+            continue
         if r.get("code") == "cuda-c early exit":
             lines.append(f"cuda-c early exit {r['device']:7s} {r['precision']} {r['res']}² t_max {r['t_max']:g}: "
                          f"wall {r['wall_s']:.3f} s, {r['effective_steps_per_s'] / 1e6:.1f} Msteps/s")

@@ -35,6 +35,7 @@ class FixedTile:
         self.y = self._start.state.z
         self.p = self._start.sa.params
         self.n_total = params.n_steps
+        self.launch_seconds = None
         self._done = 0
 
     @property

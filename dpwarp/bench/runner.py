@@ -67,13 +67,14 @@ class Settings:
     refill_t_max_cuda: tuple = (100.0, 10000.0)
     refill_res_cpu: int = 128
     refill_res_cuda: int = 1024
+    occupancy_res_cuda: tuple = (1024, 512, 256, 180, 128, 90, 64)  # fixed-length rate by pixels in flight
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
                     driver_res_cpu=16, driver_res_cuda=64, driver_t_max=2.0, driver_long=((16, 4.0, "rod"),),
                     driver_long_cuda=((64, 4.0, "rod"),), refill_t_max_cpu=(4.0,), refill_t_max_cuda=(4.0,),
-                    refill_res_cpu=16, refill_res_cuda=64,
+                    refill_res_cpu=16, refill_res_cuda=64, occupancy_res_cuda=(64, 32),
                     repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
@@ -558,6 +559,9 @@ class Bench:
         tmaxes = self.s.refill_t_max_cuda if cuda else self.s.refill_t_max_cpu
         self.driver_refill += driver_rows.refill_rows(device, res, tmaxes, max(1, self.s.repeats // 2), log,
                                                       stop=lambda: self.out_of_time("driver refill"))
+        if cuda:  # what the last launches' few pixels can reach
+            self.driver_refill += driver_rows.occupancy_rows(device, self.s.occupancy_res_cuda, max(1, self.s.repeats // 2),
+                                                             log, stop=lambda: self.out_of_time("driver refill"))
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
