@@ -44,7 +44,10 @@ def main(argv=None):
                         jobs.append((tag + " advance", k.advance))
                         jobs.append((tag + " start", k.start))
             jobs.append((f"fixed {name} {scalar.__name__}", make_fixed_kernel(model, integ, scalar, device="cuda")))
+    from dpwarp.kernels.driver import active_flags, active_order
     from dpwarp.kernels.embedded import EMBEDDED
+
+    jobs += [("refill list: active_flags", active_flags), ("refill list: active_order", active_order)]
 
     for name in filter(None, a.pairs.split(",")):  # adaptive pairs: the same driver, every observer
         for scalar in (wp.float32, wp.float64):
