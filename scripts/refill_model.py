@@ -8,10 +8,10 @@ pixel at most ``--chunk`` steps, as the engine's launches do):
 
 * ``nested``: a thread runs its pixel to the end before it takes the next one from the
   tile's counter, so a warp's threads take new pixels only when its slowest one ends;
-* ``flat``: one loop of steps per thread; a finished pixel is replaced in the same pass
-  (the driver's ``_pixels``);
+* ``flat``: one loop of steps per thread; a finished pixel is replaced in the same pass;
 * ``list``: ``flat`` over a compacted list of the still-active pixels, with only as many
-  threads as active pixels (so the last launches run full warps).
+  threads as active pixels (so the last launches run full warps): the driver's refilling
+  ``_pixels`` (``TileState.order``, launches shrunk to the active count).
 
 It prints the useful lane fraction of each (what ``bench.py --suite driver`` measures on
 a GPU from the kernel's own counts).  Input: a ``.npy`` of per-pixel pendulum-steps
