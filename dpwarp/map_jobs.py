@@ -182,7 +182,8 @@ class ObserverTile:
         ts = self.state
         ts.active.zero_()
         # A refilling launch with many threads (CUDA) gets no more threads than the pixels left
-        # active by the last launch: its threads draw those pixels in order from the counter, so
+        # active by the last launch: its threads draw those pixels in order from the list of the
+        # active ones (ts.order, built below), so
         # the few long-running pixels of a map's last launches fill whole warps instead of
         # sitting one per warp in every warp (the flat loop over a compacted list of
         # scripts/refill_model.py: useful lanes 0.94 against 0.85 on Wikipedia's t_max 10000
