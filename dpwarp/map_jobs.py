@@ -154,11 +154,10 @@ class ObserverTile:
         self.threads = k.threads(tile.rows, tile.cols, _resident_threads(device))
         self.launch_threads = self.threads  # threads of the last launch (see step)
         ts.work = wp.zeros(self.threads, dtype=wp.int64, device=device)
-        npix = tile.rows * tile.cols
-        ts.order = wp.empty(npix if k.listed else 1, dtype=wp.int32, device=device)
+        ts.order = wp.empty(tile.pixels if k.listed else 1, dtype=wp.int32, device=device)
         if k.listed:
-            self._flags = wp.empty(npix, dtype=wp.int32, device=device)
-            self._rank = wp.empty(npix, dtype=wp.int32, device=device)
+            self._flags = wp.empty(tile.pixels, dtype=wp.int32, device=device)
+            self._rank = wp.empty(tile.pixels, dtype=wp.int32, device=device)
         #: the launch length this job asks the engine for (seconds; None: the engine's own)
         self.launch_seconds = REFILL_LAUNCH_SECONDS if k.listed and k.device_kind == "cuda" else None
         self._active = None
@@ -194,7 +193,7 @@ class ObserverTile:
         self.launch_threads = threads
         ts.counter.assign(np.array([threads * self.kernels.options.lanes], dtype=np.int32))
         if self.kernels.listed:  # the still-active pixels in the loop's order: threads draw no finished one
-            npix = self.shape[0] * self.shape[1]
+            npix = self.tile.pixels
             wp.launch(active_flags, dim=npix, inputs=[ts.status, int(self.kernels.patch), self._flags], device=self.device)
             wp.utils.array_scan(self._flags, self._rank, inclusive=True)
             wp.launch(active_order, dim=npix, inputs=[self._flags, self._rank, ts.order], device=self.device)

@@ -256,20 +256,26 @@ def patch_pixel(r: int, c: int, rows: int, cols: int):
     return patch_index(r * cols + c, rows, cols)
 
 
+@wp.func
+def loop_pixel(i: int, rows: int, cols: int, patch: int):
+    """Pixel ``(r, c)`` of index ``i`` of the one-pixel loop: row order, or :func:`patch_index`
+    if ``patch`` (≠ 0)."""
+    r = i // cols
+    c = i - r * cols
+    if patch != 0:
+        r, c = patch_index(i, rows, cols)
+    return r, c
+
+
 # --- the refilling one-pixel loop's list of active pixels (built between launches) -----------
 
 
 @wp.kernel(enable_backward=False)
 def active_flags(status: wp.array2d(dtype=wp.int32), patch: int, flags: wp.array(dtype=wp.int32)):
-    """``flags[i]`` = 1 where the pixel of loop index ``i`` (row order, or :func:`patch_index`
-    if ``patch``) is ACTIVE, else 0; dim rows·cols."""
+    """``flags[i]`` = 1 where the pixel of loop index ``i`` (:func:`loop_pixel`) is ACTIVE,
+    else 0; dim rows·cols."""
     i = wp.tid()
-    rows = status.shape[0]
-    cols = status.shape[1]
-    r = i // cols
-    c = i - r * cols
-    if patch != 0:
-        r, c = patch_index(i, rows, cols)
+    r, c = loop_pixel(i, status.shape[0], status.shape[1], patch)
     flags[i] = wp.where(status[r, c] == ACTIVE, 1, 0)
 
 
@@ -455,7 +461,7 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
     in the last launch (a CPU lane group: lock-step iterations × lanes; a CUDA thread: its
     attempts); ``order`` int32 (rows·cols,): the refilling one-pixel loop's list of the
     pixels to take, as indices in the loop's pixel order, −1 after the last
-    (:func:`list_active`; unused elsewhere, may then be empty).
+    (:data:`active_flags`, a scan, :data:`active_order`; unused elsewhere, may then be empty).
 
     Adaptive steps add each pixel's clock: ``f`` vector(dim, scalar) the FSAL slope ``rhs(z)``;
     ``t``, ``h`` float64 time reached and next trial step (time units); ``err`` float64 the PI
@@ -499,7 +505,7 @@ class MapKernels:
     @property
     def one_pixel(self) -> bool:
         """True where a thread steps one pixel at a time (CUDA, or one CPU lane)."""
-        return self.options.lanes == 1 or self.device_kind == "cuda"
+        return _one_pixel(self.options, self.device_kind)
 
     @property
     def listed(self) -> bool:
@@ -511,7 +517,7 @@ class MapKernels:
     @property
     def patch(self) -> bool:
         """True where the one-pixel loop runs its pixels in :func:`patch_index` order."""
-        return self.options.layout == "patch" and self.device_kind == "cuda"
+        return _patch(self.options, self.device_kind)
 
     def threads(self, rows: int, cols: int, resident: int) -> int:
         """Threads of one ``advance`` launch for a tile; ``resident``: threads the device keeps
@@ -523,6 +529,14 @@ class MapKernels:
         if self.device_kind == "cpu":
             return 1
         return max(1, min(npix, resident))
+
+
+def _one_pixel(opt: KernelOptions, kind: str) -> bool:
+    return opt.lanes == 1 or kind == "cuda"
+
+
+def _patch(opt: KernelOptions, kind: str) -> bool:
+    return opt.layout == "patch" and kind == "cuda"
 
 
 def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind: str = "cpu",
@@ -626,9 +640,8 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
     else:
         solver = {"step": system_step(observer.system, integrator, opt.trig)}
     coefficient_vector = model.coefficient_vector
-    cuda = kind == "cuda"
-    if opt.lanes == 1 or cuda:  # (MapKernels.one_pixel, .patch, .listed)
-        run = _pixels(solver, funcs, scalar, dim, nv, pend, opt.layout == "patch" and cuda, opt.refill, adaptive)
+    if _one_pixel(opt, kind):
+        run = _pixels(solver, funcs, scalar, dim, nv, pend, _patch(opt, kind), opt.refill, adaptive)
     else:
         run = _lanes(solver, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill, adaptive)
 
@@ -761,11 +774,7 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
 
     @wp.func
     def where(i: int, rows: int, cols: int):
-        r = i // cols
-        c = i - r * cols
-        if wp.static(patch):
-            r, c = patch_index(i, rows, cols)
-        return r, c
+        return loop_pixel(i, rows, cols, wp.static(1 if patch else 0))
 
     take = _taker(where, adaptive, refill)
     load = _loader(vec, scalar, pend, adaptive)

@@ -18,7 +18,7 @@ import warp as wp
 from dpwarp.bench.jobs import OptionFlipTile, factory
 from dpwarp.engine import run_map
 from dpwarp.kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, patch_pixel
-from dpwarp.kernels.driver import patch_index
+from dpwarp.kernels.driver import loop_pixel
 from dpwarp.maps import MapOptions, compute_map
 from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS, sincos_native, sincos_poly
@@ -243,10 +243,7 @@ def test_refill_launches_shrink_to_the_active_pixels_and_change_no_bit(integrato
 @wp.kernel
 def loop_pixel_kernel(rows: int, cols: int, patch: int, out: wp.array2d(dtype=wp.int32)):
     i = wp.tid()
-    r = i // cols
-    c = i - r * cols
-    if patch != 0:
-        r, c = patch_index(i, rows, cols)
+    r, c = loop_pixel(i, rows, cols, patch)
     out[i, 0] = r
     out[i, 1] = c
 
