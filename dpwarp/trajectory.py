@@ -112,7 +112,7 @@ def integrate_adaptive(
     ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
     default :class:`~dpwarp.kernels.embedded.StepController`.
     """
-    from .kernels.driver import KernelOptions, make_map_kernels
+    from .kernels.driver import KernelOptions, device_kind, make_map_kernels
     from .kernels.embedded import EMBEDDED
     from .kernels.sensitivity import FINAL, SensitivityParams
     from .kernels.status import MapStatus, Status
@@ -129,7 +129,7 @@ def integrate_adaptive(
     n = ys.shape[0]
     # the maps' own driver (final-state observer, one pixel per thread, platform sin/cos) on a
     # 1 × n tile whose states are written here
-    k = make_map_kernels(MODELS[model], pair, scalar, FINAL, "cuda" if str(device).startswith("cuda") else "cpu",
+    k = make_map_kernels(MODELS[model], pair, scalar, FINAL, device_kind(device),
                          KernelOptions(trig="native", layout="rows", lanes=1, refill=False))
     ts = k.TileState()
     shape = (1, n)
