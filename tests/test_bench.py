@@ -226,6 +226,7 @@ inline void sincos(double x, double* s, double* c) { *s = std::sin(x); *c = std:
 
 
 @pytest.mark.skipif(not shutil.which("g++"), reason="needs g++ to build the CUDA C baseline for the host")
+@pytest.mark.skipif(not wp.is_cpu_available(), reason="compares with the flip map on Warp's CPU device")
 @pytest.mark.parametrize("model", ["rod", "point"])
 def test_cuda_c_flip_baseline_flips_where_dpwarp_does(model, tmp_path):
     """The hand-written CUDA C flip kernel (``rk4_flip``), built for the host with C++ shims for

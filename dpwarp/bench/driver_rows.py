@@ -124,6 +124,19 @@ class CountingFlipTile(FlipTile):
         return active
 
 
+def _fixed_rate(p: RunParams, device: str, repeats: int, target_s: float = 0.25) -> dict:
+    """The fixed-length rate of ``p``'s kernel on its whole map, timed over at least about
+    ``target_s`` (t_max 20 first; longer where that ran shorter: 1024² on an H100 took 35 ms,
+    and two such runs read 4.5e10 and 5.8e10 steps/s)."""
+    pf = p.replace(t_max=min(p.t_max, 20.0))
+    st, _ = _median_run(lambda: run_map(pf, factory(FixedTile, None), device), repeats)
+    if st["median_s"] < target_s:
+        scale = min(50.0, target_s / max(st["median_s"], 1e-6))
+        pf = pf.replace(t_max=round(pf.t_max * scale, 2))
+        st, _ = _median_run(lambda: run_map(pf, factory(FixedTile, None), device), repeats)
+    return st
+
+
 def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="float32", model="rod",
                 stop=lambda: False) -> list[dict]:
     """Flip map with refill on and off at each ``t_max``: effective and fixed-length rates, useful lane fraction."""
@@ -132,9 +145,7 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
         if stop():
             return rows
         p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision)
-        # fixed-length rate of the same kernel options, over enough steps for ~the same time
-        pf = p.replace(t_max=min(t_max, 20.0))
-        stf, _ = _median_run(lambda: run_map(pf, factory(FixedTile, None), device), repeats)
+        stf = _fixed_rate(p, device, repeats)
         for refill in (False, True):
             ko = KernelOptions(refill=refill)
             st, r = _median_run(lambda: run_map(p, lambda pp, t, d: FlipTile(pp, t, d, ko), device), repeats)
@@ -170,26 +181,38 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
     return rows
 
 
-def occupancy_rows(device: str, sizes, repeats: int, log, precision="float32", model="rod", t_max=20.0,
-                   stop=lambda: False) -> list[dict]:
+def occupancy_rows(device: str, sizes, repeats: int, log, precision="float32", model="rod", t_max=200.0,
+                   stop=lambda: False, max_steps: int = 1_500_000) -> list[dict]:
     """The fixed-length kernel's rate on one tile of each ``res`` in ``sizes`` (res² pixels
     in flight): how many independent pixels the device needs for its full rate.  A map's
     last launches run only the pixels that have not flipped (on Wikipedia's t_max 10000
     map, about 3 % of the starts never flip and take 90 % of the steps), so where they are
-    fewer than that, no schedule can run them at the fixed-length rate."""
+    fewer than that, no schedule can run them at the fixed-length rate.
+
+    Every size runs the pixel-steps of ``sizes[0]`` at ``t_max`` (a smaller tile runs longer,
+    at most ``max_steps`` steps), so that a small tile is timed over its steps, not over
+    the engine's per-launch costs (with one ``t_max`` for all, 64² ran 3.5 ms on an H100
+    and read 2.5× too slow).  ``per_pixel_steps_per_s`` is one pixel's rate: its top over
+    the sizes is what one thread can do, the critical path of a map's longest pixel."""
     rows = []
+    budget = sizes[0] ** 2 * round(t_max / 0.01) if sizes else 0
     for res in sizes:
         if stop():
             break
-        p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision)
-        st, _ = _median_run(lambda: run_map(p, factory(FixedTile, None), device, tile_size=res), repeats)
-        rows.append(dict(device=device, precision=precision, model=model, res=res, t_max=t_max, code="fixed, by pixels",
-                         pixels=res * res, wall_s=st["median_s"], spread=st["spread"], steps_per_s=st["steps_per_s"]))
+        n = max(1, min(max_steps, budget // (res * res)))
+        p = RunParams(model=model, res=res, t_max=n * 0.01, dt=0.01, precision=precision)
+        run_map(p.replace(t_max=0.01), factory(FixedTile, None), device, tile_size=res)  # warm-up: compiled, loaded
+        runs = [run_map(p, factory(FixedTile, None), device, tile_size=res) for _ in range(repeats)]
+        st = timing.stats([r.elapsed_s for r in runs])
+        rate = runs[-1].pendulum_steps / st["median_s"]
+        rows.append(dict(device=device, precision=precision, model=model, res=res, t_max=p.t_max, code="fixed, by pixels",
+                         pixels=res * res, wall_s=st["median_s"], spread=st["spread"], steps_per_s=rate,
+                         per_pixel_steps_per_s=rate / (res * res)))
     top = max((r["steps_per_s"] for r in rows), default=0.0)
     for r in rows:
         r["of_best"] = r["steps_per_s"] / top
         log(f"fixed-length {device} {precision} {r['pixels']:8d} pixels in flight: {r['steps_per_s']:.3e} steps/s "
-            f"({r['of_best']:.2f} of the best)")
+            f"({r['of_best']:.2f} of the best; {r['per_pixel_steps_per_s']:.3e} per pixel, {r['wall_s']:.2f} s)")
     return rows
 
 
