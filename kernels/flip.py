@@ -22,6 +22,7 @@ from typing import Any
 import warp as wp
 
 from .driver import (  # noqa: F401  (re-exported: the flip map's kernel options live in the driver)
+    CUDA_REGISTERS,
     LANE_CPU_FLAGS,
     LAYOUTS,
     REFERENCE,
@@ -189,11 +190,11 @@ def _flip_funcs(model, scalar, clock):
 
 
 def make_flip_kernels(model, integrator, scalar, *, device="cpu", fast_math=False, trig="auto", layout="patch",
-                      lanes=None, lane_rows=None, refill=True):
+                      lanes=None, lane_rows=None, refill=True, cuda_registers=CUDA_REGISTERS):
     """The flip map's :class:`~dpwarp.kernels.driver.MapKernels` for ``device`` (``"cpu"``,
     ``"cuda"`` or a device name): ``start`` and ``advance`` of :func:`make_map_kernels`
     with the flip observer (``op``: :class:`FlipParams`).  Keywords: :class:`KernelOptions`."""
     from .driver import device_kind
 
-    opt = KernelOptions(trig, layout, lanes, lane_rows, bool(fast_math), refill)
+    opt = KernelOptions(trig, layout, lanes, lane_rows, bool(fast_math), refill, cuda_registers)
     return make_map_kernels(model, integrator, scalar, FLIP, device_kind(device), opt)

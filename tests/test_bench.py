@@ -272,3 +272,14 @@ extern "C" void run_all(const real* y, const int* a, int* f, int n, int steps, r
     np.testing.assert_array_equal(out > 0, flipped)
     np.testing.assert_array_equal(out[flipped], steps[flipped])
     assert (out[~flipped] == 0).all()
+
+
+def test_register_rows_time_the_flip_map_under_each_cap():
+    """One row per (case, cap), the same map under every cap (CPU kernels ignore the cap)."""
+    from dpwarp.bench.driver_rows import register_rows
+
+    lines = []
+    rows = register_rows("cpu", 16, [("flip", "float32", 2.0)], [None, 64], 1, lines.append)
+    assert [r["cuda_registers"] for r in rows] == [None, 64] and len(lines) == 2
+    assert all(r["same_map"] and r["wall_s"] > 0 and r["pendulum_steps"] > 0 for r in rows)
+    assert rows[0]["pendulum_steps"] == rows[1]["pendulum_steps"]

@@ -271,3 +271,26 @@ def test_the_refill_list_holds_the_active_pixels_in_loop_order(patch, share, dev
     np.testing.assert_array_equal(got[: len(want)], want)
     assert (got[len(want):] == -1).all()
     assert len(want) == int(round(share * n)) or 0 < share < 1
+
+
+def test_cuda_register_cap_is_validated_and_reaches_the_cuda_code(tmp_path):
+    """``cuda_registers`` is checked, dropped from CPU kernels, and compiled into the CUDA
+    kernels as ``.maxnreg`` (NVRTC, no GPU needed); None leaves the count to the compiler."""
+    from dpwarp.kernels.driver import CUDA_REGISTERS, make_map_kernels
+    from dpwarp.kernels.flip import FLIP
+
+    with pytest.raises(ValueError, match="cuda_registers"):
+        KernelOptions(cuda_registers=8)
+    assert KernelOptions().cuda_registers == CUDA_REGISTERS
+    assert KernelOptions().resolved(INTEGRATORS["rk4"], wp.float32, "cpu").cuda_registers is None
+    ptx = {}
+    for cap in (CUDA_REGISTERS, None):
+        k = make_map_kernels(MODELS["rod"], INTEGRATORS["rk4"], wp.float32, FLIP, "cuda", KernelOptions(cuda_registers=cap))
+        out = tmp_path / str(cap)
+        try:
+            wp.compile_aot_module(k.advance.module, arch=90, module_dir=str(out), use_ptx=True)
+        except Exception as e:  # noqa: BLE001 - a Warp build without NVRTC cannot make CUDA code
+            pytest.skip(f"no CUDA compiler in this Warp: {e}")
+        ptx[cap] = "".join(p.read_text() for p in out.glob("*.ptx"))
+    assert f".maxnreg {CUDA_REGISTERS}" in ptx[CUDA_REGISTERS]
+    assert ".maxnreg" not in ptx[None]
