@@ -21,6 +21,8 @@ python -c "import warp as wp; wp.init(); print('warp', wp.__version__, wp.get_cu
 # TESTS narrows it (e.g. TESTS="tests/test_optimised_kernels.py tests/test_reference_maps.py")
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
 step driver 360 bash scripts/gpu_driver.sh "$O/driver"
+step tail 240 bash scripts/gpu_tail.sh "$O/tail"
+step registers 240 bash scripts/gpu_registers.sh "$O/registers"
 step bench_main 240 python scripts/bench.py --suite main --device cuda:0 --budget 180 --out "$O/bench_main"
 step cuda_tests 330 env DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q $X -p no:cacheprovider -k cuda -rfE ${TESTS:-tests}
 step bench_variants 200 python scripts/bench.py --suite variants --device cuda:0 --budget 150 --out "$O/bench_variants"
