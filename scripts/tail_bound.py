@@ -30,6 +30,7 @@ import argparse
 import json
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -131,7 +132,7 @@ def main(argv=None) -> int:
             measure(a.device, a.res, a.t_max or [100.0, 10000.0], [int(x) for x in a.sizes.split(",")], a.out)
         else:
             report(a.folder)
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
         print(f"tail_bound: {e}", file=sys.stderr)
         return 1
     return 0
