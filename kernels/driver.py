@@ -96,16 +96,6 @@ LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
 # → 3.2e7 steps/s, while float64 went 4.6e7 → 5.6e7 and its fixed-length kernel 3.1e7 → 9.1e7).
 FAST_CPU_FLAGS = "-ffp-contract=fast -mprefer-vector-width=512"
 
-# The CUDA map kernels' register cap.  Left to itself ptxas gives the sm_90 advance kernels
-# 138-248 registers (float32 flip 138, float64 flip 184, float64 FTLE 248; the fixed-length
-# kernel 48), so one 256-thread block fits on an SM: 8 warps, too few to hide the step's
-# latency.  At 128 two blocks fit (float32 flip: 8 bytes of spills).  Measured on an H100
-# (1024², refill on, wall s, the compiler's choice → 128): flip float32 t_max 100 0.066 →
-# 0.050-0.053, t_max 10000 1.114 → 1.060, flip float64 t_max 100 0.091 → 0.076-0.077, FTLE
-# float64 t_max 20 0.132 → 0.110-0.113, energy float32 t_max 20 0.108 → 0.075-0.078; every
-# map bitwise the same.  Lower caps spill more: 64 ran the float64 FTLE map in 0.414 s.
-CUDA_REGISTERS = 128
-
 LAYOUTS = ("patch", "rows")
 TRIGS = ("auto", "native", "poly")
 DEVICE_KINDS = ("cpu", "cuda")
@@ -123,9 +113,10 @@ class KernelOptions:
     ``fast_math``: CUDA ``--use_fast_math`` (Warp's ``fast_math`` module option); on the
     CPU, FMA contraction and 512-bit vectors (:data:`FAST_CPU_FLAGS`); both change the
     last bits.  ``refill``: finished lanes take new pixels.  ``cuda_registers``: at most
-    this many registers per thread of a CUDA kernel (``__maxnreg__``; None: the compiler's
-    choice): more threads fit on an SM, at the price of spills; it changes no bit of the
-    arithmetic (:data:`CUDA_REGISTERS`).  CPU kernels ignore it.
+    this many registers per thread of a CUDA kernel (``__maxnreg__``): more threads fit on an
+    SM, at the price of spills; it changes no bit of the arithmetic.  None: the solver's
+    ``cuda_registers`` (128 for fixed steps, :data:`~dpwarp.kernels.integrators.CUDA_REGISTERS`;
+    the compiler's choice for adaptive pairs); 0: the compiler's choice.  CPU kernels ignore it.
     """
 
     trig: str = "auto"
@@ -134,7 +125,7 @@ class KernelOptions:
     lane_rows: int | None = None
     fast_math: bool = False
     refill: bool = True
-    cuda_registers: int | None = CUDA_REGISTERS
+    cuda_registers: int | None = None
 
     def __post_init__(self):
         if self.trig not in TRIGS:
@@ -145,11 +136,12 @@ class KernelOptions:
             raise ValueError(f"lanes must be between 1 and 64, got {self.lanes}")
         if self.lane_rows is not None and (self.lanes is None or self.lanes % self.lane_rows):
             raise ValueError("lane_rows needs lanes and must divide it")
-        if self.cuda_registers is not None and not 24 <= self.cuda_registers <= 255:
-            raise ValueError(f"cuda_registers must be between 24 and 255, got {self.cuda_registers}")
+        if self.cuda_registers not in (None, 0) and not 24 <= self.cuda_registers <= 255:
+            raise ValueError(f"cuda_registers must be 0 or between 24 and 255, got {self.cuda_registers}")
 
     def resolved(self, integrator, scalar, device_kind: str = "cpu", dim: int = 4) -> "KernelOptions":
-        """Defaults filled in; on CUDA ``lanes`` is 1 and ``trig`` never ``auto``.  Systems of
+        """Defaults filled in; on CUDA ``lanes`` is 1 and ``trig`` never ``auto``; ``cuda_registers``
+        the cap or 0 (none; always 0 on the CPU).  Systems of
         ``dim`` = 8 components (tangent, twin) get at most 8 lanes by default (16 float32
         lanes of 8 components took minutes to compile; 4 float64 lanes ran ~1.5× slower
         than 8 in the horizon map, measured on the 2-core CPU)."""
@@ -166,7 +158,9 @@ class KernelOptions:
         trig = self.trig
         if trig == "auto":
             trig = "native" if device_kind == "cuda" else "poly"
-        regs = self.cuda_registers if device_kind == "cuda" else None
+        regs = integrator.cuda_registers if self.cuda_registers is None else self.cuda_registers
+        if device_kind != "cuda" or not regs:
+            regs = 0  # resolved, 0 is no cap (so resolving twice changes nothing)
         return dataclasses.replace(self, trig=trig, lanes=lanes, lane_rows=lane_rows, fast_math=bool(self.fast_math),
                                    cuda_registers=regs)
 
@@ -664,7 +658,7 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
         run = _lanes(solver, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill, adaptive)
 
     @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar),
-               cuda_max_registers=opt.cuda_registers)
+               cuda_max_registers=opt.cuda_registers or None)
     def map_advance(sa: SA, ts: TS, op: observer.Params):
         tid = wp.tid()
         kv = coefficient_vector(sa.params, scalar(0.0))
@@ -1223,7 +1217,7 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
 
 
 def make_fixed_kernel(model, integrator, scalar, *, fast_math=False, trig="auto", layout="patch", lanes=None,
-                      lane_rows=None, refill=True, cuda_registers=CUDA_REGISTERS, device="cpu"):
+                      lane_rows=None, refill=True, cuda_registers=None, device="cpu"):
     """``fixed_advance(params, h, n_steps, y)``: every pixel of ``y`` (rows, cols) of
     vector(4, scalar) advances exactly ``n_steps`` steps of ``h``, in place, with no test and
     no exit: the pure integration throughput of the maps' inner loop (same options; launch
@@ -1268,7 +1262,7 @@ def _fixed_kernel(model, integrator, scalar, kind, opt: KernelOptions):
         return m
 
     @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar),
-               cuda_max_registers=opt.cuda_registers)
+               cuda_max_registers=opt.cuda_registers or None)
     def fixed_advance(params: PendulumParams, h: scalar, n_steps: wp.int32, y: wp.array2d(dtype=vec)):
         r, c = wp.tid()
         kv = coefficient_vector(params, scalar(0.0))

@@ -310,6 +310,13 @@ class EmbeddedRK:
         more lanes only lengthened compile time)."""
         return 8 if scalar == wp.float32 else 4
 
+    @property
+    def cuda_registers(self) -> None:
+        """No register cap (the compiler's choice): a pair's sm_90 map kernels already take
+        234-255 registers and spill up to 2.2 KB; at 128 they would spill 0.4-4.6 KB more
+        (ptxas), not timed on a GPU."""
+        return None
+
     def build_attempt(self, rhs, dim: int = 4, groups: int = 1):
         """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` for ``rhs(y, p)``
         on states of ``dim`` components.

@@ -22,7 +22,6 @@ from typing import Any
 import warp as wp
 
 from .driver import (  # noqa: F401  (re-exported: the flip map's kernel options live in the driver)
-    CUDA_REGISTERS,
     LANE_CPU_FLAGS,
     LAYOUTS,
     REFERENCE,
@@ -190,7 +189,7 @@ def _flip_funcs(model, scalar, clock):
 
 
 def make_flip_kernels(model, integrator, scalar, *, device="cpu", fast_math=False, trig="auto", layout="patch",
-                      lanes=None, lane_rows=None, refill=True, cuda_registers=CUDA_REGISTERS):
+                      lanes=None, lane_rows=None, refill=True, cuda_registers=None):
     """The flip map's :class:`~dpwarp.kernels.driver.MapKernels` for ``device`` (``"cpu"``,
     ``"cuda"`` or a device name): ``start`` and ``advance`` of :func:`make_map_kernels`
     with the flip observer (``op``: :class:`FlipParams`).  Keywords: :class:`KernelOptions`."""

@@ -279,7 +279,7 @@ def test_register_rows_time_the_flip_map_under_each_cap():
     from dpwarp.bench.driver_rows import register_rows
 
     lines = []
-    rows = register_rows("cpu", 16, [("flip", "float32", 2.0)], [None, 64], 1, lines.append)
-    assert [r["cuda_registers"] for r in rows] == [None, 64] and len(lines) == 2
+    rows = register_rows("cpu", 16, [("flip", "float32", 2.0)], [0, 64], 1, lines.append)
+    assert [r["cuda_registers"] for r in rows] == [0, 64] and len(lines) == 2
     assert all(r["same_map"] and r["wall_s"] > 0 and r["pendulum_steps"] > 0 for r in rows)
     assert rows[0]["pendulum_steps"] == rows[1]["pendulum_steps"]

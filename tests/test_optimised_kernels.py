@@ -274,23 +274,32 @@ def test_the_refill_list_holds_the_active_pixels_in_loop_order(patch, share, dev
 
 
 def test_cuda_register_cap_is_validated_and_reaches_the_cuda_code(tmp_path):
-    """``cuda_registers`` is checked, dropped from CPU kernels, and compiled into the CUDA
-    kernels as ``.maxnreg`` (NVRTC, no GPU needed); None leaves the count to the compiler."""
-    from dpwarp.kernels.driver import CUDA_REGISTERS, make_map_kernels
+    """``cuda_registers`` is checked; None takes the solver's cap (128 for fixed steps, none for
+    the adaptive pairs), 0 none, and CPU kernels never get one; a cap is compiled into the CUDA
+    kernels as ``.maxnreg`` (NVRTC, no GPU needed)."""
+    from dpwarp.kernels.driver import make_map_kernels
+    from dpwarp.kernels.embedded import EMBEDDED
     from dpwarp.kernels.flip import FLIP
+    from dpwarp.kernels.integrators import CUDA_REGISTERS
 
     with pytest.raises(ValueError, match="cuda_registers"):
         KernelOptions(cuda_registers=8)
-    assert KernelOptions().cuda_registers == CUDA_REGISTERS
-    assert KernelOptions().resolved(INTEGRATORS["rk4"], wp.float32, "cpu").cuda_registers is None
+    rk4, pair = INTEGRATORS["rk4"], EMBEDDED["dopri54"]
+    cuda = KernelOptions().resolved(rk4, wp.float32, "cuda")
+    assert cuda.cuda_registers == CUDA_REGISTERS == 128
+    assert cuda.resolved(rk4, wp.float32, "cuda") == cuda  # resolving twice changes nothing
+    assert KernelOptions().resolved(pair, wp.float32, "cuda").cuda_registers == 0
+    assert KernelOptions(cuda_registers=0).resolved(rk4, wp.float32, "cuda").cuda_registers == 0
+    assert KernelOptions(cuda_registers=96).resolved(pair, wp.float64, "cuda").cuda_registers == 96
+    assert KernelOptions().resolved(rk4, wp.float32, "cpu").cuda_registers == 0
     ptx = {}
-    for cap in (CUDA_REGISTERS, None):
-        k = make_map_kernels(MODELS["rod"], INTEGRATORS["rk4"], wp.float32, FLIP, "cuda", KernelOptions(cuda_registers=cap))
+    for cap in (None, 0):
+        k = make_map_kernels(MODELS["rod"], rk4, wp.float32, FLIP, "cuda", KernelOptions(cuda_registers=cap))
         out = tmp_path / str(cap)
         try:
             wp.compile_aot_module(k.advance.module, arch=90, module_dir=str(out), use_ptx=True)
         except Exception as e:  # noqa: BLE001 - a Warp build without NVRTC cannot make CUDA code
             pytest.skip(f"no CUDA compiler in this Warp: {e}")
         ptx[cap] = "".join(p.read_text() for p in out.glob("*.ptx"))
-    assert f".maxnreg {CUDA_REGISTERS}" in ptx[CUDA_REGISTERS]
-    assert ".maxnreg" not in ptx[None]
+    assert f".maxnreg {CUDA_REGISTERS}" in ptx[None]
+    assert ".maxnreg" not in ptx[0]

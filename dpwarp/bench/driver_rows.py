@@ -181,9 +181,9 @@ def refill_rows(device: str, res: int, t_maxes, repeats: int, log, precision="fl
     return rows
 
 
-def register_rows(device: str, res: int, cases, caps, repeats: int, log, model="rod") -> list[dict]:
+def register_rows(device: str, res: int, cases, caps, repeats: int, log, model="rod", integrator="rk4") -> list[dict]:
     """Each map of ``cases`` (``(kind, precision, t_max)``; refill on) under each register cap
-    (``KernelOptions.cuda_registers``; None: the compiler's choice): wall time (median of
+    (``KernelOptions.cuda_registers``; 0: the compiler's choice, None: the solver's): wall time (median of
     ``repeats`` after a warm-up), needed pixel-steps/s, and whether the map is bitwise the
     one of the first cap (a cap moves registers to memory, never a bit of the arithmetic).
     A cap lets more threads onto an SM: with the compiler's choice the 1024² float32 flip
@@ -191,7 +191,7 @@ def register_rows(device: str, res: int, cases, caps, repeats: int, log, model="
     kernel 48 (ptxas for sm_90)."""
     rows = []
     for kind, precision, t_max in cases:
-        p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision)
+        p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision, integrator=integrator)
         first = None
         for cap in caps:
             ko = KernelOptions(cuda_registers=cap)
@@ -199,11 +199,12 @@ def register_rows(device: str, res: int, cases, caps, repeats: int, log, model="
             same = first is None or (np.array_equal(r.values, first.values, equal_nan=True)
                                      and np.array_equal(r.status, first.status))
             first = first or r
-            rows.append(dict(device=device, kind=kind, precision=precision, model=model, res=res, t_max=t_max,
-                             cuda_registers=cap, wall_s=st["median_s"], spread=st["spread"],
+            rows.append(dict(device=device, kind=kind, precision=precision, model=model, integrator=integrator, res=res,
+                             t_max=t_max, cuda_registers=cap, wall_s=st["median_s"], spread=st["spread"],
                              pendulum_steps=st["pendulum_steps"], effective_steps_per_s=st["steps_per_s"],
                              same_map=bool(same)))
-            log(f"registers {cap or 'auto':>4} {device} {kind} {precision} {res}² t_max {t_max:g}: wall "
+            label = "auto" if cap == 0 else "solver's" if cap is None else cap
+            log(f"registers {label:>4} {device} {kind} {integrator} {precision} {res}² t_max {t_max:g}: wall "
                 f"{st['median_s']:.3f} s, {st['steps_per_s']:.3e} needed steps/s, map {'the same' if same else 'DIFFERS'}")
     return rows
 
