@@ -57,8 +57,10 @@ print(json.dumps(out))
 """
 
 
-def _median_run(fn, repeats):
-    fn()  # warm-up: kernels compiled and loaded
+def _median_run(fn, repeats, warm_up=None):
+    """``fn()`` (a map run) timed ``repeats`` times after a warm-up (``warm_up()``, else one more
+    ``fn()``): the stats of the walls with the last run's pendulum-steps and rate, and that run."""
+    (warm_up or fn)()  # warm-up: kernels compiled and loaded
     runs = [fn() for _ in range(repeats)]
     st = timing.stats([r.elapsed_s for r in runs])
     st.update(pendulum_steps=int(runs[-1].pendulum_steps), steps_per_s=runs[-1].pendulum_steps / st["median_s"])
@@ -198,7 +200,8 @@ def register_rows(device: str, res: int, cases, caps, repeats: int, log, model="
             st, r = _median_run(lambda: compute_map(kind, p, MapOptions(), device, kernel=ko), repeats)
             same = first is None or (np.array_equal(r.values, first.values, equal_nan=True)
                                      and np.array_equal(r.status, first.status))
-            first = first or r
+            if first is None:
+                first = r
             rows.append(dict(device=device, kind=kind, precision=precision, model=model, integrator=integrator, res=res,
                              t_max=t_max, cuda_registers=cap, wall_s=st["median_s"], spread=st["spread"],
                              pendulum_steps=st["pendulum_steps"], effective_steps_per_s=st["steps_per_s"],
@@ -229,10 +232,9 @@ def occupancy_rows(device: str, sizes, repeats: int, log, precision="float32", m
             break
         n = max(1, min(max_steps, budget // (res * res)))
         p = RunParams(model=model, res=res, t_max=n * 0.01, dt=0.01, precision=precision)
-        run_map(p.replace(t_max=0.01), factory(FixedTile, None), device, tile_size=res)  # warm-up: compiled, loaded
-        runs = [run_map(p, factory(FixedTile, None), device, tile_size=res) for _ in range(repeats)]
-        st = timing.stats([r.elapsed_s for r in runs])
-        rate = runs[-1].pendulum_steps / st["median_s"]
+        st, _ = _median_run(lambda: run_map(p, factory(FixedTile, None), device, tile_size=res), repeats,
+                            warm_up=lambda: run_map(p.replace(t_max=0.01), factory(FixedTile, None), device, tile_size=res))
+        rate = st["steps_per_s"]
         rows.append(dict(device=device, precision=precision, model=model, res=res, t_max=p.t_max, code="fixed, by pixels",
                          pixels=res * res, wall_s=st["median_s"], spread=st["spread"], steps_per_s=rate,
                          per_pixel_steps_per_s=rate / (res * res)))
