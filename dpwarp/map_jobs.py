@@ -305,7 +305,7 @@ def energy_scale(params: RunParams, options: MapOptions) -> float:
     """Energy scale of the drift map (model energy unit): ``range`` = max V − min V = 2(d + e)
     in the integration's units; ``absolute`` = 1."""
     if options.energy_scale == "absolute":
-        return 1.0
+        return params.mass_scale  # integration energy per given energy: 1 unless huge or tiny masses were replaced by their ratio
     _, _, _, d, e = MODELS[params.model].host_coefficients(*params.physical_constants())
     return 2.0 * (d + e)
 

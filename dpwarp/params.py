@@ -19,6 +19,9 @@ TIME_UNITS = ("natural", "seconds")
 MAX_RES = 1 << 17  # 131072² pixels: beyond any sensible run, catches typos like 10**9
 #: most steps a run may take (the device step counters are 64-bit; 2⁶² also keeps t/h exact enough)
 MAX_STEPS = 2**62
+#: m1 inside this range: the masses are integrated as given; outside it, as (1, m2/m1)
+#: (see integration_masses)
+MASS_RANGE = (2.0**-24, 2.0**24)
 
 
 class ParamError(ValueError):
@@ -66,6 +69,54 @@ def _positive(field: str, value: Any) -> float:
     if x <= 0.0:
         raise _error(field, f"must be > 0, got {value!r}")
     return x
+
+
+def integration_masses(m1: float, m2: float) -> tuple[float, float]:
+    """The masses the equations are integrated with: ``(m1, m2)`` as given when ``m1`` lies in
+    :data:`MASS_RANGE`, else ``(1, m2/m1)``.
+
+    The motion depends only on m2/m1.  Masses far from 1 would square out of range in the
+    equations' coefficients (``a b`` of 1e200 masses overflows float64), so those are
+    replaced by their ratio: equal masses of any size give the map of unit masses, bit for
+    bit.  Masses inside the range are used as given, so their maps are what they always were.
+    """
+    if MASS_RANGE[0] <= m1 <= MASS_RANGE[1]:
+        return m1, m2
+    return 1.0, m2 / m1
+
+
+def mass_scale(m1: float) -> float:
+    """Integration masses per given mass (:func:`integration_masses`): 1 when ``m1`` lies in
+    :data:`MASS_RANGE`, else ``1/m1``.  Energies in integration units are the given masses'
+    energies times this factor."""
+    if MASS_RANGE[0] <= m1 <= MASS_RANGE[1]:
+        return 1.0
+    return 1.0 / m1
+
+
+def check_coefficients(model: str, precision: str, constants) -> str | None:
+    """What is wrong with the equations' coefficients of ``constants`` ``(m1, m2, l1, l2, g)``
+    (integration units) in ``precision`` (a phrase that follows "the coefficients"), or
+    None when they can be used.
+
+    The right-hand side multiplies coefficients in pairs (``a b − c² cos² Δ``, ``b F1``), so
+    each must lie within 2^±(emax/2 − 8) of ``precision``; and ``a b − c²`` (Δ = 0) must
+    exceed four ulps of ``a b``, or the 2×2 solve divides by a rounded zero."""
+    info = np.finfo(np.float32 if precision == "float32" else np.float64)
+    lo, hi = float(np.sqrt(info.tiny)) * 256.0, float(np.sqrt(info.max)) / 256.0
+    try:
+        k = MODELS[model].host_coefficients(*constants)
+    except (OverflowError, ValueError, ZeroDivisionError):
+        return "cannot be formed"
+    for name, x in zip("abcde", k):
+        if not (math.isfinite(x) and lo <= abs(x) <= hi):
+            return f"reach {name} = {x:.3g}, outside the {lo:.2g} … {hi:.2g} that {precision} can multiply"
+    a, b, c = (info.dtype.type(x) for x in k[:3])
+    ab = a * b
+    det = ab - c * c
+    if not det > 4 * info.eps * ab:
+        return f"make the mass matrix singular in {precision} (a b − c² = {float(det):.3g} of a b = {float(ab):.3g})"
+    return None
 
 
 def _choice(field: str, value: Any, choices) -> str:
@@ -130,21 +181,37 @@ class RunParams:
         set_("time_unit", _choice("time_unit", self.time_unit, TIME_UNITS))
         for name in ("energy_skip", "fast_math"):
             set_(name, _flag(name, getattr(self, name)))
-        if self.rtol is None:
-            set_("rtol", 1e-5 if self.precision == "float32" else 1e-8)
-        set_("rtol", _positive("rtol", self.rtol))
-        set_("atol", _positive("atol", self.rtol / 100 if self.atol is None else self.atol))
-        eps = 2.0**-23 if self.precision == "float32" else 2.0**-52
-        if self.integrator in EMBEDDED and self.rtol < 10 * eps:
-            raise _error("rtol", f"{self.rtol:g} is below 10 ulp of {self.precision} ({10 * eps:.3g}): unreachable")
+        default_rtol = 1e-5 if self.precision == "float32" else 1e-8
+        if self.integrator in EMBEDDED:
+            if self.rtol is None:
+                set_("rtol", default_rtol)
+            set_("rtol", _positive("rtol", self.rtol))
+            set_("atol", _positive("atol", self.rtol / 100 if self.atol is None else self.atol))
+            eps = 2.0**-23 if self.precision == "float32" else 2.0**-52
+            if self.rtol < 10 * eps:
+                raise _error("rtol", f"{self.rtol:g} is below 10 ulp of {self.precision} ({10 * eps:.3g}): unreachable")
+        else:
+            # a fixed-step solver takes no tolerances: given ones are ignored (they must still be
+            # numbers), and the defaults are kept, so the run's key does not depend on them
+            for name in ("rtol", "atol"):
+                if getattr(self, name) is not None:
+                    _finite(name, getattr(self, name))
+            set_("rtol", default_rtol)
+            set_("atol", default_rtol / 100)
         for name in ("m1", "m2", "l1", "l2", "g", "t_max", "dt"):
             set_(name, _positive(name, getattr(self, name)))
+        for name in ("m1", "m2"):
+            if getattr(self, name) < np.finfo(np.float64).tiny:
+                raise _error(name, f"{getattr(self, name):.3g} is below the smallest normal float64 "
+                             f"({np.finfo(np.float64).tiny:.3g}); only m2/m1 matters: give the masses in a larger unit")
         for name in ("omega1", "omega2", "center1", "center2"):
             set_(name, _finite(name, getattr(self, name)))
         for name in ("span1", "span2"):
             set_(name, _positive(name, getattr(self, name)))
         for k in ("1", "2"):
             c, s = getattr(self, "center" + k), getattr(self, "span" + k)
+            if not -math.pi < c < math.pi:
+                raise _error("center" + k, f"θ{k} centre {c:.6g} lies outside (−π, π)")
             if c - s <= -math.pi or c + s >= math.pi:
                 raise _error(
                     "span" + k,
@@ -160,6 +227,24 @@ class RunParams:
         if self.t_max / self.dt > MAX_STEPS:
             raise _error("dt", f"t_max / dt = {self.t_max / self.dt:.3g} steps is beyond {MAX_STEPS:.3g}; raise dt or "
                          "lower t_max")
+        self._check_coefficients()
+
+    def _check_coefficients(self) -> None:
+        """Refuse physical constants whose equations cannot be evaluated in the run's precision
+        (with the masses of :func:`integration_masses`), naming the option to change."""
+        consts = self.physical_constants()
+        why = check_coefficients(self.model, self.precision, consts)
+        if why is None:
+            return
+        m1, m2, l1, l2, g = consts
+        if check_coefficients(self.model, self.precision, (1.0, 1.0, l1, l2, g)) is None:
+            raise _error("m2", f"m2/m1 = {self.m2 / self.m1:.3g}: the equations' coefficients {why}; only the ratio "
+                         "matters: give masses nearer each other")
+        if self.time_unit == "natural":
+            raise _error("l2", f"l2/l1 = {self.l2 / self.l1:.3g}: the equations' coefficients {why}; give lengths "
+                         "nearer each other")
+        raise _error("l1", f"l1 = {self.l1:.3g}, l2 = {self.l2:.3g}, g = {self.g:.3g}: the equations' coefficients "
+                     f"{why}; use --time-unit natural (only l2/l1 matters there) or lengths and g nearer 1")
 
     # derived values -------------------------------------------------------------------
 
@@ -177,11 +262,20 @@ class RunParams:
     def time_unit_label(self) -> str:
         return "sqrt(l1/g)" if self.time_unit == "natural" else "s"
 
+    @property
+    def mass_scale(self) -> float:
+        """Integration masses per given mass: 1, or ``1/m1`` where ``m1`` lies outside
+        :data:`MASS_RANGE` (see :func:`integration_masses`)."""
+        return mass_scale(self.m1)
+
     def physical_constants(self) -> tuple[float, float, float, float, float]:
-        """``(m1, m2, l1, l2, g)`` in the integration's units (l1 = g = 1 for ``natural``)."""
+        """``(m1, m2, l1, l2, g)`` in the integration's units: l1 = g = 1 for ``natural``;
+        the masses as given, or ``(1, m2/m1)`` where ``m1`` lies outside :data:`MASS_RANGE`
+        (:func:`integration_masses`)."""
+        m1, m2 = integration_masses(self.m1, self.m2)
         if self.time_unit == "natural":
-            return (self.m1, self.m2, 1.0, self.l2 / self.l1, 1.0)
-        return (self.m1, self.m2, self.l1, self.l2, self.g)
+            return (m1, m2, 1.0, self.l2 / self.l1, 1.0)
+        return (m1, m2, self.l1, self.l2, self.g)
 
     def theta1_edges(self) -> tuple[float, float]:
         return (self.center1 - self.span1, self.center1 + self.span1)

@@ -2,8 +2,9 @@
 
 States are NumPy arrays of shape (N, 4) holding ``(θ1, θ2, ω1, ω2)`` in radians and
 radians per time unit.  ``constants`` is ``(m1, m2, l1, l2, g)`` in the units of
-the integration (see :meth:`dpwarp.params.RunParams.physical_constants`).
-Results come back as float64 arrays whatever the precision used on the device.
+the integration (see :meth:`dpwarp.params.RunParams.physical_constants`), each a finite
+number > 0.  Results come back as float64 arrays whatever the precision used on the device.
+A bad argument raises :class:`~dpwarp.params.ParamError` naming it.
 """
 
 from __future__ import annotations
@@ -19,22 +20,63 @@ from .flipmap import SCALARS
 from .kernels.ensemble import make_advance_kernel, make_energy_kernel, make_rhs_kernel
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS, PendulumParams
+from .params import MAX_STEPS, ParamError, check_coefficients, integration_masses
 
 #: most steps one launch takes: the kernel's step count is an int32
 MAX_LAUNCH_STEPS = 2**31 - 1
 DEFAULT_CONSTANTS = (1.0, 1.0, 1.0, 1.0, 9.81)
+_CONSTANT_NAMES = ("m1", "m2", "l1", "l2", "g")
 
 
-def _params(constants) -> PendulumParams:
+def _error(argument: str, message: str) -> ParamError:
+    return ParamError(argument, message, argument=argument)
+
+
+def _real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _constants(constants) -> tuple[float, ...]:
+    """``constants`` as five finite floats > 0 (raises ParamError naming ``constants``)."""
+    try:
+        values = tuple(constants)
+    except TypeError:
+        raise _error("constants", f"expected (m1, m2, l1, l2, g), got {constants!r}") from None
+    if len(values) != 5:
+        raise _error("constants", f"expected 5 numbers (m1, m2, l1, l2, g), got {len(values)}: {values!r}")
+    out = []
+    for name, v in zip(_CONSTANT_NAMES, values):
+        if not _real(v) or not math.isfinite(float(v)) or not float(v) > 0:
+            raise _error("constants", f"{name} must be a finite number > 0, got {v!r}")
+        if float(v) < np.finfo(np.float64).tiny:
+            raise _error("constants", f"{name} = {float(v):.3g} is below the smallest normal float64")
+        out.append(float(v))
+    return tuple(out)
+
+
+def _params(model: str, constants, precision: str, rescale: bool = True) -> PendulumParams:
+    """The device struct of ``constants``.  ``rescale``: the masses of
+    :func:`dpwarp.params.integration_masses` (as given, or (1, m2/m1) for huge or tiny ones:
+    the same motion, with the coefficients' products in range), then the coefficients
+    checked; energies keep the given masses."""
+    m1, m2, l1, l2, g = _constants(constants)
+    if rescale:
+        m1, m2 = integration_masses(m1, m2)
+        why = check_coefficients(model, precision, (m1, m2, l1, l2, g))
+        if why is not None:
+            raise _error("constants", f"the equations' coefficients of {tuple(constants)!r} {why}")
     p = PendulumParams()
-    p.m1, p.m2, p.l1, p.l2, p.g = (float(c) for c in constants)
+    p.m1, p.m2, p.l1, p.l2, p.g = m1, m2, l1, l2, g
     return p
 
 
-def _states(y, scalar, device):
-    y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+def _states(y, scalar, device, argument: str = "y"):
+    try:
+        y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+    except (TypeError, ValueError) as e:
+        raise _error(argument, f"expected an (N, 4) array of numbers ({e})") from None
     if y.ndim != 2 or y.shape[1] != 4:
-        raise ValueError(f"states must have shape (N, 4), got {y.shape}")
+        raise _error(argument, f"states must have shape (N, 4), got {y.shape}")
     vec = wp.types.vector(4, scalar)
     return wp.array(y.astype(np.float32 if scalar is wp.float32 else np.float64), dtype=vec, device=device)
 
@@ -43,10 +85,11 @@ def derivatives(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64",
     """``dy/dt`` (N, 4) of states ``y`` (N, 4) for ``model`` (``point`` or ``rod``)."""
     devices.init()
     _check_names(model, precision=precision)
+    p = _params(model, constants, precision)
     scalar = SCALARS[precision]
     ys = _states(y, scalar, device)
     out = wp.empty_like(ys)
-    wp.launch(make_rhs_kernel(MODELS[model], scalar), dim=ys.shape[0], inputs=[_params(constants), ys], outputs=[out], device=device)
+    wp.launch(make_rhs_kernel(MODELS[model], scalar), dim=ys.shape[0], inputs=[p, ys], outputs=[out], device=device)
     return out.numpy().astype(np.float64)
 
 
@@ -54,10 +97,11 @@ def energies(model: str, y, constants=DEFAULT_CONSTANTS, precision="float64", de
     """Total energy T + V (N,) of states ``y`` (N, 4); zero of V at the pivot."""
     devices.init()
     _check_names(model, precision=precision)
+    p = _params(model, constants, precision, rescale=False)  # energies in the given masses' unit
     scalar = SCALARS[precision]
     ys = _states(y, scalar, device)
     out = wp.empty(ys.shape[0], dtype=scalar, device=device)
-    wp.launch(make_energy_kernel(MODELS[model], scalar), dim=ys.shape[0], inputs=[_params(constants), ys], outputs=[out], device=device)
+    wp.launch(make_energy_kernel(MODELS[model], scalar), dim=ys.shape[0], inputs=[p, ys], outputs=[out], device=device)
     return out.numpy().astype(np.float64)
 
 
@@ -76,17 +120,21 @@ def integrate(
     devices.init()
     _check_names(model, integrator, precision)
     for name, v in (("t", t), ("dt", dt)):
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            raise ValueError(f"{name}: expected a finite number, got {v!r}")
-    if not (t >= 0 and dt > 0):
-        raise ValueError(f"need t >= 0 and dt > 0, got t={t!r}, dt={dt!r}")
+        if not _real(v) or not math.isfinite(v):
+            raise _error(name, f"expected a finite number, got {v!r}")
+    if not t >= 0:
+        raise _error("t", f"must be >= 0, got {t!r}")
+    if not dt > 0:
+        raise _error("dt", f"must be > 0, got {dt!r}")
+    if t / dt > MAX_STEPS:
+        raise _error("dt", f"t / dt = {t / dt:.3g} steps is beyond {MAX_STEPS:.3g}; raise dt or lower t")
     n = math.ceil(t / dt - 1e-9) if t > 0 else 0
+    p = _params(model, constants, precision)
     scalar = SCALARS[precision]
-    ys = _states(y0, scalar, device)
+    ys = _states(y0, scalar, device, "y0")
     if n:
         h = scalar(t / n)
         kernel = make_advance_kernel(MODELS[model], INTEGRATORS[integrator], scalar)
-        p = _params(constants)
         for k in range(0, n, MAX_LAUNCH_STEPS):
             wp.launch(kernel, dim=ys.shape[0], inputs=[p, h, min(MAX_LAUNCH_STEPS, n - k), ys], device=device)
     return ys.numpy().astype(np.float64)
@@ -119,13 +167,19 @@ def integrate_adaptive(
 
     devices.init()
     if not isinstance(integrator, str) or integrator not in EMBEDDED:
-        raise ValueError(f"integrator: unknown adaptive integrator {integrator!r}; choose from {', '.join(EMBEDDED)}")
+        raise _error("integrator", f"unknown adaptive integrator {integrator!r}; choose from {', '.join(EMBEDDED)}")
     _check_names(model, precision=precision)
-    if not t > 0:
-        raise ValueError(f"t: must be > 0, got {t!r}")
+    if not _real(t) or not math.isfinite(t) or not t > 0:
+        raise _error("t", f"must be a finite number > 0, got {t!r}")
+    for name, v in (("rtol", rtol), ("atol", atol)):
+        if not _real(v) or not math.isfinite(v) or not v > 0:
+            raise _error(name, f"must be a finite number > 0, got {v!r}")
+    if not _real(h_min) or not math.isfinite(h_min) or h_min < 0:
+        raise _error("h_min", f"must be a finite number >= 0, got {h_min!r}")
+    params = _params(model, constants, precision)
     pair = EMBEDDED[integrator]
     scalar = SCALARS[precision]
-    ys = _states(y0, scalar, device)
+    ys = _states(y0, scalar, device, "y0")
     n = ys.shape[0]
     # the maps' own driver (final-state observer, one pixel per thread, platform sin/cos) on a
     # 1 × n tile whose states are written here
@@ -144,7 +198,7 @@ def integrate_adaptive(
     ts.counter = wp.zeros(1, dtype=wp.int32, device=device)
     ts.work = wp.zeros(n, dtype=wp.int64, device=device)
     sa = k.StepArgs()
-    sa.params = _params(constants)
+    sa.params = params
     sa.ctl = pair.control(rtol, atol, h_min, float(t), controller)
     sa.t_seg = sa.t_end = float(t)
     wp.launch(k.clock_start, dim=shape, inputs=[sa.params, sa.ctl, float(t), ts], device=device)
@@ -158,4 +212,4 @@ def _check_names(model: str, integrator: str = "rk4", precision: str = "float64"
     for arg, value, table in (("model", model, MODELS), ("integrator", integrator, INTEGRATORS),
                               ("precision", precision, SCALARS)):
         if not isinstance(value, str) or value not in table:
-            raise ValueError(f"{arg}: unknown {arg} {value!r}; choose from {', '.join(table)}")
+            raise _error(arg, f"unknown {arg} {value!r}; choose from {', '.join(table)}")

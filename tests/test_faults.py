@@ -412,3 +412,81 @@ def test_integrate_splits_runs_longer_than_an_int32_step_count(monkeypatch):
     assert sum(launched) == n and max(launched) <= 2**31 - 1
     with pytest.raises(ValueError, match="model"):
         trajectory.integrate("triple", y0, 1.0, 0.1)
+
+
+@pytest.mark.parametrize("bad, argument", [
+    ({"t": 1e300}, "dt"),  # 1e302 steps: refused, not an OverflowError or a hang
+    ({"t": 1e300, "dt": 1e-10}, "dt"),
+    ({"t": float("nan")}, "t"),
+    ({"t": -1.0}, "t"),
+    ({"dt": 0.0}, "dt"),
+    ({"constants": (1.0, 1.0, 1.0)}, "constants"),  # short
+    ({"constants": (0.0, 0.0, 1.0, 1.0, 9.81)}, "constants"),  # zero masses: was a silent NaN
+    ({"constants": (1.0, 1.0, 1.0, 1.0, float("inf"))}, "constants"),
+    ({"constants": (1.0, 1e200, 1.0, 1.0, 9.81)}, "constants"),  # m2/m1 = 1e200 overflows the coefficients
+    ({"constants": "abc"}, "constants"),
+    ({"y0": [[1.0, 2.0]]}, "y0"),
+    ({"y0": [["a", "b", "c", "d"]]}, "y0"),
+    ({"model": "triple"}, "model"),
+    ({"integrator": "euler9"}, "integrator"),
+    ({"precision": "half"}, "precision"),
+])
+def test_integrate_refuses_bad_arguments_with_a_param_error_naming_them(bad, argument):
+    from dpwarp import ParamError, trajectory
+
+    kw = {"model": "point", "y0": np.array([[1.0, 2.0, 0.0, 0.0]]), "t": 1.0, "dt": 0.1, **bad}
+    with pytest.raises(ParamError) as e:
+        trajectory.integrate(**kw)
+    assert e.value.argument == argument and str(e.value).startswith(argument + ": "), str(e.value)
+
+
+def test_the_other_physics_functions_refuse_bad_constants_too():
+    from dpwarp import ParamError, trajectory
+
+    y = np.array([[1.0, 2.0, 0.0, 0.0]])
+    for fn in (trajectory.derivatives, trajectory.energies):
+        with pytest.raises(ParamError) as e:
+            fn("point", y, (1.0, 0.0, 1.0, 1.0, 9.81))
+        assert e.value.argument == "constants"
+    with pytest.raises(ParamError) as e:
+        trajectory.integrate_adaptive("point", y, 1.0, (1.0, 1.0), "dop853")
+    assert e.value.argument == "constants"
+    with pytest.raises(ParamError) as e:
+        trajectory.integrate_adaptive("point", y, float("inf"))
+    assert e.value.argument == "t"
+
+
+def test_huge_or_tiny_equal_masses_integrate_as_unit_masses():
+    from dpwarp import trajectory
+    from dpwarp.map_jobs import energy_scale
+    from dpwarp.maps import MapOptions
+    from dpwarp.params import RunParams
+
+    y0 = np.array([[1.0, 2.0, 0.0, 0.0], [2.9, -0.4, 0.3, 0.0]])
+    unit = trajectory.integrate("point", y0, 3.0, 0.01, (1.0, 1.0, 1.0, 1.0, 9.81))
+    for m in (1e200, 1e-200):
+        y = trajectory.integrate("point", y0, 3.0, 0.01, (m, m, 1.0, 1.0, 9.81))
+        assert np.isfinite(y).all() and np.array_equal(y, unit)
+    # energies keep the given masses; the energy map's absolute scale converts back to them
+    p = RunParams(model="point", m1=1e200, m2=1e200, time_unit="seconds", l1=1.0, l2=1.0)
+    e_given = trajectory.energies("point", unit, (1e200, 1e200, 1.0, 1.0, 9.81))
+    e_integrated = trajectory.energies("point", unit, p.physical_constants())
+    scale = energy_scale(p, MapOptions(energy_scale="absolute"))
+    np.testing.assert_allclose(e_integrated / scale, e_given, rtol=1e-14)
+    assert energy_scale(RunParams(), MapOptions(energy_scale="absolute")) == 1.0
+
+
+@pytest.mark.parametrize("m", ["1e200", "1e-200"])
+def test_huge_or_tiny_equal_masses_give_the_unit_mass_map(tmp_path, capsys, done, m):
+    """Only m2/m1 matters: a map of equal masses of any size is the unit-mass map, bit for bit
+    (1e200 masses gave an all-NaN map: a b of the mass matrix overflowed)."""
+    prefix = tmp_path / "h"
+    rc, lines = run(capsys, *SMALL, "--m1", m, "--m2", m, "--out", str(prefix))
+    assert rc == 0, lines
+    assert outputs(prefix)[".npy"] == done[1][".npy"]
+    assert np.isfinite(np.load(str(prefix) + ".npy")).any()
+
+
+def test_masses_whose_ratio_overflows_are_refused(tmp_path, capsys):
+    line = one_error(capsys, *SMALL, "--m2", "1e200", "--out", str(tmp_path / "x"), code=2, has="--m2")
+    assert "m2/m1" in line and not list(tmp_path.iterdir())
