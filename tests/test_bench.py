@@ -1,8 +1,10 @@
-"""The benchmark: ``--quick`` runs on the CPU and writes valid JSON and PNG; op counts; input errors.
+"""``dpwarp bench``: ``--quick`` suites on the CPU write valid JSON (and PNG); every bad option,
+output path in the way and full disk is one line; timing helpers; the CUDA C baseline's map.
 
 No timing thresholds: the numbers are only checked to be there, finite and positive.
 """
 
+import errno
 import json
 import math
 import shutil
@@ -15,25 +17,21 @@ import numpy as np
 import pytest
 import warp as wp
 
-from dpwarp.bench import floor, objcode, timing
-from dpwarp.bench.floor import count_step_ops
-from dpwarp.kernels.flip import make_fixed_kernel
-from dpwarp.kernels.integrators import INTEGRATORS
-from dpwarp.kernels.models import MODELS
+from dpwarp.bench import timing
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench(args, tmp_path):
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), *args], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=600)
+def bench(args, tmp_path, via="script"):
+    cmd = [sys.executable, str(ROOT / "scripts" / "bench.py")] if via == "script" else [sys.executable, "-m", "dpwarp", "bench"]
+    return subprocess.run([*cmd, *args], cwd=tmp_path, capture_output=True, text=True, timeout=600)
 
 
 def test_quick_run_writes_json_and_png(tmp_path):
     r = bench(["--quick", "--device", "cpu", "--out", str(tmp_path / "q")], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((tmp_path / "q.json").read_text())
-    assert rep["schema"] == "dpwarp-bench/1"
+    assert rep["schema"] == "dpwarp-bench/2"
     assert rep["devices"] and rep["devices"][0].startswith("cpu")
     assert rep["versions"]["warp"] == wp.config.version
     impls = {r["impl"] for r in rep["records"]}
@@ -45,75 +43,78 @@ def test_quick_run_writes_json_and_png(tmp_path):
     numpy_rec = next(r for r in rep["records"] if r["impl"] == "numpy")
     assert numpy_rec["dpwarp_over_this"] > 0
     assert any(s["impl"] == "cuda-c" for s in rep["skipped"])  # asked for, cannot run here: said why
+    assert not any(s.get("reason", "").startswith("failed") for s in rep["skipped"])  # no section broke
     assert {a["impl"] for a in rep["accuracy"]} >= {"dpwarp-kernel", "numpy"}
-    fl = rep["floor"][0]
-    assert fl["ops_per_step"]["div"] == 4 and fl["peaks"]["flops"] > 0 and 0 < fl["achieved"]
-    th = fl["peaks"]["theoretical"]
-    assert th["flops"] == pytest.approx(th["cores"] * th["fma_ports"] * th["lanes"] * 2 * th["clock_hz"])
-    assert set(th["sources"]) == {"cores", "fma_ports", "lanes", "clock_hz"}
-    assert fl["flops_rate"] >= max(fl["peaks"]["flops"], th["flops"])
-    if objcode.disassembler():
-        assert fl["code_check"]["ok"] and fl["kernel_code"]["arith"] > 0
-        assert any(line.startswith("peak  cpu") and "theoretical" in line for line in r.stdout.splitlines())
     assert sorted({s["res"] for s in rep["sweep"]}) == list(rep["settings"]["sweep_cpu"])
     assert all(c["load_s"] >= 0 for c in rep["compile"])
+    assert rep["command"][:2] == ["dpwarp", "bench"]
     img = cv2.imread(str(tmp_path / "q.png"))
     assert img is not None and img.shape == (640, 1000, 3) and img.std() > 0
     assert r.stdout.splitlines()[0].startswith("impl")  # the table is printed last, on stdout
     assert any(line.startswith("numpy") for line in r.stdout.splitlines())
+    assert all(line.startswith("dpwarp bench: ") for line in r.stderr.splitlines() if line.strip()
+               and not line.startswith(("Module ", "Warp ")))  # the log names the command
 
 
-def test_quick_driver_suite_measures_every_map_and_refill(tmp_path):
-    """``--suite driver``: every map kind's rate and the refill rows; the lane-step count the
-    kernel reports is at least the useful steps (fraction in (0, 1]) and refill does not lower it."""
-    r = bench(["--quick", "--suite", "driver", "--device", "cpu", "--out", str(tmp_path / "d")], tmp_path)
+def test_quick_adaptive_suite_finds_each_method_its_setting(tmp_path):
+    """``--suite adaptive``: one row per method, each the cheapest setting that reached the
+    target on the trusted pixels, with its rhs evaluations; JSON only (no chart to draw)."""
+    r = bench(["--suite", "adaptive", "--quick", "--device", "cpu", "--methods", "rk4,dop853", "--out", str(tmp_path / "a")],
+              tmp_path, via="module")
     assert r.returncode == 0, r.stderr[-3000:]
-    rep = json.loads((tmp_path / "d.json").read_text())
-    assert {m["kind"] for m in rep["driver_maps"]} == {"flip", "ftle", "horizon", "energy", "trust"}
-    assert all(m["steps_per_s"] > 0 for m in rep["driver_maps"])
-    rows = {row["refill"]: row for row in rep["driver_refill"]}
-    assert set(rows) == {False, True}
-    for row in rows.values():
-        assert 0 < row["useful_lane_fraction"] <= 1 and row["effective_steps_per_s"] > 0 and row["fixed_steps_per_s"] > 0
-    assert rows[True]["useful_lane_fraction"] >= rows[False]["useful_lane_fraction"]
-    assert rows[True]["pendulum_steps"] == rows[False]["pendulum_steps"]  # the same map, the same work
-
-
-def test_occupancy_rows_rate_the_fixed_kernel_by_pixels_in_flight():
-    """The fixed-length rate per tile size, each against the best (the driver suite runs them on CUDA)."""
-    from dpwarp.bench.driver_rows import occupancy_rows
-
-    lines = []
-    rows = occupancy_rows("cpu", (16, 8), 1, lines.append, t_max=1.0)
-    assert [r["pixels"] for r in rows] == [256, 64] and len(lines) == 2
-    assert all(r["steps_per_s"] > 0 and 0 < r["of_best"] <= 1 for r in rows)
-    assert max(r["of_best"] for r in rows) == 1.0
+    rep = json.loads((tmp_path / "a.json").read_text())
+    assert not (tmp_path / "a.png").exists() and not rep["records"] and not rep["skipped"]
+    (run,) = rep["adaptive"]
+    assert run["res"] == 16 and run["t_max"] == 5.0 and run["target"] == 1e-8 and 0 < run["trusted_pixels"] <= 256
+    assert [row["method"] for row in run["rows"]] == ["rk4", "dop853"]
+    for row in run["rows"]:
+        assert row["reached"] and row["max_error"] <= 1e-8 and row["mismatches"] == 0
+        assert row["rhs_evaluations"] >= row["pendulum_steps"] > 0 and row["wall_s"] > 0
+    assert "| dop853 |" in r.stdout
 
 
 def test_bad_option_is_one_error_line_and_no_output(tmp_path):
-    r = bench(["--quick", "--res", "3", "--out", str(tmp_path / "x")], tmp_path)
-    assert r.returncode == 2
-    assert r.stderr.strip().count("\n") == 0 and "--res" in r.stderr
-    assert not list(tmp_path.iterdir())
-    r = bench(["--quick", "--baselines", "fortran", "--out", str(tmp_path / "x")], tmp_path)
-    assert r.returncode == 2 and "--baselines" in r.stderr and "fortran" in r.stderr
-    r = bench(["--quick", "--device", "cuda:7", "--out", str(tmp_path / "x")], tmp_path)
-    assert r.returncode == 2 and "--device" in r.stderr
+    for args, option in ((["--res", "3"], "--res"), (["--baselines", "fortran"], "--baselines"),
+                         (["--device", "cuda:7"], "--device"), (["--suite", "adaptive", "--baselines", "numpy"], "--baselines"),
+                         (["--target", "1e-6"], "--target"), (["--suite", "adaptive", "--methods", "euler"], "--methods"),
+                         (["--suite", "adaptive", "--target", "nan"], "--target"), (["--suite", "driver"], "--suite"),
+                         (["--old-src", "."], "--old-src")):
+        r = bench(["--quick", *args, "--out", str(tmp_path / "x")], tmp_path, via="module")
+        assert r.returncode == 2, (args, r.stderr)
+        assert r.stderr.strip().count("\n") == 0 and option in r.stderr and r.stderr.startswith("dpwarp bench: error: ")
     assert not list(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("integrator, div, sincos", [("rk4", 4, 8), ("dopri5", 6, 12), ("gauss4", 21, 42)])
-def test_operations_are_counted_from_the_generated_kernel(integrator, div, sincos):
-    """One division and two sincos per right-hand side evaluation (gauss4: 1 + 2 × 10 sweeps)."""
-    counts = {}
-    for trig in ("native", "poly"):  # each CPU module holds only the trig it was built with
-        k = make_fixed_kernel(MODELS["rod"], INTEGRATORS[integrator], wp.float32, trig=trig)
-        k.module.load(wp.get_device("cpu"))
-        counts[trig] = count_step_ops(k, trig)
-    native = counts["native"]
-    assert native["div"] == div and native["sincos"] == sincos and native["flops"] > 20 * div
-    poly = counts["poly"]  # the polynomial sin/cos are plain arithmetic: more flops, no sincos
-    assert poly["div"] == div and poly["sincos"] == 0 and poly["flops"] > native["flops"]
+@pytest.mark.parametrize("suite, in_the_way", [("main", "b.json"), ("main", "b.png"), ("adaptive", "b.json")])
+def test_an_output_path_in_the_way_fails_before_any_work(tmp_path, suite, in_the_way):
+    """A folder where OUT.json or OUT.png goes is refused at once, in one line: no kernel is
+    built, no device listed, nothing measured (the log's first line would say which device)."""
+    (tmp_path / in_the_way).mkdir()
+    r = bench(["--suite", suite, "--quick", "--device", "cpu", "--out", str(tmp_path / "b")], tmp_path)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0, r.stderr
+    assert r.stderr.startswith("dpwarp bench: error: --out: ") and in_the_way in r.stderr and "folder" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [in_the_way]
+
+
+def test_a_full_disk_is_one_line_without_a_resume_promise(tmp_path, capsys, monkeypatch):
+    """ENOSPC while the report is written: one line, exit 1, nothing half-written, and no word of
+    tiles or resuming (the benchmark keeps nothing to resume from)."""
+    from dpwarp import output
+    from dpwarp.bench import cli, runner
+
+    monkeypatch.setattr(runner.Bench, "run", lambda self, devs: None)  # the measurements are not what is tested
+
+    def enospc(path, obj):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(output, "write_json", enospc)
+    monkeypatch.setattr(cli, "write_json", enospc)
+    (tmp_path / "b.json").write_text("{}")  # an earlier report survives
+    assert cli.entry(["--quick", "--device", "cpu", "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("dpwarp bench: error: No space left on device")
+    assert "b.json" in err and "tile" not in err and "resum" not in err
+    assert (tmp_path / "b.json").read_text() == "{}" and sorted(p.name for p in tmp_path.iterdir()) == ["b.json"]
 
 
 def test_stats_and_calibration():
@@ -129,85 +130,6 @@ def test_stats_and_calibration():
 
     n = timing.calibrate(run, target_s=0.05, start=2)
     assert n > calls[0] and calls == sorted(calls)
-
-
-# ---------------------------------------------------------------- the floor's evidence, counted from code
-
-_DUMP = """
-0000000000000000 <_ZL5chainsi>:
-   0:\tvxorps %xmm0,%xmm0,%xmm0
-  10:\tvfmadd213ps %zmm13,%zmm0,%zmm12
-  16:\tvfmadd231pd %ymm1,%ymm2,%ymm3
-  1c:\tvaddss %xmm1,%xmm2,%xmm3
-  20:\tvmulpd 0x40(%rax),%xmm1,%xmm2
-  24:\tvblendmps %zmm1,%zmm2,%zmm3{%k1}
-  2a:\tvdivps %zmm1,%zmm2,%zmm3
-  30:\tdec    %edx
-  32:\tjne    10 <_ZL5chainsi+0x10>
-  34:\tvaddps %zmm1,%zmm2,%zmm3
-  3a:\tjmp    0 <_ZL5chainsi>
-  3c:\tret
-"""
-
-
-def test_object_code_counter_on_a_known_listing(monkeypatch):
-    """Widths from the registers (zmm 512, ymm 256, xmm 128, ss/sd one lane), FMA = 2 flops a
-    lane, selects not arithmetic, the innermost loop only (the jmp loop encloses it)."""
-    monkeypatch.setattr(objcode, "_objdump_text", lambda path: _DUMP)
-    loop = objcode.hot_loop(objcode.disassemble("x.o"))
-    assert loop["instructions"] == 8 and loop["arith"] == 5 and loop["fma"] == 2 and loop["fma_destinations"] == 2
-    assert loop["by_kind_lanes"] == {"add": {1: 1}, "div": {16: 1}, "fma": {4: 1, 16: 1}, "mul": {2: 1}}
-    assert loop["widths_bits"] == {32: 1, 128: 1, 256: 1, 512: 2}
-    assert loop["flop_capacity"] == 32 + 8 + 1 + 2 + 16 and loop["max_lanes"] == 16
-
-
-needs_x86_objdump = pytest.mark.skipif(not (objcode.disassembler() and floor.simd_bits() >= 256),
-                                       reason="needs objdump and an x86-64 CPU with AVX")
-
-
-@needs_x86_objdump
-@pytest.mark.parametrize("scalar", [wp.float32, wp.float64])
-def test_cpu_peak_loop_is_all_fma_at_full_width(scalar):
-    """The peak the floor divides by is the machine's: its loop is nothing but FMAs of the
-    widest register (counted in the object file), one dependent chain for the clock."""
-    bits = floor.simd_bits()
-    kerns = floor._cpu_peak_kernels(scalar, bits)
-    fma, per_pass = kerns["flops"]
-    fma.module.load(wp.get_device("cpu"))
-    loop = objcode.kernel_hot_loop(fma)
-    lanes = bits // (8 * wp.types.type_size_in_bytes(scalar))
-    assert loop["by_kind_lanes"] == {"fma": {lanes: loop["fma"]}} and loop["widths_bits"] == {bits: loop["fma"]}
-    assert loop["fma"] % floor.CPU_CHAINS == 0 and loop["flop_capacity"] == per_pass * loop["fma"] // floor.CPU_CHAINS
-    assert loop["fma_destinations"] == floor.CPU_CHAINS  # independent chains
-    clock = kerns["clock"][0]
-    clock.module.load(wp.get_device("cpu"))
-    cl = objcode.kernel_hot_loop(clock)  # clang may unroll the loop: whole passes, one chain
-    assert set(cl["by_kind_lanes"]) == {"fma"} and cl["fma"] % floor.CLOCK_CHAIN == 0 and cl["fma_destinations"] == 1
-    assert cl["by_kind_lanes"]["fma"] == {1: cl["fma"]}
-    th = floor.theoretical_cpu_peak(scalar, 3.0e9, bits, 2)
-    assert th["flops"] == 2 * floor.FMA_PORTS * lanes * 2 * 3.0e9 and th["lanes"] == lanes
-
-
-@needs_x86_objdump
-@pytest.mark.parametrize("precision", ["float32", "float64"])
-def test_floor_cannot_be_beaten(precision):
-    """Count-based, load-independent: the flops counted per step of the default rk4 lane
-    kernel, spread over the arithmetic instructions of its compiled hot loop, stay below what
-    one instruction of the peak loop does, so floor ≤ time and achieved ≤ 100 %."""
-    from dpwarp.bench.runner import kernel_lanes
-    from dpwarp.flipmap import SCALARS
-
-    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[precision])
-    k.module.load(wp.get_device("cpu"))
-    ops = count_step_ops(k, "poly")
-    loop = objcode.kernel_hot_loop(k)
-    peak = floor._cpu_peak_kernels(SCALARS[precision], floor.simd_bits())["flops"][0]
-    peak.module.load(wp.get_device("cpu"))
-    chk = floor.code_check(loop, ops["flops"], kernel_lanes(precision), objcode.kernel_hot_loop(peak))
-    assert chk["ok"], chk
-    assert chk["lane_loop_flop_capacity_per_step"] >= 0.95 * ops["flops"]  # the count is what the code does
-    fl = floor.floor(ops, {"flops": 1e9, "theoretical_flops": 2e9, "div": 1e9, "sincos": 1e9})
-    assert fl["flops_rate"] == 2e9 and fl["seconds_per_step"] == max(fl["parts_s"].values()) <= fl["serial_seconds_per_step"]
 
 
 _HOST_SHIM = r"""
@@ -272,14 +194,3 @@ extern "C" void run_all(const real* y, const int* a, int* f, int n, int steps, r
     np.testing.assert_array_equal(out > 0, flipped)
     np.testing.assert_array_equal(out[flipped], steps[flipped])
     assert (out[~flipped] == 0).all()
-
-
-def test_register_rows_time_the_flip_map_under_each_cap():
-    """One row per (case, cap), the same map under every cap (CPU kernels ignore the cap)."""
-    from dpwarp.bench.driver_rows import register_rows
-
-    lines = []
-    rows = register_rows("cpu", 16, [("flip", "float32", 2.0)], [0, 64], 1, lines.append)
-    assert [r["cuda_registers"] for r in rows] == [0, 64] and len(lines) == 2
-    assert all(r["same_map"] and r["wall_s"] > 0 and r["pendulum_steps"] > 0 for r in rows)
-    assert rows[0]["pendulum_steps"] == rows[1]["pendulum_steps"]

@@ -1,14 +1,16 @@
-"""The warp-schedule model of ``scripts/refill_model.py`` on maps whose answer is known."""
+"""The warp-schedule model of ``tools/refill_model.py`` on maps whose answer is known."""
 
-import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-spec = importlib.util.spec_from_file_location("refill_model", Path(__file__).parent.parent / "scripts" / "refill_model.py")
-model = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(model)
+ROOT = str(Path(__file__).resolve().parents[1])
+if ROOT not in sys.path:  # the lab tools (tools/) are importable from the repository root
+    sys.path.insert(0, ROOT)
+
+from tools import refill_model as model  # noqa: E402
 
 
 def test_patch_order_is_a_bijection():

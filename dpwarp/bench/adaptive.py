@@ -15,15 +15,14 @@ For one window (point model by default, t_max 30) the benchmark
    right-hand-side evaluations (the fair unit between fixed and adaptive steps).
 
 All runs go through :func:`dpwarp.flipmap.compute_flip_map` (the map's own kernels) on one
-device in one process, so the numbers compare like with like.
+device in one process, so the numbers compare like with like.  ``dpwarp bench --suite
+adaptive`` runs it (:meth:`dpwarp.bench.runner.Bench.adaptive_rows`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import sys
 import time
 
 import numpy as np
@@ -134,31 +133,3 @@ def table(rows: list[Row]) -> str:
         lines.append(f"| {r.method} | {r.setting}{flag} | {r.max_error:.2e} | {r.wall_s:.2f} | {r.pendulum_steps:.3e} | "
                      f"{r.rejected_steps:.3e} | {r.rhs_evaluations:.3e} | {rel} | {relw} |")
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    import argparse
-
-    from .. import devices
-
-    ap = argparse.ArgumentParser(prog="bench_adaptive", description=__doc__.split("\n")[0])
-    ap.add_argument("--res", type=int, default=64, help="map size (default %(default)s; 512 on a GPU)")
-    ap.add_argument("--t-max", type=float, default=30.0, help="default %(default)s")
-    ap.add_argument("--model", default="point", choices=("point", "rod"))
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--target", type=float, default=1e-8, help="flip-time accuracy to reach (default %(default)s)")
-    ap.add_argument("--methods", default="rk4,dopri54,dop853")
-    ap.add_argument("--json", default=None, help="also write the rows to this file")
-    a = ap.parse_args(argv)
-    devices.init()
-    base = RunParams(model=a.model, res=a.res, t_max=a.t_max, dt=0.01, precision="float64")
-    dev = devices.describe(a.device)
-    print(f"bench_adaptive: {a.res}² {a.model} flip map, t_max {a.t_max:g}, float64, target {a.target:g}, on {dev}",
-          file=sys.stderr)
-    rows, n_trusted = measure(base, a.device, a.target, a.methods.split(","), log=lambda m: print(m, file=sys.stderr))
-    print(table(rows))
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump({"device": dev, "res": a.res, "t_max": a.t_max, "model": a.model, "target": a.target,
-                       "trusted_pixels": n_trusted, "rows": [dataclasses.asdict(r) for r in rows]}, f, indent=2)
-    return 0

@@ -13,7 +13,6 @@ import datetime
 import os
 import platform
 import resource
-import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -25,14 +24,15 @@ from .. import __version__, devices
 from ..engine import run_map
 from ..flipmap import SCALARS, pendulum_params
 from ..grid import Tile, axes
-from ..kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, make_flip_kernels
+from ..kernels.flip import REFERENCE, make_fixed_kernel, make_flip_kernels
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams
-from . import baselines, driver_rows, floor, timing
+from . import adaptive, baselines, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
-SUITES = ("main", "variants", "driver")
+PROG = "dpwarp bench"
+SUITES = ("main", "variants", "adaptive")
 
 
 @dataclasses.dataclass
@@ -57,25 +57,17 @@ class Settings:
     baselines: tuple = tuple(baselines.IMPLS)
     accuracy_steps: int = 200
     budget_s: float | None = None  # stop starting new measurements after this many seconds
-    old_src: str | None = None  # driver suite: a source tree of an older revision, measured beside
-    driver_res_cpu: int = 128
-    driver_res_cuda: int = 1024
-    driver_t_max: float = 20.0
-    driver_long: tuple = ((128, 100.0, "rod"), (64, 10000.0, "rod"))  # CPU flip rows: (res, t_max, model)
-    driver_long_cuda: tuple = ((1024, 100.0, "rod"), (1024, 10000.0, "rod"))
-    refill_t_max_cpu: tuple = (100.0,)
-    refill_t_max_cuda: tuple = (100.0, 10000.0)
-    refill_res_cpu: int = 128
-    refill_res_cuda: int = 1024
-    occupancy_res_cuda: tuple = (1024, 512, 256, 180, 128, 90, 64)  # fixed-length rate by pixels in flight
+    # adaptive suite: a reference-grade flip map (point model, float64), RK4 against the adaptive pairs
+    adaptive_res_cpu: int = 64
+    adaptive_res_cuda: int = 512
+    adaptive_t_max: float = 30.0
+    adaptive_target: float = 1e-8  # largest flip-time error allowed on the trusted pixels
+    adaptive_methods: tuple = ("rk4", "dopri54", "dop853")
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
-                    driver_res_cpu=16, driver_res_cuda=64, driver_t_max=2.0, driver_long=((16, 4.0, "rod"),),
-                    driver_long_cuda=((64, 4.0, "rod"),), refill_t_max_cpu=(4.0,), refill_t_max_cuda=(4.0,),
-                    refill_res_cpu=16, refill_res_cuda=64, occupancy_res_cuda=(64, 32),
-                    repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
+                    adaptive_res_cpu=16, adaptive_res_cuda=64, adaptive_t_max=5.0, repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
         return cls(**base)
@@ -89,9 +81,12 @@ class Settings:
     def sweep(self, device):
         return self.sweep_cuda if device.startswith("cuda") else self.sweep_cpu
 
+    def adaptive_res(self, device):
+        return self.adaptive_res_cuda if device.startswith("cuda") else self.adaptive_res_cpu
+
 
 def log(msg: str) -> None:
-    print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+    print(f"{PROG}: {time.strftime('%H:%M:%S')} {msg}", file=sys.stderr, flush=True)
 
 
 def available_devices() -> tuple[list[str], list[dict]]:
@@ -139,14 +134,11 @@ class Bench:
         self.records: list[dict] = []
         self.compile: list[dict] = []
         self.skipped: list[dict] = []
-        self.floors: list[dict] = []
-        self.peaks: list[dict] = []
         self.sweeps: list[dict] = []
         self.accuracy: list[dict] = []
         self.variants: list[dict] = []
         self.divergence: list[dict] = []
-        self.driver_maps: list[dict] = []
-        self.driver_refill: list[dict] = []
+        self.adaptive: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -344,62 +336,6 @@ class Bench:
                                       median_abs_err_rad=float(np.median(err)), p99_abs_err_rad=float(np.quantile(err, 0.99)),
                                       max_abs_err_rad=float(err.max())))
 
-    # ------------------------------------------------------------------ floor
-
-    def main_floor(self, device: str) -> None:
-        for prec, fast in precisions_for(device, self.s):
-            try:
-                pk = floor.measure_peaks(device, prec, fast, target_s=0.02 if self.s.quick else 0.1)
-            except Exception as e:  # noqa: BLE001
-                self.skipped.append({"what": "peaks", "device": device, "precision": prec, "reason": str(e)})
-                continue
-            self.peaks.append(dict(device=device, precision=prec, fast_math=fast, **pk))
-            opt = KernelOptions(fast_math=fast)
-            trig = opt.trig_for(device.startswith("cuda"))
-            k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[prec], device=device, fast_math=fast)
-            ops = floor.count_step_ops(k, trig)
-            if ops is None:
-                self.skipped.append({"what": "op count", "device": device, "reason": "kernel source not in Warp's cache"})
-                continue
-            fl = floor.floor(ops, pk)
-            got = [r for r in self.records if r["impl"] == "dpwarp-kernel" and r["device"] == device and r["precision"] == prec and r["fast_math"] == fast]
-            eng = [r for r in self.records if r["impl"] == "dpwarp-engine" and r["device"] == device and r["precision"] == prec
-                   and r["fast_math"] == fast and r["integrator"] == "rk4" and r["mode"] == "fixed"]
-            measured = got[0]["steps_per_s"] if got else (eng[0]["steps_per_s"] if eng else None)
-            extra = {}
-            if not device.startswith("cuda"):
-                extra = self._cpu_floor_code(k, ops, prec, pk, measured)
-            self.floors.append(dict(device=device, precision=prec, fast_math=fast, trig=trig, ops_per_step=ops, peaks=pk, **fl,
-                                    measured_steps_per_s=measured,
-                                    achieved=(measured / fl["steps_per_s"]) if measured else None, **extra))
-            log(f"floor {device} {prec}{'+fast' if fast else ''}: {ops['flops']} flop + {ops['div']} div + {ops['sincos']} sincos per step "
-                f"-> {fl['steps_per_s']:.3e} steps/s at peak; measured {measured or float('nan'):.3e} "
-                f"({(measured or 0) / fl['steps_per_s']:.0%})")
-
-    def _cpu_floor_code(self, kernel, ops, prec, pk, measured) -> dict:
-        """The CPU floor's evidence: the lane kernel's hot loop as compiled (vector widths,
-        FMAs), the count-based check that the floor cannot be beaten, the fraction of the
-        theoretical FMA limit reached."""
-        from . import objcode
-
-        lanes = kernel_lanes(prec)
-        out = {"fma_limit_fraction": (measured * ops["flops"] / pk["theoretical_flops"]) if measured else None}
-        try:
-            loop = objcode.kernel_hot_loop(kernel)
-        except (objcode.ObjdumpMissing, OSError, subprocess.CalledProcessError) as e:
-            self.skipped.append({"what": "object code", "device": "cpu", "reason": str(e)})
-            return out
-        out["kernel_code"] = dict(loop or {}, lanes=lanes, arith_per_step=(loop["arith"] / lanes) if loop else None)
-        if loop and pk["code"].get("flops"):
-            out["code_check"] = floor.code_check(loop, ops["flops"], lanes, pk["code"]["flops"])
-        th, code = pk["theoretical"], pk["code"].get("flops") or {}
-        log(f"peak cpu {prec}: measured {pk['flops']:.3e} flop/s on {pk['cores']} cores ({pk['flops_one_core']:.3e} on one: "
-            f"{pk['fma_per_cycle_one_core']:.2f} FMA/cycle, scaling {pk['core_scaling']:.2f}x); theoretical {th['flops']:.3e} = "
-            f"{th['cores']} cores x {th['fma_ports']} FMA pipes x {th['lanes']} lanes x 2 flop x {th['clock_hz'] / 1e9:.2f} GHz; "
-            f"peak loop {code.get('fma', 0)} FMA at {sorted(code.get('widths_bits', {}))} bits; kernel loop "
-            f"{(loop or {}).get('arith', 0)} arith ({(loop or {}).get('fma', 0)} FMA) at {sorted((loop or {}).get('widths_bits', {}))} bits per {lanes} lanes")
-        return out
-
     # ------------------------------------------------------------------ sweep
 
     def main_sweep(self, device: str) -> None:
@@ -525,43 +461,28 @@ class Bench:
         for d in devs:
             log(f"device {devices.describe(d)}")
             if self.s.suite == "main":
-                for name, fn in (("compile", self.compile_all), ("baselines", self.main_baselines), ("floor", self.main_floor),
+                for name, fn in (("compile", self.compile_all), ("baselines", self.main_baselines),
                                  ("sweep", self.main_sweep), ("engine runs", self.main_engine)):  # the long matrix last
                     self.section(name, fn, d)
-            elif self.s.suite == "driver":
-                for name, fn in (("driver refill", self.driver_refill_rows), ("driver maps", self.driver_map_rows)):
-                    self.section(name, fn, d)
+            elif self.s.suite == "adaptive":
+                self.section("adaptive", self.adaptive_rows, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
                     self.section(name, fn, d)
 
-    # ------------------------------------------------------------------ driver
+    # ------------------------------------------------------------------ adaptive
 
-    def driver_map_rows(self, device: str) -> None:
-        """Every map kind's rate (rk4, point model), beside the same runs of ``old_src``."""
-        cuda = device.startswith("cuda")
-        res = self.s.driver_res_cuda if cuda else self.s.driver_res_cpu
-        reps = max(1, self.s.repeats // 2)
-        stop = lambda: self.out_of_time("driver maps")  # noqa: E731
-        for lres, ltmax, lmodel in (self.s.driver_long_cuda if cuda else self.s.driver_long):
-            # the flip map where refill matters: long runs (Wikipedia's image is rod, t_max 10000)
-            self.driver_maps += driver_rows.map_rates(device, lres, ltmax, 1 if ltmax > 1000 else reps, self.s.old_src,
-                                                      log, precisions=("float32",), kinds=(("flip", {}),), stop=stop,
-                                                      model=lmodel)
-        self.driver_maps += driver_rows.map_rates(device, res, self.s.driver_t_max, reps, self.s.old_src, log,
-                                                  precisions=self.s.precisions, stop=stop)
-
-    def driver_refill_rows(self, device: str) -> None:
-        """The flip map with lane refill on and off: effective vs fixed-length rate, useful lanes."""
-        cuda = device.startswith("cuda")
-        res = self.s.refill_res_cuda if cuda else self.s.refill_res_cpu
-        tmaxes = self.s.refill_t_max_cuda if cuda else self.s.refill_t_max_cpu
-        self.driver_refill += driver_rows.refill_rows(device, res, tmaxes, max(1, self.s.repeats // 2), log,
-                                                      stop=lambda: self.out_of_time("driver refill"))
-        if cuda:  # what the last launches' few pixels can reach
-            self.driver_refill += driver_rows.occupancy_rows(device, self.s.occupancy_res_cuda, max(1, self.s.repeats // 2),
-                                                             log, stop=lambda: self.out_of_time("driver refill"))
+    def adaptive_rows(self, device: str) -> None:
+        """The cheapest setting of each method that reaches ``adaptive_target`` on a reference-grade
+        flip map, with its wall time and rhs evaluations (:func:`dpwarp.bench.adaptive.measure`)."""
+        res = self.s.adaptive_res(device)
+        base = RunParams(model="point", res=res, t_max=self.s.adaptive_t_max, dt=0.01, precision="float64")
+        log(f"adaptive {device}: {res}² point flip map, t_max {base.t_max:g}, float64, target {self.s.adaptive_target:g}")
+        rows, trusted = adaptive.measure(base, device, self.s.adaptive_target, self.s.adaptive_methods, log=log)
+        self.adaptive.append(dict(device=device, device_name=devices.describe(device), res=res, t_max=base.t_max,
+                                  model=base.model, precision=base.precision, target=self.s.adaptive_target,
+                                  trusted_pixels=trusted, rows=[dataclasses.asdict(r) for r in rows]))
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -570,7 +491,7 @@ class Bench:
             if m is not None:
                 versions[mod] = getattr(m, "__version__", "?")
         return {
-            "schema": "dpwarp-bench/1",
+            "schema": "dpwarp-bench/2",
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "command": command,
             "machine": {"host": platform.node(), "platform": platform.platform(), "cpu": _cpu_name(), "cpu_count": os.cpu_count()},
@@ -581,20 +502,12 @@ class Bench:
             "compile": self.compile,
             "records": self.records,
             "accuracy": self.accuracy,
-            "peaks": self.peaks,
-            "floor": self.floors,
             "sweep": self.sweeps,
             "variants": self.variants,
             "lane_efficiency": self.divergence,
-            "driver_maps": self.driver_maps,
-            "driver_refill": self.driver_refill,
+            "adaptive": self.adaptive,
             "skipped": self.skipped,
         }
-
-
-def kernel_lanes(prec: str) -> int:
-    """Pixels per CPU thread of the default rk4 kernel in ``prec``."""
-    return KernelOptions().resolved(INTEGRATORS["rk4"], SCALARS[prec]).lanes
 
 
 def _whole(res):
@@ -613,7 +526,7 @@ def _cpu_name() -> str:
 
 
 def table(rep: dict) -> str:
-    """The short table printed last: throughput of every main record, ratios, floors."""
+    """The short table printed last: throughput of every record, ratios, accuracy, variants, adaptive rows."""
     lines = []
     recs = rep["records"]
     if recs:
@@ -627,31 +540,15 @@ def table(rep: dict) -> str:
     for a in rep["accuracy"]:
         lines.append(f"accuracy {a['impl']:14s} {a['device']:7s} {a['precision'] + ('+fast' if a['fast_math'] else ''):12s} "
                      f"t={a['t']:g}: median |Δθ| {a['median_abs_err_rad']:.1e} rad, p99 {a['p99_abs_err_rad']:.1e}")
-    for p in rep["peaks"]:
-        th = p.get("theoretical")
-        lines.append(f"peak  {p['device']:7s} {p['precision'] + ('+fast' if p['fast_math'] else ''):12s} measured {p['flops'] / 1e9:8.1f} Gflop/s"
-                     + (f", theoretical {th['flops'] / 1e9:.1f} = {th['cores']} cores x {th['fma_ports']} FMA x {th['lanes']} lanes x 2 x "
-                        f"{th['clock_hz'] / 1e9:.2f} GHz ({p['flops'] / th['flops']:.0%}); one core {p['fma_per_cycle_one_core']:.2f} FMA/cycle, "
-                        f"2 cores {p['core_scaling']:.2f}x; peak loop {(p['code'].get('flops') or {}).get('fma', '?')} FMA "
-                        f"{_bits((p['code'].get('flops') or {}).get('widths_bits', {}))} bit" if th else ""))
-    for f in rep["floor"]:
-        kc = f.get("kernel_code")
-        lines.append(f"floor {f['device']:7s} {f['precision'] + ('+fast' if f['fast_math'] else ''):12s} {f['ops_per_step']['flops']} flop "
-                     f"+ {f['ops_per_step']['div']} div + {f['ops_per_step']['sincos']} sincos/step: limit {f['steps_per_s'] / 1e6:.1f} "
-                     f"Msteps/s, achieved " + (f"{f['achieved']:.0%}" if f["achieved"] is not None else "- (kernel not timed)")
-                     + (f", FMA limit {f['fma_limit_fraction']:.0%}" if f.get("fma_limit_fraction") else "")
-                     + (f"; kernel loop {kc['arith']} arith ({kc['fma']} FMA, {_bits(kc['widths_bits'])} bit) per {kc['lanes']} lanes" if kc else ""))
     for v in rep["variants"]:
         lines.append(f"variant {v['device']:7s} {v['precision']:8s} {v['mode']:5s} {v['variant']:34s} {v['steps_per_s'] / 1e6:10.1f} Msteps/s")
-    lines += driver_rows.table_lines(rep)
+    for a in rep.get("adaptive", []):
+        lines.append(f"adaptive {a['device']} {a['res']}² {a['model']} flip map, t_max {a['t_max']:g}, {a['precision']}: "
+                     f"flip times within {a['target']:g} on {a['trusted_pixels']} trusted pixels")
+        lines.append(adaptive.table([adaptive.Row(**r) for r in a["rows"]]))
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)
-
-
-def _bits(widths: dict) -> list[int]:
-    """Register widths of a counted loop, ascending (JSON keys are strings)."""
-    return sorted(int(b) for b in widths)
 
 
 def chart_series(rep: dict) -> dict:

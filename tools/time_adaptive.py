@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Wall time of the adaptive flip map on the CPU: ``python scripts/time_adaptive.py [RES]``.
+"""Wall time of the adaptive flip map on the CPU: ``python -m tools.time_adaptive [RES]``.
 
 Point model, RES² (default 128), t_max 30, float64, rtol 1e-10 (atol rtol/100), dop853 then
 dopri54; each compiled first on an 8² map, then the best of two runs; prints wall seconds,

@@ -1,6 +1,6 @@
 """Compile every CUDA path of the map kernels ahead of time (NVRTC, no GPU needed).
 
-``python scripts/compile_cuda.py [--arch 90] [--quick]``: builds the CUDA form of every
+``python -m tools.compile_cuda [--arch 90] [--quick]``: builds the CUDA form of every
 map's advance and start kernels (each observer, float32 and float64, refill on and off,
 fast math on and off; ``--quick``: refill on, accurate maths only) and of the
 fixed-length kernel, and compiles each module with ``wp.compile_aot_module``; a CUDA-only

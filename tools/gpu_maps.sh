@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Sensitivity maps on a GPU: every map at R² (default 1024²) in float64/float32, and a 9-panel FTLE atlas,
 # then a table of wall time, compute time, pendulum-steps and steps/s, and the tangent-step cost ratios.
-# Usage: D=cuda:0 R=1024 AR=256 bash scripts/gpu_maps.sh OUTDIR
+# Usage: D=cuda:0 R=1024 AR=256 bash tools/gpu_maps.sh OUTDIR
 set -uo pipefail
-D=${D:-cuda:0}; R=${R:-1024}; AR=${AR:-256}; O=${1:?usage: gpu_maps.sh OUTDIR}/maps; mkdir -p "$O"
+D=${D:-cuda:0}; R=${R:-1024}; AR=${AR:-256}; O=${1:?usage: gpu_maps.sh OUTDIR}/maps; mkdir -p "$O"; O=$(cd "$O" && pwd)
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # tools/ and dpwarp/ importable
 A="--res $R --t-max 100 --dt 0.01 --model point --device $D --discard-tiles --quiet"
 b(){ n=$1; shift; s=$(date +%s.%N); python scripts/flipmap.py $A --out $O/$n "$@" >$O/$n.log 2>&1 || echo "$n FAILED: $(tail -1 $O/$n.log)"; echo "$s $(date +%s.%N)" >$O/$n.wall; rm -f $O/$n.npy $O/$n.status.npy; }
 for p in float64 float32; do for m in flip energy ftle trust; do b ${m}_$p --map $m --precision $p; done; done

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Proves the CUDA path on a GPU machine: the test suite on cuda:0, then flip maps at 1024² and 4096²
 # in float32 and float64 on the GPU, and Wikipedia's t_max = 10000 image at 1024².
-# Usage: bash scripts/gpu_check.sh OUTDIR   (SKIP_TESTS=1: the flip maps only)   (needs `import warp` and `import dpwarp` to work)
+# Usage: bash tools/gpu_check.sh OUTDIR   (SKIP_TESTS=1: the flip maps only)   (needs `import warp` and `import dpwarp` to work)
 set -uo pipefail
 out=${1:?usage: gpu_check.sh OUTDIR}
-mkdir -p "$out" /tmp/dpwarp-maps
+mkdir -p "$out" /tmp/dpwarp-maps; out=$(cd "$out" && pwd)
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # tools/ and dpwarp/ importable
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
 # the device copy of Warp ships without its CPU compiler (warp-clang), so only the CUDA half of the
 # suite runs there; the CPU half runs in CI

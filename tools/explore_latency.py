@@ -9,8 +9,8 @@ to the first coarse tile, to the whole coarse view, and to the whole full view, 
 latencies, and pendulum-steps per second; and as the baseline, measured in the same run,
 ``compute_map`` of the same window in one call with the engine's default tiling.
 
-    python3 scripts/explore_latency.py --device cpu --view 512 --out latency.json
-    python3 scripts/explore_latency.py --device cuda:0 --view 1024 --t-max 100   # the GPU target: about 1 s
+    python3 -m tools.explore_latency --device cpu --view 512 --out latency.json
+    python3 -m tools.explore_latency --device cuda:0 --view 1024 --t-max 100   # the GPU target: about 1 s
 """
 
 from __future__ import annotations

@@ -18,8 +18,8 @@ with ``s_k`` the distinct per-pixel step counts in increasing order and ``n_k`` 
 that need at least ``s_k`` steps.  That is a model (equal pace is not always the best order
 when R bends), printed beside the two floors, which are strict.
 
-    python scripts/tail_bound.py measure --device cuda:0 --out tail      # on the GPU machine
-    python scripts/tail_bound.py report tail                              # anywhere
+    python -m tools.tail_bound measure --device cuda:0 --out tail      # on the GPU machine
+    python -m tools.tail_bound report tail                              # anywhere
 
 ``measure`` writes ``tail/tail.json`` (occupancy rows, each map's wall time) and
 ``tail/steps.npz`` (each map's per-pixel pendulum-steps, int32 (res, res); 0 for skipped
@@ -37,7 +37,7 @@ import numpy as np
 
 
 def measure(device: str, res: int, t_maxes, sizes, out: Path) -> None:
-    from dpwarp.bench.driver_rows import occupancy_rows
+    from tools.lab.driver_rows import occupancy_rows
     from dpwarp.engine import run_map
     from dpwarp.map_jobs import FlipTile
     from dpwarp.params import RunParams

@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Every GPU measurement of the project in one lease, in priority order, each step bounded in time.
 # Start it detached on the GPU machine and poll the log (the lease tool's calls are at most 10 min):
-#   setsid nohup bash scripts/gpu_session.sh /tmp/gpu > /tmp/gpu/session.log 2>&1 &
+#   setsid nohup bash tools/gpu_session.sh /tmp/gpu > /tmp/gpu/session.log 2>&1 &
 # Each step's full output is OUTDIR/STEP.log (sub-scripts write their own files under OUTDIR/STEP/);
 # session.log holds each step's exit code, wall time and last lines; OUTDIR/DONE marks the end.
 # Warp on the GPU machine has no CPU compiler, so only the CUDA half of the suite runs there.
 set -uo pipefail
-O=${1:?usage: gpu_session.sh OUTDIR}; mkdir -p "$O"
-export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-$PWD}
+O=${1:?usage: gpu_session.sh OUTDIR}; mkdir -p "$O"; O=$(cd "$O" && pwd)
+export PYTHONUNBUFFERED=1
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # tools/ and dpwarp/ importable
 step() {  # name, limit in seconds, command...
     local name=$1 lim=$2; shift 2
     [ -e "$O/SKIP_$name" ] && { echo "== $name skipped"; return; }
@@ -20,15 +21,15 @@ python -c "import warp as wp; wp.init(); print('warp', wp.__version__, wp.get_cu
 # the CUDA half of the suite, 8 processes (NVRTC compiles on the host's cores; pytest-xdist where present);
 # TESTS narrows it (e.g. TESTS="tests/test_optimised_kernels.py tests/test_reference_maps.py")
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
-step driver 360 bash scripts/gpu_driver.sh "$O/driver"
-step tail 240 bash scripts/gpu_tail.sh "$O/tail"
-step registers 240 bash scripts/gpu_registers.sh "$O/registers"
-step bench_main 240 python scripts/bench.py --suite main --device cuda:0 --budget 180 --out "$O/bench_main"
+step driver 360 bash tools/gpu_driver.sh "$O/driver"
+step tail 240 bash tools/gpu_tail.sh "$O/tail"
+step registers 240 bash tools/gpu_registers.sh "$O/registers"
+step bench_main 240 python -m dpwarp bench --suite main --device cuda:0 --budget 180 --out "$O/bench_main"
 step cuda_tests 330 env DPWARP_TEST_DEVICES=cuda:0 python -m pytest -q $X -p no:cacheprovider -k cuda -rfE ${TESTS:-tests}
-step bench_variants 200 python scripts/bench.py --suite variants --device cuda:0 --budget 150 --out "$O/bench_variants"
-step maps 200 bash scripts/gpu_maps.sh "$O"
-[ -f scripts/gpu_adaptive.sh ] && step adaptive 240 bash scripts/gpu_adaptive.sh "$O"
-step animate 180 bash scripts/gpu_animate.sh "$O"
-step flipmaps 180 env SKIP_TESTS=1 bash scripts/gpu_check.sh "$O/flipmaps"
-step explore 100 python scripts/explore_latency.py --device cuda:0 --view 1024 --tile-px 512 --t-max 100 --out "$O/explore_latency.json"
+step bench_variants 200 python -m dpwarp bench --suite variants --device cuda:0 --budget 150 --out "$O/bench_variants"
+step maps 200 bash tools/gpu_maps.sh "$O"
+[ -f tools/gpu_adaptive.sh ] && step adaptive 240 bash tools/gpu_adaptive.sh "$O"
+step animate 180 bash tools/gpu_animate.sh "$O"
+step flipmaps 180 env SKIP_TESTS=1 bash tools/gpu_check.sh "$O/flipmaps"
+step explore 100 python -m tools.explore_latency --device cuda:0 --view 1024 --tile-px 512 --t-max 100 --out "$O/explore_latency.json"
 touch "$O/DONE"; echo "== all done $(date -u +%T)"

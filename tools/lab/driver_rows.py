@@ -1,4 +1,4 @@
-"""Benchmark rows of the advance driver (``bench.py --suite driver``).
+"""Lab rows of the advance driver (:mod:`tools.lab.driver`, ``tools/gpu_driver.sh``, ``tools/gpu_registers.sh``).
 
 * **map rates**: every map kind's pendulum-steps per second through the engine (rk4,
   point model, float32 and float64), with the same numbers measured by the code of an
@@ -25,15 +25,15 @@ import time
 
 import numpy as np
 
-from ..engine import run_map
-from ..grid import Tile
-from ..kernels.status import Status
-from ..kernels.driver import KernelOptions
-from ..map_jobs import FlipTile
-from ..maps import MapOptions, compute_map
-from ..params import RunParams
-from . import timing
-from .jobs import FixedTile, factory
+from dpwarp.bench import timing
+from dpwarp.bench.jobs import FixedTile, factory
+from dpwarp.engine import run_map
+from dpwarp.grid import Tile
+from dpwarp.kernels.driver import KernelOptions
+from dpwarp.kernels.status import Status
+from dpwarp.map_jobs import FlipTile
+from dpwarp.maps import MapOptions, compute_map
+from dpwarp.params import RunParams
 
 KINDS = (("flip", {}), ("ftle", {}), ("horizon", {}), ("energy", {}), ("trust", {}))
 
@@ -252,8 +252,8 @@ def cuda_c_flip_row(device: str, p: RunParams, repeats: int, log, flipped_new: n
     pixel-steps it needed ÷ wall, and the fraction of starts whose flipped/unflipped verdict
     agrees with dpwarp's (``flipped_new``, bool (res, res)).  Raises
     :class:`~dpwarp.bench.baselines.Unavailable` without CuPy."""
-    from ..kernels.models import MODELS
-    from .baselines import cuda_c_kernel
+    from dpwarp.kernels.models import MODELS
+    from dpwarp.bench.baselines import cuda_c_kernel
 
     cupy, index, kernel, _ = cuda_c_kernel(device, p.precision, "rk4_flip")
 

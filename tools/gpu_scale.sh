@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Tiled path on one GPU: 4096² kill-and-resume byte comparison, tiled file == in-memory map, then a
 # 16384² tiled run (t_max 100) with wall time, host peak RSS and GPU memory sampled every 100 ms.
-# Usage: bash scripts/gpu_scale.sh OUTDIR
+# Usage: bash tools/gpu_scale.sh OUTDIR
 set -u
 OUT=${1:?usage: gpu_scale.sh OUTDIR}
-W=/tmp/dps;mkdir -p $W $OUT;rm -rf $W/[ab]*
+W=/tmp/dps;mkdir -p $W $OUT;rm -rf $W/[ab]*;OUT=$(cd "$OUT" && pwd)
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # tools/ and dpwarp/ importable
 F="python scripts/flipmap.py --device cuda:0 --quiet";T="--res 4096 --tile 512";$F --res 64 --t-max 1 --out $W/warm
 $F $T --out $W/a;$F $T --out $W/b & P=$!
 until [ $(ls $W/b.tiles/tiles 2>/dev/null|grep -c tile$) -ge 16 ]||! kill -0 $P;do sleep 0.02;done;kill -9 $P;wait $P

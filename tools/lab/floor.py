@@ -1,5 +1,9 @@
 """The arithmetic floor: operations per step counted from the kernel, over peak rates.
 
+``python -m tools.lab.floor [--device cpu] [--precision float32,float64] [--quick]``
+measures the peaks, counts the default rk4 fixed-length kernel's operations, times that
+kernel on a grid and prints how close it comes to the floor (docs/cpu-peak.md).
+
 :func:`count_step_ops` reads the C++/CUDA source Warp generated for a compiled kernel
 (Warp's kernel cache) and counts, in the integrator's step function and everything it
 calls, the floating-point operations each line performs (``wp::add``/``sub``/``mul``
@@ -37,7 +41,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ..kernels.models import sincos_native
+from dpwarp.kernels.models import sincos_native
 
 _FUNC = re.compile(r"^static (?:CUDA_CALLABLE )?(?:WP_FORCEINLINE |WP_NOINLINE |inline )*(.+?)\s+(\w+)\(")
 _DECL = re.compile(r"^\s+(?:const\s+)?(wp::[\w:]+(?:<[^>]*>)?)\s+(var_\w+)\s*[;=]")
@@ -546,3 +550,129 @@ def floor(ops: dict, peaks: dict) -> dict:
     bound = max(parts.values())
     return {"seconds_per_step": bound, "serial_seconds_per_step": sum(parts.values()), "parts_s": parts,
             "flops_rate": rate, "steps_per_s": 1.0 / bound if bound > 0 else float("inf")}
+
+
+# ------------------------------------------------------------------------------ the tool
+
+
+def kernel_lanes(prec: str) -> int:
+    """Pixels per CPU thread of the default rk4 kernel in ``prec``."""
+    from dpwarp.flipmap import SCALARS
+    from dpwarp.kernels.driver import KernelOptions
+    from dpwarp.kernels.integrators import INTEGRATORS
+
+    return KernelOptions().resolved(INTEGRATORS["rk4"], SCALARS[prec]).lanes
+
+
+def kernel_rate(device: str, precision: str, fast_math: bool, res: int, repeats: int, target_s: float) -> float:
+    """Pendulum-steps/s of the default rk4 fixed-length kernel launched on a res² grid (the
+    benchmark's ``dpwarp-kernel`` row: median of ``repeats`` after a warm-up)."""
+    from dpwarp.bench import baselines, timing
+    from dpwarp.bench.runner import grid_states
+    from dpwarp.flipmap import pendulum_params
+    from dpwarp.kernels.models import MODELS
+    from dpwarp.params import RunParams
+
+    params = RunParams(model="rod")
+    coeffs = MODELS["rod"].host_coefficients(*params.physical_constants())
+    impl = baselines.DpwarpKernelImpl(device, precision, fast_math, 0.01, coeffs, model="rod",
+                                      params=pendulum_params(params))
+    impl.load(grid_states(res), (res, res))
+    steps = timing.calibrate(impl.run, target_s, start=4)
+    st = timing.repeat(lambda: impl.run(steps), repeats)
+    return res * res * steps / st["median_s"]
+
+
+def measure_floor(device: str, precision: str, fast_math: bool = False, res: int = 256, repeats: int = 3,
+                  quick: bool = False) -> dict:
+    """Peaks, operation count, floor and the kernel's measured rate of one (device, precision)."""
+    from dpwarp.flipmap import SCALARS
+    from dpwarp.kernels.driver import KernelOptions, make_fixed_kernel
+    from dpwarp.kernels.integrators import INTEGRATORS
+    from dpwarp.kernels.models import MODELS
+
+    pk = measure_peaks(device, precision, fast_math, target_s=0.02 if quick else 0.1)
+    trig = KernelOptions(fast_math=fast_math).trig_for(device.startswith("cuda"))
+    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[precision], device=device, fast_math=fast_math)
+    k.module.load(wp.get_device(device))
+    measured = kernel_rate(device, precision, fast_math, res, repeats, 0.05 if quick else 1.0)
+    ops = count_step_ops(k, trig)
+    if ops is None:
+        raise RuntimeError("the kernel's generated source is not in Warp's kernel cache")
+    fl = floor(ops, pk)
+    rec = dict(device=device, precision=precision, fast_math=fast_math, trig=trig, ops_per_step=ops, peaks=pk, **fl,
+               res=res, measured_steps_per_s=measured, achieved=measured / fl["steps_per_s"])
+    if not device.startswith("cuda"):
+        from . import objcode
+
+        lanes = kernel_lanes(precision)
+        rec["fma_limit_fraction"] = measured * ops["flops"] / pk["theoretical_flops"]
+        try:
+            loop = objcode.kernel_hot_loop(k)
+        except (objcode.ObjdumpMissing, OSError, subprocess.CalledProcessError) as e:
+            rec["object_code"] = f"not counted: {e}"
+        else:
+            rec["kernel_code"] = dict(loop or {}, lanes=lanes, arith_per_step=(loop["arith"] / lanes) if loop else None)
+            if loop and pk["code"].get("flops"):
+                rec["code_check"] = code_check(loop, ops["flops"], lanes, pk["code"]["flops"])
+    return rec
+
+
+def _bits(widths: dict) -> list[int]:
+    """Register widths of a counted loop, ascending (JSON keys are strings)."""
+    return sorted(int(b) for b in widths)
+
+
+def lines(rec: dict) -> list[str]:
+    """The peak and floor lines of one record."""
+    p, tag = rec["peaks"], rec["precision"] + ("+fast" if rec["fast_math"] else "")
+    th, code = p.get("theoretical"), (p.get("code") or {}).get("flops") or {}
+    out = [f"peak  {rec['device']:7s} {tag:12s} measured {p['flops'] / 1e9:8.1f} Gflop/s"
+           + (f", theoretical {th['flops'] / 1e9:.1f} = {th['cores']} cores x {th['fma_ports']} FMA x {th['lanes']} lanes x 2 x "
+              f"{th['clock_hz'] / 1e9:.2f} GHz ({p['flops'] / th['flops']:.0%}); one core {p['fma_per_cycle_one_core']:.2f} "
+              f"FMA/cycle, {p['cores']} cores {p['core_scaling']:.2f}x; peak loop {code.get('fma', '?')} FMA "
+              f"{_bits(code.get('widths_bits', {}))} bit" if th else "")]
+    ops, kc = rec["ops_per_step"], rec.get("kernel_code")
+    out.append(f"floor {rec['device']:7s} {tag:12s} {ops['flops']} flop + {ops['div']} div + {ops['sincos']} sincos/step: "
+               f"limit {rec['steps_per_s'] / 1e6:.1f} Msteps/s, kernel {rec['measured_steps_per_s'] / 1e6:.1f} Msteps/s "
+               f"({rec['res']}², wall clock), achieved {rec['achieved']:.0%}"
+               + (f", FMA limit {rec['fma_limit_fraction']:.0%}" if rec.get("fma_limit_fraction") else "")
+               + (f"; kernel loop {kc['arith']} arith ({kc['fma']} FMA, {_bits(kc['widths_bits'])} bit) per {kc['lanes']} lanes"
+                  if kc else ""))
+    return out
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+    import sys
+
+    from dpwarp import devices
+
+    ap = argparse.ArgumentParser(prog="tools.lab.floor", description=__doc__.split("\n")[0])
+    ap.add_argument("--device", default="cpu", help="cpu or cuda:N (default cpu)")
+    ap.add_argument("--precision", default="float32,float64", help="comma list (default %(default)s)")
+    ap.add_argument("--fast-math", action="store_true", help="also measure with fast math (CUDA --use_fast_math)")
+    ap.add_argument("--res", type=int, default=256, help="grid the kernel is timed on (default %(default)s)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="short calibration runs (seconds)")
+    ap.add_argument("--json", default=None, help="also write the records to this file")
+    a = ap.parse_args(argv)
+    devices.init()
+    recs = []
+    try:
+        for prec in a.precision.split(","):
+            for fast in (False, True) if a.fast_math else (False,):
+                recs.append(measure_floor(a.device, prec.strip(), fast, a.res, a.repeats, a.quick))
+                print("\n".join(lines(recs[-1])), flush=True)
+        if a.json:
+            with open(a.json, "w", encoding="utf-8") as f:
+                json.dump(recs, f, indent=1, default=float)
+    except (RuntimeError, ValueError, KeyError, OSError) as e:
+        print(f"tools.lab.floor: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -19,7 +19,7 @@ a GPU from the kernel's own counts).  Input: a ``.npy`` of per-pixel pendulum-st
 tile; ``--threads`` defaults to an H100's 132 SMs × 1024 scaled to the tile's pixels
 relative to 1024².
 
-    python scripts/refill_model.py steps.npy --chunk 25000 --chunk 100000
+    python -m tools.refill_model steps.npy --chunk 25000 --chunk 100000
 """
 
 import argparse

@@ -3,11 +3,11 @@
 # 1024² flip map growing over 600 frames; prints each run's wall time and where the time went
 # (integration vs colouring vs host drawing vs encoding; the stages overlap), and stills of a few frames.
 # Bounded: the runs have limits of 70, 60 and 45 s (under 3 min in all).
-# Usage: D=cuda:0 R=1024 N=600 bash scripts/gpu_animate.sh OUTDIR
+# Usage: D=cuda:0 R=1024 N=600 bash tools/gpu_animate.sh OUTDIR
 # PyAV must be importable; without network, point AV_WHEEL at a wheel file (pip install --no-index).
 set -uo pipefail
-D=${D:-cuda:0}; R=${R:-1024}; N=${N:-600}; O=${1:?usage: gpu_animate.sh OUTDIR}/animate; mkdir -p "$O"
-export PYTHONPATH=${PYTHONPATH:-$PWD}
+D=${D:-cuda:0}; R=${R:-1024}; N=${N:-600}; O=${1:?usage: gpu_animate.sh OUTDIR}/animate; mkdir -p "$O"; O=$(cd "$O" && pwd)
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # tools/ and dpwarp/ importable
 if ! python3 -c "import av" 2>/dev/null; then
     if [ -n "${AV_WHEEL:-}" ]; then python3 -m pip install -q --no-index "$AV_WHEEL" || exit 1
     else echo "PyAV is not installed: pip install av (or AV_WHEEL=path/to/av-*.whl)"; exit 1; fi

@@ -4,12 +4,13 @@
 # needed / wall time, against the same kernel's fixed-length rate; useful lane fraction counted by the
 # kernel), and Wikipedia's t_max = 10000 map (rod, 1024²) with 512 and 2048 refill threads per SM
 # (the default 1024 is in the bench rows).  Most of the time is NVRTC compiling ~20 modules.
-# Usage: [BUDGET=seconds] bash scripts/gpu_driver.sh OUTDIR   (needs `import warp` and `import dpwarp` to work)
+# Usage: [BUDGET=seconds] bash tools/gpu_driver.sh OUTDIR   (needs `import warp` and `import dpwarp` to work)
 set -uo pipefail
-out=${1:?usage: gpu_driver.sh OUTDIR}; mkdir -p "$out"
+out=${1:?usage: gpu_driver.sh OUTDIR}; mkdir -p "$out"; out=$(cd "$out" && pwd)
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # tools/ and dpwarp/ importable
 D=${D:-cuda:0}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/gpu.txt"
-timeout $(( ${BUDGET:-140} + 50 )) python scripts/bench.py --suite driver --device "$D" --repeats 2 --budget ${BUDGET:-140} --out "$out/bench_driver" 2>&1 \
+timeout $(( ${BUDGET:-140} + 50 )) python -m tools.lab.driver --device "$D" --repeats 2 --budget ${BUDGET:-140} --out "$out/bench_driver" 2>&1 \
   | grep -v "^Module" | tee "$out/bench_driver.txt"
 timeout 50 python - "$D" <<'PY' 2>&1 | grep -v "^Module" | tee "$out/refill_threads.txt"
 import os, subprocess, sys
@@ -32,7 +33,7 @@ PY
 # the same refill rows with the engine's ordinary 0.25 s launches (the refilling default is 10 ms)
 timeout 100 env DPWARP_REFILL_LAUNCH_S=0.25 python -c "
 import sys
-from dpwarp.bench.driver_rows import refill_rows
+from tools.lab.driver_rows import refill_rows
 refill_rows(sys.argv[1], 1024, (100.0, 10000.0), 1, lambda m: print('launch 0.25 s:', m, flush=True))" "$D" 2>&1 \
   | grep -v "^Module" | tee "$out/refill_long_launches.txt"
 echo "done: $out"
