@@ -128,8 +128,8 @@ class CountingFlipTile(FlipTile):
 
 def _fixed_rate(p: RunParams, device: str, repeats: int, target_s: float = 0.25) -> dict:
     """The fixed-length rate of ``p``'s kernel on its whole map, timed over at least about
-    ``target_s`` (t_max 20 first; longer where that ran shorter: 1024² on an H100 took 35 ms,
-    and two such runs read 4.5e10 and 5.8e10 steps/s)."""
+    ``target_s`` (t_max 20 first, longer where that runs shorter: 1024² on an H100 ran 35 ms
+    and read 4.5e10–5.8e10 steps/s, against 7.4e10 over 0.25 s)."""
     pf = p.replace(t_max=min(p.t_max, 20.0))
     st, _ = _median_run(lambda: run_map(pf, factory(FixedTile, None), device), repeats)
     if st["median_s"] < target_s:
@@ -188,9 +188,8 @@ def register_rows(device: str, res: int, cases, caps, repeats: int, log, model="
     (``KernelOptions.cuda_registers``; 0: the compiler's choice, None: the solver's): wall time (median of
     ``repeats`` after a warm-up), needed pixel-steps/s, and whether the map is bitwise the
     one of the first cap (a cap moves registers to memory, never a bit of the arithmetic).
-    A cap lets more threads onto an SM: with the compiler's choice the 1024² float32 flip
-    kernel took 138 registers (one 256-thread block per SM on an H100), the fixed-length
-    kernel 48 (ptxas for sm_90)."""
+    A cap lets more threads onto an SM (ptxas for sm_90 gives the float32 flip kernel 138
+    registers, one 256-thread block per SM; the fixed-length kernel 48)."""
     rows = []
     for kind, precision, t_max in cases:
         p = RunParams(model=model, res=res, t_max=t_max, dt=0.01, precision=precision, integrator=integrator)
@@ -222,8 +221,7 @@ def occupancy_rows(device: str, sizes, repeats: int, log, precision="float32", m
 
     Every size runs the pixel-steps of ``sizes[0]`` at ``t_max`` (a smaller tile runs longer,
     at most ``max_steps`` steps), so that a small tile is timed over its steps, not over
-    the engine's per-launch costs (with one ``t_max`` for all, 64² ran 3.5 ms on an H100
-    and read 2.5× too slow).  ``per_pixel_steps_per_s`` is one pixel's rate: its top over
+    the engine's per-launch costs (a 64² tile timed over 3.5 ms on an H100 read 2.5× too slow).  ``per_pixel_steps_per_s`` is one pixel's rate: its top over
     the sizes is what one thread can do, the critical path of a map's longest pixel."""
     rows = []
     budget = sizes[0] ** 2 * round(t_max / 0.01) if sizes else 0

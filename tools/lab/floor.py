@@ -386,7 +386,7 @@ def _best_rate(launch, work_per_n: float, launches: int, target_s: float, repeat
     CPU launches run in the calling thread and release the GIL), with n grown until one
     run takes ``target_s``.  ``cpu_time``: each launch is timed by its thread's CPU time
     (``time.thread_time``), so that time the thread spent descheduled for other processes
-    on this shared machine does not count; two hyperthreads of one core still share its
+    on a shared machine does not count; two hyperthreads of one core still share its
     pipes while both run, so the rate of two launches still tells them from two cores."""
     clock = time.thread_time if cpu_time else time.perf_counter
 
