@@ -77,7 +77,8 @@ def test_bad_option_is_one_error_line_and_no_output(tmp_path):
     for args, option in ((["--res", "3"], "--res"), (["--baselines", "fortran"], "--baselines"),
                          (["--device", "cuda:7"], "--device"), (["--suite", "adaptive", "--baselines", "numpy"], "--baselines"),
                          (["--target", "1e-6"], "--target"), (["--suite", "adaptive", "--methods", "euler"], "--methods"),
-                         (["--suite", "adaptive", "--target", "nan"], "--target"), (["--suite", "driver"], "--suite"),
+                         (["--suite", "adaptive", "--target", "nan"], "--target"), (["--suite", "adaptive", "--repeats", "3"], "--repeats"),
+                         (["--suite", "driver"], "--suite"),
                          (["--old-src", "."], "--old-src")):
         r = bench(["--quick", *args, "--out", str(tmp_path / "x")], tmp_path, via="module")
         assert r.returncode == 2, (args, r.stderr)

@@ -34,7 +34,7 @@ def build_parser() -> CleanParser:
     p.add_argument("--device", default="all", help="all (cpu where Warp can compile for it, and every CUDA device), cpu, cuda:N or a comma list (default all)")
     p.add_argument("--res", type=int, default=None,
                    help="pixels per side of the main runs (default 256 on the CPU, 2048 on CUDA; adaptive 64 and 512; quick: 32/256, adaptive 16/64)")
-    p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 5; quick 2)")
+    p.add_argument("--repeats", type=int, default=None, help="main and variants: timed repeats per measurement (default 5; quick 2)")
     p.add_argument("--baselines", default=None, help="main suite: comma list of baselines to run (default: all that import)")
     p.add_argument("--target", type=float, default=None, metavar="TIME",
                    help="adaptive suite: largest flip-time error allowed, in natural time units (default 1e-8)")
@@ -53,6 +53,8 @@ def settings_from_args(a) -> Settings:
             raise ParamError("--res", f"must be between 8 and 16384, got {a.res}")
         kw.update(res_cpu=a.res, res_cuda=a.res, adaptive_res_cpu=a.res, adaptive_res_cuda=a.res)
     if a.repeats is not None:
+        if a.suite == "adaptive":
+            raise ParamError("--repeats", "does not apply to --suite adaptive (it runs each setting once)")
         if not 1 <= a.repeats <= 100:
             raise ParamError("--repeats", f"must be between 1 and 100, got {a.repeats}")
         kw["repeats"] = a.repeats

@@ -476,6 +476,8 @@ class Bench:
     def adaptive_rows(self, device: str) -> None:
         """The cheapest setting of each method that reaches ``adaptive_target`` on a reference-grade
         flip map, with its wall time and rhs evaluations (:func:`dpwarp.bench.adaptive.measure`)."""
+        if self.out_of_time("adaptive"):
+            return
         res = self.s.adaptive_res(device)
         base = RunParams(model="point", res=res, t_max=self.s.adaptive_t_max, dt=0.01, precision="float64")
         log(f"adaptive {device}: {res}² point flip map, t_max {base.t_max:g}, float64, target {self.s.adaptive_target:g}")
