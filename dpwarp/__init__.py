@@ -26,7 +26,8 @@ _PUBLIC = {
     "compute_map": "dpwarp.maps",
     "MAP_KINDS": "dpwarp.maps",
     "compute_flip_map": "dpwarp.flipmap",
-    "MapResult": "dpwarp.engine",
+    "MapResult": "dpwarp.result",
+    "RunResult": "dpwarp.engine",
     "run_map": "dpwarp.engine",
     "integrate": "dpwarp.trajectory",
     "energies": "dpwarp.trajectory",
@@ -39,27 +40,7 @@ _PUBLIC = {
 __all__ = sorted(_PUBLIC) + ["__version__"]
 
 
-def _version() -> str:
-    """The version of this copy: from pyproject.toml in a source checkout (run with
-    PYTHONPATH), else from the installed package's metadata."""
-    from pathlib import Path
-
-    source = Path(__file__).resolve().parent.parent / "pyproject.toml"
-    if source.is_file():
-        import re
-
-        m = re.search(r'(?ms)^\[project\]$.*?^version\s*=\s*"([^"]+)"', source.read_text(encoding="utf-8"))
-        if m and re.search(r'(?m)^name\s*=\s*"dpwarp"', source.read_text(encoding="utf-8")):
-            return m.group(1)
-    from importlib import metadata
-
-    try:
-        return metadata.version("dpwarp")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
-
-
-__version__ = _version()
+from .version import __version__  # noqa: E402
 
 
 def __getattr__(name: str):

@@ -30,10 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from . import figure
-from .kernels.status import MapStatus
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
-from .kernels.status import Status
+from .map_kinds import TRUST_STATE_CODES
 from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
@@ -41,9 +40,6 @@ from .output import Commit, OutputError, check_targets, create_temp, create_temp
 from .params import PRECISIONS, ParamError, RunParams
 from .progress import Progress
 from .render import COLORMAPS
-
-#: the trust codes a --trust-on state map can hold (its legend shows only these)
-TRUST_STATE_CODES = (int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED), int(Status.NONFINITE))
 
 FORMAT = "dpwarp-atlas"
 VERSION = 1

@@ -1,27 +1,19 @@
 """Tile scheduler: deals tiles of the pixel grid to devices and advances them in bounded launches.
 
-A *tile job* owns one tile's state on one device (like the small classes of Warp's
-examples: arrays in ``__init__``, a ``step()``), and exposes:
+The jobs it runs follow :mod:`dpwarp.tile_job` (one tile's state on one device, a
+``step(n)``).  :func:`run_map` keeps state on the device between launches, sizes launches
+so each takes about ``launch_seconds`` (a long run shows progress and never trips a GPU
+watchdog), stops a tile as soon as all its pixels are finished, and assembles the full
+map.  On the CPU it runs one worker thread per core (Warp releases the GIL during CPU
+launches); on CUDA one worker per device, for every device listed (``--device all`` or
+``cuda:0,cuda:1``).  Tiles are dealt dynamically from one queue, so faster devices take
+more tiles.
 
-``start()``             fill the initial states;
-``step(n) -> int``      advance every unfinished pixel by at most ``n`` steps, return
-                        how many pixels are still unfinished (this synchronises);
-``steps_done -> int``   global steps already taken by the tile (0 … ``n_total``);
-``result() -> TileResult``.
-
-:func:`run_map` keeps state on the device between launches, sizes launches so each
-takes about ``launch_seconds`` (a long run shows progress and never trips a GPU
-watchdog), stops a tile as soon as all its pixels are finished, and assembles the
-full map.  On the CPU it runs one worker thread per core (Warp releases the GIL
-during CPU launches); on CUDA one worker per device, for every device listed
-(``--device all`` or ``cuda:0,cuda:1``).  Tiles are dealt dynamically from one
-queue, so faster devices take more tiles.
-
-With a :class:`~dpwarp.tilestore.TileStore` it computes only the tiles the store
-lacks and saves each one as it finishes (resume after a kill), and with
-``keep_map=False`` it never holds the whole map, so host memory is bounded by the
-tiles in flight at any resolution.  :mod:`dpwarp.cluster` runs the same tile jobs as
-Dask tasks.  See docs/scale.md.
+Every finished tile goes through one :class:`TileSink` (here and in
+:func:`dpwarp.cluster.run_map_dask`): saved to a :class:`~dpwarp.tilestore.TileStore` if
+there is one (resume after a kill), copied into the map if it is kept in memory, and
+counted.  With ``keep_map=False`` the whole map is never held, so host memory is bounded
+by the tiles in flight at any resolution.  See docs/scale.md.
 """
 
 from __future__ import annotations
@@ -34,65 +26,33 @@ import queue
 import sys
 import threading
 import time
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 import warp as wp
 
 from . import devices as devmod
 from .grid import Tile, tiles
-from .params import RunParams
+from .memory import check_memory
+from .params import ParamError, RunParams
 from .progress import Progress
-
-
-@dataclasses.dataclass
-class TileResult:
-    """One tile's maps: ``values`` float64 (rows, cols), ``status`` int32 (rows, cols)
-    with :class:`~dpwarp.kernels.status.Status` codes, ``steps`` = pendulum-steps taken
-    (accepted steps of an adaptive run; ``rejected`` its rejected steps and
-    ``rhs_evaluations`` its right-hand-side evaluations, 0 for fixed steps)."""
-
-    values: np.ndarray
-    status: np.ndarray
-    steps: int
-    rejected: int = 0
-    rhs_evaluations: int = 0
-
-
-class TileJob(Protocol):
-    n_total: int
-    #: seconds the job's launches should take, if it wants shorter ones than the engine's
-    #: ``launch_seconds`` (a refilling CUDA launch: see ``map_jobs.REFILL_LAUNCH_SECONDS``); None: no wish
-    launch_seconds: float | None
-
-    def start(self) -> None: ...
-
-    def step(self, n: int) -> int: ...
-
-    @property
-    def steps_done(self) -> int: ...
-
-    def result(self) -> TileResult: ...
-
-
-JobFactory = Callable[[RunParams, Tile, str], TileJob]
+from .tile_job import JobFactory, TileJob, TileResult
 
 
 @dataclasses.dataclass(repr=False)
-class MapResult:
-    """A whole map: ``values`` float64 (res, res), ``status`` int32 (res, res).
+class RunResult:
+    """What a run computed: ``values`` float64 (res, res), ``status`` int32 (res, res).
 
     ``values``/``status`` are None when the run was asked not to keep the map in memory
     (``keep_map=False``: the tiles are in a :class:`~dpwarp.tilestore.TileStore`).
     ``pendulum_steps`` and ``elapsed_s`` count this call's work only (``tiles_computed``
     tiles); ``tiles_reused`` tiles came from the store.  ``kind`` is the map kind
     (``flip``, ``ftle``, ``horizon``, ``energy``, ``trust``; None for a job the registry
-    does not know) and ``options`` its :class:`~dpwarp.maps.MapOptions`, if any.
+    does not know) and ``options`` its :class:`~dpwarp.map_options.MapOptions`, if any.
+    ``rejected_steps`` and ``rhs_evaluations``: an adaptive run's rejected steps and
+    right-hand-side evaluations (this call's tiles; 0 for fixed steps).
 
-    In a notebook: :meth:`image` is the plain map as an RGB uint8 (res, res, 3) array
-    (for ``matplotlib.pyplot.imshow`` or PIL), :meth:`figure` the labelled figure (axes
-    in radians, a colourbar with units or the legend of the bands) in RGB, and the
-    result shows itself as that figure (``_repr_png_``).
+    :class:`dpwarp.result.MapResult` is the same with images and a figure.
     """
 
     params: RunParams
@@ -106,7 +66,7 @@ class MapResult:
     tiles_reused: int = 0
     kind: str | None = None
     options: object | None = None
-    rejected_steps: int = 0  # adaptive runs: rejected steps and rhs evaluations (this call's tiles)
+    rejected_steps: int = 0
     rhs_evaluations: int = 0
 
     @property
@@ -115,112 +75,51 @@ class MapResult:
 
     def __repr__(self) -> str:
         res = self.params.res
-        return (f"MapResult({self.kind or 'map'}, {res}x{res} px, {self.pendulum_steps:.3e} pendulum-steps in "
-                f"{self.elapsed_s:.3g} s on {', '.join(self.devices)}" + ("" if self.values is not None else
-                                                                          ", map not kept in memory") + ")")
-
-    def _bgr(self, colormap: str | None, render: str):
-        from .maps import MAP_KINDS, color_scale, map_image
-        from .render import flip_bands_image
-
-        if self.values is None:
-            raise ValueError("this result does not hold the map (keep_map=False): read NAME.npy instead")
-        kind = self.kind or "flip"
-        if kind not in MAP_KINDS:
-            raise ValueError(f"no image for map kind {kind!r}")
-        if render not in ("log", "bands"):
-            raise ValueError(f"render: expected 'log' or 'bands', got {render!r}")
-        if render == "bands" and kind != "flip":
-            raise ValueError("render='bands' applies to the flip map only")
-        scale = color_scale(kind, [self.values], self.params, colormap)
-        if render == "bands":
-            return flip_bands_image(self.values), scale
-        return map_image(kind, self.values, self.status, scale), scale
-
-    def image(self, colormap: str | None = None, render: str = "log") -> np.ndarray:
-        """The map as an RGB uint8 (res, res, 3) image, one pixel per map pixel, row 0 the
-        largest θ2 (``imshow`` puts it on top).  ``colormap``: one of
-        :data:`dpwarp.render.COLORMAPS` (default: the map kind's); ``render="bands"``:
-        Wikipedia's flip-time bands."""
-        from .render import to_rgb
-
-        return to_rgb(self._bgr(colormap, render)[0])
-
-    def figure_bgr(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
-        """:meth:`figure` in OpenCV's BGR order (for ``cv2.imwrite``)."""
-        from . import figure
-        from .maps import MAP_KINDS, MapOptions
-
-        img, scale = self._bgr(colormap, render)
-        kind = self.kind or "flip"
-        mk = MAP_KINDS[kind]
-        options = self.options if self.options is not None else MapOptions()
-        display = figure.display_size(self.params.res, size)
-        side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
-                               display, render=render, trust_on=getattr(options, "trust_on", "flip"))
-        return figure.map_figure(img, f"{mk.title} ({kind})", figure.figure_subtitle(self.params),
-                                 self.params.theta1_edges(), self.params.theta2_edges(), side, display)
-
-    def figure(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
-        """The labelled figure as an RGB uint8 image: title, the map about ``size`` px wide
-        with θ1/θ2 axes in radians, a colourbar with units (or the legend of the bands or of
-        the trust codes)."""
-        from .render import to_rgb
-
-        return to_rgb(self.figure_bgr(colormap, render, size))
-
-    def _repr_png_(self) -> bytes | None:
-        if self.values is None:
-            return None
-        from .output import encode_png
-
-        return encode_png(self.figure_bgr())
+        return (f"{type(self).__name__}({self.kind or 'map'}, {res}x{res} px, {self.pendulum_steps:.3e} pendulum-steps "
+                f"in {self.elapsed_s:.3g} s on {', '.join(self.devices)}" + ("" if self.values is not None else
+                                                                             ", map not kept in memory") + ")")
 
 
-#: host memory a run needs per tile for its bookkeeping (the tile list, the store's
-#: per-tile arrays, the assembly's row index): 216 bytes measured for 2²⁰ tiles, ×2 margin
-BYTES_PER_TILE = 432
+class TileSink:
+    """Where every finished tile of a run goes (thread-safe): into ``store`` (if any), into
+    the full-size map when ``keep_map`` (prefilled with the store's finished tiles), and
+    into the run's counts.  ``where`` names the device (or Dask worker) that computed it."""
 
+    def __init__(self, params: RunParams, all_tiles, pending, store, keep_map: bool, tile_size: int,
+                 on_tile: Callable[[Tile, TileResult, str], None] | None = None):
+        self.params = params
+        self.store = store
+        self.keep_map = keep_map
+        self.tile_size = tile_size
+        self.on_tile = on_tile
+        self.n_reused = len(all_tiles) - len(pending)
+        self.values, self.status = prefilled_map(params.res, all_tiles, pending, store, keep_map)
+        self.steps = self.rejected = self.rhs_evaluations = self.done = 0
+        self.where: list[str] = []
+        self._lock = threading.Lock()
 
-def available_memory() -> int | None:
-    """Bytes of host memory available now (Linux ``MemAvailable``), else the physical total, else None."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, AttributeError):
-        return None
+    def add(self, tile: Tile, r: TileResult, where: str) -> None:
+        if self.store is not None:
+            self.store.save(tile, r.values, r.status, r.steps, where, rejected=r.rejected,
+                            rhs_evaluations=r.rhs_evaluations)
+        if self.keep_map:
+            rs, cs = tile.slices
+            self.values[rs, cs] = r.values
+            self.status[rs, cs] = r.status
+        with self._lock:
+            self.steps += r.steps
+            self.rejected += r.rejected
+            self.rhs_evaluations += r.rhs_evaluations
+            self.done += 1
+            if where not in self.where:
+                self.where.append(where)
+        if self.on_tile is not None:
+            self.on_tile(tile, r, where)
 
-
-def _gib(n: float) -> str:
-    return f"{n / 2**30:.3g} GiB"
-
-
-def check_memory(res: int, tile_size: int, keep_map: bool) -> None:
-    """Refuse (:class:`~dpwarp.params.ParamError` naming ``tile_size``/``--tile`` or
-    ``keep_map``/``--res``) a run whose host memory, estimated before any work, exceeds
-    what is available: ``BYTES_PER_TILE`` per tile, plus 12 bytes a pixel when the whole
-    map is kept in memory (float64 values + int32 status)."""
-    from .params import ParamError
-
-    avail = available_memory()
-    if avail is None:
-        return
-    n_tiles = (-(-res // tile_size)) ** 2
-    need_tiles = n_tiles * BYTES_PER_TILE
-    if need_tiles > avail:
-        raise ParamError("--tile", f"{n_tiles:.3g} tiles of {tile_size}² would need about {_gib(need_tiles)} of memory "
-                         f"for their bookkeeping, {_gib(avail)} is available; use a larger tile", argument="tile_size")
-    need_map = res * res * 12 if keep_map else 0
-    if need_tiles + need_map > avail:
-        raise ParamError("--res", f"a {res}² map in memory needs about {_gib(need_tiles + need_map)}, {_gib(avail)} is "
-                         "available; use a smaller res, or keep_map=False with a tile store (the command-line tools do)",
-                         argument="keep_map")
+    def result(self, elapsed_s: float, devices: list[str], kind: str | None, options) -> RunResult:
+        return RunResult(self.params, self.values, self.status, self.steps, elapsed_s, devices, self.tile_size,
+                         tiles_computed=self.done, tiles_reused=self.n_reused, kind=kind, options=options,
+                         rejected_steps=self.rejected, rhs_evaluations=self.rhs_evaluations)
 
 
 def default_tile_size(device: str, res: int) -> int:
@@ -353,7 +252,7 @@ def run_map(
     kind: str | None = None,
     options=None,
     log: Callable[[str], None] | None = None,
-) -> MapResult:
+) -> RunResult:
     """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
 
     ``device``: as :func:`dpwarp.devices.resolve` (``auto``, ``cpu``, ``cuda:N``, ``all``,
@@ -372,8 +271,6 @@ def run_map(
     ``options`` bound into ``job_factory``).  ``log(message)`` gets the notice that kernels
     are being compiled (default: stderr when ``progress`` is on).
     """
-    from .params import ParamError
-
     if not isinstance(params, RunParams):
         raise TypeError(f"params: expected a RunParams, got {type(params).__name__}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or not 1 <= workers <= 4096):
@@ -385,7 +282,7 @@ def run_map(
     res = params.res
     check_memory(res, store.tile_size if store is not None else tile_size or default_tile_size(devs[0], res), keep_map)
     ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res))
-    values, status = prefilled_map(res, all_tiles, pending, store, keep_map)
+    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile)
     n_total = params.n_steps
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
                                                                     enabled=bool(progress), tiles=len(pending))
@@ -395,10 +292,6 @@ def run_map(
         todo.put(t)
     stop = threading.Event()
     errors: list[BaseException] = []
-    steps_total = [0]
-    adaptive_total = [0, 0]  # rejected steps, rhs evaluations
-    done = [0]
-    lock = threading.Lock()
 
     # compile and load every kernel once, before threads race to do it
     if pending:
@@ -420,20 +313,8 @@ def run_map(
                     job = job_factory(params, t, dev)
                     r = run_tile(job, chunk, launch_seconds, max_chunk, bar.update, stop)
                     del job
-                    if store is not None:
-                        store.save(t, r.values, r.status, r.steps, dev, rejected=r.rejected, rhs_evaluations=r.rhs_evaluations)
-                    if keep_map:
-                        rs, cs = t.slices
-                        values[rs, cs] = r.values
-                        status[rs, cs] = r.status
-                    with lock:
-                        steps_total[0] += r.steps
-                        adaptive_total[0] += r.rejected
-                        adaptive_total[1] += r.rhs_evaluations
-                        done[0] += 1
+                    sink.add(t, r, dev)
                     bar.tile_done(r.steps)
-                    if on_tile is not None:
-                        on_tile(t, r, dev)
         except _Cancelled:
             return
         except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
@@ -464,9 +345,7 @@ def run_map(
     if errors:
         raise errors[0]
     kind, options = result_labels(description, job_factory, kind, options)
-    return MapResult(params, values, status, steps_total[0], elapsed, devs, ts,
-                     tiles_computed=done[0], tiles_reused=len(all_tiles) - len(pending), kind=kind, options=options,
-                     rejected_steps=adaptive_total[0], rhs_evaluations=adaptive_total[1])
+    return sink.result(elapsed, devs, kind, options)
 
 
 def result_labels(description: str, job_factory, kind: str | None = None, options=None):

@@ -16,7 +16,8 @@ import math
 import cv2
 import numpy as np
 
-from .render import colormap_lut
+from .map_kinds import MAP_KINDS, TRUST_PALETTE, TRUST_STATE_CODES
+from .render import NEVER_COLOR, WIKIPEDIA_BANDS, colormap_lut
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 INK = (25, 25, 25)
@@ -355,15 +356,10 @@ def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: s
     and ``units``, and a swatch for NaN pixels in ``missing_color`` (BGR); for ``kind``
     ``trust`` the legend of its status codes; for a flip map drawn with ``render="bands"``
     the legend of the bands."""
-    from .maps import MAP_KINDS, TRUST_PALETTE
-    from .render import NEVER_COLOR, WIKIPEDIA_BANDS
-
     mk = MAP_KINDS[kind]
     default = NEVER_COLOR if kind == "flip" and render == "bands" else mk.missing_color
     miss = default if missing_color is None else tuple(int(c) for c in missing_color)
     if kind == "trust":
-        from .atlas import TRUST_STATE_CODES
-
         codes = TRUST_STATE_CODES if trust_on == "state" else None
         entries = [(color, label) for code, color, label in TRUST_PALETTE if codes is None or code in codes]
         return legend(entries, height, f"trust [{units}]")

@@ -1,6 +1,6 @@
 """Tile jobs of every map kind for :func:`dpwarp.engine.run_map`: one driver job, one observer each.
 
-A job follows the engine's protocol (arrays on the device in ``__init__``, ``start()``,
+A job follows :mod:`dpwarp.tile_job` (arrays on the device in ``__init__``, ``start()``,
 ``step(n) -> active`` (synchronises), ``steps_done``, ``result() -> TileResult``).
 :class:`ObserverTile` runs the advance driver (:mod:`dpwarp.kernels.driver`) with one
 observer; the map classes below only say which observer, with which parameters, and
@@ -21,7 +21,7 @@ import os
 import numpy as np
 import warp as wp
 
-from .engine import TileResult
+from .tile_job import TileResult
 from .grid import Tile, tile_grid
 from .kernels.driver import KernelOptions, active_flags, active_order, device_kind, make_map_kernels
 from .kernels.embedded import EMBEDDED

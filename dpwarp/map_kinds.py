@@ -17,6 +17,8 @@ from .params import RunParams
 from .render import flip_time_image, scalar_to_bgr
 
 TRUSTED_CODES = (int(MapStatus.TRUSTED), int(MapStatus.TRUSTED_NO_FLIP), int(Status.LOW_ENERGY))
+#: the codes a trust map compared on the final state (``trust_on="state"``) can take
+TRUST_STATE_CODES = (int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED), int(Status.NONFINITE))
 
 #: Categorical colours of the trust mask (BGR) and their legend labels (ASCII, for OpenCV).
 TRUST_PALETTE = (
@@ -197,12 +199,6 @@ def _bind(cls):
     return lambda options: functools.partial(cls, options=options)
 
 
-def _flip_job(params, tile, device, **kw):
-    from .flipmap import flip_job  # fixed step or adaptive (embedded pairs)
-
-    return flip_job(params, tile, device, **kw)
-
-
 def _trust_job(options):
     return functools.partial(TrustTile, options=options)
 
@@ -217,7 +213,7 @@ _horizon_fit, _horizon_fit_range = _time_scale(lambda p: p.h * 1e-3, lambda p: p
 MAP_KINDS: dict[str, MapKind] = {
     k.name: k
     for k in (
-        MapKind("flip", "flip time", "flip time", lambda options: _flip_job, lambda p, o: time_label(p),
+        MapKind("flip", "flip time", "flip time", lambda options: FlipTile, lambda p, o: time_label(p),
                 "no flip within t_max (or energy too low to ever flip)", "log", "viridis", (0, 0, 0),
                 tuple(Status), "no flip by t_max", _flip_fit, _flip_fit_range, _flip_image),
         MapKind("ftle", "finite-time Lyapunov exponent", "lambda", _ftle_job, lambda p, o: "1/" + time_label(p),

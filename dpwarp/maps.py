@@ -4,7 +4,8 @@ numerical trust — computed on the (θ1, θ2) grid: :func:`compute_map` and the
 The pieces live in their own modules and are re-exported here: the settings
 (:mod:`dpwarp.map_options`), the tile jobs (:mod:`dpwarp.map_jobs`, one advance-driver
 job per map), the registry with colour scales, images and descriptions
-(:mod:`dpwarp.map_kinds`) and the command-line options (:mod:`dpwarp.cli.map_args`).
+(:mod:`dpwarp.map_kinds`) and the result with its pictures (:mod:`dpwarp.result`); the
+command-line options are in :mod:`dpwarp.cli.map_args`.
 
 Map values (NaN wherever the status says the value is not defined):
 
@@ -22,8 +23,7 @@ Map values (NaN wherever the status says the value is not defined):
 
 from __future__ import annotations
 
-from .cli.map_args import add_map_arguments, options_from_args  # noqa: F401
-from .engine import MapResult, run_map
+from .engine import run_map
 from .kernels.status import MapStatus  # noqa: F401
 from .map_jobs import (  # noqa: F401
     EnergyTile,
@@ -61,6 +61,7 @@ from .map_options import (  # noqa: F401
     check_options,
 )
 from .params import RunParams
+from .result import MapResult
 
 
 def compute_map(kind: str, params: RunParams, options: MapOptions = MapOptions(), device: str | None = "auto",
@@ -69,5 +70,5 @@ def compute_map(kind: str, params: RunParams, options: MapOptions = MapOptions()
     the status says so), ``status`` int32.  ``kernel``: :class:`~dpwarp.kernels.driver.KernelOptions`
     (default: the fast form).  Keyword arguments go to :func:`dpwarp.engine.run_map`."""
     check_options(kind, params, options)
-    return run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map", kind=kind,
-                   options=options, **kw)
+    return MapResult.of(run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map",
+                                kind=kind, options=options, **kw))

@@ -59,8 +59,10 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .grid import Tile, tiles
+from .memory import check_memory
 from .output import atomic_write
 from .params import ParamError
+from .version import __version__
 
 FORMAT = "dpwarp-tiles"
 VERSION = 1
@@ -201,8 +203,6 @@ class TileStore:
         log = log or (lambda msg: None)
         _canonical(key)  # must be JSON-able, finite
         if not folder.exists():
-            from .engine import check_memory
-
             check_memory(res, tile_size or min(res, default_tile_size), keep_map=False)
         try:
             folder.mkdir(exist_ok=True)
@@ -272,8 +272,6 @@ class TileStore:
             ts = int(manifest["tile_size"])
         if not 1 <= ts <= max(res, 1):
             ts = max(1, min(ts, res))
-        from .engine import check_memory
-
         check_memory(res, ts, keep_map=False)
         store = cls(folder, key, res, ts, lock_fd, log)
         try:
@@ -296,8 +294,6 @@ class TileStore:
         return store
 
     def _write_manifest(self) -> None:
-        from . import __version__
-
         m = {
             "format": FORMAT,
             "version": VERSION,
@@ -758,6 +754,12 @@ def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | 
         except (OSError, ValueError, KeyError, TypeError, struct.error):
             continue
     return min(best, res) if best else None
+
+
+def tiles_folder(prefix) -> Path:
+    """The work folder of output prefix ``NAME``: ``NAME.tiles``."""
+    p = Path(prefix)
+    return p.with_name(p.name + ".tiles")
 
 
 def _diff(old: dict, new: dict, prefix: str = "") -> str:

@@ -16,10 +16,10 @@ import numpy as np
 import warp as wp
 
 from . import devices
-from .flipmap import SCALARS
 from .kernels.ensemble import make_advance_kernel, make_energy_kernel, make_rhs_kernel
 from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS, PendulumParams
+from .map_jobs import SCALARS
 from .params import MAX_STEPS, ParamError, check_coefficients, integration_masses
 
 #: most steps one launch takes: the kernel's step count is an int32

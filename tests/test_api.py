@@ -86,7 +86,7 @@ def test_flipmap_figure_output(tmp_path, capsys):
 
 
 def test_preview_is_a_strided_subsample(tmp_path):
-    from dpwarp.cluster import TiledRun
+    from dpwarp.tiled_run import TiledRun
     from dpwarp.flipmap import FlipTile
 
     p = dpwarp.RunParams(res=40, t_max=3.0, dt=0.05)

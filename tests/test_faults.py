@@ -386,9 +386,9 @@ def test_api_refuses_bad_workers_and_tile_size():
 
 
 def test_api_refuses_a_map_that_cannot_fit_in_memory(monkeypatch):
-    from dpwarp import ParamError, RunParams, compute_flip_map, engine
+    from dpwarp import ParamError, RunParams, compute_flip_map, memory
 
-    monkeypatch.setattr(engine, "available_memory", lambda: 1 << 30)
+    monkeypatch.setattr(memory, "available_memory", lambda: 1 << 30)
     with pytest.raises(ParamError, match="GiB") as e:
         compute_flip_map(RunParams(res=16384, t_max=1.0, dt=0.1), device="cpu")  # 3 GiB of map
     assert e.value.argument == "keep_map"

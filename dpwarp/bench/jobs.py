@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 import warp as wp
 
-from ..engine import TileResult
+from ..tile_job import TileResult
 from ..flipmap import FlipTile
 from ..grid import Tile
 from ..kernels.driver import KernelOptions, make_fixed_kernel

@@ -18,7 +18,7 @@ from ..atlas import (
     render_atlas,
     write_atlas,
 )
-from ..maps import add_map_arguments, options_from_args
+from .map_args import add_map_arguments, options_from_args
 from ..output import check_writable, write_bytes
 from ..params import ParamError
 from ..render import COLORMAPS
@@ -129,7 +129,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     computed through the same resumable tile store as the flip map (NAME.tiles/)."""
     import json
 
-    from ..cluster import TiledRun
+    from ..tiled_run import TiledRun
     from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image
     from ..render import parse_color
 

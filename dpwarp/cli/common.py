@@ -163,7 +163,7 @@ def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_n
     """Before any work: every file the map command will write (``prefix``.npy/.png/.json,
     .status.npy, the pyramid) and its tile folder must be replaceable (not a folder in the
     way); raises :class:`~dpwarp.output.OutputError`."""
-    from ..cluster import tiles_folder
+    from ..tilestore import tiles_folder
     from ..output import check_targets
     from ..pyramid import check_outputs, want_png, want_pyramid
 
@@ -225,7 +225,7 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] 
 def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, result, stats, counts: dict) -> dict:
     """The JSON fields every map command writes: provenance, parameters, grid, device and cost.
 
-    ``run`` is the :class:`~dpwarp.cluster.TiledRun`, ``result`` its MapResult and ``stats``
+    ``run`` is the :class:`~dpwarp.tiled_run.TiledRun`, ``result`` its MapResult and ``stats``
     its store's statistics; callers add their map-specific fields.
     """
     import datetime

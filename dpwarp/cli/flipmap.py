@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 import sys
 
-from ..cluster import TiledRun
-from ..flipmap import flip_job
 from ..kernels.status import Status
-from ..maps import MAP_KINDS, add_map_arguments, options_from_args
+from ..map_jobs import FlipTile
+from ..maps import MAP_KINDS
+from ..tiled_run import TiledRun
+from .map_args import add_map_arguments, options_from_args
 from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
@@ -68,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     check_map_outputs(a, prefix, params)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     # tiles go to OUT.tiles/ (resumable); the outputs are assembled from them (docs/scale.md)
-    run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, flip_job,
+    run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, FlipTile,
                              description="flip map", log=log)
     with run:
         return _compute_and_write(a, argv, params, never, prefix, run)

@@ -1,0 +1,81 @@
+"""A computed map with its pictures: :class:`MapResult`, what :func:`dpwarp.compute_map` and
+:func:`dpwarp.compute_flip_map` return.
+
+The engine's :class:`~dpwarp.engine.RunResult` holds the arrays and the counts; this adds
+what a notebook wants of them: :meth:`MapResult.image` (the plain map, RGB), :meth:`MapResult.figure`
+(the labelled figure) and ``_repr_png_`` (a notebook shows the result as that figure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import figure
+from .engine import RunResult
+from .map_kinds import MAP_KINDS, color_scale, map_image
+from .map_options import MapOptions
+from .output import encode_png
+from .render import flip_bands_image, to_rgb
+
+
+@dataclasses.dataclass(repr=False)
+class MapResult(RunResult):
+    """A whole map (see :class:`~dpwarp.engine.RunResult` for the fields) that draws itself.
+
+    :meth:`image` is the plain map as an RGB uint8 (res, res, 3) array (for
+    ``matplotlib.pyplot.imshow`` or PIL), :meth:`figure` the labelled figure (axes in
+    radians, a colourbar with units or the legend of the bands) in RGB, and the result
+    shows itself as that figure in a notebook (``_repr_png_``).
+    """
+
+    @classmethod
+    def of(cls, run: RunResult) -> "MapResult":
+        """The same result, with pictures."""
+        return cls(**{f.name: getattr(run, f.name) for f in dataclasses.fields(RunResult)})
+
+    def _bgr(self, colormap: str | None, render: str):
+        if self.values is None:
+            raise ValueError("this result does not hold the map (keep_map=False): read NAME.npy instead")
+        kind = self.kind or "flip"
+        if kind not in MAP_KINDS:
+            raise ValueError(f"no image for map kind {kind!r}")
+        if render not in ("log", "bands"):
+            raise ValueError(f"render: expected 'log' or 'bands', got {render!r}")
+        if render == "bands" and kind != "flip":
+            raise ValueError("render='bands' applies to the flip map only")
+        scale = color_scale(kind, [self.values], self.params, colormap)
+        if render == "bands":
+            return flip_bands_image(self.values), scale
+        return map_image(kind, self.values, self.status, scale), scale
+
+    def image(self, colormap: str | None = None, render: str = "log") -> np.ndarray:
+        """The map as an RGB uint8 (res, res, 3) image, one pixel per map pixel, row 0 the
+        largest θ2 (``imshow`` puts it on top).  ``colormap``: one of
+        :data:`dpwarp.render.COLORMAPS` (default: the map kind's); ``render="bands"``:
+        Wikipedia's flip-time bands."""
+        return to_rgb(self._bgr(colormap, render)[0])
+
+    def figure_bgr(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
+        """:meth:`figure` in OpenCV's BGR order (for ``cv2.imwrite``)."""
+        img, scale = self._bgr(colormap, render)
+        kind = self.kind or "flip"
+        mk = MAP_KINDS[kind]
+        options = self.options if self.options is not None else MapOptions()
+        display = figure.display_size(self.params.res, size)
+        side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
+                               display, render=render, trust_on=getattr(options, "trust_on", "flip"))
+        return figure.map_figure(img, f"{mk.title} ({kind})", figure.figure_subtitle(self.params),
+                                 self.params.theta1_edges(), self.params.theta2_edges(), side, display)
+
+    def figure(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
+        """The labelled figure as an RGB uint8 image: title, the map about ``size`` px wide
+        with θ1/θ2 axes in radians, a colourbar with units (or the legend of the bands or of
+        the trust codes)."""
+        return to_rgb(self.figure_bgr(colormap, render, size))
+
+    def _repr_png_(self) -> bytes | None:
+        if self.values is None:
+            return None
+        return encode_png(self.figure_bgr())
