@@ -36,7 +36,8 @@ from .map_kinds import TRUST_STATE_CODES
 from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
-from .output import Commit, OutputError, check_targets, create_temp, create_temp_dir, encode_png, remove_stale, temp_tag, write_bytes
+from .output import (Commit, OutputError, check_targets, create_temp, create_temp_dir, encode_png, parse_json,
+                     remove_stale, temp_tag, write_bytes)
 from .params import PRECISIONS, ParamError, RunParams
 from .progress import Progress
 from .render import COLORMAPS
@@ -449,7 +450,7 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
     :class:`~dpwarp.params.ParamError` naming ``--from-data``."""
     folder = resolve_data(path)
     try:
-        meta = json.loads((folder / "atlas.json").read_text())
+        meta = parse_json((folder / "atlas.json").read_text())
     except (OSError, ValueError) as e:
         raise ParamError("--from-data", f"{folder / 'atlas.json'}: unreadable ({e})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
@@ -476,7 +477,7 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
             raise _bad(folder, f"panel {k}: file name {name!r} is not a plain, unique name inside {folder}")
         names.add(name)
         try:
-            pm = json.loads((folder / f"{name}.json").read_text())
+            pm = parse_json((folder / f"{name}.json").read_text())
             values = np.load(folder / f"{name}.npy", allow_pickle=False)
             status = np.load(folder / f"{name}.status.npy", allow_pickle=False)
         except (OSError, ValueError, EOFError) as e:

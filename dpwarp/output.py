@@ -3,13 +3,14 @@
 A failed or interrupted run leaves no half-written file under the final name, and a
 set of files is committed all or nothing (:class:`Commit`).
 
-Temporary names are ``.FINAL.dpw-TAG-RANDOM.tmp``: ``RANDOM`` makes each unique to the
-writer, ``TAG`` (a hash of the output prefix) marks whose they are, so that
-:func:`remove_stale` deletes only what an earlier, killed run of the *same* prefix left
-behind, never another output's temporaries (``.a.npy.npy.x.tmp`` is not ``a``'s).
-Temporaries are created with mode 0666 and ``O_EXCL``, so the kernel applies the umask:
-the process umask is never read or changed (``os.umask`` is process-wide, and worker
-threads write files at the same time).
+Temporary names are ``.FINAL.dpw-TAG-PID-RANDOM.tmp``: ``RANDOM`` makes each unique to
+the writer, ``TAG`` (a hash of the output prefix) marks whose they are and ``PID`` is the
+writing process, so that :func:`remove_stale` deletes only what an earlier run of the
+*same* prefix left behind when it was killed (its process is gone), never another
+output's temporaries (``.a.npy.npy.x.tmp`` is not ``a``'s) nor those of a run still
+going.  Temporaries are created with mode 0666 and ``O_EXCL``, so the kernel applies the
+umask: the process umask is never read or changed (``os.umask`` is process-wide, and
+worker threads write files at the same time).
 """
 
 from __future__ import annotations
@@ -33,8 +34,22 @@ class OutputError(OSError):
     """The output location cannot be written."""
 
 
-def check_writable(prefix: str | os.PathLike) -> Path:
-    """Resolve an output prefix (``NAME`` → ``NAME.png`` …) and check its folder is writable now."""
+#: room :func:`check_writable` leaves after the output name for the longest suffix a command adds
+#: (``.status.npy``, ``.figure.png``, ``.tiles``)
+SUFFIX_ROOM = 16
+#: the longest a temporary's name is beyond its final name: ``.`` + ``.dpw-TAG-PID-RANDOM.old.tmp``
+#: (a PID of up to 7 digits: Linux's largest pid_max is 4194304)
+TEMP_NAME_EXTRA = len(".") + len(".dpw-") + 8 + len("-") + 7 + len("-") + 8 + len(".old.tmp")
+
+
+def _short(text: str, n: int = 60) -> str:
+    return text if len(text) <= n else text[:n // 2] + "…" + text[-(n // 2):]
+
+
+def check_writable(prefix: str | os.PathLike, suffix_room: int = SUFFIX_ROOM) -> Path:
+    """Resolve an output prefix (``NAME`` → ``NAME.png`` …) and check its folder is writable
+    now, and that ``NAME`` plus ``suffix_room`` characters of suffix and a temporary's
+    extra characters fit in a file name there."""
     text = os.fspath(prefix)
     if text == "" or text.endswith(("/", os.sep)):
         raise OutputError(f"output name {text!r} names a folder, not a file prefix (write e.g. {text or './'}map)")
@@ -42,8 +57,21 @@ def check_writable(prefix: str | os.PathLike) -> Path:
     if p.name in ("", ".", ".."):
         raise OutputError(f"output name {text!r} names a folder, not a file prefix")
     folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise OutputError(f"output folder {str(folder)!r} does not exist")
+    try:
+        is_dir = folder.is_dir()
+    except OSError as e:
+        raise OutputError(f"output folder {_short(str(folder))!r}: {e.strerror or e}") from None
+    if not is_dir:
+        raise OutputError(f"output folder {_short(str(folder))!r} does not exist")
+    try:
+        name_max = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    longest = name_max - suffix_room - TEMP_NAME_EXTRA
+    if len(os.fsencode(p.name)) > longest:
+        raise OutputError(f"output name {_short(p.name)!r} is {len(os.fsencode(p.name))} bytes long; at most {longest} "
+                          f"fit here (file names stop at {name_max} bytes, and the outputs add suffixes and "
+                          "temporary names): pick a shorter --out")
     try:
         fd, probe = create_temp(folder, ".dpwarp-probe", "probe")
         os.close(fd)
@@ -57,16 +85,21 @@ def check_targets(paths: Iterable[Path], folders: Iterable[Path] = ()) -> None:
     """Fail early (:class:`OutputError`) if a final output path cannot be replaced by a
     file (``paths``: it is a folder, or another non-regular thing) or by a folder
     (``folders``: it exists and is not a folder).  Called before any work is done."""
-    for p in paths:
-        if p.is_symlink() and not p.exists():
-            continue  # a dangling link is simply replaced
-        if p.exists() and not p.is_file():
-            what = "a folder" if p.is_dir() else "not a regular file"
-            raise OutputError(f"{str(p)!r} is {what}; the run would replace it with a file: move it or pick another --out")
-    for p in folders:
-        if p.exists() and not p.is_dir():
-            raise OutputError(f"{str(p)!r} exists and is not a folder; the run would replace it with one: "
-                              "move it or pick another --out")
+    try:
+        for p in paths:
+            if p.is_symlink() and not p.exists():
+                continue  # a dangling link is simply replaced
+            if p.exists() and not p.is_file():
+                what = "a folder" if p.is_dir() else "not a regular file"
+                raise OutputError(f"{str(p)!r} is {what}; the run would replace it with a file: move it or pick another --out")
+        for p in folders:
+            if p.exists() and not p.is_dir():
+                raise OutputError(f"{str(p)!r} exists and is not a folder; the run would replace it with one: "
+                                  "move it or pick another --out")
+    except OutputError:
+        raise
+    except OSError as e:
+        raise OutputError(f"{_short(os.fspath(e.filename or p))!r}: {e.strerror or e}") from None
 
 
 # temporaries -----------------------------------------------------------------------
@@ -78,7 +111,22 @@ def temp_tag(prefix: str | os.PathLike) -> str:
 
 
 def _temp_name(final_name: str, tag: str) -> str:
-    return f".{final_name}.dpw-{tag}-{secrets.token_hex(4)}.tmp"
+    return f".{final_name}.dpw-{tag}-{os.getpid()}-{secrets.token_hex(4)}.tmp"
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (this process counts as alive: its writers may be busy)."""
+    if pid == os.getpid():
+        return True
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except PermissionError:
+        return True  # another user's process
+    except (ProcessLookupError, OverflowError):
+        return False
+    return True
 
 
 def create_temp(folder: Path, final_name: str, tag: str) -> tuple[int, Path]:
@@ -106,19 +154,26 @@ def create_temp_dir(folder: Path, final_name: str, tag: str) -> Path:
 
 
 def remove_stale(folder: Path, final_names: Iterable[str], tag: str) -> int:
-    """Delete the temporaries of ``final_names`` that carry ``tag`` (left by a killed run
-    of the same prefix); others' temporaries are left alone.  Returns how many."""
+    """Delete the temporaries of ``final_names`` that carry ``tag`` and whose writing process
+    is gone (left by a killed run of the same prefix), and those of this name that older
+    versions wrote without a process id; others' temporaries, and those of a run still
+    going, are left alone.  Returns how many were deleted."""
     n = 0
-    pats = [re.compile(re.escape(f".{name}.dpw-{tag}-") + r"[0-9a-f]{8}(\.old)?\.tmp$") for name in final_names]
+    pats = [re.compile(re.escape(f".{name}.dpw-{tag}-") + r"(?:(\d+)-)?[0-9a-f]{8}(?:\.old)?\.tmp$")
+            for name in final_names]
     try:
         entries = list(os.scandir(folder))
     except OSError:
         return 0
     for e in entries:
-        if e.name.startswith(".") and e.name.endswith(".tmp") and any(p.match(e.name) for p in pats):
-            with contextlib.suppress(OSError):
-                shutil.rmtree(e.path) if e.is_dir(follow_symlinks=False) else os.unlink(e.path)
-                n += 1
+        if not (e.name.startswith(".") and e.name.endswith(".tmp")):
+            continue
+        m = next((m for m in (p.match(e.name) for p in pats) if m), None)
+        if m is None or (m.group(1) is not None and _process_alive(int(m.group(1)))):
+            continue
+        with contextlib.suppress(OSError):
+            shutil.rmtree(e.path) if e.is_dir(follow_symlinks=False) else os.unlink(e.path)
+            n += 1
     return n
 
 
@@ -196,6 +251,15 @@ def atomic_write(path: Path, write: Callable[[object], None], fsync: bool = True
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def parse_json(text: str | bytes):
+    """``json.loads``, with JSON nested too deeply to parse (a damaged or hostile file)
+    reported as the ValueError of any other malformed JSON, not a RecursionError."""
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ValueError("JSON nested too deeply to read") from None
 
 
 def encode_png(image: np.ndarray) -> bytes:

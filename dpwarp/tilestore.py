@@ -60,7 +60,7 @@ import numpy as np
 
 from .grid import Tile, tiles
 from .memory import check_memory
-from .output import atomic_write
+from .output import atomic_write, parse_json
 from .params import ParamError
 from .version import __version__
 
@@ -228,11 +228,12 @@ class TileStore:
             raise StoreError("--out", f"{tile_dir} is not a folder; delete it (or the whole {folder}) to start afresh")
         manifest = None
         recovered = None
+        damaged = None  # why an existing manifest cannot be used
         if manifest_path.exists() or manifest_path.is_symlink():
             try:
                 if not manifest_path.is_file():
                     raise ValueError("not a file")
-                manifest = json.loads(manifest_path.read_text())
+                manifest = parse_json(manifest_path.read_text())
                 if not isinstance(manifest, dict) or manifest.get("format") != FORMAT or not isinstance(manifest.get("key"), dict):
                     raise ValueError("not a dpwarp tile manifest")
                 if manifest.get("version") != VERSION:
@@ -243,16 +244,20 @@ class TileStore:
             except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
                 if not force:
                     raise StoreError(
-                        "--out", f"{manifest_path} is unreadable ({e}); use --force to start {folder} afresh"
+                        "--out", f"{manifest_path} is unreadable ({e}); use --force to rebuild it from the tiles' own "
+                        f"headers (those of this run are kept, the others deleted), or delete {folder} to start afresh"
                     ) from None
                 manifest = None
-        else:
+                damaged = str(e)
+                _delete(manifest_path)
+        if manifest is None:
             extra = sorted(p.name for p in folder.iterdir() if p.name not in ("lock", "tiles", "manifest.json"))
             if extra:
                 raise StoreError("--out", f"{folder} is not a dpwarp tile folder (it holds {extra[0]!r}); pick another --out")
-            if not force and tile_dir.is_dir():
-                # the manifest was deleted: the tiles' own headers say which run they belong to
+            if tile_dir.is_dir():
+                # the manifest is missing or damaged: the tiles' own headers say which run they belong to
                 recovered = _tile_size_from_headers(tile_dir, key_hash(key), res)
+        how = "missing" if damaged is None else f"unreadable ({damaged})"
 
         fresh = manifest is None or force
         if manifest is not None and not force:
@@ -262,10 +267,11 @@ class TileStore:
             if tile_size is not None and int(manifest["tile_size"]) != tile_size:
                 raise StoreError("--tile", f"{folder} was started with --tile {manifest['tile_size']}; "
                                  "leave --tile out to resume it, or use --force to start afresh")
+        retiled = False
         if recovered is not None and tile_size is not None and recovered != tile_size:
-            log(f"{folder}: its manifest is missing and its tiles were made with --tile {recovered}; "
+            log(f"{folder}: its manifest is {how} and its tiles were made with --tile {recovered}; "
                 f"they are discarded for --tile {tile_size}")
-            recovered = None
+            recovered, retiled = None, True
         if fresh:
             ts = recovered or tile_size or min(res, default_tile_size)
         else:
@@ -282,14 +288,14 @@ class TileStore:
             removed = store._wipe()
             if removed and manifest is not None:
                 log(f"{folder}: deleted {removed} tiles of the earlier run (--force)")
-            elif removed:
-                log(f"{folder}: its manifest was missing and none of its {removed} tiles belong to this run; "
+            elif removed and not retiled:
+                log(f"{folder}: its manifest was {how} and none of its {removed} tiles belong to this run; "
                     "they were deleted")
         store._scan()
         if fresh:
             store._write_manifest()
         if recovered is not None:
-            log(f"{folder}: its manifest was missing; kept the {store.n_done} tiles whose headers show they belong "
+            log(f"{folder}: its manifest was {how}; kept the {store.n_done} tiles whose headers show they belong "
                 "to this run, and wrote a new manifest")
         return store
 
@@ -363,7 +369,7 @@ class TileStore:
         if len(hbytes) != hlen or hashlib.sha256(hbytes).digest() != digest:
             raise ValueError("header checksum mismatch")
         try:
-            h = json.loads(hbytes)
+            h = parse_json(hbytes)
         except UnicodeDecodeError as e:
             raise ValueError(f"header is not JSON ({e})") from None
         if not isinstance(h, dict):
@@ -748,7 +754,7 @@ def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | 
                 hb = f.read(min(hlen, _MAX_HEADER))
             if magic != MAGIC or hashlib.sha256(hb).digest() != digest:
                 continue
-            h = json.loads(hb)
+            h = parse_json(hb)
             if isinstance(h, dict) and h.get("key_sha256") == key_sha256:
                 best = max(best, int(h["rows"]), int(h["cols"]))
         except (OSError, ValueError, KeyError, TypeError, struct.error):

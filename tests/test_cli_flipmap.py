@@ -80,7 +80,6 @@ BAD = [
     (["--center", "1,0", "--span", "2.5"], "--span"),
     (["--never-color", "#12"], "--never-color"),
     (["--never-color", ""], "--never-color"),
-    (["--device", ""], "--device"),
     (["--device", " "], "--device"),
     (["--tile", "0"], "--tile"),
     (["--dt", "1e-300"], "--dt"),
@@ -98,6 +97,14 @@ def test_bad_input_is_one_line_exit_2_no_files(args, option, tmp_path, capsys):
     assert len(err.splitlines()) == 1 and option in err and "error" in err, err
     assert len(err) < 300, err  # no 300-digit numbers
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_empty_device_means_auto_as_in_explore_and_the_api(tmp_path, capsys):
+    from dpwarp import devices
+
+    assert entry([*SMALL, "--device", "", "--out", str(tmp_path / "x")]) == 0
+    meta = json.loads((tmp_path / "x.json").read_text())
+    assert meta["device"] == devices.describe(devices.resolve("auto")[0]) == devices.describe(devices.resolve("")[0])
 
 
 def test_bad_input_sensitivity_map_and_out(tmp_path, capsys):

@@ -132,7 +132,7 @@ def test_assembly_is_all_or_nothing_when_a_rename_fails(tmp_path, capsys, done, 
     real, failed = os.replace, []
 
     def failing(src, dst, *a, **kw):  # the new PNG's rename fails once (after the .npy's succeeded)
-        if str(dst).endswith(".png") and str(src).endswith(".dpw-" + output.temp_tag(prefix) + str(src)[-13:]) \
+        if str(dst).endswith(".png") and f".dpw-{output.temp_tag(prefix)}-{os.getpid()}-" in str(src) \
                 and not str(src).endswith(".old.tmp") and not failed:
             failed.append(src)
             raise OSError(errno.EIO, "Input/output error", str(dst))
@@ -266,6 +266,16 @@ def test_damaged_work_folder(tmp_path, capsys, done, damage):
     if damage.startswith("manifest") and damage != "manifest deleted" or damage == "tiles is a file":
         line = one_error(capsys, *SMALL, "--out", str(prefix), code=2, has="--out")
         assert str(folder) in line
+        if damage == "tiles is a file":
+            return
+        # the advised --force rebuilds the manifest from the tiles' headers: they belong to this run
+        assert "--force" in line
+        rc, lines = run(capsys, *SMALL[:-1], "--force", "--out", str(prefix))
+        assert rc == 0, lines
+        assert any(f"kept the 9 tiles" in x and "unreadable" in x for x in lines), lines
+        assert not any("none of its" in x or "deleted" in x for x in lines), lines
+        assert any("reused" in x for x in lines), lines
+        assert outputs(prefix)[".npy"] == done[1][".npy"] and json.loads(manifest.read_text())["format"]
         return
     rc, lines = run(capsys, *SMALL[:-1], "--out", str(prefix))
     assert rc == 0, lines
@@ -281,6 +291,59 @@ def test_a_deleted_manifest_with_a_new_tile_size_says_what_it_discards(tmp_path,
     (Path(str(prefix) + ".tiles") / "manifest.json").unlink()
     rc, lines = run(capsys, *[a if a != "8" else "12" for a in SMALL[:-1]], "--out", str(prefix))
     assert rc == 0 and any("discarded" in x for x in lines), lines
+    assert not any("none of its" in x for x in lines), lines  # they did belong to the run, at another tiling
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_a_missing_manifest_keeps_the_tiles_of_this_run_with_or_without_force(tmp_path, capsys, done, force):
+    prefix = copy_run(done, tmp_path)
+    (Path(str(prefix) + ".tiles") / "manifest.json").unlink()
+    rc, lines = run(capsys, *SMALL[:-1], *(["--force"] if force else []), "--out", str(prefix))
+    assert rc == 0 and any("missing; kept the 9 tiles" in x for x in lines), lines
+    assert not any("none of its" in x for x in lines), lines
+
+
+def test_a_damaged_manifest_and_force_delete_only_foreign_tiles(tmp_path, capsys, done):
+    prefix = copy_run(done, tmp_path)
+    folder = Path(str(prefix) + ".tiles")
+    (folder / "manifest.json").write_text("[]")
+    other = tmp_path / "other"
+    assert flipmap([*SMALL, "--t-max", "2", "--out", str(other)]) == 0  # tiles of another run, moved in
+    for t in tile_files(prefix)[:3]:
+        t.unlink()
+    import shutil
+
+    for t in tile_files(other)[:3]:
+        shutil.copy(t, folder / "tiles" / t.name)
+    rc, lines = run(capsys, *SMALL[:-1], "--force", "--out", str(prefix))
+    assert rc == 0, lines
+    assert any("deleted 3 tiles of another run" in x for x in lines), lines
+    assert any("kept the 6 tiles" in x for x in lines) and any("3 of 9 tiles computed now" in x for x in lines), lines
+    assert outputs(prefix)[".npy"] == done[1][".npy"]
+
+
+def _deep(n=100_000):
+    return "[" * n + "]" * n
+
+
+def test_deeply_nested_manifest_or_tile_header_is_a_damaged_file(tmp_path, capsys, done):
+    import hashlib
+    import struct
+
+    prefix = copy_run(done, tmp_path)
+    manifest = Path(str(prefix) + ".tiles") / "manifest.json"
+    good = manifest.read_text()
+    manifest.write_text(_deep())
+    line = one_error(capsys, *SMALL, "--out", str(prefix), code=2, has="--out")
+    assert "nested too deeply" in line and str(manifest) in line
+    manifest.write_text(good)
+    # a tile whose (checksummed) header is deep JSON: damaged, deleted and recomputed
+    hb = _deep(50_000).encode()
+    tile_files(prefix)[2].write_bytes(struct.pack("<8sI32s", tilestore.MAGIC, len(hb), hashlib.sha256(hb).digest()) + hb)
+    rc, lines = run(capsys, *SMALL[:-1], "--out", str(prefix))
+    assert rc == 0 and any("damaged" in x and "nested too deeply" in x for x in lines), lines
+    assert any("1 of 9 tiles computed now" in x for x in lines), lines
+    assert outputs(prefix)[".npy"] == done[1][".npy"]
 
 
 # atlas data ----------------------------------------------------------------------------
@@ -323,7 +386,7 @@ def _edit(meta, change):
 
 @pytest.mark.parametrize("change", ["list", "no rows", "unknown key", "rows 0", "no panels", "panel outside",
                                     "panel absolute", "render unknown", "render bad", "panels not a list", "rows bool",
-                                    "not json", "panel params"])
+                                    "not json", "panel params", "deep atlas.json", "deep panel json"])
 def test_malformed_atlas_data_is_one_line(tmp_path, capsys, saved_atlas, change):
     import shutil
 
@@ -332,6 +395,10 @@ def test_malformed_atlas_data_is_one_line(tmp_path, capsys, saved_atlas, change)
     meta = json.loads((folder / "atlas.json").read_text())
     if change == "not json":
         (folder / "atlas.json").write_text("{")
+    elif change == "deep atlas.json":
+        (folder / "atlas.json").write_text(_deep())
+    elif change == "deep panel json":
+        (folder / "panel_000.json").write_text('{"params": ' + _deep() + "}")
     elif change == "panel params":
         pm = json.loads((folder / "panel_000.json").read_text())
         pm["params"]["res"] = "8"
@@ -490,3 +557,102 @@ def test_huge_or_tiny_equal_masses_give_the_unit_mass_map(tmp_path, capsys, done
 def test_masses_whose_ratio_overflows_are_refused(tmp_path, capsys):
     line = one_error(capsys, *SMALL, "--m2", "1e200", "--out", str(tmp_path / "x"), code=2, has="--m2")
     assert "m2/m1" in line and not list(tmp_path.iterdir())
+
+
+# output names and temporaries ----------------------------------------------------------
+
+
+def _dead_pid() -> int:
+    """A process id no process has: above the kernel's largest."""
+    return int(Path("/proc/sys/kernel/pid_max").read_text()) + 1
+
+
+@pytest.mark.parametrize("cmd", ["flipmap", "atlas", "animate"])
+def test_an_output_name_too_long_for_the_file_system_is_bad_input(tmp_path, capsys, cmd):
+    name = str(tmp_path / ("n" * 300))
+    if cmd == "flipmap":
+        one_error(capsys, *SMALL, "--out", name, code=2, has="--out")
+    elif cmd == "atlas":
+        one_error(capsys, "--res", "8", "--t-max", "1", "--device", "cpu", "--quiet", "--out", name, cmd=atlas,
+                  code=2, has="--out")
+    else:
+        from dpwarp.cli.animate import main as animate
+
+        line = one_error(capsys, "--res", "16", "--t-max", "1", "--quiet", "--out", name + ".mp4", cmd=animate, code=2,
+                         has="--out")
+        assert "shorter" in line
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_killed_runs_temporaries_are_removed_by_the_next_run(tmp_path, capsys):
+    """The temporaries of every output (the figure's too) of a run whose process is gone are
+    deleted; a live run's and other outputs' are kept."""
+    prefix = tmp_path / "m"
+    tag = output.temp_tag(prefix)
+    dead, live = _dead_pid(), os.getppid()
+    stale = [tmp_path / f".m{s}.dpw-{tag}-{dead}-0000000{i}.tmp" for i, s in enumerate((".figure.png", ".npy", ".json"))]
+    keep = [tmp_path / f".m.figure.png.dpw-{tag}-{live}-0000000a.tmp",  # a run still going
+            tmp_path / f".m2.figure.png.dpw-{output.temp_tag(tmp_path / 'm2')}-{dead}-0000000b.tmp"]  # not ours
+    for p in stale + keep:
+        p.write_bytes(b"partial")
+    assert run(capsys, *SMALL, "--figure", "--out", str(prefix))[0] == 0
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in keep)
+    assert Path(str(prefix) + ".figure.png").is_file()
+
+
+def test_temporaries_carry_the_writing_process(tmp_path):
+    fd, path = output.create_temp(tmp_path, "x.npy", "abcd0123")
+    os.close(fd)
+    assert path.name.startswith(f".x.npy.dpw-abcd0123-{os.getpid()}-")
+    assert output.remove_stale(tmp_path, ["x.npy"], "abcd0123") == 0 and path.exists()  # this process is alive
+    dead = path.with_name(path.name.replace(f"-{os.getpid()}-", f"-{_dead_pid()}-"))
+    path.rename(dead)
+    assert output.remove_stale(tmp_path, ["x.npy"], "abcd0123") == 1 and not dead.exists()
+
+
+# messages that promise only what is true ------------------------------------------------
+
+
+def test_interrupts_promise_a_resume_only_where_tiles_are_kept(tmp_path, capsys, monkeypatch):
+    from dpwarp import atlas as atlas_mod
+    from dpwarp.cli import atlas as atlas_cli
+
+    def interrupted(*a, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(atlas_cli, "compute_atlas", interrupted)
+    rc, lines = run(capsys, "--res", "8", "--t-max", "1", "--device", "cpu", "--quiet", "--out", str(tmp_path / "a"),
+                    cmd=atlas)
+    assert rc == 130 and len(lines) == 1 and "interrupted" in lines[0], lines
+    assert "resume" not in lines[0] and "tiles" not in lines[0]
+    monkeypatch.setattr(tilestore.TileStore, "save", interrupted)
+    rc, lines = run(capsys, *SMALL, "--out", str(tmp_path / "m"))
+    assert rc == 130 and len(lines) == 1 and "resume" in lines[0], lines
+    monkeypatch.undo()
+    monkeypatch.setattr(atlas_mod, "_npy_bytes", enospc)
+    line = one_error(capsys, "--res", "8", "--t-max", "1", "--device", "cpu", "--quiet", "--out", str(tmp_path / "a"),
+                     cmd=atlas, code=1, has="No space left")
+    assert "tiles" not in line
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith("a")]
+
+
+# options that would be silently dropped or wrongly blamed --------------------------------
+
+
+def test_bands_with_a_colormap_is_refused(tmp_path, capsys):
+    line = one_error(capsys, *SMALL, "--render", "bands", "--colormap", "magma", "--out", str(tmp_path / "m"), code=2,
+                     has="--colormap")
+    assert "bands" in line and not list(tmp_path.iterdir())
+
+
+def test_rtol_is_ignored_by_rk4_and_checked_for_adaptive_steps(tmp_path, capsys, done):
+    prefix = copy_run(done, tmp_path)
+    rc, lines = run(capsys, *SMALL[:-1], "--rtol", "0", "--out", str(prefix))
+    assert rc == 0 and any("reused" in x for x in lines), lines  # the same run: its tiles are reused
+    one_error(capsys, *SMALL, "--integrator", "dopri54", "--rtol", "0", "--out", str(tmp_path / "a"), code=2,
+              has="--rtol")
+
+
+def test_a_centre_outside_the_circle_is_blamed_on_center(tmp_path, capsys):
+    one_error(capsys, *SMALL, "--center", "1e308,0", "--out", str(tmp_path / "m"), code=2, has="--center")
+    one_error(capsys, *SMALL, "--center", "1,0", "--span", "2.5", "--out", str(tmp_path / "m"), code=2, has="--span")

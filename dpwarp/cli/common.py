@@ -7,6 +7,7 @@ import errno
 import math
 import os
 import sys
+from pathlib import Path
 from typing import Callable
 
 from ..devices import DeviceError
@@ -37,9 +38,8 @@ def finite_float(text: str) -> float:
 
 
 def device_spec(text: str) -> str:
-    if not text.strip():
-        raise argparse.ArgumentTypeError("is empty; give auto, cpu, cuda, cuda:N, all or a comma list")
-    return text
+    """``--device``: an empty value means ``auto``, as in ``dpwarp explore`` and the Python API."""
+    return text if text else "auto"
 
 
 def pair(text: str) -> tuple[float, float]:
@@ -90,8 +90,8 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
     g.add_argument("--fast-math", action="store_true",
                    help="fast math: CUDA --use_fast_math; on the CPU, FMA contraction and 512-bit vectors in float64 (faster, last bits differ; see docs/performance.md)")
     g.add_argument("--device", default="auto", type=device_spec,
-                   help="auto (CUDA if present, else cpu), cpu, cuda, cuda:N, all (every CUDA device), or a comma "
-                   "list such as cuda:0,cuda:1: tiles are dealt to every listed device (default auto)")
+                   help="auto (CUDA if present, else cpu; also an empty value), cpu, cuda, cuda:N, all (every CUDA "
+                   "device), or a comma list such as cuda:0,cuda:1: tiles are dealt to every listed device (default auto)")
     g.add_argument("--tile", type=int, default=None,
                    help="tile edge in pixels (default 2048 on CUDA, 128 on CPU; a resumed run keeps its own)")
 
@@ -100,7 +100,9 @@ def add_scale(p: argparse.ArgumentParser) -> None:
     """Options of tiled runs: resume, Dask clusters, pyramids (see docs/scale.md)."""
     g = p.add_argument_group("scale (tiles are kept in OUT.tiles/: rerun the same command to resume after a kill)")
     g.add_argument("--force", action="store_true",
-                   help="discard OUT.tiles/ and start afresh (needed when it holds a run with other parameters)")
+                   help="discard OUT.tiles/ and start afresh (needed when it holds a run with other parameters); "
+                   "where its manifest is damaged, rebuild it, keeping the tiles whose headers show they belong "
+                   "to this run")
     g.add_argument("--discard-tiles", action="store_true", help="delete OUT.tiles/ once the outputs are written")
     g.add_argument("--pyramid", choices=("auto", "on", "off"), default="auto",
                    help="also write a Deep Zoom pyramid OUT.dzi + OUT_files/ + viewer OUT.html; auto: above 16384² "
@@ -161,15 +163,19 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
 
 def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False) -> None:
     """Before any work: every file the map command will write (``prefix``.npy/.png/.json,
-    .status.npy, the pyramid) and its tile folder must be replaceable (not a folder in the
-    way); raises :class:`~dpwarp.output.OutputError`."""
+    .status.npy, the figure, the pyramid) and its tile folder must be replaceable (not a
+    folder in the way); raises :class:`~dpwarp.output.OutputError`.  Then the temporaries
+    of those outputs that a killed run left are deleted (only those whose process is gone)."""
     from ..tilestore import tiles_folder
-    from ..output import check_targets
+    from ..output import check_targets, remove_stale, temp_tag
     from ..pyramid import check_outputs, want_png, want_pyramid
 
-    check_outputs(prefix, png=want_png(params.res), status_npy=status_npy,
-                  pyramid=want_pyramid(params.res, a.pyramid), extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))
+    finals = check_outputs(prefix, png=want_png(params.res), status_npy=status_npy,
+                           pyramid=want_pyramid(params.res, a.pyramid),
+                           extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))
     check_targets([], [tiles_folder(prefix)])
+    folder = prefix.parent if str(prefix.parent) else Path(".")
+    remove_stale(folder, [f.name for f in finals] + [prefix.name + FIGURE_SUFFIX], temp_tag(prefix))
 
 
 def check_tile(a: argparse.Namespace) -> None:
@@ -180,25 +186,31 @@ def check_tile(a: argparse.Namespace) -> None:
 EXIT_FAULT = 1
 
 
-def describe_os_error(e: OSError) -> str:
-    """One line for a failed file operation: what went wrong, on which path, what to do."""
+def describe_os_error(e: OSError, resumes: bool = False) -> str:
+    """One line for a failed file operation: what went wrong, on which path, what to do
+    (``resumes``: the command keeps its finished tiles, so a rerun goes on from them)."""
     what = e.strerror or str(e) or type(e).__name__
     where = " ".join(repr(os.fspath(f)) for f in (e.filename, e.filename2) if f is not None)
-    hint = {errno.ENOSPC: "; free some space and rerun the command (finished tiles are kept)",
-            errno.EDQUOT: "; free some space and rerun the command (finished tiles are kept)",
+    space = "; free some space and rerun the command" + (" (finished tiles are kept)" if resumes else "")
+    hint = {errno.ENOSPC: space,
+            errno.EDQUOT: space,
             errno.EACCES: "; check the permissions or pick another --out",
             errno.EPERM: "; check the permissions or pick another --out",
             errno.EROFS: "; pick another --out",
+            errno.ENAMETOOLONG: "; pick a shorter --out",
             errno.EISDIR: "; a folder is in the way: move it or pick another --out"}.get(e.errno, "")
     return f"{what}{': ' + where if where else ''}{hint}"
 
 
-def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
+def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None = None,
+            resumes: bool = False) -> int:
     """Run ``main`` and turn every expected failure into one error line and a non-zero exit:
     2 for bad input (an option to change), 1 for a fault (disk full, a damaged file, too
-    little memory), 130 for Ctrl-C.  No traceback: a bug still shows one."""
+    little memory), 130 for Ctrl-C.  No traceback: a bug still shows one.  ``resumes``: the
+    command keeps finished tiles (NAME.tiles/), so the messages say a rerun goes on from them."""
     from ..tilestore import CorruptTile
 
+    kept = " (finished tiles are kept)" if resumes else ""
     try:
         return main(argv)
     except ParamError as e:
@@ -210,14 +222,14 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] 
         print(f"{prog}: error: {e}; rerun the command", file=sys.stderr)
         return EXIT_FAULT
     except MemoryError:
-        print(f"{prog}: error: out of memory; try a smaller --res or --tile (finished tiles are kept)", file=sys.stderr)
+        print(f"{prog}: error: out of memory; try a smaller --res or --tile{kept}", file=sys.stderr)
         return EXIT_FAULT
     except OSError as e:
-        print(f"{prog}: error: {describe_os_error(e)}", file=sys.stderr)
+        print(f"{prog}: error: {describe_os_error(e, resumes)}", file=sys.stderr)
         return EXIT_FAULT
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted; no output was written (a map command resumes from its finished tiles when "
-              "rerun)", file=sys.stderr)
+        again = "; rerun the same command to resume from its finished tiles" if resumes else ""
+        print(f"{prog}: interrupted; no output was written{again}", file=sys.stderr)
         return 130
     return EXIT_USAGE
 

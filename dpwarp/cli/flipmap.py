@@ -50,6 +50,9 @@ def build_parser() -> CleanParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
+    if a.render == "bands" and a.colormap is not None:
+        raise ParamError("--colormap", f"{a.colormap} applies to --render log; --render bands draws Wikipedia's "
+                         "fixed band colours (leave --colormap out, or use --render log)")
     if a.colormap is None:
         a.colormap = "viridis" if a.map == "flip" else MAP_KINDS[a.map].colormap
     params = params_from_args(a, energy_skip=not a.no_energy_skip)
@@ -115,7 +118,7 @@ def _compute_and_write(a, argv, params, never, prefix, run) -> int:
 
 
 def entry(argv: list[str] | None = None) -> int:
-    return run_cli(PROG, main, argv)
+    return run_cli(PROG, main, argv, resumes=True)  # every map kind runs through NAME.tiles/
 
 
 if __name__ == "__main__":
