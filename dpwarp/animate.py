@@ -37,7 +37,7 @@ import warp as wp
 from . import devices
 from .flipmap import compute_flip_map, pendulum_params
 from .grid import Tile, tile_grid
-from .params import RunParams
+from .params import ParamError, RunParams
 from .render import colormap_lut
 
 # Kernel internals used by the videos — kept in this one block, so that a reorganisation
@@ -50,6 +50,8 @@ from .kernels.status import Status  # noqa: E402
 
 SCALARS = {"float32": wp.float32, "float64": wp.float64}
 MAX_FRAMES = 100_000
+#: most steps between two frames: the advance kernels count their steps in an int32
+MAX_STEPS_PER_FRAME = 2**31 - 1
 NONFINITE_RGB = (0.5, 0.5, 0.5)  # grey: a start whose state blew up (step too long)
 
 
@@ -79,6 +81,15 @@ class FrameClock:
 
     def time(self, i: int) -> float:
         return i * self.steps_per_frame * self.h
+
+    def check_steps(self) -> None:
+        """Raise :class:`~dpwarp.params.ParamError` (naming ``--t-max``) when a frame interval
+        takes more steps than the advance kernels can count (:data:`MAX_STEPS_PER_FRAME`)."""
+        if self.steps_per_frame > MAX_STEPS_PER_FRAME:
+            raise ParamError("--t-max", f"t_max {self.t_max:g} over {self.frames - 1} frame intervals is "
+                             f"{self.steps_per_frame:.3g} steps of {self.h:.3g} per frame, beyond the "
+                             f"{MAX_STEPS_PER_FRAME} a frame can take: lower --t-max, raise --dt or make more "
+                             "frames (--seconds, --fps)", argument="t_max")
 
     @property
     def total_steps(self) -> int:
@@ -218,6 +229,7 @@ class GridMotion:
                  kernel: str = "fast"):
         if kernel not in ("fast", "plain"):
             raise ValueError("kernel must be fast or plain")
+        clock.check_steps()
         devices.init()
         self.params, self.clock, self.device = params, clock, device
         self.width, self.height = size or (params.res, params.res)
@@ -459,6 +471,7 @@ class ArmsScene:
 
     def __init__(self, params: RunParams, clock: FrameClock, starts, device: str = "cpu", *, size=(720, 720),
                  delta0: float = 0.0, trail: float = 3.0, substeps: int = 4, clock_label: bool = True):
+        clock.check_steps()
         devices.init()
         if not starts:
             raise ValueError("need at least one start")

@@ -3,8 +3,10 @@
 Encoding runs in process through PyAV (FFmpeg's libraries; its wheels bundle libx264
 and libvpx), frame by frame: :class:`VideoWriter` holds no more than the frame it is
 given and the encoder's own look-ahead.  The file is written under a temporary name
-beside the target and renamed when complete, so a failed, interrupted or full-disk
-run leaves no half-written video under the final name.
+beside the target (:mod:`dpwarp.output`'s names, which carry the writing process's id)
+and renamed when complete, so a failed, interrupted or full-disk run leaves no
+half-written video under the final name; temporaries that a killed run of the same
+file left are deleted when the next writer starts.
 
 Formats (chosen by the file's suffix):
 
@@ -20,10 +22,11 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .output import create_temp, remove_stale, temp_tag
 
 
 class VideoError(OSError):
@@ -84,9 +87,11 @@ class VideoWriter:
     """Encode RGB frames (``(height, width, 3)`` uint8) into ``path`` at ``fps`` frames per second.
 
     Use as a context manager: on a clean exit the file is finished and renamed into
-    place; on an exception the partial file is removed.  ``quality`` is the CRF of
-    the format (lower = better, bigger), ``preset`` one of :data:`PRESETS`.
-    ``metadata`` (str → str) goes into the container's tags (e.g. ``comment``).
+    place; on an exception the partial file is removed.  :meth:`finish` instead finishes
+    the temporary file and leaves the rename to the caller (to commit it together with
+    other files, :class:`dpwarp.output.Commit`).  ``quality`` is the CRF of the format
+    (lower = better, bigger), ``preset`` one of :data:`PRESETS`.  ``metadata`` (str →
+    str) goes into the container's tags (e.g. ``comment``).
     """
 
     def __init__(self, path, width: int, height: int, fps: float, *, quality: int | None = None,
@@ -106,9 +111,15 @@ class VideoWriter:
         av = self._av = _import_av()
         self.width, self.height, self.fps = int(width), int(height), fps
         self.frames = 0
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=self.format.suffix, dir=self.path.parent or ".")
+        self._finished = False
+        folder = self.path.parent if str(self.path.parent) else Path(".")
+        tag = temp_tag(self.path)
+        remove_stale(folder, [self.path.name], tag)
+        try:
+            fd, self._tmp = create_temp(folder, self.path.name, tag)  # mode 0666 less the umask
+        except OSError as e:
+            raise VideoError(f"cannot write in {str(folder)!r}: {e.strerror or e}") from None
         os.close(fd)
-        self._tmp = Path(tmp)
         try:
             opts = {"movflags": "+faststart"} if self.format.container == "mp4" else {}
             self._container = av.open(str(self._tmp), "w", format=self.format.container, options=opts)
@@ -142,20 +153,32 @@ class VideoWriter:
         self._mux(self._stream.encode(frame))
         self.frames += 1
 
-    def close(self) -> Path:
-        """Flush the encoder, finish the file and move it to ``path``; returns ``path``."""
+    def finish(self) -> Path:
+        """Flush the encoder and finish the file under its temporary name, on disk (fsync);
+        returns that name.  The caller renames it onto :attr:`path` (or calls :meth:`abort`)."""
+        if self._finished:
+            return self._tmp
         try:
             self._mux(self._stream.encode(None))
             self._container.close()
             with open(self._tmp, "rb+") as f:
                 os.fsync(f.fileno())
-            mask = os.umask(0)
-            os.umask(mask)
-            os.chmod(self._tmp, 0o666 & ~mask)
-            os.replace(self._tmp, self.path)
         except BaseException as e:
             self._discard()
             if isinstance(e, OSError) and not isinstance(e, VideoError):
+                raise VideoError(f"cannot finish {str(self.path)!r}: {e.strerror or e}") from None
+            raise
+        self._finished = True
+        return self._tmp
+
+    def close(self) -> Path:
+        """Flush the encoder, finish the file and move it to ``path``; returns ``path``."""
+        tmp = self.finish()
+        try:
+            os.replace(tmp, self.path)
+        except BaseException as e:
+            self._discard()
+            if isinstance(e, OSError):
                 raise VideoError(f"cannot finish {str(self.path)!r}: {e.strerror or e}") from None
             raise
         return self.path

@@ -287,3 +287,147 @@ def test_video_plays_in_the_browser(tmp_path, browser_page, suffix):
     assert state["duration"] == pytest.approx(2.0, abs=0.1)
     assert state["t1"] > state["t0"] + 0.1, state
     assert page.console_errors == []
+
+
+# outputs: checked before any work, committed all or nothing ------------------------------
+
+TINY = ["--res", "16", "--t-max", "1", "--fps", "8", "--seconds", "1", "--device", "cpu", "--quiet"]
+
+
+def _fd_path(fd):
+    import os
+
+    return os.readlink(f"/proc/self/fd/{fd}")
+
+
+def _old_video(tmp_path):
+    out = tmp_path / "v.mp4"
+    assert main([*TINY, "--out", str(out)]) == 0
+    return out, {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+
+def _no_temporaries(tmp_path):
+    return not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_failed_sidecar_keeps_the_old_video_and_its_json(tmp_path, capsys, monkeypatch):
+    """The video and its JSON are committed together: a full disk while the JSON is written,
+    or a failed rename of it, leaves the older pair exactly as it was."""
+    import errno
+    import os
+
+    from dpwarp import output
+
+    out, old = _old_video(tmp_path)
+    real_fsync = os.fsync
+
+    def full(fd):
+        if ".v.mp4.json.dpw-" in _fd_path(fd):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", full)
+    capsys.readouterr()
+    assert main([*TINY, "--t-max", "2", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "No space left" in err and "Traceback" not in err, err
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == old and _no_temporaries(tmp_path)
+
+    real_replace = output.os.replace
+
+    def failing(src, dst, *a, **kw):
+        if str(dst).endswith("v.mp4.json") and not str(src).endswith(".old.tmp"):
+            raise OSError(errno.EIO, "Input/output error", str(dst))
+        return real_replace(src, dst, *a, **kw)
+
+    monkeypatch.setattr(output.os, "replace", failing)
+    assert main([*TINY, "--t-max", "2", "--out", str(out)]) == 1
+    assert "Input/output error" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == old and _no_temporaries(tmp_path)
+
+
+@pytest.mark.parametrize("blocked", ["w.mp4", "w.mp4.json"])
+def test_an_output_in_the_way_is_refused_before_any_work(tmp_path, capsys, monkeypatch, blocked):
+    from dpwarp.cli import animate as cli
+
+    (tmp_path / blocked).mkdir()
+    built = []
+    monkeypatch.setattr(cli, "GridMotion", lambda *a, **kw: built.append(a) or pytest.fail("work started"))
+    assert main([*TINY, "--out", str(tmp_path / "w.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and blocked in err, err
+    assert not built and [p.name for p in tmp_path.iterdir()] == [blocked]
+
+
+def test_more_steps_per_frame_than_the_kernels_count_are_refused(tmp_path, capsys):
+    """2.4e9 steps between frames would wrap the kernels' 32-bit step count (every frame the
+    same, and a JSON claiming 2.6e14 pendulum-steps): refused, naming --t-max."""
+    from dpwarp import ParamError
+
+    assert main(["--res", "16", "--t-max", "1e9", "--dt", "1e-3", "--quiet", "--out", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--t-max" in err and "2147483647" in err, err
+    assert not list(tmp_path.iterdir())
+    params = RunParams(res=4, t_max=1e9, dt=1e-3)
+    clock = FrameClock.make(params.t_max, params.dt, 300)
+    assert clock.steps_per_frame > 2**31 - 1
+    for make in (lambda: GridMotion(params, clock), lambda: ArmsScene(params, clock, [(1.0, 1.0)])):
+        with pytest.raises(ParamError) as e:
+            make()
+        assert e.value.argument == "t_max"
+    ok = FrameClock.make(2**31 - 1.0, 1.0, 2)  # exactly the most a frame can take
+    assert ok.steps_per_frame == 2**31 - 1
+    ok.check_steps()
+
+
+def test_a_killed_runs_video_temporaries_are_removed(tmp_path):
+    from dpwarp.output import temp_tag
+
+    out = tmp_path / "v.mp4"
+    tag = temp_tag(out)
+    dead = int(Path("/proc/sys/kernel/pid_max").read_text()) + 1
+    stale = [tmp_path / f".v.mp4.dpw-{tag}-{dead}-0000000a.tmp", tmp_path / f".v.mp4.json.dpw-{tag}-{dead}-0000000b.tmp"]
+    live = tmp_path / f".v.mp4.dpw-{tag}-{__import__('os').getppid()}-0000000c.tmp"  # a run still going
+    for p in stale + [live]:
+        p.write_bytes(b"partial")
+    assert main([*TINY, "--out", str(out)]) == 0
+    assert not any(p.exists() for p in stale) and live.exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == ["v.mp4", "v.mp4.json"]
+
+
+def test_the_video_writer_never_touches_the_process_umask(tmp_path, monkeypatch):
+    import os
+
+    old = os.umask(0o027)
+    try:
+        def forbidden(*a):
+            raise AssertionError("os.umask called: it is process-wide")
+
+        monkeypatch.setattr(os, "umask", forbidden)
+        with VideoWriter(tmp_path / "v.mp4", 16, 16, 10) as w:
+            for _ in range(3):
+                w.write(np.zeros((16, 16, 3), np.uint8))
+        assert (tmp_path / "v.mp4").stat().st_mode & 0o777 == 0o640
+    finally:
+        monkeypatch.undo()
+        os.umask(old)
+
+
+def test_interrupted_video_says_no_resume_and_leaves_no_file(tmp_path, capsys, monkeypatch):
+    from dpwarp.cli import animate as cli
+
+    def interrupted(*a, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "render", interrupted)
+    assert main([*TINY, "--out", str(tmp_path / "v.mp4")]) == 130
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "interrupted" in err and "resume" not in err and "tiles" not in err, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_empty_device_means_auto(tmp_path):
+    assert main([*TINY[:-3], "--device", "", "--quiet", "--out", str(tmp_path / "v.mp4")]) == 0
+    assert (tmp_path / "v.mp4").is_file()

@@ -8,15 +8,17 @@ arms with trails, optionally beside twins.  See docs/videos.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
 from .. import devices
 from ..animate import MAX_FRAMES, ArmsScene, FlipGrowth, FrameClock, GridMotion, frame_count, render
-from ..output import OutputError, check_writable, write_bytes
+from ..output import Commit, OutputError, check_targets, check_writable, create_temp, remove_stale, temp_tag
 from ..params import ParamError
 from ..render import COLORMAPS, parse_color
 from ..videofile import FORMATS, PRESETS, VideoError, VideoWriter, check_encoder, video_format
@@ -145,12 +147,18 @@ def _main(argv: list[str] | None) -> int:
         raise ParamError("--out", str(e)) from None
     frames, out = _check(a)
     params = params_from_args(a)
+    clock = FrameClock.make(params.t_max, params.dt, frames)
+    if a.mode != "flip":  # the flip video shows a finished map: no steps between its frames
+        clock.check_steps()
     try:
         pending = parse_color(a.pending_color)[::-1]  # BGR → RGB
     except ValueError as e:
         raise ParamError("--pending-color", str(e)) from None
+    # every output is checked before any work, and both are committed together at the end
+    out = check_writable(out, suffix_room=len(".json"))
+    sidecar = out.with_name(out.name + ".json")
+    check_targets([out, sidecar])
     try:
-        check_writable(out)
         check_encoder(fmt)
     except VideoError as e:
         raise OutputError(str(e)) from None
@@ -159,7 +167,6 @@ def _main(argv: list[str] | None) -> int:
         raise ParamError("--device", f"{a.mode} videos run on one device; got {', '.join(listed)}")
     device = listed[0]
     say = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
-    clock = FrameClock.make(params.t_max, params.dt, frames)
     overlays = not a.bare
     unit = params.time_unit_label
     where = ", ".join(devices.describe(d) for d in listed)
@@ -185,19 +192,48 @@ def _main(argv: list[str] | None) -> int:
             f"{params.precision}, on {where} → {out} ({fmt.label}, {size[0]}×{size[1]})")
         scene = ArmsScene(params, clock, starts, device, size=size, delta0=a.twin, trail=a.trail, clock_label=overlays)
     command = [PROG] + (sys.argv[1:] if argv is None else list(argv))
+    folder = out.parent if str(out.parent) else Path(".")
+    tag = temp_tag(out)
+    remove_stale(folder, [sidecar.name], tag)  # a killed run's sidecar; the writer removes its own video's
     try:
-        with VideoWriter(out, size[0], size[1], a.fps, quality=a.quality, preset=a.preset,
-                         metadata={"comment": "dpwarp " + " ".join(command)}) as writer:
-            timings = render(scene, writer, progress=not a.quiet)
+        writer = VideoWriter(out, size[0], size[1], a.fps, quality=a.quality, preset=a.preset,
+                             metadata={"comment": "dpwarp " + " ".join(command)})
     except VideoError as e:
         raise OutputError(str(e)) from None
+    commit = Commit(tag)
+    try:
+        timings = render(scene, writer, progress=not a.quiet)
+        commit.add(writer.finish(), out)
+        meta = _metadata(a, command, params, clock, scene, timings, fmt, size, frames, out, where)
+        fd, tmp = create_temp(folder, sidecar.name, tag)
+        commit.add(tmp, sidecar)
+        with os.fdopen(fd, "wb") as f:
+            f.write((json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+            f.flush()
+            os.fsync(f.fileno())
+        mb = commit.pairs[0][0].stat().st_size / 1e6
+        commit.run()  # both renamed, or neither: an older video and its JSON survive any failure
+    except BaseException as e:
+        writer.abort()
+        for t, _ in commit.pairs:
+            with contextlib.suppress(OSError):
+                t.unlink()
+        if isinstance(e, VideoError):
+            raise OutputError(str(e)) from None
+        raise
+    say(timings.summary())
+    say(f"wrote {out} ({mb:.2f} MB) and {sidecar}")
+    return 0
+
+
+def _metadata(a, command, params, clock, scene, timings, fmt, size, frames, out, where) -> dict:
     meta = {
         "program": PROG,
         "command": command,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "mode": a.mode,
         "params": params.to_dict(),
-        "time_unit": unit,
+        "time_unit": params.time_unit_label,
         "video": {"file": out.name, "format": fmt.label, "codec": fmt.codec, "pix_fmt": "yuv420p",
                   "width": size[0], "height": size[1], "fps": a.fps, "frames": frames, "seconds": frames / a.fps,
                   "quality": a.quality if a.quality is not None else fmt.quality, "preset": a.preset},
@@ -213,15 +249,7 @@ def _main(argv: list[str] | None) -> int:
                          "frame_interval": clock.steps_per_frame * clock.h}
     if a.mode == "arms":
         meta["arms"] = {"starts": [list(s) for s in (a.start or [(2.0, 2.6)])], "twin_delta0": a.twin, "trail": a.trail}
-    sidecar = out.with_name(out.name + ".json")
-    try:
-        write_bytes(sidecar, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
-    except OSError as e:
-        out.unlink(missing_ok=True)
-        raise OutputError(f"cannot write {str(sidecar)!r}: {e.strerror or e}") from None
-    say(timings.summary())
-    say(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) and {sidecar}")
-    return 0
+    return meta
 
 
 def main(argv: list[str] | None = None) -> int:
