@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Every GPU measurement of the project in one lease, in priority order, each step bounded in time.
-# Start it detached on the GPU machine and poll the log (the lease tool's calls are at most 10 min):
+# Every GPU measurement of the project in one go, in priority order, each step bounded in time.
+# Start it detached on the GPU machine and poll the log:
 #   setsid nohup bash tools/gpu_session.sh /tmp/gpu > /tmp/gpu/session.log 2>&1 &
 # Each step's full output is OUTDIR/STEP.log (sub-scripts write their own files under OUTDIR/STEP/);
 # session.log holds each step's exit code, wall time and last lines; OUTDIR/DONE marks the end.

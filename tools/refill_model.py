@@ -13,7 +13,7 @@ pixel at most ``--chunk`` steps, as the engine's launches do):
   threads as active pixels (so the last launches run full warps): the driver's refilling
   ``_pixels`` (``TileState.order``, launches shrunk to the active count).
 
-It prints the useful lane fraction of each (what ``bench.py --suite driver`` measures on
+It prints the useful lane fraction of each (what ``python -m tools.lab.driver`` measures on
 a GPU from the kernel's own counts).  Input: a ``.npy`` of per-pixel pendulum-steps
 (int, (res, res); 0 for starts that were skipped), e.g. ``TileState.steps`` of a flip
 tile; ``--threads`` defaults to an H100's 132 SMs × 1024 scaled to the tile's pixels
