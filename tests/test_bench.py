@@ -97,6 +97,18 @@ def test_an_output_path_in_the_way_fails_before_any_work(tmp_path, suite, in_the
     assert sorted(p.name for p in tmp_path.iterdir()) == [in_the_way]
 
 
+def test_ctrl_c_is_one_line_without_a_resume_promise(tmp_path, capsys, monkeypatch):
+    from dpwarp.bench import cli, runner
+
+    def interrupted(self, devs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner.Bench, "run", interrupted)
+    assert cli.entry(["--quick", "--device", "cpu", "--out", str(tmp_path / "b")]) == 130
+    assert capsys.readouterr().err.strip() == "dpwarp bench: interrupted; no report was written"
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_full_disk_is_one_line_without_a_resume_promise(tmp_path, capsys, monkeypatch):
     """ENOSPC while the report is written: one line, exit 1, nothing half-written, and no word of
     tiles or resuming (the benchmark keeps nothing to resume from)."""

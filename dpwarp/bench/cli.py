@@ -117,7 +117,11 @@ def main(argv=None) -> int:
     settings.devices = tuple(devs)
     bench = Bench(settings)
     bench.skipped.extend(s for s in skipped if s["device"] not in devs)
-    bench.run(devs)
+    try:
+        bench.run(devs)
+    except KeyboardInterrupt:  # the benchmark keeps nothing to resume from
+        print(f"{PROG}: interrupted; no report was written", file=sys.stderr)
+        return 130
     rep = bench.report(PROG.split() + (sys.argv[1:] if argv is None else list(argv)))
     writers = {".json": lambda p: write_json(p, rep)}
     if ".png" in suffixes:
