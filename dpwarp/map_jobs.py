@@ -23,7 +23,9 @@ import warp as wp
 
 from .tile_job import TileResult
 from .grid import Tile, tile_grid
-from .kernels.driver import KernelOptions, active_flags, active_order, device_kind, make_map_kernels
+from .kernels.driver import make_map_kernels
+from .kernels.layout import active_flags, active_order
+from .kernels.options import KernelOptions, device_kind
 from .kernels.embedded import EMBEDDED
 from .kernels.flip import FLIP, FlipParams
 from .kernels.integrators import INTEGRATORS

@@ -160,7 +160,8 @@ def integrate_adaptive(
     ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
     default :class:`~dpwarp.kernels.embedded.StepController`.
     """
-    from .kernels.driver import KernelOptions, device_kind, make_map_kernels
+    from .kernels.driver import make_map_kernels
+    from .kernels.options import KernelOptions, device_kind
     from .kernels.embedded import EMBEDDED
     from .kernels.sensitivity import FINAL, SensitivityParams
     from .kernels.status import MapStatus, Status

@@ -1,5 +1,14 @@
 """Device code of dpwarp: Warp functions and kernels only, no I/O.
 
-Installed as ``dpwarp.kernels`` (see ``pyproject.toml``): models (equations of
-motion), integrators (time steppers) and map kernels (per-pixel updates).
+Shipped as ``dpwarp.kernels`` (setup.py maps this folder there).  One concept a module:
+
+``models``        the equations of motion (right-hand side, energy, tangent) of each model
+``integrators``   fixed-step solvers (RK4, Gauss–Legendre, …); ``embedded`` the adaptive pairs
+``systems``       what a pixel carries (state, + tangent vector, + twin) and how it is stepped
+``observer``      the observer protocol (hooks the driver calls) and the solvers' step clocks
+``flip``          the flip-time observer; ``sensitivity`` the FTLE, horizon and energy observers
+``driver``        the one advance driver of every map (per-pixel loop, CPU SIMD lanes)
+``layout``        pixel orders and the refill list; ``options`` how a kernel is built
+``fixed``         the fixed-length kernel (throughput reference); ``frames`` video frames
+``grid``, ``ensemble``, ``status``: start grids, trajectories of N states, status codes
 """

@@ -4,14 +4,19 @@ A map kernel is built from four values (:func:`make_map_kernels`):
 
 * a **model** (:mod:`~dpwarp.kernels.models`): the right-hand side, from five coefficients
   computed once per thread;
-* a **solver** (an integrator of :mod:`~dpwarp.kernels.integrators`): it owns its step,
-  for the plain state and for the tangent system;
-* an **observer** (:class:`Observer`: the flip map in :mod:`~dpwarp.kernels.flip`, the
-  sensitivity maps in :mod:`~dpwarp.kernels.sensitivity`): which system the pixel carries
-  (``plain`` state, ``tangent`` state + tangent vector, or ``twin`` state + twin), its
-  per-pixel values and what it does at each accepted step;
-* :class:`KernelOptions` and the **device kind** (``"cpu"`` or ``"cuda"``, a compile-time
-  switch: each module holds only its own device's code).
+* a **solver** (an integrator of :mod:`~dpwarp.kernels.integrators` or an adaptive pair of
+  :mod:`~dpwarp.kernels.embedded`): it owns its step, seen here as :class:`SolverHooks` for
+  the system the pixel carries (:mod:`~dpwarp.kernels.systems`: ``plain`` state,
+  ``tangent`` state + tangent vector, or ``twin`` state + twin);
+* an **observer** (:class:`~dpwarp.kernels.observer.Observer`, whose hooks are
+  :class:`~dpwarp.kernels.observer.ObserverHooks`: the flip map in :mod:`~dpwarp.kernels.flip`,
+  the sensitivity maps in :mod:`~dpwarp.kernels.sensitivity`): which system the pixel
+  carries, its per-pixel values and what it does at each accepted step;
+* :class:`~dpwarp.kernels.options.KernelOptions` and the **device kind** (``"cpu"`` or
+  ``"cuda"``, a compile-time switch: each module holds only its own device's code).
+
+The pixel orders and the refill list are in :mod:`~dpwarp.kernels.layout`; the
+fixed-length kernel (no observer, no exit) in :mod:`~dpwarp.kernels.fixed`.
 
 Per pixel the tile keeps (kernel arguments bundled in the ``TileState`` struct):
 ``z`` the system state, vector(D, scalar), D = 4 or 8; ``ov`` the observer's values,
@@ -37,14 +42,14 @@ What the driver does for every pixel, one launch (``advance``)::
 
 ``index`` is the pixel's clock: the global index of the accepted step (0-based at its
 start).  The fixed-step solver's clock is the global step index, so times are bitwise
-``(step0 + k − 1 + s) · h`` (:func:`fixed_step_time`) however the run is cut into
+``(step0 + k − 1 + s) · h`` (:func:`~dpwarp.kernels.observer.fixed_step_time`) however the run is cut into
 launches, and periodic work is keyed to it (adaptive: each pixel's accepted steps).
 
 **Adaptive pairs** (:data:`~dpwarp.kernels.embedded.EMBEDDED`): each pixel also keeps its
 FSAL slope and clock (``TileState`` fields ``f``, ``t``, ``h``, ``err``, ``rejected``,
 ``rhs``), loaded and stored beside ``z``; one attempt per loop pass, observers see accepted
 steps only (``index`` = accepted steps, ``last`` = the step that reached t_max), events
-are located on the pair's dense output at ``t0 + s·h`` (:class:`StepClock`), and a launch
+are located on the pair's dense output at ``t0 + s·h`` (:class:`~dpwarp.kernels.observer.StepClock`), and a launch
 advances a pixel while its ``t`` is below ``t_seg``, so its step sequence never depends on
 where a launch ends.  In the CPU lanes accepting is a select per lane (a rejected lane
 keeps its state), so lanes with different step sizes stay in lock step.
@@ -76,374 +81,12 @@ import warp as wp
 
 from .embedded import EmbeddedRK, StepControl, dense_eval_for, propose_step
 from .grid import TileGrid, initial_state
-from .models import PendulumParams, coefficient_rhs, coefficient_rhs_tangent
+from .layout import block_pixel, loop_pixel
+from .models import PendulumParams, coefficient_rhs
+from .observer import FIXED_CLOCK, Observer, StepClock, adaptive_step_time
+from .options import KernelOptions, module_options
 from .status import ACTIVE, NONFINITE, STEP_LIMIT
-
-# Warp 1.19's default CPU flags add ``-mllvm -slp-recursion-max-depth=4``, which stops
-# clang's SLP vectoriser from packing the lanes' long expression trees (measured 5×
-# slower); the lane kernels keep the host's features and LLVM's default depth, and raise
-# the SLP scheduling budget (the default made dopri5's flip lanes scalar again: 4× slower).
-LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
-
-# ``fast_math`` on the CPU: let clang fuse a·b + c into one FMA (Warp writes one C++ statement
-# per operation, which clang's default contraction never fuses) and use 512-bit vectors where
-# the core has them.  Counted in the rk4 lanes' hot loop: float32 784 256-bit instructions with
-# no FMA became 256 512-bit ones, 136 of them FMAs; float64 1026 became 328 (184 FMAs); rates
-# 1.5-2x (docs/cpu-peak.md).  An FMA rounds once where a·b + c rounds twice, so the last bits
-# change: it is the CPU half of fast math, off by default.  Contraction without the 512-bit
-# vectors made the float64 flip lanes 3x slower, so the two go together.  Float64 only: the
-# float32 flip lanes ran 3x slower with them (128² rod flip map, t_max 100, 2-core CPU: 9.6e7
-# → 3.2e7 steps/s, while float64 went 4.6e7 → 5.6e7 and its fixed-length kernel 3.1e7 → 9.1e7).
-FAST_CPU_FLAGS = "-ffp-contract=fast -mprefer-vector-width=512"
-
-LAYOUTS = ("patch", "rows")
-TRIGS = ("auto", "native", "poly")
-DEVICE_KINDS = ("cpu", "cuda")
-
-
-@dataclasses.dataclass(frozen=True)
-class KernelOptions:
-    """How an advance kernel is built (see the module docstring).  Hashable: a cache key.
-
-    ``trig``: ``native`` (platform sin/cos, CUDA ``sincosf``), ``poly`` (branch-free
-    polynomials in Warp, vectorisable) or ``auto`` (native on CUDA, poly on the CPU).
-    ``layout``: CUDA thread order, ``patch`` (8×4 per warp) or ``rows``.
-    ``lanes``: pixels per CPU thread, ``None`` for the solver's default
-    (:meth:`cpu_lanes`); their patch is ``lane_rows`` × ``lanes / lane_rows``.
-    ``fast_math``: CUDA ``--use_fast_math`` (Warp's ``fast_math`` module option); on the
-    CPU, FMA contraction and 512-bit vectors (:data:`FAST_CPU_FLAGS`); both change the
-    last bits.  ``refill``: finished lanes take new pixels.  ``cuda_registers``: at most
-    this many registers per thread of a CUDA kernel (``__maxnreg__``): more threads fit on an
-    SM, at the price of spills; it changes no bit of the arithmetic.  None: the solver's
-    ``cuda_registers`` (128 for fixed steps, :data:`~dpwarp.kernels.integrators.CUDA_REGISTERS`;
-    the compiler's choice for adaptive pairs); 0: the compiler's choice.  CPU kernels ignore it.
-    """
-
-    trig: str = "auto"
-    layout: str = "patch"
-    lanes: int | None = None
-    lane_rows: int | None = None
-    fast_math: bool = False
-    refill: bool = True
-    cuda_registers: int | None = None
-
-    def __post_init__(self):
-        if self.trig not in TRIGS:
-            raise ValueError(f"trig must be one of {TRIGS}, got {self.trig!r}")
-        if self.layout not in LAYOUTS:
-            raise ValueError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
-        if self.lanes is not None and not 1 <= self.lanes <= 64:
-            raise ValueError(f"lanes must be between 1 and 64, got {self.lanes}")
-        if self.lane_rows is not None and (self.lanes is None or self.lanes % self.lane_rows):
-            raise ValueError("lane_rows needs lanes and must divide it")
-        if self.cuda_registers not in (None, 0) and not 24 <= self.cuda_registers <= 255:
-            raise ValueError(f"cuda_registers must be 0 or between 24 and 255, got {self.cuda_registers}")
-
-    def resolved(self, integrator, scalar, device_kind: str = "cpu", dim: int = 4) -> "KernelOptions":
-        """Defaults filled in; on CUDA ``lanes`` is 1 and ``trig`` never ``auto``; ``cuda_registers``
-        the cap or 0 (none; always 0 on the CPU).  Systems of
-        ``dim`` = 8 components (tangent, twin) get at most 8 lanes by default (16 float32
-        lanes of 8 components took minutes to compile; 4 float64 lanes ran ~1.5× slower
-        than 8 in the horizon map, measured on the 2-core CPU)."""
-        if device_kind not in DEVICE_KINDS:
-            raise ValueError(f"device kind must be one of {DEVICE_KINDS}, got {device_kind!r}")
-        lanes = self.lanes if self.lanes is not None else integrator.cpu_lanes(scalar)
-        if self.lanes is None and dim > 4:
-            lanes = min(lanes, 8)
-        if device_kind == "cuda":
-            lanes = 1
-        lane_rows = self.lane_rows
-        if lane_rows is None or device_kind == "cuda":
-            lane_rows = {16: 4, 8: 2, 4: 2}.get(lanes, 1)
-        trig = self.trig
-        if trig == "auto":
-            trig = "native" if device_kind == "cuda" else "poly"
-        regs = integrator.cuda_registers if self.cuda_registers is None else self.cuda_registers
-        if device_kind != "cuda" or not regs:
-            regs = 0  # resolved, 0 is no cap (so resolving twice changes nothing)
-        return dataclasses.replace(self, trig=trig, lanes=lanes, lane_rows=lane_rows, fast_math=bool(self.fast_math),
-                                   cuda_registers=regs)
-
-    def trig_for(self, cuda: bool) -> str:
-        if self.trig == "auto":
-            return "native" if cuda else "poly"
-        return self.trig
-
-
-REFERENCE = KernelOptions(trig="native", layout="rows", lanes=1, refill=False)
-"""The plain form: one pixel per thread in Warp's order, platform sin/cos, accurate maths, no refill."""
-
-
-def cpu_flags(lanes: int, fast_math: bool, scalar=wp.float64) -> str | None:
-    """clang flags of a CPU module (None: Warp's defaults); see :data:`LANE_CPU_FLAGS` and
-    :data:`FAST_CPU_FLAGS`."""
-    if fast_math and scalar == wp.float64:
-        return LANE_CPU_FLAGS + " " + FAST_CPU_FLAGS
-    return LANE_CPU_FLAGS if lanes > 1 else None
-
-
-def module_options(opt: KernelOptions, scalar=wp.float64) -> dict:
-    """Warp module options of a kernel built with ``opt`` for ``scalar`` (a CUDA module
-    ignores the CPU flags)."""
-    options = {}
-    if opt.fast_math:
-        options["fast_math"] = True
-    flags = cpu_flags(opt.lanes, opt.fast_math, scalar)
-    if flags:
-        options["cpu_compiler_flags"] = flags
-    return options
-
-
-def device_kind(device) -> str:
-    """``"cuda"`` or ``"cpu"`` for a Warp device or its name."""
-    return "cuda" if str(device).startswith("cuda") else "cpu"
-
-
-# --- pixel orders -------------------------------------------------------------------------
-
-
-@wp.func
-def block_pixel(i: int, rows: int, cols: int, br: int, bc: int):
-    """Pixel ``(row, col)`` number ``i`` of a ``rows`` × ``cols`` tile in ``br`` × ``bc`` block order.
-
-    Inside the full blocks (block-row-major) the pixels of a block are consecutive
-    (row-major inside it); the pixels right of and below the last full block follow row
-    by row.  A bijection of ``0 … rows·cols − 1`` onto the tile's pixels.
-    """
-    rows_b = (rows // br) * br
-    cols_b = (cols // bc) * bc
-    nb = rows_b * cols_b
-    rr = int(0)
-    cc = int(0)
-    if i < nb:
-        size = br * bc
-        blk = i // size
-        w = i - blk * size
-        per_row = cols_b // bc
-        b_r = blk // per_row
-        b_c = blk - b_r * per_row
-        rr = b_r * br + w // bc
-        cc = b_c * bc + w - (w // bc) * bc
-    else:
-        rem = i - nb
-        wr = cols - cols_b
-        right = rows_b * wr
-        if rem < right:
-            rr = rem // wr
-            cc = cols_b + rem - rr * wr
-        else:
-            rem = rem - right
-            rr = rows_b + rem // cols
-            cc = rem - (rem // cols) * cols
-    return rr, cc
-
-
-@wp.func
-def patch_index(i: int, rows: int, cols: int):
-    """Pixel of thread ``i``: 16×16 pixel blocks per 256 threads, an 8-row × 4-column patch per
-    32-thread warp; the pixels right of and below the last full block follow row by row.
-    A bijection.  (Measured on a 256² map to t = 100: 51 % of a warp's lane-steps are useful
-    in 8×4 patches, 30 % in 1×32 strips.)"""
-    rows16 = (rows // 16) * 16
-    cols16 = (cols // 16) * 16
-    rr = int(0)
-    cc = int(0)
-    if i < rows16 * cols16:
-        blk = i // 256
-        w = i - blk * 256
-        br = blk // (cols16 // 16)
-        bc = blk - br * (cols16 // 16)
-        warp = w // 32
-        lane = w - warp * 32
-        rr = br * 16 + (warp // 4) * 8 + lane // 4
-        cc = bc * 16 + (warp - (warp // 4) * 4) * 4 + (lane - (lane // 4) * 4)
-    else:
-        rr, cc = block_pixel(i, rows, cols, 16, 16)
-    return rr, cc
-
-
-@wp.func
-def patch_pixel(r: int, c: int, rows: int, cols: int):
-    """:func:`patch_index` of the thread ``(r, c)`` of a 2D launch (Warp numbers it ``r·cols + c``)."""
-    return patch_index(r * cols + c, rows, cols)
-
-
-@wp.func
-def loop_pixel(i: int, rows: int, cols: int, patch: int):
-    """Pixel ``(r, c)`` of index ``i`` of the one-pixel loop: row order, or :func:`patch_index`
-    if ``patch`` (≠ 0)."""
-    r = i // cols
-    c = i - r * cols
-    if patch != 0:
-        r, c = patch_index(i, rows, cols)
-    return r, c
-
-
-# --- the refilling one-pixel loop's list of active pixels (built between launches) -----------
-
-
-@wp.kernel(enable_backward=False)
-def active_flags(status: wp.array2d(dtype=wp.int32), patch: int, flags: wp.array(dtype=wp.int32)):
-    """``flags[i]`` = 1 where the pixel of loop index ``i`` (:func:`loop_pixel`) is ACTIVE,
-    else 0; dim rows·cols."""
-    i = wp.tid()
-    r, c = loop_pixel(i, status.shape[0], status.shape[1], patch)
-    flags[i] = wp.where(status[r, c] == ACTIVE, 1, 0)
-
-
-@wp.kernel(enable_backward=False)
-def active_order(flags: wp.array(dtype=wp.int32), rank: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32)):
-    """``order``: the flagged loop indices in increasing order, then −1 (``rank``: the inclusive
-    prefix sum of ``flags``); dim rows·cols.  The flagged indices fill the slots below their
-    count and thread ``i`` writes −1 to slot ``i`` above it: every slot is written once."""
-    i = wp.tid()
-    if flags[i] != 0:
-        order[rank[i] - 1] = i
-    if i >= rank[flags.shape[0] - 1]:
-        order[i] = -1
-
-
-# --- systems: what a pixel carries and how the solver steps it -------------------------------
-
-
-SYSTEMS = {"plain": (4, 1), "tangent": (8, 1), "twin": (8, 2)}
-"""``name: (state length D, pendulum-steps per step)``: ``plain`` (θ1, θ2, ω1, ω2);
-``tangent`` the state and its tangent vector; ``twin`` the state and a twin start."""
-
-
-@functools.lru_cache(maxsize=None)
-def system_step(system: str, integrator, trig: str):
-    """``@wp.func step(z, h, kv)`` of ``system`` with ``integrator`` (``kv`` the model's coefficient vector)."""
-    if system == "plain":
-        return integrator.build(coefficient_rhs(trig))
-    if system == "tangent":
-        return integrator.build_tangent(coefficient_rhs_tangent(trig))
-    if system != "twin":
-        raise ValueError(f"unknown system {system!r}")
-    step = integrator.build(coefficient_rhs(trig))
-
-    @wp.func(inline=True)
-    def twin_step(z: Any, h: Any, kv: Any):
-        a = step(wp.vector(z[0], z[1], z[2], z[3]), h, kv)
-        b = step(wp.vector(z[4], z[5], z[6], z[7]), h, kv)
-        return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
-
-    return twin_step
-
-
-@functools.lru_cache(maxsize=None)
-def system_rhs(system: str, trig: str):
-    """``@wp.func rhs(z, kv)`` of ``system``'s whole state (the adaptive pairs step it as one vector)."""
-    if system == "tangent":
-        return coefficient_rhs_tangent(trig)
-    rhs = coefficient_rhs(trig)
-    if system == "plain":
-        return rhs
-
-    @wp.func(inline=True)
-    def twin_rhs(z: Any, kv: Any):
-        a = rhs(wp.vector(z[0], z[1], z[2], z[3]), kv)
-        b = rhs(wp.vector(z[4], z[5], z[6], z[7]), kv)
-        return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
-
-    return twin_rhs
-
-
-#: Pendulums an adaptive step's error norm controls (docs/adaptive.md): both of a twin; of the
-#: tangent system the state only (the tangent vector follows the state's steps).
-CONTROLLED = {"plain": 1, "tangent": 1, "twin": 2}
-
-
-@wp.func
-def fixed_step_time(index: wp.int64, t0: wp.float64, h: Any, s: Any):
-    """Time at fraction ``s`` of the fixed step number ``index`` (0-based) of length ``h``:
-    ``(index + s) · h`` in float64, bitwise the same however the run is cut (``t0`` unused)."""
-    return (wp.float64(index) + wp.float64(s)) * wp.float64(h)
-
-
-@wp.func
-def adaptive_step_time(index: wp.int64, t0: wp.float64, h: Any, s: Any):
-    """Time at fraction ``s`` of an adaptive step of length ``h`` from ``t0``: ``t0 + s · h`` (float64)."""
-    return t0 + wp.float64(s) * wp.float64(h)
-
-
-@dataclasses.dataclass(frozen=True)
-class StepClock:
-    """What an observer knows of the solver's steps: ``time_at(index, t0, h, s)`` the time
-    (float64) at fraction ``s`` of step ``index`` (from ``t0``, length ``h``), and
-    ``dense_eval`` (None for fixed steps) the pair's :func:`~dpwarp.kernels.embedded.make_dense_eval`
-    for the dense output ``F`` that ``resolve`` receives on an event step."""
-
-    time_at: Any
-    dense_eval: Any = None
-
-    @property
-    def adaptive(self) -> bool:
-        return self.dense_eval is not None
-
-
-FIXED_CLOCK = StepClock(fixed_step_time)
-
-
-@dataclasses.dataclass(frozen=True)
-class Observer:
-    """What a map observes along each pixel's run (a value; subclasses define the device code).
-
-    ``system`` (see :data:`SYSTEMS`), ``nv`` float64 values per pixel, ``Params`` the
-    ``@wp.struct`` of its parameters.  :meth:`build` (``clock``: a :class:`StepClock`)
-    returns the device functions::
-
-        start(op, p, y0) -> (z, ov, status)        y0: vector(4, float64), the pixel's start
-        observe(op, ov, z0, z1, kv) -> (ov, code)  every accepted step; cheap and branch-free
-        resolve(op, ov, z0, z1, F, index, t0, h, code) -> ov   at an event (code != ACTIVE)
-        period(op) -> int                          checkpoint every period steps (0: none)
-        checkpoint(op, ov, z, index_end, last) -> (ov, z, code)
-        finish(op, ov, z) -> (ov, status)          at the run's last step, still ACTIVE
-
-    ``resolve`` gets the step ``z0 → z1`` (number ``index``, from time ``t0``, length ``h``)
-    and, with an adaptive clock, ``F`` the pair's dense output of that step (for any event
-    but ``NONFINITE``; with fixed steps ``F`` is a placeholder); its times are
-    ``clock.time_at(index, t0, h, s)``.  ``observe`` and ``start`` are compiled per
-    ``trig``; ``observe`` is inlined into the vectorised lane loop, so it must not branch
-    around its result (use ``wp.where``).
-    """
-
-    name: str = ""
-
-    system = "plain"
-    nv = 1
-    Params = None
-
-    def build(self, model, scalar, trig: str, clock: StepClock):
-        raise NotImplementedError
-
-
-@wp.func
-def no_period(op: Any):
-    """``period`` of an observer without checkpoints."""
-    return int(0)
-
-
-@wp.func
-def no_checkpoint(op: Any, ov: Any, z: Any, index: wp.int64, last: bool):
-    """``checkpoint`` that changes nothing."""
-    return ov, z, ACTIVE
-
-
-@wp.func
-def no_event(op: Any, ov: Any, z0: Any, z1: Any, kv: Any):
-    """``observe`` of an observer that only acts at checkpoints."""
-    return ov, ACTIVE
-
-
-@wp.func
-def no_resolve(op: Any, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64, h: Any, code: int):
-    """``resolve`` of an observer whose events carry no value."""
-    return ov
-
-
-# --- the driver ---------------------------------------------------------------------------------
-
+from .systems import CONTROLLED, SYSTEMS, system_rhs, system_step
 
 def _struct(name: str, fields: dict):
     cls = type(name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": name})
@@ -473,7 +116,8 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
     in the last launch (a CPU lane group: lock-step iterations × lanes; a CUDA thread: its
     attempts); ``order`` int32 (rows·cols,): the refilling one-pixel loop's list of the
     pixels to take, as indices in the loop's pixel order, −1 after the last
-    (:data:`active_flags`, a scan, :data:`active_order`; unused elsewhere, may then be empty).
+    (:data:`~dpwarp.kernels.layout.active_flags`, a scan, :data:`~dpwarp.kernels.layout.active_order`;
+    unused elsewhere, may then be empty).
 
     Adaptive steps add each pixel's clock: ``f`` vector(dim, scalar) the FSAL slope ``rhs(z)``;
     ``t``, ``h`` float64 time reached and next trial step (time units); ``err`` float64 the PI
@@ -493,6 +137,37 @@ def tile_state(scalar, dim: int, nv: int, adaptive: bool = False):
         fields.update(f=wp.array2d(dtype=wp.types.vector(dim, scalar)), rejected=wp.array2d(dtype=wp.int32),
                       rhs=wp.array2d(dtype=wp.int32), **{k: wp.array2d(dtype=wp.float64) for k in ("t", "h", "err")})
     return _struct(f"TileState_{scalar.__name__}_{dim}_{nv}{'_adaptive' if adaptive else ''}", fields)
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverHooks:
+    """A solver's device functions for one system, as the driver's loops call them.
+
+    Fixed steps: ``step(z, h, kv) -> z1``.  An adaptive pair: ``attempt(z, f, h, kv, rtol,
+    atol) -> (z1, f1, err)`` (``f`` the FSAL slope, ``err`` the squared error norm),
+    ``dense(z, f, h, kv) -> F`` its dense output of the step (``dense_rows`` rows), ``rhs(z,
+    kv)`` the system's right-hand side, and what an attempt and an event's dense output cost
+    in rhs evaluations (pendulum units)."""
+
+    step: Any = None
+    attempt: Any = None
+    dense: Any = None
+    rhs: Any = None
+    dense_rows: int = 1
+    attempt_rhs: int = 0
+    event_rhs: int = 0
+
+    @classmethod
+    def of(cls, integrator, system: str, trig: str) -> "SolverHooks":
+        """The hooks of ``integrator`` (fixed-step or an :class:`~dpwarp.kernels.embedded.EmbeddedRK`
+        pair) stepping ``system`` with ``trig``'s sin/cos."""
+        if not isinstance(integrator, EmbeddedRK):
+            return cls(step=system_step(system, integrator, trig))
+        dim, pend = SYSTEMS[system]
+        rhs = system_rhs(system, trig)
+        return cls(attempt=integrator.build_attempt(rhs, dim, CONTROLLED[system]), dense=integrator.build_dense(rhs, dim),
+                   rhs=rhs, dense_rows=len(integrator.tableau.dense_rows),
+                   attempt_rhs=integrator.rhs_per_step * pend, event_rhs=integrator.event_evaluations * pend)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -522,13 +197,14 @@ class MapKernels:
     @property
     def listed(self) -> bool:
         """True where ``advance`` takes its pixels from the list ``ts.order`` (refill on the
-        one-pixel loop): build it with :data:`active_flags` (``patch`` = :attr:`patch`), an
-        inclusive scan and :data:`active_order` before each launch."""
+        one-pixel loop): build it with :data:`~dpwarp.kernels.layout.active_flags` (``patch`` =
+        :attr:`patch`), an inclusive scan and :data:`~dpwarp.kernels.layout.active_order` before
+        each launch."""
         return self.options.refill and self.one_pixel
 
     @property
     def patch(self) -> bool:
-        """True where the one-pixel loop runs its pixels in :func:`patch_index` order."""
+        """True where the one-pixel loop runs its pixels in :func:`~dpwarp.kernels.layout.patch_index` order."""
         return _patch(self.options, self.device_kind)
 
     def threads(self, rows: int, cols: int, resident: int) -> int:
@@ -586,7 +262,7 @@ def _clock(integrator) -> StepClock:
 def _start_kernel(model, scalar, observer, trig, adaptive):
     dim, _ = SYSTEMS[observer.system]
     TS = tile_state(scalar, dim, observer.nv, adaptive)
-    start = observer.build(model, scalar, trig, FIXED_CLOCK)["start"]  # (start does not use the clock)
+    start = observer.build(model, scalar, trig, FIXED_CLOCK).start  # (start does not use the clock)
 
     @wp.kernel(enable_backward=False, module="unique")
     def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
@@ -644,13 +320,7 @@ def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
     SA = step_args(scalar, adaptive)
     TS = tile_state(scalar, dim, nv, adaptive)
     funcs = observer.build(model, scalar, opt.trig, _clock(integrator))
-    if adaptive:
-        rhs = system_rhs(observer.system, opt.trig)
-        solver = {"attempt": integrator.build_attempt(rhs, dim, CONTROLLED[observer.system]),
-                  "dense": integrator.build_dense(rhs, dim), "rhs": rhs, "dense_rows": len(integrator.tableau.dense_rows),
-                  "attempt_rhs": integrator.rhs_per_step * pend, "event_rhs": integrator.event_evaluations * pend}
-    else:
-        solver = {"step": system_step(observer.system, integrator, opt.trig)}
+    solver = SolverHooks.of(integrator, observer.system, opt.trig)
     coefficient_vector = model.coefficient_vector
     if _one_pixel(opt, kind):
         run = _pixels(solver, funcs, scalar, dim, nv, pend, _patch(opt, kind), opt.refill, adaptive)
@@ -777,13 +447,13 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
     10000: 0.34 of the fixed-length rate); here only the store and load diverge, the steps
     of all lanes stay together (adaptive lanes also diverge on accept / reject).
     """
-    observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
-    step = solver.get("step")
-    attempt, dense, sys_rhs = solver.get("attempt"), solver.get("dense"), solver.get("rhs")
-    attempt_rhs, event_rhs = solver.get("attempt_rhs", 0), solver.get("event_rhs", 0)
+    observe, resolve, period, checkpoint, finish = f.observe, f.resolve, f.period, f.checkpoint, f.finish
+    step = solver.step
+    attempt, dense, sys_rhs = solver.attempt, solver.dense, solver.rhs
+    attempt_rhs, event_rhs = solver.attempt_rhs, solver.event_rhs
     renormed = adaptive and dim > 4  # a checkpoint may move z: its FSAL slope is recomputed
     vec = wp.types.vector(dim, scalar)
-    fmat = wp.types.matrix((solver.get("dense_rows", 1), dim), scalar)
+    fmat = wp.types.matrix((solver.dense_rows, dim), scalar)
 
     @wp.func
     def where(i: int, rows: int, cols: int):
@@ -923,10 +593,10 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
     accepting or rejecting is a select too (a rejected lane keeps its state): lanes with
     different steps stay in lock step, masked, not serialised.
     """
-    observe, resolve, period, checkpoint, finish = f["observe"], f["resolve"], f["period"], f["checkpoint"], f["finish"]
-    step = solver.get("step")
-    attempt, dense, sys_rhs = solver.get("attempt"), solver.get("dense"), solver.get("rhs")
-    attempt_rhs, event_rhs = solver.get("attempt_rhs", 0), solver.get("event_rhs", 0)
+    observe, resolve, period, checkpoint, finish = f.observe, f.resolve, f.period, f.checkpoint, f.finish
+    step = solver.step
+    attempt, dense, sys_rhs = solver.attempt, solver.dense, solver.rhs
+    attempt_rhs, event_rhs = solver.attempt_rhs, solver.event_rhs
     renormed = adaptive and dim > 4
     pw = L // lane_rows
     vec = wp.types.vector(dim, scalar)
@@ -936,7 +606,7 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
     ivec = wp.types.vector(L, wp.int32)
     svec = wp.types.vector(L, scalar)
     dvec = wp.types.vector(L, wp.float64)
-    fmat = wp.types.matrix((solver.get("dense_rows", 1), dim), scalar)
+    fmat = wp.types.matrix((solver.dense_rows, dim), scalar)
 
     @wp.func(inline=False)
     def inner(m0: mat, fm0: mat, ov0: omat, tv0: dvec, hv0: svec, ev0: svec, rjf0: ivec, rej0: ivec, k0: ivec,
@@ -1211,77 +881,3 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
         return still, work
 
     return run
-
-
-# --- the fixed-length kernel (throughput benchmark) --------------------------------------------
-
-
-def make_fixed_kernel(model, integrator, scalar, *, fast_math=False, trig="auto", layout="patch", lanes=None,
-                      lane_rows=None, refill=True, cuda_registers=None, device="cpu"):
-    """``fixed_advance(params, h, n_steps, y)``: every pixel of ``y`` (rows, cols) of
-    vector(4, scalar) advances exactly ``n_steps`` steps of ``h``, in place, with no test and
-    no exit: the pure integration throughput of the maps' inner loop (same options; launch
-    it with dim (rows, cols))."""
-    kind = device_kind(device)
-    opt = KernelOptions(trig, layout, lanes, lane_rows, bool(fast_math), refill, cuda_registers).resolved(
-        integrator, scalar, kind)
-    return _fixed_kernel(model, integrator, scalar, kind, opt)
-
-
-@functools.lru_cache(maxsize=None)
-def _fixed_kernel(model, integrator, scalar, kind, opt: KernelOptions):
-    vec = wp.types.vector(4, scalar)
-    step = system_step("plain", integrator, opt.trig)
-    coefficient_vector = model.coefficient_vector
-    L = opt.lanes
-    pr = opt.lane_rows
-    pw = L // pr
-    mat = wp.types.matrix((4, L), scalar)
-    patch = opt.layout == "patch"
-    pixel_path = kind == "cuda" or L == 1
-
-    # the same shape as the maps' ``inner`` (out of line, ``while``, state returned): written
-    # as a ``for`` over range(n) with the stores in the same function, clang vectorised it
-    # 2.3× worse in float64
-    @wp.func(inline=False)
-    def fixed_loop(r0: int, c0: int, kv: Any, h: Any, n: wp.int32, y: Any):
-        rows = y.shape[0]
-        cols = y.shape[1]
-        m = mat()
-        for l in range(wp.static(L)):
-            v = y[wp.min(r0 + wp.static(l // pw), rows - 1), wp.min(c0 + wp.static(l % pw), cols - 1)]
-            for q in range(4):
-                m[q, l] = v[q]
-        k = wp.int32(0)
-        while k < n:
-            for l in range(wp.static(L)):
-                yn = step(vec(m[0, l], m[1, l], m[2, l], m[3, l]), h, kv)
-                for q in range(4):
-                    m[q, l] = yn[q]
-            k += 1
-        return m
-
-    @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar),
-               cuda_max_registers=opt.cuda_registers or None)
-    def fixed_advance(params: PendulumParams, h: scalar, n_steps: wp.int32, y: wp.array2d(dtype=vec)):
-        r, c = wp.tid()
-        kv = coefficient_vector(params, scalar(0.0))
-        if wp.static(pixel_path):
-            rr = r
-            cc = c
-            if wp.static(patch and kind == "cuda"):
-                rr, cc = patch_pixel(r, c, y.shape[0], y.shape[1])
-            yc = y[rr, cc]
-            for _k in range(n_steps):
-                yc = step(yc, h, kv)
-            y[rr, cc] = yc
-        else:
-            if r % wp.static(pr) == 0 and c % wp.static(pw) == 0:
-                m = fixed_loop(r, c, kv, h, n_steps, y)
-                rows = y.shape[0]
-                cols = y.shape[1]
-                for l in range(wp.static(L)):
-                    y[wp.min(r + wp.static(l // pw), rows - 1), wp.min(c + wp.static(l % pw), cols - 1)] = vec(
-                        m[0, l], m[1, l], m[2, l], m[3, l])
-
-    return fixed_advance

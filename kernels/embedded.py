@@ -363,11 +363,6 @@ def _rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any, j0: int):
     return acc
 
 
-def _stage_code(a, n_from, n_to):
-    """Which (i, j) products are nonzero: static lists for the unrolled stage loops."""
-    return [[j for j in range(i) if a[i][j] != 0.0] for i in range(n_from, n_to)]
-
-
 @functools.lru_cache(maxsize=None)
 def _build_stages(tab: EmbeddedTableau, rhs, dim: int = 4):
     """``stages(y, f0, h, p) -> k`` (s × dim matrix; k[0] = f0, k[s−1] = f(y1) for FSAL pairs).

@@ -11,8 +11,8 @@ Starts whose energy (float64, from the angles as rounded to the run's precision)
 below the flip bound ``e_flip`` can never flip and get ``LOW_ENERGY`` without being
 integrated.  Per pixel the observer keeps one float64: the flip time (time units).
 
-How the kernels are made fast is the driver's business (:class:`KernelOptions`: trig,
-CUDA patch layout, CPU lanes, fast math, refill); :data:`REFERENCE` names the plain
+How the kernels are made fast is the driver's business (:class:`~dpwarp.kernels.options.KernelOptions`:
+trig, CUDA patch layout, CPU lanes, fast math, refill); :data:`~dpwarp.kernels.options.REFERENCE` names the plain
 one-pixel-per-thread form that ``tests/test_optimised_kernels.py`` checks them against.
 """
 
@@ -21,20 +21,10 @@ from typing import Any
 
 import warp as wp
 
-from .driver import (  # noqa: F401  (re-exported: the flip map's kernel options live in the driver)
-    LANE_CPU_FLAGS,
-    LAYOUTS,
-    REFERENCE,
-    TRIGS,
-    KernelOptions,
-    Observer,
-    make_fixed_kernel,
-    make_map_kernels,
-    no_checkpoint,
-    no_period,
-    patch_pixel,
-)
+from .driver import make_map_kernels
 from .embedded import make_dense_crossing
+from .observer import Observer, ObserverHooks
+from .options import KernelOptions, device_kind
 from .status import ACTIVE, FLIPPED, LOW_ENERGY, NO_FLIP, NONFINITE
 
 
@@ -184,8 +174,7 @@ def _flip_funcs(model, scalar, clock):
     def finish(op: FlipParams, ov: Any, z: Any):
         return ov, NO_FLIP
 
-    return {"start": start, "observe": observe, "resolve": resolve, "period": no_period,
-            "checkpoint": no_checkpoint, "finish": finish}
+    return ObserverHooks.of(start, finish, observe=observe, resolve=resolve)
 
 
 def make_flip_kernels(model, integrator, scalar, *, device="cpu", fast_math=False, trig="auto", layout="patch",
@@ -193,7 +182,5 @@ def make_flip_kernels(model, integrator, scalar, *, device="cpu", fast_math=Fals
     """The flip map's :class:`~dpwarp.kernels.driver.MapKernels` for ``device`` (``"cpu"``,
     ``"cuda"`` or a device name): ``start`` and ``advance`` of :func:`make_map_kernels`
     with the flip observer (``op``: :class:`FlipParams`).  Keywords: :class:`KernelOptions`."""
-    from .driver import device_kind
-
     opt = KernelOptions(trig, layout, lanes, lane_rows, bool(fast_math), refill, cuda_registers)
     return make_map_kernels(model, integrator, scalar, FLIP, device_kind(device), opt)

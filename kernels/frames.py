@@ -5,7 +5,9 @@ Device code only.  Three families:
 * :func:`make_grid_kernels` — ``grid_start`` fills a (rows, cols) array of states
   from a :class:`~dpwarp.kernels.grid.TileGrid`; ``grid_advance`` takes ``n`` fixed
   steps of ``h`` for every pixel that is still finite (the frame interval of a video).
-  Same step function as every other dpwarp kernel: ``integrator.build(model.rhs)``.
+  Steps ``integrator.build(model.rhs)``, the model's own right-hand side (the maps step its
+  coefficient form, :func:`~dpwarp.kernels.systems.system_step`: the same equations, the
+  last bits may differ).
 * :func:`make_angle_colour_kernel` — ``colour_angles``: every pixel's current
   ``(θ1, θ2)`` through :func:`torus_rgb`, a colour wheel of the 2-torus (tabulated once
   by ``fill_torus_lut``, read bilinearly).

@@ -396,7 +396,6 @@ class Model:
     coefficients: Any
     rhs: Any = dataclasses.field(init=False, repr=False, compare=False)
     energy: Any = dataclasses.field(init=False, repr=False, compare=False)
-    jacobian: Any = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         coefficients = self.coefficients
@@ -411,14 +410,8 @@ class Model:
             a, b, c, d, e = coefficients(p, y[0])
             return two_link_energy(y, a, b, c, d, e)
 
-        @wp.func
-        def jacobian(y: Any, p: PendulumParams):
-            a, b, c, d, e = coefficients(p, y[0])
-            return two_link_jacobian(y, a, b, c, d, e)
-
         object.__setattr__(self, "rhs", rhs)
         object.__setattr__(self, "energy", energy)
-        object.__setattr__(self, "jacobian", jacobian)
 
     @functools.cached_property
     def coefficient_vector(self):

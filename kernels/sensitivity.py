@@ -40,7 +40,7 @@ from typing import Any
 
 import warp as wp
 
-from .driver import Observer, no_checkpoint, no_event, no_period, no_resolve
+from .observer import Observer, ObserverHooks
 from .flip import finite_flag
 from .models import PendulumParams, coefficient_energy
 from .status import ACTIVE, DONE, NONFINITE, NOT_SEPARATED, SEPARATED
@@ -110,11 +110,9 @@ def renorm_period(op: SensitivityParams):
     return int(op.renorm)
 
 
-def _funcs(**kw):
-    d = {"observe": no_event, "period": no_period, "checkpoint": no_checkpoint, "resolve": no_resolve,
-         "finish": finish_done}
-    d.update(kw)
-    return d
+def _funcs(start, **kw) -> ObserverHooks:
+    """The hooks of a sensitivity observer: ``finish`` marks the pixel DONE unless given."""
+    return ObserverHooks.of(start, kw.pop("finish", finish_done), **kw)
 
 
 def _plain_start(scalar, nv):

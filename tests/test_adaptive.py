@@ -263,7 +263,7 @@ def test_adaptive_map_invariant_under_tiling_launches_and_lanes(precision, devic
         assert a.pendulum_steps == r.pendulum_steps
     if device == "cpu" and precision == "float64":
 
-        from dpwarp.kernels.driver import KernelOptions
+        from dpwarp.kernels.options import KernelOptions
 
         d = run_map(params, functools.partial(FlipTile, kernel=KernelOptions(lanes=1)), device, tile_size=10)
         assert np.array_equal(a.values, d.values, equal_nan=True)
@@ -352,7 +352,7 @@ def test_every_map_kind_is_adaptive_and_invariant(case, name, device):
     reach the result (rhs evaluations ≥ the pair's per attempt), and the map is bitwise the
     same under tile size and launch length, and (CPU) one pixel per thread without refill
     against the default lanes with refill."""
-    from dpwarp.kernels.driver import KernelOptions
+    from dpwarp.kernels.options import KernelOptions
     from dpwarp.maps import MapOptions, compute_map
 
     kind, fields = KIND_CASES[case]

@@ -171,7 +171,7 @@ def test_cuda_c_flip_baseline_flips_where_dpwarp_does(model, tmp_path):
 
     from dpwarp.bench.cuda_source import cuda_source
     from dpwarp.grid import Tile
-    from dpwarp.kernels.driver import KernelOptions
+    from dpwarp.kernels.options import KernelOptions
     from dpwarp.kernels.models import MODELS
     from dpwarp.kernels.status import Status
     from dpwarp.map_jobs import FlipTile

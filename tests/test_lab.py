@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import warp as wp
 
-from dpwarp.kernels.flip import make_fixed_kernel
+from dpwarp.kernels.fixed import make_fixed_kernel
 from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS
 

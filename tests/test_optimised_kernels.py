@@ -17,8 +17,9 @@ import warp as wp
 
 from dpwarp.bench.jobs import OptionFlipTile, factory
 from dpwarp.engine import run_map
-from dpwarp.kernels.flip import REFERENCE, KernelOptions, make_fixed_kernel, patch_pixel
-from dpwarp.kernels.driver import loop_pixel
+from dpwarp.kernels.fixed import make_fixed_kernel
+from dpwarp.kernels.layout import loop_pixel, patch_pixel
+from dpwarp.kernels.options import REFERENCE, KernelOptions
 from dpwarp.maps import MapOptions, compute_map
 from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS, sincos_native, sincos_poly
@@ -253,7 +254,7 @@ def loop_pixel_kernel(rows: int, cols: int, patch: int, out: wp.array2d(dtype=wp
 def test_the_refill_list_holds_the_active_pixels_in_loop_order(patch, share, device):
     """The list a refilling one-pixel launch draws from: the loop indices of the ACTIVE pixels,
     increasing, then −1 to the end (odd tile, so the patch order has a row-ordered rim)."""
-    from dpwarp.kernels.driver import active_flags, active_order
+    from dpwarp.kernels.layout import active_flags, active_order
 
     rows, cols = 37, 50
     n = rows * cols

@@ -14,7 +14,7 @@ import os
 import numpy as np
 import pytest
 
-from dpwarp.kernels.driver import KernelOptions
+from dpwarp.kernels.options import KernelOptions
 from dpwarp.maps import compute_map
 
 from reference.make_reference import CASES, options_of, params_of

@@ -1,6 +1,7 @@
 """The hand-derived Jacobian and the tangent step, against finite differences and sympy."""
 
 import functools
+from typing import Any
 
 import numpy as np
 import pytest
@@ -8,9 +9,8 @@ import warp as wp
 
 from dpwarp.flipmap import pendulum_params
 from dpwarp.kernels.integrators import INTEGRATORS
-from dpwarp.kernels.models import MODELS, PendulumParams, coefficient_rhs_tangent
+from dpwarp.kernels.models import MODELS, PendulumParams, coefficient_rhs_tangent, two_link_jacobian
 from dpwarp.params import RunParams
-
 
 
 @functools.lru_cache(maxsize=None)
@@ -19,7 +19,13 @@ def kernels(model_name, integrator_name, scalar):
     vec = wp.types.vector(4, scalar)
     mat = wp.types.matrix((4, 4), scalar)
     rhs = model.rhs
-    jacobian = model.jacobian
+    coefficients = model.coefficients
+
+    @wp.func
+    def jacobian(y: Any, p: PendulumParams):
+        a, b, c, d, e = coefficients(p, y[0])
+        return two_link_jacobian(y, a, b, c, d, e)
+
     coefficient_vector = model.coefficient_vector
     step = INTEGRATORS[integrator_name].build(rhs)
     tstep = INTEGRATORS[integrator_name].build_tangent(coefficient_rhs_tangent("native"))

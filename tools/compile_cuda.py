@@ -14,7 +14,9 @@ import time
 
 import warp as wp
 
-from dpwarp.kernels.driver import KernelOptions, make_fixed_kernel, make_map_kernels
+from dpwarp.kernels.driver import make_map_kernels
+from dpwarp.kernels.fixed import make_fixed_kernel
+from dpwarp.kernels.options import KernelOptions
 from dpwarp.kernels.flip import FLIP
 from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS
@@ -44,7 +46,7 @@ def main(argv=None):
                         jobs.append((tag + " advance", k.advance))
                         jobs.append((tag + " start", k.start))
             jobs.append((f"fixed {name} {scalar.__name__}", make_fixed_kernel(model, integ, scalar, device="cuda")))
-    from dpwarp.kernels.driver import active_flags, active_order
+    from dpwarp.kernels.layout import active_flags, active_order
     from dpwarp.kernels.embedded import EMBEDDED
 
     jobs += [("refill list: active_flags", active_flags), ("refill list: active_order", active_order)]

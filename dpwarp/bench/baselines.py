@@ -307,7 +307,7 @@ class DpwarpKernelImpl(Impl):
 
         from .. import devices
         from ..flipmap import SCALARS
-        from ..kernels.flip import make_fixed_kernel
+        from ..kernels.fixed import make_fixed_kernel
         from ..kernels.integrators import INTEGRATORS
         from ..kernels.models import MODELS
 

@@ -17,7 +17,8 @@ import warp as wp
 from ..tile_job import TileResult
 from ..flipmap import FlipTile
 from ..grid import Tile
-from ..kernels.driver import KernelOptions, make_fixed_kernel
+from ..kernels.fixed import make_fixed_kernel
+from ..kernels.options import KernelOptions
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams

@@ -24,7 +24,9 @@ from .. import __version__, devices
 from ..engine import run_map
 from ..flipmap import SCALARS, pendulum_params
 from ..grid import Tile, axes
-from ..kernels.flip import REFERENCE, make_fixed_kernel, make_flip_kernels
+from ..kernels.fixed import make_fixed_kernel
+from ..kernels.flip import make_flip_kernels
+from ..kernels.options import REFERENCE
 from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
 from ..params import RunParams

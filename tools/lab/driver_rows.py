@@ -29,7 +29,7 @@ from dpwarp.bench import timing
 from dpwarp.bench.jobs import FixedTile, factory
 from dpwarp.engine import run_map
 from dpwarp.grid import Tile
-from dpwarp.kernels.driver import KernelOptions
+from dpwarp.kernels.options import KernelOptions
 from dpwarp.kernels.status import Status
 from dpwarp.map_jobs import FlipTile
 from dpwarp.maps import MapOptions, compute_map
