@@ -33,25 +33,39 @@ from .kernels.models import MODELS, PendulumParams
 from .kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams
 from .kernels.status import MapStatus, Status
 from .map_options import MapOptions
-from .params import RunParams
+from .params import ParamError, RunParams
 
 SCALARS = {"float32": wp.float32, "float64": wp.float64}
 
 #: CUDA threads per streaming multiprocessor that a refilling launch keeps busy (each takes
 #: new pixels from the tile's counter as its pixels finish); ``DPWARP_REFILL_THREADS_PER_SM``
-#: overrides it (``scripts/gpu_driver.sh`` sweeps it).
+#: overrides it (``tools/gpu_driver.sh`` sweeps it).
 REFILL_THREADS_PER_SM = int(os.environ.get("DPWARP_REFILL_THREADS_PER_SM", "1024"))
 
 #: seconds a refilling CUDA launch aims at (the engine's launches otherwise grow to 0.25 s).
 #: Within a launch a warp runs as long as its busiest thread once no pixels are left to
 #: draw, so launches must be short next to the spread of the pixels' lifetimes: from a flip
-#: map's own per-pixel steps (rod, float32, 512², t_max 100; ``scripts/refill_model.py``)
+#: map's own per-pixel steps (rod, float32, 512², t_max 100; ``tools/refill_model.py``)
 #: the useful lane fraction is 0.66 at 10000 steps per launch, 0.83 at 2500, 0.91 at 625 and
 #: 0.96 at 156 (a compacted list of the active pixels).  A launch costs an estimated 0.1 ms
 #: beside its steps (the launches of the list, the counter, the count read back; not yet
 #: measured on a GPU), 1 % of 10 ms.
 #: ``DPWARP_REFILL_LAUNCH_S`` overrides it.
 REFILL_LAUNCH_SECONDS = float(os.environ.get("DPWARP_REFILL_LAUNCH_S", "0.01"))
+
+
+def cpu_lanes_setting() -> int | None:
+    """``$DPWARP_CPU_LANES``: pixels per CPU thread of the kernels whose caller named none
+    (None, the default: the solver's, 8 or 16 SIMD lanes).  The lanes change no bit of a
+    pixel's arithmetic, so maps are bitwise the same for any value; ``1`` compiles each
+    kernel variant in seconds where the lane kernels take 10 s to minutes, and runs
+    slower (the default test suite uses it).  Raises ParamError for anything but 1 … 64."""
+    text = os.environ.get("DPWARP_CPU_LANES", "").strip()
+    if not text:
+        return None
+    if not text.isdigit() or not 1 <= int(text) <= 64:
+        raise ParamError("DPWARP_CPU_LANES", f"must be a whole number from 1 to 64 (or unset), got {text!r}")
+    return int(text)
 
 
 def pendulum_params(params: RunParams) -> PendulumParams:
@@ -126,7 +140,8 @@ class ObserverTile:
         self.substeps = substeps
         self.h = params.h / substeps
         self.n_total = params.n_steps * substeps
-        kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math))
+        kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math),
+                                     lanes=kernel.lanes if kernel.lanes is not None else cpu_lanes_setting())
         solver = EMBEDDED[params.integrator] if self.adaptive else INTEGRATORS[params.integrator]
         self.kernels = make_map_kernels(MODELS[params.model], solver, self.scalar, observer, device_kind(device), kernel)
         k = self.kernels
@@ -188,7 +203,7 @@ class ObserverTile:
         # active ones (ts.order, built below), so
         # the few long-running pixels of a map's last launches fill whole warps instead of
         # sitting one per warp in every warp (the flat loop over a compacted list of
-        # scripts/refill_model.py: useful lanes 0.94 against 0.85 on Wikipedia's t_max 10000
+        # tools/refill_model.py: useful lanes 0.94 against 0.85 on Wikipedia's t_max 10000
         # map, 25000 steps per launch).  No pixel's arithmetic depends on its thread.
         threads = self.threads
         if self.kernels.options.refill and self._active is not None:

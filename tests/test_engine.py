@@ -148,3 +148,26 @@ def test_a_job_that_asks_for_shorter_launches_gets_them():
     same(a, b)
     # 10 s launches: 16, 64, 256 steps then the rest (80 steps in all); 1 µs: 16 steps at most
     assert launches[None] <= 4 + 1 and launches[1e-6] >= P.n_steps // 16
+
+
+def test_the_cpu_lanes_setting_reaches_the_kernels_and_is_validated(monkeypatch):
+    """``DPWARP_CPU_LANES`` picks the lanes of kernels whose caller named none (the default
+    suite runs with 1); an explicit choice wins; a bad value is a ParamError naming it."""
+    from dpwarp.grid import Tile
+    from dpwarp.kernels.options import KernelOptions
+    from dpwarp.map_jobs import FlipTile, cpu_lanes_setting
+    from dpwarp.params import ParamError
+
+    p = RunParams(res=8, t_max=1.0, dt=0.1)
+    monkeypatch.setenv("DPWARP_CPU_LANES", "1")
+    assert cpu_lanes_setting() == 1
+    assert FlipTile(p, Tile(0, 0, 0, 8, 8), "cpu").kernels.options.lanes == 1
+    assert FlipTile(p, Tile(0, 0, 0, 8, 8), "cpu", kernel=KernelOptions(lanes=4)).kernels.options.lanes == 4
+    monkeypatch.setenv("DPWARP_CPU_LANES", "")
+    assert cpu_lanes_setting() is None
+    assert FlipTile(p, Tile(0, 0, 0, 8, 8), "cpu").kernels.options.lanes == 8  # rk4 float64: one 512-bit register
+    for bad in ("0", "65", "two", "-1", "1.5"):
+        monkeypatch.setenv("DPWARP_CPU_LANES", bad)
+        with pytest.raises(ParamError) as e:
+            cpu_lanes_setting()
+        assert e.value.option == "DPWARP_CPU_LANES"

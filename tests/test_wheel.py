@@ -82,6 +82,14 @@ def test_wheel_installs_every_module_and_command(tmp_path):
     venv = tmp_path / "venv"
     run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)])
     py = venv / "bin" / "python"
+    if sys.prefix != sys.base_prefix:
+        # run from a virtual environment: --system-site-packages reaches the base interpreter's
+        # packages, not this environment's, so name this environment's site folders too (a
+        # folder named in a .pth file has its own .pth files ignored: an editable dpwarp stays out)
+        import site
+
+        purelib = Path(run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
+        (purelib / "outer-environment.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     run([str(py), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)], cwd=tmp_path)
 
     elsewhere = tmp_path / "elsewhere"
