@@ -9,6 +9,9 @@ import sys
 
 import warp as wp
 
+from .kernels.options import cpu_lanes_setting
+from .params import ParamError
+
 _initialised = False
 
 
@@ -21,6 +24,10 @@ def init() -> None:
     global _initialised
     if _initialised:
         return
+    try:
+        cpu_lanes_setting()
+    except ValueError as e:
+        raise ParamError("DPWARP_CPU_LANES", str(e)) from None
     wp.config.log_level = int(os.environ.get("DPWARP_WARP_LOG_LEVEL", "30"))
     wp.config.verbose = False
     # The native library writes "could not find the CUDA driver" to fd 2 on CPU-only hosts;

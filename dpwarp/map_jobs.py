@@ -33,7 +33,7 @@ from .kernels.models import MODELS, PendulumParams
 from .kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams
 from .kernels.status import MapStatus, Status
 from .map_options import MapOptions
-from .params import ParamError, RunParams
+from .params import RunParams
 
 SCALARS = {"float32": wp.float32, "float64": wp.float64}
 
@@ -52,20 +52,6 @@ REFILL_THREADS_PER_SM = int(os.environ.get("DPWARP_REFILL_THREADS_PER_SM", "1024
 #: measured on a GPU), 1 % of 10 ms.
 #: ``DPWARP_REFILL_LAUNCH_S`` overrides it.
 REFILL_LAUNCH_SECONDS = float(os.environ.get("DPWARP_REFILL_LAUNCH_S", "0.01"))
-
-
-def cpu_lanes_setting() -> int | None:
-    """``$DPWARP_CPU_LANES``: pixels per CPU thread of the kernels whose caller named none
-    (None, the default: the solver's, 8 or 16 SIMD lanes).  The lanes change no bit of a
-    pixel's arithmetic, so maps are bitwise the same for any value; ``1`` compiles each
-    kernel variant in seconds where the lane kernels take 10 s to minutes, and runs
-    slower (the default test suite uses it).  Raises ParamError for anything but 1 … 64."""
-    text = os.environ.get("DPWARP_CPU_LANES", "").strip()
-    if not text:
-        return None
-    if not text.isdigit() or not 1 <= int(text) <= 64:
-        raise ParamError("DPWARP_CPU_LANES", f"must be a whole number from 1 to 64 (or unset), got {text!r}")
-    return int(text)
 
 
 def pendulum_params(params: RunParams) -> PendulumParams:
@@ -140,8 +126,7 @@ class ObserverTile:
         self.substeps = substeps
         self.h = params.h / substeps
         self.n_total = params.n_steps * substeps
-        kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math),
-                                     lanes=kernel.lanes if kernel.lanes is not None else cpu_lanes_setting())
+        kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math))
         solver = EMBEDDED[params.integrator] if self.adaptive else INTEGRATORS[params.integrator]
         self.kernels = make_map_kernels(MODELS[params.model], solver, self.scalar, observer, device_kind(device), kernel)
         k = self.kernels

@@ -7,6 +7,7 @@ Kernel options change no bit of a pixel's arithmetic except the last bits of sin
 """
 
 import dataclasses
+import os
 
 import warp as wp
 
@@ -30,6 +31,20 @@ FAST_CPU_FLAGS = "-ffp-contract=fast -mprefer-vector-width=512"
 LAYOUTS = ("patch", "rows")
 TRIGS = ("auto", "native", "poly")
 DEVICE_KINDS = ("cpu", "cuda")
+
+
+def cpu_lanes_setting() -> int | None:
+    """``$DPWARP_CPU_LANES``: pixels per CPU thread of every kernel whose caller named none
+    (None, the default: the solver's, 8 or 16 SIMD lanes).  The lanes change no bit of a
+    pixel's arithmetic, so maps are bitwise the same for any value; ``1`` compiles each
+    kernel variant in seconds where the lane kernels take 10 s to minutes, and runs slower
+    (the default test suite uses it).  ValueError for anything but 1 … 64."""
+    text = os.environ.get("DPWARP_CPU_LANES", "").strip()
+    if not text:
+        return None
+    if not text.isdigit() or not 1 <= int(text) <= 64:
+        raise ValueError(f"must be a whole number from 1 to 64 (or unset), got {text!r}")
+    return int(text)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,16 +86,18 @@ class KernelOptions:
             raise ValueError(f"cuda_registers must be 0 or between 24 and 255, got {self.cuda_registers}")
 
     def resolved(self, integrator, scalar, device_kind: str = "cpu", dim: int = 4) -> "KernelOptions":
-        """Defaults filled in; on CUDA ``lanes`` is 1 and ``trig`` never ``auto``; ``cuda_registers``
+        """Defaults filled in (``lanes``: :func:`cpu_lanes_setting`, else the solver's); on CUDA ``lanes`` is 1 and ``trig`` never ``auto``; ``cuda_registers``
         the cap or 0 (none; always 0 on the CPU).  Systems of
         ``dim`` = 8 components (tangent, twin) get at most 8 lanes by default (16 float32
         lanes of 8 components took minutes to compile; 4 float64 lanes ran ~1.5× slower
         than 8 in the horizon map, measured on the 2-core CPU)."""
         if device_kind not in DEVICE_KINDS:
             raise ValueError(f"device kind must be one of {DEVICE_KINDS}, got {device_kind!r}")
-        lanes = self.lanes if self.lanes is not None else integrator.cpu_lanes(scalar)
-        if self.lanes is None and dim > 4:
-            lanes = min(lanes, 8)
+        lanes = self.lanes if self.lanes is not None else cpu_lanes_setting()
+        if lanes is None:
+            lanes = integrator.cpu_lanes(scalar)
+            if dim > 4:
+                lanes = min(lanes, 8)
         if device_kind == "cuda":
             lanes = 1
         lane_rows = self.lane_rows

@@ -14,7 +14,6 @@ import json
 import os
 import time
 
-import pytest
 
 _current = {"test": None, "out": None, "seen": set(), "t0": 0.0}
 
@@ -50,14 +49,12 @@ def install(path: str) -> None:
     _current["out"] = out
 
 
-@pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):
     _current["test"] = item.nodeid
     _current["seen"] = _cache_entries()
     _current["t0"] = time.perf_counter()
 
 
-@pytest.hookimpl(trylast=True)
 def pytest_runtest_teardown(item):
     """Cache entries a test added, subprocesses' compiles included, and the test's wall time."""
     new = sorted(_cache_entries() - _current["seen"])

@@ -7,10 +7,13 @@ import pytest
 
 # Maps are bitwise the same for any number of CPU lanes; one lane compiles each kernel
 # variant in seconds where the SIMD lane kernels take 10 s to minutes, which is what lets the
-# default suite finish on a machine with an empty kernel cache.  The lane kernels themselves
-# are tested explicitly (their tests name their lanes) and under ``-m matrix`` with the
-# product's defaults (DPWARP_CPU_LANES unset: run ``DPWARP_CPU_LANES= pytest -m matrix``).
-os.environ.setdefault("DPWARP_CPU_LANES", "1")
+# default suite finish on a machine with an empty kernel cache.  The default suite names the
+# lanes where it tests them; a run that selects the variant matrix (``-m matrix``) runs
+# with the product's own lanes (DPWARP_CPU_LANES unset), so every kind × solver ×
+# precision is checked on the SIMD lane kernels too.
+_MATRIX = any(a == "matrix" or "matrix" in a.split() and "not matrix" not in a for a in sys.argv)
+if not _MATRIX:
+    os.environ.setdefault("DPWARP_CPU_LANES", "1")
 
 from dpwarp import devices  # noqa: E402
 
@@ -33,9 +36,36 @@ def python_exe():
 
 from browser_support import browser_page  # noqa: E402,F401  (fixture: a headless Chromium page)
 
+_COMPILE_LOG = None
 if os.environ.get("DPWARP_COMPILE_LOG"):
-    import compile_log
+    import compile_log as _COMPILE_LOG
 
-    compile_log.install(os.environ["DPWARP_COMPILE_LOG"])
-    pytest_runtest_setup = compile_log.pytest_runtest_setup
-    pytest_runtest_teardown = compile_log.pytest_runtest_teardown
+    _COMPILE_LOG.install(os.environ["DPWARP_COMPILE_LOG"])
+
+
+def pytest_addoption(parser):
+    parser.addoption("--time-budget", type=float, default=None, metavar="SECONDS",
+                     help="skip the tests that would start after SECONDS of this session (CI runs the variant "
+                          "matrix this way: as much of it as its time allows)")
+
+
+def pytest_sessionstart(session):
+    import time
+
+    session.config._dpwarp_t0 = time.monotonic()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    import time
+
+    budget = item.config.getoption("--time-budget")
+    if budget is not None and time.monotonic() - item.config._dpwarp_t0 > budget:
+        pytest.skip(f"the session's time budget of {budget:g} s is spent")
+    if _COMPILE_LOG is not None:
+        _COMPILE_LOG.pytest_runtest_setup(item)
+
+
+def pytest_runtest_teardown(item):
+    if _COMPILE_LOG is not None:
+        _COMPILE_LOG.pytest_runtest_teardown(item)

@@ -19,6 +19,10 @@ from dpwarp.params import ParamError, RunParams
 from dpwarp.trajectory import energies, integrate, integrate_adaptive
 from physics_reference import reference_rhs
 
+#: the variant matrix (``-m matrix``): the combinations the default suite leaves out to stay
+#: within its compile budget; each kind, pair and model stays in the default suite once
+MATRIX = pytest.mark.matrix
+
 C = (1.3, 0.7, 1.1, 0.9, 9.81)  # non-default constants (m1, m2, l1, l2, g), seconds
 REGULAR = (0.3, -0.2, 0.1, 0.0)
 SCIPY_METHOD = {"dopri54": "RK45", "dop853": "DOP853"}
@@ -52,8 +56,9 @@ def test_tableaux_are_validated():
     assert isinstance(DOP853_TABLEAU, EmbeddedTableau)
 
 
-@pytest.mark.parametrize("name", ["dopri54", "dop853"])
-@pytest.mark.parametrize("model", ["point", "rod"])
+@pytest.mark.parametrize("model, name", [("point", "dop853"), ("rod", "dopri54"),
+                                         pytest.param("point", "dopri54", marks=MATRIX),
+                                         pytest.param("rod", "dop853", marks=MATRIX)])
 def test_adaptive_takes_scipys_steps(name, model, device):
     """With SciPy's controller, the same accepted steps and rhs evaluations as ``solve_ivp``
     (same pair, same rule) on random chaotic starts, and the same answer to 1 % of its error.
@@ -211,7 +216,7 @@ def _scipy_flip_times(params, rtol, todo):
     return out
 
 
-@pytest.mark.parametrize("model", ["point", "rod"])
+@pytest.mark.parametrize("model", ["point", pytest.param("rod", marks=MATRIX)])
 def test_adaptive_flip_times_match_scipy_dop853(model, device):
     """Flip times of a dop853 map at rtol 1e-12 against SciPy's DOP853 event at rtol 1e-12.
 
@@ -233,7 +238,7 @@ def test_adaptive_flip_times_match_scipy_dop853(model, device):
     assert (np.abs(ours - ref)[both] <= bound).all(), np.abs(ours - ref)[both] / bound
 
 
-@pytest.mark.parametrize("name", ["dopri54", "dop853"])
+@pytest.mark.parametrize("name", [pytest.param("dopri54", marks=MATRIX), "dop853"])
 def test_adaptive_float32_flip_times(name, device):
     """float32 at rtol 1e-5: flip times within 1e-3 s of the float64 map where the float64 maps
     at rtol 1e-10 and 1e-11 agree (predictable pixels); same pixels flip."""
@@ -265,7 +270,8 @@ def test_adaptive_map_invariant_under_tiling_launches_and_lanes(precision, devic
 
         from dpwarp.kernels.options import KernelOptions
 
-        d = run_map(params, functools.partial(FlipTile, kernel=KernelOptions(lanes=1)), device, tile_size=10)
+        lanes = EMBEDDED["dopri54"].cpu_lanes(wp.float64)  # the pair's own SIMD lanes against one lane
+        d = run_map(params, functools.partial(FlipTile, kernel=KernelOptions(lanes=lanes)), device, tile_size=10)
         assert np.array_equal(a.values, d.values, equal_nan=True)
         assert np.array_equal(a.status, d.status)
 
@@ -345,13 +351,15 @@ def _same_map(a, b):
                                                                        b.rhs_evaluations)
 
 
-@pytest.mark.parametrize("case", list(KIND_CASES))
-@pytest.mark.parametrize("name", ["dopri54", "dop853"])
+@pytest.mark.parametrize("name, case", [
+    (n, c) if n == "dopri54" or c in ("flip", "trust_flip") else pytest.param(n, c, marks=MATRIX)
+    for n in ("dopri54", "dop853") for c in KIND_CASES])
 def test_every_map_kind_is_adaptive_and_invariant(case, name, device):
     """Every map kind with an adaptive pair: every pixel ends (no ACTIVE left), the step counts
     reach the result (rhs evaluations ≥ the pair's per attempt), and the map is bitwise the
     same under tile size and launch length, and (CPU) one pixel per thread without refill
-    against the default lanes with refill."""
+    against the default lanes with refill (one lane in the default suite, the pair's SIMD
+    lanes under ``-m matrix``)."""
     from dpwarp.kernels.options import KernelOptions
     from dpwarp.maps import MapOptions, compute_map
 

@@ -18,6 +18,7 @@ import pytest
 import warp as wp
 
 from dpwarp.bench import timing
+from dpwarp.kernels.options import cpu_lanes_setting
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,6 +35,7 @@ def test_quick_run_writes_json_and_png(tmp_path):
     assert rep["schema"] == "dpwarp-bench/2"
     assert rep["devices"] and rep["devices"][0].startswith("cpu")
     assert rep["versions"]["warp"] == wp.config.version
+    assert rep["settings"]["cpu_lanes_setting"] == cpu_lanes_setting()  # the default suite's one lane, said
     impls = {r["impl"] for r in rep["records"]}
     assert {"dpwarp-kernel", "dpwarp-engine", "numpy"} <= impls
     assert {r["mode"] for r in rep["records"] if r["impl"] == "dpwarp-engine"} == {"fixed", "flip"}

@@ -152,10 +152,12 @@ def test_a_job_that_asks_for_shorter_launches_gets_them():
 
 def test_the_cpu_lanes_setting_reaches_the_kernels_and_is_validated(monkeypatch):
     """``DPWARP_CPU_LANES`` picks the lanes of kernels whose caller named none (the default
-    suite runs with 1); an explicit choice wins; a bad value is a ParamError naming it."""
+    suite runs with 1); an explicit choice wins; a bad value is refused, by the commands'
+    start-up as a ParamError naming it."""
+    from dpwarp import devices
     from dpwarp.grid import Tile
-    from dpwarp.kernels.options import KernelOptions
-    from dpwarp.map_jobs import FlipTile, cpu_lanes_setting
+    from dpwarp.kernels.options import KernelOptions, cpu_lanes_setting
+    from dpwarp.map_jobs import FlipTile
     from dpwarp.params import ParamError
 
     p = RunParams(res=8, t_max=1.0, dt=0.1)
@@ -168,6 +170,11 @@ def test_the_cpu_lanes_setting_reaches_the_kernels_and_is_validated(monkeypatch)
     assert FlipTile(p, Tile(0, 0, 0, 8, 8), "cpu").kernels.options.lanes == 8  # rk4 float64: one 512-bit register
     for bad in ("0", "65", "two", "-1", "1.5"):
         monkeypatch.setenv("DPWARP_CPU_LANES", bad)
-        with pytest.raises(ParamError) as e:
+        with pytest.raises(ValueError, match="1 to 64"):
             cpu_lanes_setting()
+        monkeypatch.setattr(devices, "_initialised", False)
+        with pytest.raises(ParamError) as e:
+            devices.init()
         assert e.value.option == "DPWARP_CPU_LANES"
+    monkeypatch.setenv("DPWARP_CPU_LANES", "1")
+    devices.init()

@@ -127,12 +127,13 @@ def test_optimised_flip_map_reproduces_the_reference_float32(device):
     _compare(ref, opt, horizon=6.0, tol=1e-3, min_agree=0.98)
 
 
-@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("precision", [pytest.param("float32", marks=pytest.mark.matrix), "float64"])
 def test_lanes_and_pixel_order_change_no_bit(precision, device):
     """Same sin/cos, different lanes / order / tiles (partial lane groups at tile edges): identical maps."""
     p = MAP.replace(precision=precision, res=30, t_max=6.0)
     one = flip_map(p, device, {"trig": "poly", "lanes": 1, "layout": "rows"})
-    for opts, kw in (({"trig": "poly"}, {}), ({"trig": "poly", "lanes": 8, "lane_rows": 1}, {"tile_size": 7}),
+    own = INTEGRATORS["rk4"].cpu_lanes(wp.float32 if precision == "float32" else wp.float64)  # the solver's lanes
+    for opts, kw in (({"trig": "poly", "lanes": own}, {}), ({"trig": "poly", "lanes": 8, "lane_rows": 1}, {"tile_size": 7}),
                      ({"trig": "poly", "refill": False}, {"tile_size": 11}),
                      ({"trig": "poly", "layout": "patch"}, {"tile_size": 13, "launch_seconds": 1e-4})):
         other = flip_map(p, device, opts, **kw)
@@ -163,14 +164,17 @@ def test_fixed_kernel_matches_the_reference_fixed_kernel(device):
     assert np.abs(out[0] - out[1]).max() < 1e-9
 
 
-@pytest.mark.parametrize("kind, opts", [("ftle", {}), ("horizon", dict(delta0=1e-3, tol=3e-3)), ("energy", {}),
-                                        ("trust", dict(trust_tol=1e-4))])
+@pytest.mark.parametrize("kind, opts", [("ftle", {}),
+                                        pytest.param("horizon", dict(delta0=1e-3, tol=3e-3), marks=pytest.mark.matrix),
+                                        pytest.param("energy", {}, marks=pytest.mark.matrix),
+                                        pytest.param("trust", dict(trust_tol=1e-4), marks=pytest.mark.matrix)])
 def test_every_map_is_the_same_with_and_without_refill_and_lanes(kind, opts, device):
     """The sensitivity maps get the same lanes and refill as the flip map: bitwise the same map
-    with refill off, and with one pixel per thread (same sin/cos), cut into odd tiles."""
+    with 8 SIMD lanes, with refill off, and with one pixel per thread (same sin/cos), cut into
+    odd tiles."""
     p = RunParams(model="rod", precision="float32", res=20, t_max=4.0, dt=0.02)
     mo = MapOptions(**opts)
-    base = compute_map(kind, p, mo, device, kernel=KernelOptions(trig="poly"), tile_size=20)
+    base = compute_map(kind, p, mo, device, kernel=KernelOptions(trig="poly", lanes=8), tile_size=20)
     for ko, kw in ((KernelOptions(trig="poly", refill=False), {"tile_size": 9}),
                    (KernelOptions(trig="poly", lanes=1, layout="rows"), {"tile_size": 7, "launch_seconds": 1e-4})):
         other = compute_map(kind, p, mo, device, kernel=ko, **kw)

@@ -25,6 +25,7 @@ from ..engine import run_map
 from ..flipmap import SCALARS, pendulum_params
 from ..grid import Tile, axes
 from ..kernels.fixed import make_fixed_kernel
+from ..kernels.options import cpu_lanes_setting
 from ..kernels.flip import make_flip_kernels
 from ..kernels.options import REFERENCE
 from ..kernels.integrators import INTEGRATORS
@@ -460,6 +461,10 @@ class Bench:
             log(f"{name} on {device} failed: {e}")
 
     def run(self, devs: list[str]) -> None:
+        lanes = cpu_lanes_setting()
+        if lanes is not None and "cpu" in devs:
+            log(f"DPWARP_CPU_LANES={lanes}: CPU kernels run {lanes} pixel(s) per thread, not the solvers' SIMD lanes; "
+                "these CPU rates are not the default build's")
         for d in devs:
             log(f"device {devices.describe(d)}")
             if self.s.suite == "main":
@@ -501,7 +506,7 @@ class Bench:
             "machine": {"host": platform.node(), "platform": platform.platform(), "cpu": _cpu_name(), "cpu_count": os.cpu_count()},
             "devices": [devices.describe(d) for d in self.s.devices],
             "versions": versions,
-            "settings": dataclasses.asdict(self.s),
+            "settings": dict(dataclasses.asdict(self.s), cpu_lanes_setting=cpu_lanes_setting()),
             "units": {"steps_per_s": "pendulum-steps per second", "times": "seconds", "h": "natural time units sqrt(l1/g)"},
             "compile": self.compile,
             "records": self.records,
