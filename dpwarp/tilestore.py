@@ -419,9 +419,6 @@ class TileStore:
                     self._counts = np.pad(self._counts, ((0, 0), (0, 1)))
                 self._counts[i, self._codes.index(code)] = c
 
-    def is_done(self, index: int) -> bool:
-        return bool(self._done[index])
-
     @property
     def n_done(self) -> int:
         return int(self._done.sum())

@@ -118,7 +118,7 @@ def test_a_failing_tile_stops_the_run_and_keeps_finished_tiles(tmp_path):
     with TileStore.open(tmp_path / "m.tiles", key, P.res, tile_size=12) as st:
         with pytest.raises(RuntimeError, match="tile 9"):
             run_map(P, factory, "cpu", store=st, workers=1)
-        assert not st.is_done(9) and 0 < st.n_done < 16
+        assert 9 in {t.index for t in st.missing()} and 0 < st.n_done < 16
         # a rerun computes what is missing
         r = run_map(P, FlipTile, "cpu", store=st, keep_map=False)
         assert st.complete and r.tiles_computed == 16 - r.tiles_reused

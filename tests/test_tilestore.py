@@ -155,7 +155,7 @@ def test_tile_of_another_run_is_rejected(tmp_path):
     with TileStore.open(tmp_path / "b.tiles", other, 40, tile_size=16) as st:
         st.path(1).write_bytes(stray)
     with TileStore.open(tmp_path / "b.tiles", other, 40, tile_size=16) as st:
-        assert not st.is_done(1) and st.n_done == 0
+        assert 1 in {t.index for t in st.missing()} and st.n_done == 0
 
 
 def test_leftover_temporaries_removed(tmp_path):

@@ -9,8 +9,6 @@ trig, layout, lanes, refill) — the real flip map, early exit and energy skip a
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import warp as wp
 
@@ -61,7 +59,7 @@ class FixedTile:
 
 class OptionFlipTile(FlipTile):
     """:class:`~dpwarp.flipmap.FlipTile` whose kernels are built with ``options`` (a dict of
-    :class:`~dpwarp.kernels.driver.KernelOptions` fields)."""
+    :class:`~dpwarp.kernels.options.KernelOptions` fields)."""
 
     def __init__(self, params: RunParams, tile: Tile, device: str, options: dict | None = None):
         super().__init__(params, tile, device, KernelOptions(**(options or {})))
@@ -74,7 +72,3 @@ def factory(cls, options: dict | None):
         return cls(params, tile, device, options)
 
     return make
-
-
-def kernel_options(**kw) -> KernelOptions:
-    return dataclasses.replace(KernelOptions(), **kw)
