@@ -42,15 +42,10 @@ SCALARS = {"float32": wp.float32, "float64": wp.float64}
 #: overrides it (``tools/gpu_driver.sh`` sweeps it).
 REFILL_THREADS_PER_SM = int(os.environ.get("DPWARP_REFILL_THREADS_PER_SM", "1024"))
 
-#: seconds a refilling CUDA launch aims at (the engine's launches otherwise grow to 0.25 s).
-#: Within a launch a warp runs as long as its busiest thread once no pixels are left to
-#: draw, so launches must be short next to the spread of the pixels' lifetimes: from a flip
-#: map's own per-pixel steps (rod, float32, 512², t_max 100; ``tools/refill_model.py``)
-#: the useful lane fraction is 0.66 at 10000 steps per launch, 0.83 at 2500, 0.91 at 625 and
-#: 0.96 at 156 (a compacted list of the active pixels).  A launch costs an estimated 0.1 ms
-#: beside its steps (the launches of the list, the counter, the count read back; not yet
-#: measured on a GPU), 1 % of 10 ms.
-#: ``DPWARP_REFILL_LAUNCH_S`` overrides it.
+#: seconds a refilling CUDA launch aims at (the engine's launches otherwise grow to 0.25 s):
+#: a warp runs as long as its busiest thread once no pixels are left to draw, so launches
+#: are short next to the spread of the pixels' lifetimes (useful lanes 0.66 at 10000 steps a
+#: launch, 0.96 at 156: ``tools/refill_model.py``).  ``DPWARP_REFILL_LAUNCH_S`` overrides it.
 REFILL_LAUNCH_SECONDS = float(os.environ.get("DPWARP_REFILL_LAUNCH_S", "0.01"))
 
 

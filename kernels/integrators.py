@@ -33,16 +33,9 @@ import warp as wp
 
 _TOL = 1e-14
 
-# Registers per thread a fixed-step solver's CUDA map kernels are capped at (``__maxnreg__``).
-# Left to itself ptxas gives the sm_90 advance kernels 128-255 registers (rk4: float32 flip
-# 138, float64 flip 184, float64 FTLE 248; the fixed-length kernel 48), so one 256-thread
-# block fits on an SM: 8 warps, too few to hide the step's latency.  At 128 two blocks fit
-# (rk4 float32 flip: 8 bytes of spills, float64 FTLE 612).  Measured with rk4 on an H100
-# (1024², refill on, wall s, the compiler's choice → 128): flip float32 t_max 100 0.066 →
-# 0.050-0.053, t_max 10000 1.114 → 1.060, flip float64 t_max 100 0.091 → 0.076-0.077, FTLE
-# float64 t_max 20 0.132 → 0.110-0.113, energy float32 t_max 20 0.108 → 0.075-0.078; every
-# map bitwise the same.  Lower caps spill more: 64 ran the float64 FTLE map in 0.414 s.
-# dopri5 and gauss4 kernels have about rk4's registers and spills at 128 (ptxas), not timed.
+# Registers per thread of a fixed-step solver's CUDA map kernels (``__maxnreg__``): uncapped,
+# ptxas gave them 138-248 and one 256-thread block fitted on an SM; at 128 two fit, and the
+# rk4 maps ran 1.05-1.44× faster on an H100, bitwise the same (tools/NOTEBOOK.md, CUDA).
 CUDA_REGISTERS = 128
 
 

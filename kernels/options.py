@@ -11,21 +11,15 @@ import os
 
 import warp as wp
 
-# Warp 1.19's default CPU flags add ``-mllvm -slp-recursion-max-depth=4``, which stops
-# clang's SLP vectoriser from packing the lanes' long expression trees (measured 5×
-# slower); the lane kernels keep the host's features and LLVM's default depth, and raise
-# the SLP scheduling budget (the default made dopri5's flip lanes scalar again: 4× slower).
+# The lane kernels keep the host's features and LLVM's default SLP depth (Warp's default
+# -slp-recursion-max-depth=4 left the lanes unpacked, 5× slower) and raise the SLP budget
+# (the default left dopri5's flip lanes scalar, 4× slower): tools/NOTEBOOK.md, CPU kernels.
 LANE_CPU_FLAGS = "-march=native -mllvm=-slp-schedule-budget=1000000"
 
-# ``fast_math`` on the CPU: let clang fuse a·b + c into one FMA (Warp writes one C++ statement
-# per operation, which clang's default contraction never fuses) and use 512-bit vectors where
-# the core has them.  Counted in the rk4 lanes' hot loop: float32 784 256-bit instructions with
-# no FMA became 256 512-bit ones, 136 of them FMAs; float64 1026 became 328 (184 FMAs); rates
-# 1.5-2x (docs/cpu-peak.md).  An FMA rounds once where a·b + c rounds twice, so the last bits
-# change: it is the CPU half of fast math, off by default.  Contraction without the 512-bit
-# vectors made the float64 flip lanes 3x slower, so the two go together.  Float64 only: the
-# float32 flip lanes ran 3x slower with them (128² rod flip map, t_max 100, 2-core CPU: 9.6e7
-# → 3.2e7 steps/s, while float64 went 4.6e7 → 5.6e7 and its fixed-length kernel 3.1e7 → 9.1e7).
+# ``fast_math`` on the CPU, float64 only: FMA contraction with 512-bit vectors (Warp writes one
+# C++ statement per operation, which clang's default contraction never fuses); an FMA rounds
+# once where a·b + c rounds twice, so the last bits change.  1.5-2× in float64; the float32
+# lanes ran 3× slower with it, and contraction without 512-bit vectors 3× slower (docs/cpu-peak.md).
 FAST_CPU_FLAGS = "-ffp-contract=fast -mprefer-vector-width=512"
 
 LAYOUTS = ("patch", "rows")
