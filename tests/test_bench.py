@@ -75,16 +75,29 @@ def test_quick_adaptive_suite_finds_each_method_its_setting(tmp_path):
     assert "| dop853 |" in r.stdout
 
 
-def test_bad_option_is_one_error_line_and_no_output(tmp_path):
+def test_bad_option_is_one_error_line_and_no_output(tmp_path, capsys, monkeypatch):
+    """One line and exit 2 for each bad option, nothing written: ``python -m dpwarp bench``
+    once, then the same entry point in this process (a new interpreter per case would only
+    repeat the start-up)."""
+    from dpwarp.bench.cli import entry
+
+    r = bench(["--quick", "--res", "3", "--out", str(tmp_path / "x")], tmp_path, via="module")
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and r.stderr.startswith("dpwarp bench: error: ")
+    monkeypatch.chdir(tmp_path)
     for args, option in ((["--res", "3"], "--res"), (["--baselines", "fortran"], "--baselines"),
                          (["--device", "cuda:7"], "--device"), (["--suite", "adaptive", "--baselines", "numpy"], "--baselines"),
                          (["--target", "1e-6"], "--target"), (["--suite", "adaptive", "--methods", "euler"], "--methods"),
                          (["--suite", "adaptive", "--target", "nan"], "--target"), (["--suite", "adaptive", "--repeats", "3"], "--repeats"),
                          (["--suite", "driver"], "--suite"),
                          (["--old-src", "."], "--old-src")):
-        r = bench(["--quick", *args, "--out", str(tmp_path / "x")], tmp_path, via="module")
-        assert r.returncode == 2, (args, r.stderr)
-        assert r.stderr.strip().count("\n") == 0 and option in r.stderr and r.stderr.startswith("dpwarp bench: error: ")
+        capsys.readouterr()
+        try:
+            rc = entry(["--quick", *args, "--out", str(tmp_path / "x")])
+        except SystemExit as e:
+            rc = e.code
+        err = capsys.readouterr().err
+        assert rc == 2, (args, err)
+        assert err.strip().count("\n") == 0 and option in err and err.startswith("dpwarp bench: error: "), (args, err)
     assert not list(tmp_path.iterdir())
 
 

@@ -271,13 +271,25 @@ def test_disk_cache_serves_tiles_again_after_a_restart(tmp_path):
     assert bodies[0] == bodies[1]
 
 
-def test_cli_rejects_bad_options_in_one_line(python_exe):
-    for args, word in ((["--tile-px", "100"], "--tile-px"), (["--device", "nope"], "--device"),
-                       (["--port", "70000"], "--port"), (["--max-queue", "0"], "--max-queue")):
-        p = subprocess.run([python_exe, "scripts/explore.py", *args], cwd=ROOT, capture_output=True, text=True,
-                           env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
-        assert p.returncode == 2 and word in p.stderr and "Traceback" not in p.stderr
-        assert len(p.stderr.strip().splitlines()) == 1
+def test_cli_rejects_bad_options_in_one_line(python_exe, capsys):
+    """One line and exit 2 for each bad option: the script once, then the same entry point in
+    this process (a new interpreter per case would only repeat the start-up)."""
+    from dpwarp.cli.explore import main
+
+    p = subprocess.run([python_exe, "scripts/explore.py", "--tile-px", "100"], cwd=ROOT, capture_output=True,
+                       text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert p.returncode == 2 and "--tile-px" in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    for args, word in ((["--device", "nope"], "--device"), (["--port", "70000"], "--port"),
+                       (["--max-queue", "0"], "--max-queue")):
+        capsys.readouterr()
+        try:
+            rc = main(args)
+        except SystemExit as e:
+            rc = e.code
+        err = capsys.readouterr().err
+        assert rc == 2 and word in err and "Traceback" not in err, (args, err)
+        assert len(err.strip().splitlines()) == 1, err
 
 
 def test_cli_serves_on_loopback_and_stops_on_ctrl_c(python_exe):
