@@ -28,6 +28,7 @@ def lab(module, args, tmp_path):
     return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.matrix  # builds the product's SIMD lane kernels: minutes on an empty kernel cache
 def test_quick_driver_rows_measure_every_map_and_refill(tmp_path):
     """Every map kind's rate and the refill rows; the lane-step count the kernel reports is at
     least the useful steps (fraction in (0, 1]) and refill does not lower it."""
@@ -76,6 +77,7 @@ def test_register_rows_time_the_flip_map_under_each_cap():
     assert rows[0]["pendulum_steps"] == rows[1]["pendulum_steps"]
 
 
+@pytest.mark.matrix  # builds the product's SIMD lane kernels: minutes on an empty kernel cache
 def test_floor_tool_on_the_cpu(tmp_path):
     """Peaks with their factors, the operation count and the kernel's fraction of the floor, one
     record per precision; on an x86-64 CPU with objdump the count-based check holds."""
