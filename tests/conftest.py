@@ -10,10 +10,18 @@ import pytest
 # default suite finish on a machine with an empty kernel cache.  The default suite names the
 # lanes where it tests them; a run that selects the variant matrix (``-m matrix``) runs
 # with the product's own lanes (DPWARP_CPU_LANES unset), so every kind × solver ×
-# precision is checked on the SIMD lane kernels too.
-_MATRIX = any(a == "matrix" or "matrix" in a.split() and "not matrix" not in a for a in sys.argv)
-if not _MATRIX:
-    os.environ.setdefault("DPWARP_CPU_LANES", "1")
+# precision is checked on the SIMD lane kernels too.  (Set in pytest_configure, which runs in
+# every pytest-xdist worker too, before any kernel is built.)
+
+
+def _selects_matrix(markexpr: str) -> bool:
+    return "matrix" in markexpr and "not matrix" not in markexpr
+
+
+def pytest_configure(config):
+    if not _selects_matrix(config.getoption("markexpr") or ""):
+        os.environ.setdefault("DPWARP_CPU_LANES", "1")
+
 
 from dpwarp import devices  # noqa: E402
 
