@@ -285,8 +285,10 @@ def test_adaptive_params_and_cli(tmp_path, python_exe):
         RunParams(integrator="dop853", precision="float32", rtol=1e-7)
     with pytest.raises(ParamError, match="atol"):
         RunParams(integrator="dop853", atol=0.0)
-    assert RunParams(precision="float32", rtol=1e-9).rtol == 1e-9  # fixed steps ignore it
-    assert (RunParams(precision="float32").rtol, RunParams().rtol, RunParams(rtol=1e-6).atol) == (1e-5, 1e-8, 1e-8)
+    # fixed steps ignore tolerances: the defaults are kept, so a run's key does not depend on them
+    assert RunParams(precision="float32", rtol=1e-9).rtol == RunParams(precision="float32").rtol == 1e-5
+    assert (RunParams(precision="float32").rtol, RunParams().rtol) == (1e-5, 1e-8)
+    assert RunParams(integrator="dop853", rtol=1e-6).atol == 1e-8  # atol defaults to rtol / 100
     out = tmp_path / "m"
     cmd = [python_exe, "scripts/flipmap.py", "--res", "8", "--t-max", "3", "--integrator", "dop853", "--rtol", "1e-9",
            "--atol", "1e-11", "--device", "cpu", "--out", str(out), "--quiet"]
