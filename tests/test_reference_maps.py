@@ -67,3 +67,20 @@ def test_adaptive_map_matches_reference_bitwise(case):
     assert _same(r.values, AREF[name + "/values"])
     assert r.pendulum_steps == int(AREF[name + "/steps"])
     assert r.rejected_steps == int(AREF[name + "/rejected"])
+
+
+from reference import make_dopri5_reference as dopri5_reference  # noqa: E402
+
+DREF = np.load(os.path.join(os.path.dirname(__file__), "reference", "dopri5_maps.npz"))
+
+
+@pytest.mark.parametrize("case", dopri5_reference.CASES, ids=[c[0] for c in dopri5_reference.CASES])
+def test_fixed_step_dopri5_map_matches_reference_bitwise(case):
+    """Fixed-step dopri5 maps (the default CPU kernels): the bits written while dopri5 had its own
+    copy of the Dormand–Prince tableau; it is now the dopri54 pair's tableau at constant step,
+    the same coefficients summed in the same order, so nothing less than bitwise equality."""
+    name, kind = case[0], case[1]
+    r = compute_map(kind, dopri5_reference.params_of(case), dopri5_reference.options_of(case), "cpu", tile_size=16)
+    assert _same(r.status, DREF[name + "/status"])
+    assert _same(r.values, DREF[name + "/values"])
+    assert r.pendulum_steps == int(DREF[name + "/steps"])
