@@ -10,15 +10,15 @@ The public names, importable from ``dpwarp`` (each loaded on first use, so that
 
 ``compute_map(kind, params, MapOptions(...))`` computes the sensitivity maps (``ftle``,
 ``horizon``, ``energy``, ``trust``); ``integrate``/``energies``/``derivatives`` take and
-return (N, 4) arrays of states; ``MODELS`` and ``INTEGRATORS`` are the registries of
-equations of motion and of solvers.
+return (N, 4) arrays of states; ``MODELS`` and ``SOLVERS`` are the registries of
+equations of motion and of solvers (``INTEGRATORS`` is the same registry under its older name).
 """
 
 from __future__ import annotations
 
 import importlib
 
-#: public name -> module it lives in
+#: public name -> module it lives in, or (module, the name there)
 _PUBLIC = {
     "RunParams": "dpwarp.params",
     "ParamError": "dpwarp.params",
@@ -33,7 +33,8 @@ _PUBLIC = {
     "energies": "dpwarp.trajectory",
     "derivatives": "dpwarp.trajectory",
     "MODELS": "dpwarp.kernels.models",
-    "INTEGRATORS": "dpwarp.kernels.integrators",
+    "SOLVERS": "dpwarp.kernels.solvers",
+    "INTEGRATORS": ("dpwarp.kernels.solvers", "SOLVERS"),
     "Status": "dpwarp.kernels.status",
 }
 
@@ -44,10 +45,11 @@ from .version import __version__  # noqa: E402
 
 
 def __getattr__(name: str):
-    module = _PUBLIC.get(name)
-    if module is None:
+    where = _PUBLIC.get(name)
+    if where is None:
         raise AttributeError(f"module 'dpwarp' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    module, attr = where if isinstance(where, tuple) else (where, name)
+    value = getattr(importlib.import_module(module), attr)
     globals()[name] = value
     return value
 

@@ -44,8 +44,8 @@ from .render import colormap_lut
 # of kernels/ has a single place to re-point.
 from .kernels.fixed import make_fixed_kernel  # noqa: E402  (the maps' fixed-step loop without tests)
 from .kernels.frames import TORUS_LUT_SIZE, colour_flips, fill_torus_lut, make_angle_colour_kernel, make_grid_kernels  # noqa: E402
-from .kernels.integrators import INTEGRATORS  # noqa: E402
 from .kernels.models import MODELS  # noqa: E402
+from .kernels.solvers import SOLVERS  # noqa: E402
 from .kernels.status import Status  # noqa: E402
 
 SCALARS = {"float32": wp.float32, "float64": wp.float64}
@@ -53,6 +53,19 @@ MAX_FRAMES = 100_000
 #: most steps between two frames: the advance kernels count their steps in an int32
 MAX_STEPS_PER_FRAME = 2**31 - 1
 NONFINITE_RGB = (0.5, 0.5, 0.5)  # grey: a start whose state blew up (step too long)
+
+
+def constant_step_solver(params: RunParams, what: str):
+    """The solver of ``params`` for a video that steps every pendulum by the frame clock's
+    constant steps (``what``: the video, for the message); raises
+    :class:`~dpwarp.params.ParamError` (naming ``--integrator``) for an adaptive one, whose
+    steps follow each pendulum's error instead (the flip video, a finished map, takes any)."""
+    solver = SOLVERS[params.integrator]
+    if solver.adaptive:
+        fixed = ", ".join(k for k, v in SOLVERS.items() if not v.adaptive)
+        raise ParamError("--integrator", f"{params.integrator} takes adaptive steps, but the {what} video advances "
+                         f"every pendulum by constant steps of --dt between frames: use {fixed}, or --mode flip")
+    return solver
 
 
 # ---------------------------------------------------------------------------------------
@@ -236,7 +249,7 @@ class GridMotion:
         self.clock_label, self.key = clock_label, key
         self.timings = Timings()
         self.scalar = SCALARS[params.precision]
-        model, integrator = MODELS[params.model], INTEGRATORS[params.integrator]
+        model, integrator = MODELS[params.model], constant_step_solver(params, "grid")
         self.kernels = make_grid_kernels(model, integrator, self.scalar)
         self.fixed = make_fixed_kernel(model, integrator, self.scalar, fast_math=params.fast_math) if kernel == "fast" else None
         self.colour_kernel = make_angle_colour_kernel(self.scalar)
@@ -482,7 +495,7 @@ class ArmsScene:
         self.clock_label = clock_label
         self.timings = Timings()
         self.scalar = SCALARS[params.precision]
-        _, self.advance = make_grid_kernels(MODELS[params.model], INTEGRATORS[params.integrator], self.scalar)
+        _, self.advance = make_grid_kernels(MODELS[params.model], constant_step_solver(params, "arms"), self.scalar)
         self.p = pendulum_params(params)
         y0 = []
         for th1, th2 in self.starts:

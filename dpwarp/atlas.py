@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import figure
-from .kernels.integrators import INTEGRATORS
+from .kernels.solvers import SOLVERS
 from .kernels.models import MODELS
 from .map_kinds import TRUST_STATE_CODES
 from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
@@ -49,7 +49,7 @@ DATA_SUFFIX = ".atlas"
 
 _FLOAT_PARAMS = ("m1", "m2", "l1", "l2", "g", "omega1", "omega2", "dt", "t_max")
 _OPTION_FLOATS = ("delta0", "tol", "trust_tol")
-_CHOICES = {"model": tuple(MODELS), "integrator": tuple(INTEGRATORS), "precision": PRECISIONS}
+_CHOICES = {"model": tuple(MODELS), "integrator": tuple(SOLVERS), "precision": PRECISIONS}
 SWEEP_KEYS = ("m2/m1", "l2/l1") + tuple(_CHOICES) + _FLOAT_PARAMS + _OPTION_FLOATS + ("renorm",)
 #: which RunParams / MapOptions field each key sets (two keys setting one field clash)
 _TARGET = {"m2/m1": "m2", "l2/l1": "l2"}

@@ -26,9 +26,7 @@ from .grid import Tile, tile_grid
 from .kernels.driver import make_map_kernels
 from .kernels.layout import active_flags, active_order
 from .kernels.options import KernelOptions, device_kind
-from .kernels.embedded import EMBEDDED
 from .kernels.flip import FLIP, FlipParams
-from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS, PendulumParams
 from .kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams
 from .kernels.status import MapStatus, Status
@@ -74,8 +72,8 @@ def _resident_threads(device: str) -> int:
 
 
 def is_adaptive(params: RunParams) -> bool:
-    """Whether ``params``' integrator is an adaptive pair (:data:`~dpwarp.kernels.embedded.EMBEDDED`)."""
-    return params.integrator in EMBEDDED
+    """Whether ``params``' solver takes adaptive steps (its ``adaptive``, :data:`~dpwarp.kernels.solvers.SOLVERS`)."""
+    return params.solver.adaptive
 
 
 def step_control(params: RunParams, rtol: float | None = None):
@@ -84,8 +82,7 @@ def step_control(params: RunParams, rtol: float | None = None):
     ``h_min`` is ``1e-12 · t_max``, ``h_max`` is ``t_max`` (time units): steps are set by the
     tolerances only.
     """
-    pair = EMBEDDED[params.integrator]
-    return pair.control(params.rtol if rtol is None else rtol, params.atol, 1e-12 * params.t_max, params.t_max)
+    return params.solver.control(params.rtol if rtol is None else rtol, params.atol, 1e-12 * params.t_max, params.t_max)
 
 
 class ObserverTile:
@@ -122,8 +119,7 @@ class ObserverTile:
         self.h = params.h / substeps
         self.n_total = params.n_steps * substeps
         kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math))
-        solver = EMBEDDED[params.integrator] if self.adaptive else INTEGRATORS[params.integrator]
-        self.kernels = make_map_kernels(MODELS[params.model], solver, self.scalar, observer, device_kind(device), kernel)
+        self.kernels = make_map_kernels(MODELS[params.model], params.solver, self.scalar, observer, device_kind(device), kernel)
         k = self.kernels
         self.shape = (tile.rows, tile.cols)
         ts = k.TileState()

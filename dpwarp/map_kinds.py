@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from .kernels.embedded import EMBEDDED
+from .kernels.solvers import EMBEDDED
 from .kernels.status import MapStatus, Status
 from .map_jobs import EnergyTile, FlipTile, FTLETile, HorizonTile, TrustTile, TwinFTLETile, energy_scale
 from .map_options import KIND_NAMES, MapOptions

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .kernels.embedded import EMBEDDED
+from .kernels.solvers import EMBEDDED
 from .params import ParamError, RunParams
 
 #: The map kinds dpwarp draws (the registry, :data:`dpwarp.map_kinds.MAP_KINDS`, holds one of each).

@@ -10,9 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from .kernels.embedded import EMBEDDED
-from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS
+from .kernels.solvers import SOLVERS
 
 PRECISIONS = ("float32", "float64")
 TIME_UNITS = ("natural", "seconds")
@@ -167,7 +166,7 @@ class RunParams:
     time_unit: str = "natural"
     energy_skip: bool = True
     fast_math: bool = False
-    # adaptive integrators (EMBEDDED: dopri54, dop853): per-pendulum error tolerances, state
+    # adaptive solvers (dopri54, dop853: SOLVERS[integrator].adaptive): per-pendulum error tolerances, state
     # units (radians, radians per time unit); None: 1e-8 (float64) or 1e-5 (float32), atol = rtol/100.
     # With them --dt sets only the progress granularity.
     rtol: float | None = None
@@ -176,13 +175,13 @@ class RunParams:
     def __post_init__(self):
         set_ = functools.partial(object.__setattr__, self)
         set_("model", _choice("model", self.model, tuple(MODELS)))
-        set_("integrator", _choice("integrator", self.integrator, (*INTEGRATORS, *EMBEDDED)))
+        set_("integrator", _choice("integrator", self.integrator, tuple(SOLVERS)))
         set_("precision", _choice("precision", self.precision, PRECISIONS))
         set_("time_unit", _choice("time_unit", self.time_unit, TIME_UNITS))
         for name in ("energy_skip", "fast_math"):
             set_(name, _flag(name, getattr(self, name)))
         default_rtol = 1e-5 if self.precision == "float32" else 1e-8
-        if self.integrator in EMBEDDED:
+        if SOLVERS[self.integrator].adaptive:
             if self.rtol is None:
                 set_("rtol", default_rtol)
             set_("rtol", _positive("rtol", self.rtol))
@@ -247,6 +246,11 @@ class RunParams:
                      f"{why}; use --time-unit natural (only l2/l1 matters there) or lengths and g nearer 1")
 
     # derived values -------------------------------------------------------------------
+
+    @property
+    def solver(self):
+        """The :class:`~dpwarp.kernels.solvers.Solver` named by ``integrator`` (:data:`~dpwarp.kernels.solvers.SOLVERS`)."""
+        return SOLVERS[self.integrator]
 
     @property
     def n_steps(self) -> int:

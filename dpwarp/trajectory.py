@@ -17,8 +17,8 @@ import warp as wp
 
 from . import devices
 from .kernels.ensemble import make_advance_kernel, make_energy_kernel, make_rhs_kernel
-from .kernels.integrators import INTEGRATORS
 from .kernels.models import MODELS, PendulumParams
+from .kernels.solvers import SOLVERS
 from .map_jobs import SCALARS
 from .params import MAX_STEPS, ParamError, check_coefficients, integration_masses
 
@@ -116,9 +116,14 @@ def integrate(
     device: str = "cpu",
 ) -> np.ndarray:
     """States (N, 4) after time ``t`` from ``y0`` (N, 4), in equal steps no longer than ``dt``
-    (any number of them: runs beyond 2³¹ − 1 steps are split into several launches)."""
+    (any number of them: runs beyond 2³¹ − 1 steps are split into several launches) of a
+    constant-step solver (an adaptive one is refused: :func:`integrate_adaptive` runs it)."""
     devices.init()
     _check_names(model, integrator, precision)
+    if SOLVERS[integrator].adaptive:
+        fixed = ", ".join(k for k, v in SOLVERS.items() if not v.adaptive)
+        raise _error("integrator", f"{integrator} takes adaptive steps, not steps of dt: use integrate_adaptive, "
+                     f"or one of {fixed}")
     for name, v in (("t", t), ("dt", dt)):
         if not _real(v) or not math.isfinite(v):
             raise _error(name, f"expected a finite number, got {v!r}")
@@ -134,7 +139,7 @@ def integrate(
     ys = _states(y0, scalar, device, "y0")
     if n:
         h = scalar(t / n)
-        kernel = make_advance_kernel(MODELS[model], INTEGRATORS[integrator], scalar)
+        kernel = make_advance_kernel(MODELS[model], SOLVERS[integrator], scalar)
         for k in range(0, n, MAX_LAUNCH_STEPS):
             wp.launch(kernel, dim=ys.shape[0], inputs=[p, h, min(MAX_LAUNCH_STEPS, n - k), ys], device=device)
     return ys.numpy().astype(np.float64)
@@ -153,22 +158,22 @@ def integrate_adaptive(
     controller=None,
     h_min: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """States (N, 4) after time ``t`` from ``y0`` (N, 4) with an embedded pair's adaptive steps.
+    """States (N, 4) after time ``t`` from ``y0`` (N, 4) with an adaptive solver's steps.
 
     Returns ``(y, accepted, rejected, status)``: accepted / rejected step counts (N,)
     int32 and :class:`~dpwarp.kernels.status.Status` codes (``NO_FLIP``: reached ``t``;
     ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
-    default :class:`~dpwarp.kernels.embedded.StepController`.
+    default PI :class:`~dpwarp.kernels.embedded.StepController`.
     """
     from .kernels.driver import make_map_kernels
     from .kernels.options import KernelOptions, device_kind
-    from .kernels.embedded import EMBEDDED
     from .kernels.sensitivity import FINAL, SensitivityParams
     from .kernels.status import MapStatus, Status
 
     devices.init()
-    if not isinstance(integrator, str) or integrator not in EMBEDDED:
-        raise _error("integrator", f"unknown adaptive integrator {integrator!r}; choose from {', '.join(EMBEDDED)}")
+    adaptive = [k for k, v in SOLVERS.items() if v.adaptive]
+    if not isinstance(integrator, str) or integrator not in adaptive:
+        raise _error("integrator", f"unknown adaptive integrator {integrator!r}; choose from {', '.join(adaptive)}")
     _check_names(model, precision=precision)
     if not _real(t) or not math.isfinite(t) or not t > 0:
         raise _error("t", f"must be a finite number > 0, got {t!r}")
@@ -178,7 +183,7 @@ def integrate_adaptive(
     if not _real(h_min) or not math.isfinite(h_min) or h_min < 0:
         raise _error("h_min", f"must be a finite number >= 0, got {h_min!r}")
     params = _params(model, constants, precision)
-    pair = EMBEDDED[integrator]
+    pair = SOLVERS[integrator]
     scalar = SCALARS[precision]
     ys = _states(y0, scalar, device, "y0")
     n = ys.shape[0]
@@ -210,7 +215,7 @@ def integrate_adaptive(
 
 
 def _check_names(model: str, integrator: str = "rk4", precision: str = "float64") -> None:
-    for arg, value, table in (("model", model, MODELS), ("integrator", integrator, INTEGRATORS),
+    for arg, value, table in (("model", model, MODELS), ("integrator", integrator, SOLVERS),
                               ("precision", precision, SCALARS)):
         if not isinstance(value, str) or value not in table:
             raise _error(arg, f"unknown {arg} {value!r}; choose from {', '.join(table)}")

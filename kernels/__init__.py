@@ -3,7 +3,8 @@
 Shipped as ``dpwarp.kernels`` (setup.py maps this folder there).  One concept a module:
 
 ``models``        the equations of motion (right-hand side, energy, tangent) of each model
-``integrators``   fixed-step solvers (RK4, Gauss–Legendre, …); ``embedded`` the adaptive pairs
+``solvers``       the solvers (their protocol, step controllers, the registry ``SOLVERS``)
+``integrators``   Butcher tableaux and fixed steps; ``embedded`` the adaptive pairs, the PI controller
 ``systems``       what a pixel carries (state, + tangent vector, + twin) and how it is stepped
 ``observer``      the observer protocol (hooks the driver calls) and the solvers' step clocks
 ``flip``          the flip-time observer; ``sensitivity`` the FTLE, horizon and energy observers

@@ -4,8 +4,8 @@ A map kernel is built from four values (:func:`make_map_kernels`):
 
 * a **model** (:mod:`~dpwarp.kernels.models`): the right-hand side, from five coefficients
   computed once per thread;
-* a **solver** (an integrator of :mod:`~dpwarp.kernels.integrators` or an adaptive pair of
-  :mod:`~dpwarp.kernels.embedded`): it owns its step, seen here as :class:`SolverHooks` for
+* a **solver** (:data:`~dpwarp.kernels.solvers.SOLVERS`, at constant step or adaptive, as its
+  controller says): it owns its step, seen here as :class:`SolverHooks` for
   the system the pixel carries (:mod:`~dpwarp.kernels.systems`: ``plain`` state,
   ``tangent`` state + tangent vector, or ``twin`` state + twin);
 * an **observer** (:class:`~dpwarp.kernels.observer.Observer`, whose hooks are
@@ -45,7 +45,7 @@ start).  The fixed-step solver's clock is the global step index, so times are bi
 ``(step0 + k − 1 + s) · h`` (:func:`~dpwarp.kernels.observer.fixed_step_time`) however the run is cut into
 launches, and periodic work is keyed to it (adaptive: each pixel's accepted steps).
 
-**Adaptive pairs** (:data:`~dpwarp.kernels.embedded.EMBEDDED`): each pixel also keeps its
+**Adaptive solvers** (those whose ``adaptive`` is true): each pixel also keeps its
 FSAL slope and clock (``TileState`` fields ``f``, ``t``, ``h``, ``err``, ``rejected``,
 ``rhs``), loaded and stored beside ``z``; one attempt per loop pass, observers see accepted
 steps only (``index`` = accepted steps, ``last`` = the step that reached t_max), events
@@ -79,7 +79,7 @@ from typing import Any
 
 import warp as wp
 
-from .embedded import EmbeddedRK, StepControl, dense_eval_for, propose_step
+from .embedded import StepControl, dense_eval_for, propose_step
 from .grid import TileGrid, initial_state
 from .layout import block_pixel, loop_pixel
 from .models import PendulumParams, coefficient_rhs
@@ -158,16 +158,16 @@ class SolverHooks:
     event_rhs: int = 0
 
     @classmethod
-    def of(cls, integrator, system: str, trig: str) -> "SolverHooks":
-        """The hooks of ``integrator`` (fixed-step or an :class:`~dpwarp.kernels.embedded.EmbeddedRK`
-        pair) stepping ``system`` with ``trig``'s sin/cos."""
-        if not isinstance(integrator, EmbeddedRK):
-            return cls(step=system_step(system, integrator, trig))
+    def of(cls, solver, system: str, trig: str) -> "SolverHooks":
+        """The hooks of ``solver`` (a :class:`~dpwarp.kernels.solvers.Solver`: its builders,
+        constant-step or adaptive as it says) stepping ``system`` with ``trig``'s sin/cos."""
+        if not solver.adaptive:
+            return cls(step=system_step(system, solver, trig))
         dim, pend = SYSTEMS[system]
         rhs = system_rhs(system, trig)
-        return cls(attempt=integrator.build_attempt(rhs, dim, CONTROLLED[system]), dense=integrator.build_dense(rhs, dim),
-                   rhs=rhs, dense_rows=len(integrator.tableau.dense_rows),
-                   attempt_rhs=integrator.rhs_per_step * pend, event_rhs=integrator.event_evaluations * pend)
+        return cls(attempt=solver.build_attempt(rhs, dim, CONTROLLED[system]), dense=solver.build_dense(rhs, dim),
+                   rhs=rhs, dense_rows=solver.dense_rows,
+                   attempt_rhs=solver.rhs_evaluations * pend, event_rhs=solver.event_evaluations * pend)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,8 +231,7 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
                      options: KernelOptions = KernelOptions()) -> MapKernels:
     """The ``start`` and ``advance`` kernels of ``observer``'s map (cached).
 
-    ``integrator``: a fixed-step solver (:data:`~dpwarp.kernels.integrators.INTEGRATORS`) or
-    an adaptive pair (:data:`~dpwarp.kernels.embedded.EMBEDDED`).
+    ``integrator``: a solver of :data:`~dpwarp.kernels.solvers.SOLVERS` (constant-step or adaptive).
     ``start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TileState)``,
     dim (rows, cols): every pixel's initial ``z``, ``ov`` and status; ``steps`` = 0.  An
     adaptive pair's kernels have ``clock_start(params, ctl: StepControl, t_end: float64,
@@ -253,7 +252,7 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
 
 
 def _clock(integrator) -> StepClock:
-    if isinstance(integrator, EmbeddedRK):
+    if integrator.adaptive:
         return StepClock(adaptive_step_time, dense_eval_for(integrator))
     return FIXED_CLOCK
 
@@ -316,7 +315,7 @@ def _clock_kernel(model, integrator, scalar, system, nv, trig):
 def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
     dim, pend = SYSTEMS[observer.system]
     nv = observer.nv
-    adaptive = isinstance(integrator, EmbeddedRK)
+    adaptive = integrator.adaptive
     SA = step_args(scalar, adaptive)
     TS = tile_state(scalar, dim, nv, adaptive)
     funcs = observer.build(model, scalar, opt.trig, _clock(integrator))

@@ -1,5 +1,6 @@
-"""Embedded Runge–Kutta pairs as values: a validated tableau, its error estimate, its dense
-output, and the step-size controller that together give per-pendulum adaptive steps.
+"""Embedded Runge–Kutta pairs: a validated tableau, its error estimate, its dense output, and
+the PI step-size controller that together give per-pendulum adaptive steps (the solvers made
+of them are in :mod:`~dpwarp.kernels.solvers`).
 
 One step of an embedded pair from ``(t, y)`` with step ``h`` (time units) computes the
 stages ``k_i = f(y + h Σ_j a_ij k_j)`` and two answers from the same stages: the
@@ -26,9 +27,9 @@ up was too long, not the pendulum wrong.
 Both pairs are FSAL (first same as last: the last stage is ``f(y1)``, the next step's
 first stage), so an attempted step costs ``stages − 1`` right-hand-side evaluations.
 
-* :data:`DOPRI54`: Dormand–Prince RK5(4)7M (6 evaluations per step) with Shampine's
+* :data:`DOPRI54_TABLEAU`: Dormand–Prince RK5(4)7M (6 evaluations per step) with Shampine's
   4th-order dense output (SciPy's RK45 interpolant).
-* :data:`DOP853`: Dormand–Prince 8(5,3) (12 evaluations per step; Hairer's error estimate
+* :data:`DOP853_TABLEAU`: Dormand–Prince 8(5,3) (12 evaluations per step; Hairer's error estimate
   mixes the 5th- and 3rd-order estimates so that it scales as h⁸), with the 7th-order
   dense output that needs 3 more evaluations, paid only on the step where an event (the
   flip) is located.  Chosen over a Verner 8(7) pair because it is the reference the tests
@@ -36,10 +37,10 @@ first stage), so an attempted step costs ``stages − 1`` right-hand-side evalua
   output are published together and installed here to check against, digit for digit.
 
 The device functions are generic in the scalar type (float32/float64, one source) and are
-built from a model right-hand side ``rhs(y, p)`` like :meth:`ExplicitRK.build
-<dpwarp.kernels.integrators.ExplicitRK.build>`: ``pair.build_attempt(rhs)`` gives
-``attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err)``, ``pair.build_dense(rhs)`` gives the
-dense-output coefficients of an accepted step, :func:`dense_eval` evaluates them.
+built from a model right-hand side ``rhs(y, p)`` like the fixed steps of
+:mod:`~dpwarp.kernels.integrators`: :func:`build_attempt` gives
+``attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err)``, :func:`build_dense` the
+dense-output coefficients of an accepted step, which :func:`make_dense_eval` evaluates.
 """
 
 
@@ -243,11 +244,18 @@ class StepControl:
 
 @dataclasses.dataclass(frozen=True)
 class StepController:
-    """Host value of the PI step-size controller (see the module docstring).
+    """Host value of the PI step-size controller (see the module docstring): the step
+    controller of the adaptive solvers (:mod:`~dpwarp.kernels.solvers`; the constant step is
+    :data:`~dpwarp.kernels.solvers.CONSTANT`).
 
     ``beta = 0`` is the I-controller (SciPy's); Hairer's codes use 0.04 (DOPRI5) and 0
-    (DOP853), with factor limits [0.2, 10] and [0.333, 6].
+    (DOP853), with factor limits [0.2, 10] and [0.333, 6].  Its device side is
+    :func:`propose_step`, which reads the :class:`StepControl` that :meth:`settings` makes.
     """
+
+    #: the step follows the error estimate (the constant step's is False)
+    adaptive = True
+    name = "pi"
 
     safety: float = 0.9
     min_factor: float = 0.2
@@ -262,93 +270,22 @@ class StepController:
         if not 0.0 <= self.beta < 0.2:
             raise ValueError(f"beta must be in [0, 0.2), got {self.beta}")
 
-
-@dataclasses.dataclass(frozen=True)
-class EmbeddedRK:
-    """An adaptive solver: an embedded pair and its default controller.
-
-    ``rhs_per_step``: right-hand-side evaluations per attempted step (FSAL);
-    ``dense_evaluations``: extra evaluations to build the dense output of one step.
-    """
-
-    name: str
-    tableau: EmbeddedTableau
-    controller: StepController
-    description: str = ""
-
-    @property
-    def order(self) -> int:
-        return self.tableau.order
-
-    @property
-    def rhs_per_step(self) -> int:
-        return self.tableau.stages - (1 if self.tableau.fsal else 0)
-
-    @property
-    def dense_evaluations(self) -> int:
-        return self.tableau.dense_stages
-
-    def control(self, rtol: float, atol: float, h_min: float, h_max: float,
-                controller: StepController | None = None) -> StepControl:
-        """The kernels' :class:`StepControl` for these tolerances (``controller`` overrides the default)."""
+    def settings(self, error_order: int, rtol: float, atol: float, h_min: float, h_max: float) -> StepControl:
+        """The kernels' :class:`StepControl` for a pair whose error estimate behaves as
+        h^(error_order+1), with tolerances ``rtol`` / ``atol`` (state units) and steps within
+        [``h_min``, ``h_max``] (time units); raises ValueError for a value out of its domain."""
         for name, v in (("rtol", rtol), ("atol", atol), ("h_max", h_max)):
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         if not (math.isfinite(h_min) and 0.0 <= h_min < h_max):
             raise ValueError(f"h_min must be in [0, h_max), got {h_min!r}")
-        ctl = controller or self.controller
         s = StepControl()
         s.rtol, s.atol = float(rtol), float(atol)
-        s.safety, s.min_factor, s.max_factor = ctl.safety, ctl.min_factor, ctl.max_factor
-        s.alpha = 1.0 / (self.tableau.error_order + 1) - 0.75 * ctl.beta
-        s.beta = ctl.beta
+        s.safety, s.min_factor, s.max_factor = self.safety, self.min_factor, self.max_factor
+        s.alpha = 1.0 / (error_order + 1) - 0.75 * self.beta
+        s.beta = self.beta
         s.h_min, s.h_max = float(h_min), float(h_max)
         return s
-
-    def cpu_lanes(self, scalar) -> int:
-        """CPU pixels per thread: 8 in float32, 4 in float64 (dop853's 13-stage step is long:
-        more lanes only lengthened compile time)."""
-        return 8 if scalar == wp.float32 else 4
-
-    @property
-    def cuda_registers(self) -> None:
-        """No register cap (the compiler's choice): a pair's sm_90 map kernels already take
-        234-255 registers and spill up to 2.2 KB; at 128 they would spill 0.4-4.6 KB more
-        (ptxas), not timed on a GPU."""
-        return None
-
-    def build_attempt(self, rhs, dim: int = 4, groups: int = 1):
-        """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` for ``rhs(y, p)``
-        on states of ``dim`` components.
-
-        ``f0 = rhs(y, p)``; ``y1`` the propagated solution, ``f1 = rhs(y1, p)`` (FSAL),
-        ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when a
-        controlled component of ``y1`` is not finite): no square root, so the CPU lanes stay
-        free of calls.  Hairer's RMS over each of the first ``groups`` pendulums (components
-        0–3, 4–7), the largest; later components (a tangent vector) are not controlled.
-        """
-        return _build_attempt(self.tableau, rhs, dim, groups)
-
-    def build_dense(self, rhs, dim: int = 4):
-        """``@wp.func dense(y, f0, h, p) -> F`` (matrix rows × dim): the interpolant of the step
-        ``y → y1`` of length ``h``; evaluate with :func:`dense_eval`.  Recomputes the step's
-        stages (same code as ``attempt``, so the same values: ``stages − 1`` rhs evaluations)
-        and the extra dense stages (:attr:`dense_evaluations`)."""
-        return _build_dense(self.tableau, rhs, dim)
-
-    @property
-    def event_evaluations(self) -> int:
-        """rhs evaluations of the dense output of one step (:meth:`build_dense`), paid on the
-        step where an event (flip, separation) is located."""
-        return self.tableau.stages - 1 + self.tableau.dense_stages
-
-    def build_initial_step(self, rhs):
-        """``@wp.func initial_step(y, f0, p, rtol, atol, t_span) -> h0`` (Hairer's / SciPy's rule, one rhs)."""
-        return _build_initial_step(self.tableau.error_order, rhs)
-
-    @property
-    def dense_alternating(self) -> bool:
-        return self.tableau.dense_alternating
 
 
 @wp.func(inline=True)
@@ -389,7 +326,16 @@ def _build_stages(tab: EmbeddedTableau, rhs, dim: int = 4):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
+def build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
+    """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` of the pair ``tab`` for
+    ``rhs(y, p)`` on states of ``dim`` components.
+
+    ``f0 = rhs(y, p)``; ``y1`` the propagated solution, ``f1 = rhs(y1, p)`` (FSAL),
+    ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when a
+    controlled component of ``y1`` is not finite): no square root, so the CPU lanes stay
+    free of calls.  Hairer's RMS over each of the first ``groups`` pendulums (components
+    0–3, 4–7), the largest; later components (a tangent vector) are not controlled.
+    """
     s = tab.stages
     b = tab.b
     fsal = tab.fsal
@@ -444,7 +390,11 @@ def _build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_dense(tab: EmbeddedTableau, rhs, dim: int = 4):
+def build_dense(tab: EmbeddedTableau, rhs, dim: int = 4):
+    """``@wp.func dense(y, f0, h, p) -> F`` (matrix ``len(tab.dense_rows)`` × dim): the
+    interpolant of the step ``y → y1`` of length ``h``; evaluate with :func:`make_dense_eval`.
+    Recomputes the step's stages (same code as the attempt, so the same values: ``stages − 1``
+    rhs evaluations) and the extra dense stages (``tab.dense_stages``)."""
     s = tab.stages
     n = s + tab.dense_stages
     da = tab.dense_a
@@ -478,7 +428,7 @@ def _build_dense(tab: EmbeddedTableau, rhs, dim: int = 4):
 
 @functools.lru_cache(maxsize=None)
 def make_dense_eval(alternating: bool, m: int):
-    """``dense_eval(F, x) -> (Δy, dΔy/dx)``: the interpolant ``y(x) − y0`` of :meth:`EmbeddedRK.build_dense`
+    """``dense_eval(F, x) -> (Δy, dΔy/dx)``: the interpolant ``y(x) − y0`` of :func:`build_dense`
     and its derivative in x (multiply by 1/h for d/dt), at x ∈ [0, 1]."""
 
     @wp.func
@@ -501,7 +451,8 @@ def make_dense_eval(alternating: bool, m: int):
     return dense_eval
 
 
-def dense_eval_for(pair: EmbeddedRK):
+def dense_eval_for(pair):
+    """:func:`make_dense_eval` of an adaptive solver (anything with an :class:`EmbeddedTableau` as ``tableau``)."""
     return make_dense_eval(pair.tableau.dense_alternating, len(pair.tableau.dense_rows))
 
 
@@ -550,7 +501,9 @@ def _rms4(v: Any, sc: Any):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_initial_step(error_order: int, rhs):
+def build_initial_step(error_order: int, rhs):
+    """``@wp.func initial_step(y, f0, p, rtol, atol, t_span) -> h0`` (time units) for a pair whose
+    error estimate behaves as h^(error_order+1): Hairer's / SciPy's rule, one rhs evaluation."""
     inv = 1.0 / (error_order + 1)
 
     @wp.func
@@ -653,17 +606,5 @@ def propose_step(h: Any, err2: Any, err_prev2: Any, rejected: bool, ctl: StepCon
     return accept, wp.min(h * fac, type(h)(ctl.h_max)), e_next
 
 
-DOPRI54 = EmbeddedRK(
-    "dopri54", DOPRI54_TABLEAU, StepController(0.9, 0.2, 10.0, 0.04),
-    "Dormand–Prince 5(4), adaptive (6 rhs per step), 4th-order dense output",
-)
-DOP853 = EmbeddedRK(
-    "dop853", DOP853_TABLEAU, StepController(0.9, 0.333, 6.0, 0.0),
-    "Dormand–Prince 8(5,3), adaptive (12 rhs per step), 7th-order dense output",
-)
-
 SCIPY_CONTROLLER = StepController(0.9, 0.2, 10.0, 0.0)
 """The controller of SciPy's ``solve_ivp`` (RK45, DOP853): same steps as SciPy up to rounding."""
-
-EMBEDDED: dict[str, EmbeddedRK] = {m.name: m for m in (DOPRI54, DOP853)}
-

@@ -1,16 +1,18 @@
-"""Time integrators as values: a frozen, validated Butcher tableau and a device step built from it.
+"""Fixed-step Runge–Kutta: a frozen, validated Butcher tableau and the device step built from it.
 
-An integrator turns a model's right-hand side ``rhs(y, p) -> dy/dt`` (see
+The builders turn a model's right-hand side ``rhs(y, p) -> dy/dt`` (see
 :mod:`dpwarp.kernels.models`) into a ``@wp.func step(y, h, p) -> y_next`` that
 advances one pendulum by one step of ``h`` time units.  The step is generic in the
 scalar type (float32 / float64): one source for both.
 
-* :class:`ExplicitRK` unrolls an explicit tableau at code-generation time
-  (``wp.static``), dropping zero coefficients, so classic RK4 compiles to the
-  same arithmetic as a hand-written RK4.
-* :class:`GaussLegendre` is the implicit, symplectic s-stage Gauss–Legendre
-  collocation method (order 2s); its stage equations are solved by a fixed number
-  of fixed-point sweeps (converges for ``h · ‖∂f/∂y‖ < 1``).
+* :func:`build_explicit` unrolls an explicit tableau at code-generation time
+  (``wp.static``), dropping zero coefficients and stages whose slope nothing uses, so
+  classic RK4 compiles to the same arithmetic as a hand-written RK4.  Any value with
+  ``a``, ``b`` (and ``stages``) will do: a :class:`ButcherTableau` or an embedded pair's
+  :class:`~dpwarp.kernels.embedded.EmbeddedTableau` (its propagated solution at a constant step).
+* :func:`build_gauss` is the implicit, symplectic s-stage Gauss–Legendre collocation
+  method (order 2s); its stage equations are solved by a fixed number of fixed-point
+  sweeps (converges for ``h · ‖∂f/∂y‖ < 1``).
 
 The builders are generic in the state length (``dim``): the tangent (variational)
 step is the same tableau applied to the 8-vector ``(y, v)`` with the right-hand side
@@ -19,8 +21,7 @@ explicit tableau, and for the fixed number of fixed-point sweeps of the Gauss–
 method, that is exactly the derivative of the numerical step map (differentiation
 commutes with the stages), and its ``y`` part is the plain step's arithmetic.
 
-To add an integrator, add an instance to :data:`INTEGRATORS` (for an explicit or
-Gauss method, its tableau is all it takes).
+The solvers built on these steps, and their registry, are in :mod:`~dpwarp.kernels.solvers`.
 """
 
 
@@ -80,23 +81,6 @@ RK4_TABLEAU = ButcherTableau(
     order=4,
 )
 
-# Dormand & Prince (1980), the fifth-order solution of RK5(4)7M; the seventh (FSAL)
-# stage only feeds the embedded error estimate, so a fixed step evaluates six.
-DOPRI5_TABLEAU = ButcherTableau(
-    a=(
-        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-        (1 / 5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-        (3 / 40, 9 / 40, 0.0, 0.0, 0.0, 0.0, 0.0),
-        (44 / 45, -56 / 15, 32 / 9, 0.0, 0.0, 0.0, 0.0),
-        (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0, 0.0, 0.0),
-        (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0.0, 0.0),
-        (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0),
-    ),
-    b=(35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0),
-    c=(0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0),
-    order=5,
-)
-
 _R3 = math.sqrt(3.0)
 GAUSS4_TABLEAU = ButcherTableau(
     a=((0.25, 0.25 - _R3 / 6.0), (0.25 + _R3 / 6.0, 0.25)),
@@ -107,8 +91,8 @@ GAUSS4_TABLEAU = ButcherTableau(
 )
 
 
-def _needed_stages(tab: ButcherTableau) -> tuple[bool, ...]:
-    """Stage i is needed if its slope enters the result or a later stage that is needed."""
+def needed_stages(tab) -> tuple[bool, ...]:
+    """Which stages an explicit step evaluates: stage i is needed if its slope enters the result or a later stage that is needed."""
     s = tab.stages
     need = [False] * s
     for i in reversed(range(s)):
@@ -116,91 +100,12 @@ def _needed_stages(tab: ButcherTableau) -> tuple[bool, ...]:
     return tuple(need)
 
 
-@dataclasses.dataclass(frozen=True)
-class ExplicitRK:
-    """Explicit Runge–Kutta method given by its tableau (fixed step)."""
-
-    name: str
-    tableau: ButcherTableau
-    description: str = ""
-
-    @property
-    def order(self) -> int:
-        return self.tableau.order
-
-    @property
-    def rhs_evaluations(self) -> int:
-        """Right-hand-side evaluations per step (pendulum-step cost unit)."""
-        return sum(_needed_stages(self.tableau))
-
-    @property
-    def implicit(self) -> bool:
-        return False
-
-    def cpu_lanes(self, scalar) -> int:
-        """Pixels per CPU thread that suit this step: one 512-bit register of states."""
-        return 16 if scalar == wp.float32 else 8
-
-    @property
-    def cuda_registers(self) -> int:
-        """Register cap of this step's CUDA map kernels (:data:`CUDA_REGISTERS`)."""
-        return CUDA_REGISTERS
-
-    def build(self, rhs, dim: int = 4):
-        """``@wp.func step(y, h, p)`` for the right-hand side ``rhs(y, p)`` of ``dim`` components."""
-        return _build_explicit(self.tableau, rhs, dim)
-
-    def build_tangent(self, rhs_tangent):
-        """``step(z, h, p)`` of the 8-vector ``z = (y, v)``: state and tangent vector together
-        (``rhs_tangent(z, p) = (f(y), J(y) v)``; see the module docstring)."""
-        return _build_explicit(self.tableau, rhs_tangent, 8)
-
-
-@dataclasses.dataclass(frozen=True)
-class GaussLegendre:
-    """Implicit Gauss–Legendre collocation (symplectic, order 2s), fixed-point stage solve."""
-
-    name: str
-    tableau: ButcherTableau
-    iterations: int = 10
-    description: str = ""
-
-    def __post_init__(self):
-        if self.iterations < 1:
-            raise ValueError("iterations must be at least 1")
-
-    @property
-    def order(self) -> int:
-        return self.tableau.order
-
-    @property
-    def rhs_evaluations(self) -> int:
-        return self.tableau.stages * (self.iterations + 1)
-
-    @property
-    def implicit(self) -> bool:
-        return True
-
-    def cpu_lanes(self, scalar) -> int:
-        """Two lanes: the step is ~5× longer than RK4's, and 4 lanes took minutes to compile."""
-        return 2
-
-    @property
-    def cuda_registers(self) -> int:
-        """Register cap of this step's CUDA map kernels (:data:`CUDA_REGISTERS`)."""
-        return CUDA_REGISTERS
-
-    def build(self, rhs, dim: int = 4):
-        return _build_gauss(self.tableau, self.iterations, rhs, dim)
-
-    def build_tangent(self, rhs_tangent):
-        return _build_gauss(self.tableau, self.iterations, rhs_tangent, 8)
-
-
 @functools.lru_cache(maxsize=None)
-def _build_explicit(tab: ButcherTableau, rhs, dim: int):
+def build_explicit(tab, rhs, dim: int):
+    """``@wp.func step(y, h, p)`` of the explicit tableau ``tab`` for ``rhs(y, p)`` on states of
+    ``dim`` components (``h`` in time units, the scalar type of ``y``)."""
     s = tab.stages
-    need = _needed_stages(tab)
+    need = needed_stages(tab)
     a, b = tab.a, tab.b
 
     @wp.func(inline=True)  # one call site per kernel loop; inlining lets the CPU vectorise lanes
@@ -223,7 +128,9 @@ def _build_explicit(tab: ButcherTableau, rhs, dim: int):
 
 
 @functools.lru_cache(maxsize=None)
-def _build_gauss(tab: ButcherTableau, iterations: int, rhs, dim: int):
+def build_gauss(tab: ButcherTableau, iterations: int, rhs, dim: int):
+    """``@wp.func step(y, h, p)`` of the Gauss–Legendre tableau ``tab``, ``iterations`` fixed-point
+    sweeps of its stage equations, for ``rhs(y, p)`` on states of ``dim`` components."""
     s = tab.stages
     a, b = tab.a, tab.b
 
@@ -247,10 +154,3 @@ def _build_gauss(tab: ButcherTableau, iterations: int, rhs, dim: int):
         return out
 
     return gauss_legendre_step
-
-
-RK4 = ExplicitRK("rk4", RK4_TABLEAU, "classic fourth-order Runge–Kutta (the paper's method)")
-DOPRI5 = ExplicitRK("dopri5", DOPRI5_TABLEAU, "Dormand–Prince fifth-order, fixed step (6 slopes)")
-GAUSS4 = GaussLegendre("gauss4", GAUSS4_TABLEAU, 10, "2-stage Gauss–Legendre, symplectic, order 4")
-
-INTEGRATORS: dict[str, ExplicitRK | GaussLegendre] = {m.name: m for m in (RK4, DOPRI5, GAUSS4)}

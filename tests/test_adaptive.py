@@ -11,9 +11,10 @@ import warp as wp
 from scipy.integrate import solve_ivp
 
 from dpwarp.flipmap import compute_flip_map
-from dpwarp.kernels.embedded import (DOP853_TABLEAU, DOPRI54_TABLEAU, EMBEDDED, SCIPY_CONTROLLER, EmbeddedTableau,
+from dpwarp.kernels.embedded import (DOP853_TABLEAU, DOPRI54_TABLEAU, SCIPY_CONTROLLER, EmbeddedTableau,
                                      StepController, dense_eval_for)
 from dpwarp.kernels.models import MODELS, PendulumParams
+from dpwarp.kernels.solvers import SOLVERS
 from dpwarp.kernels.status import Status
 from dpwarp.params import ParamError, RunParams
 from dpwarp.trajectory import energies, integrate, integrate_adaptive
@@ -35,8 +36,8 @@ def random_starts(n, seed):
 
 def test_tableaux_are_validated():
     assert DOPRI54_TABLEAU.stages == 7 and DOP853_TABLEAU.stages == 13
-    assert EMBEDDED["dopri54"].rhs_per_step == 6 and EMBEDDED["dop853"].rhs_per_step == 12
-    assert EMBEDDED["dop853"].dense_evaluations == 3
+    assert SOLVERS["dopri54"].rhs_evaluations == 6 and SOLVERS["dop853"].rhs_evaluations == 12
+    assert SOLVERS["dop853"].dense_evaluations == 3
     bad_b = list(DOPRI54_TABLEAU.b)
     bad_b[2] += 1e-9
     with pytest.raises(ValueError, match="quadrature|FSAL"):
@@ -71,12 +72,12 @@ def test_adaptive_takes_scipys_steps(name, model, device):
     y, acc, rej, st = integrate_adaptive(model, y0, t, C, name, rtol=tol, atol=tol, device=device,
                                          controller=SCIPY_CONTROLLER)
     assert (st == Status.NO_FLIP).all()
-    pair = EMBEDDED[name]
+    pair = SOLVERS[name]
     for k in range(len(y0)):
         sol = solve_ivp(reference_rhs(model, C), (0, t), y0[k], method=SCIPY_METHOD[name], rtol=tol, atol=tol)
         ref = solve_ivp(reference_rhs(model, C), (0, t), y0[k], method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
         assert acc[k] == len(sol.t) - 1
-        assert pair.rhs_per_step * (acc[k] + rej[k]) + 2 == sol.nfev
+        assert pair.rhs_evaluations * (acc[k] + rej[k]) + 2 == sol.nfev
         err = np.abs(sol.y[:, -1] - ref).max()
         assert np.abs(y[k] - sol.y[:, -1]).max() <= 0.01 * err + 1e-12, (k, err)
 
@@ -130,7 +131,7 @@ def make_dense_probe_kernel(model, pair, scalar):
 def test_adaptive_dense_output_order(name, dense_order, device):
     """Inside one step of h the interpolant's error is O(h^(q+1)) (q: its order; fit of log
     error against log h at x = 0.3, 0.5, 0.8), and it meets the step's ends exactly."""
-    pair = EMBEDDED[name]
+    pair = SOLVERS[name]
     model = MODELS["point"]
     p = PendulumParams()
     p.m1, p.m2, p.l1, p.l2, p.g = C
@@ -270,7 +271,7 @@ def test_adaptive_map_invariant_under_tiling_launches_and_lanes(precision, devic
 
         from dpwarp.kernels.options import KernelOptions
 
-        lanes = EMBEDDED["dopri54"].cpu_lanes(wp.float64)  # the pair's own SIMD lanes against one lane
+        lanes = SOLVERS["dopri54"].cpu_lanes(wp.float64)  # the pair's own SIMD lanes against one lane
         d = run_map(params, functools.partial(FlipTile, kernel=KernelOptions(lanes=lanes)), device, tile_size=10)
         assert np.array_equal(a.values, d.values, equal_nan=True)
         assert np.array_equal(a.status, d.status)
@@ -370,7 +371,7 @@ def test_every_map_kind_is_adaptive_and_invariant(case, name, device):
     a = compute_map(kind, params, options, device, tile_size=8)
     assert not (a.status == Status.ACTIVE).any()
     assert a.pendulum_steps > 0 and a.rejected_steps >= 0
-    assert a.rhs_evaluations >= EMBEDDED[name].rhs_per_step * (a.pendulum_steps + a.rejected_steps)
+    assert a.rhs_evaluations >= SOLVERS[name].rhs_evaluations * (a.pendulum_steps + a.rejected_steps)
     if kind != "trust":
         assert np.isfinite(a.values).any()
     b = compute_map(kind, params, options, device, tile_size=3, max_chunk=1, workers=1)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from dpwarp.kernels.integrators import INTEGRATORS, RK4_TABLEAU, ButcherTableau, _needed_stages
+from dpwarp.kernels.integrators import RK4_TABLEAU, ButcherTableau, needed_stages
+from dpwarp.kernels.solvers import SOLVERS
 from dpwarp.trajectory import energies, integrate
 from physics_reference import reference_rhs
 
@@ -31,9 +32,9 @@ def test_tableau_validation():
 
 
 def test_unused_stages_are_dropped():
-    assert INTEGRATORS["rk4"].rhs_evaluations == 4
-    assert INTEGRATORS["dopri5"].rhs_evaluations == 6  # the FSAL stage feeds only the error estimate
-    assert _needed_stages(INTEGRATORS["dopri5"].tableau) == (True,) * 6 + (False,)
+    assert SOLVERS["rk4"].rhs_evaluations == 4
+    assert SOLVERS["dopri5"].rhs_evaluations == 6  # the FSAL stage feeds only the error estimate
+    assert needed_stages(SOLVERS["dopri5"].tableau) == (True,) * 6 + (False,)
 
 
 @pytest.mark.parametrize("name, dts, order", [

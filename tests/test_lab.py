@@ -13,7 +13,7 @@ import pytest
 import warp as wp
 
 from dpwarp.kernels.fixed import make_fixed_kernel
-from dpwarp.kernels.integrators import INTEGRATORS
+from dpwarp.kernels.solvers import SOLVERS
 from dpwarp.kernels.models import MODELS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,7 +103,7 @@ def test_operations_are_counted_from_the_generated_kernel(integrator, div, sinco
     """One division and two sincos per right-hand side evaluation (gauss4: 1 + 2 × 10 sweeps)."""
     counts = {}
     for trig in ("native", "poly"):  # each CPU module holds only the trig it was built with
-        k = make_fixed_kernel(MODELS["rod"], INTEGRATORS[integrator], wp.float32, trig=trig)
+        k = make_fixed_kernel(MODELS["rod"], SOLVERS[integrator], wp.float32, trig=trig)
         k.module.load(wp.get_device("cpu"))
         counts[trig] = count_step_ops(k, trig)
     native = counts["native"]
@@ -177,7 +177,7 @@ def test_floor_cannot_be_beaten(precision):
     one instruction of the peak loop does, so floor ≤ time and achieved ≤ 100 %."""
     from dpwarp.flipmap import SCALARS
 
-    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[precision])
+    k = make_fixed_kernel(MODELS["rod"], SOLVERS["rk4"], SCALARS[precision])
     k.module.load(wp.get_device("cpu"))
     ops = count_step_ops(k, "poly")
     loop = objcode.kernel_hot_loop(k)

@@ -21,8 +21,8 @@ from dpwarp.kernels.fixed import make_fixed_kernel
 from dpwarp.kernels.layout import loop_pixel, patch_pixel
 from dpwarp.kernels.options import REFERENCE, KernelOptions
 from dpwarp.maps import MapOptions, compute_map
-from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS, sincos_native, sincos_poly
+from dpwarp.kernels.solvers import SOLVERS
 from dpwarp.kernels.status import Status
 from dpwarp.flipmap import pendulum_params
 from dpwarp.params import RunParams
@@ -132,7 +132,7 @@ def test_lanes_and_pixel_order_change_no_bit(precision, device):
     """Same sin/cos, different lanes / order / tiles (partial lane groups at tile edges): identical maps."""
     p = MAP.replace(precision=precision, res=30, t_max=6.0)
     one = flip_map(p, device, {"trig": "poly", "lanes": 1, "layout": "rows"})
-    own = INTEGRATORS["rk4"].cpu_lanes(wp.float32 if precision == "float32" else wp.float64)  # the solver's lanes
+    own = SOLVERS["rk4"].cpu_lanes(wp.float32 if precision == "float32" else wp.float64)  # the solver's lanes
     for opts, kw in (({"trig": "poly", "lanes": own}, {}), ({"trig": "poly", "lanes": 8, "lane_rows": 1}, {"tile_size": 7}),
                      ({"trig": "poly", "refill": False}, {"tile_size": 11}),
                      ({"trig": "poly", "layout": "patch"}, {"tile_size": 13, "launch_seconds": 1e-4})):
@@ -157,7 +157,7 @@ def test_fixed_kernel_matches_the_reference_fixed_kernel(device):
     y0 = np.concatenate([rng.uniform(-3, 3, (res, res, 2)), rng.uniform(-1, 1, (res, res, 2))], axis=2)
     out = []
     for opts in (REF, {}):
-        k = make_fixed_kernel(MODELS["point"], INTEGRATORS["rk4"], wp.float64, device=device, **opts)
+        k = make_fixed_kernel(MODELS["point"], SOLVERS["rk4"], wp.float64, device=device, **opts)
         y = wp.array(y0, dtype=wp.vec4d, device=device)
         wp.launch(k, dim=(res, res), inputs=[p, wp.float64(0.01), 200, y], device=device)
         out.append(y.numpy())
@@ -283,13 +283,12 @@ def test_cuda_register_cap_is_validated_and_reaches_the_cuda_code(tmp_path):
     the adaptive pairs), 0 none, and CPU kernels never get one; a cap is compiled into the CUDA
     kernels as ``.maxnreg`` (NVRTC, no GPU needed)."""
     from dpwarp.kernels.driver import make_map_kernels
-    from dpwarp.kernels.embedded import EMBEDDED
     from dpwarp.kernels.flip import FLIP
     from dpwarp.kernels.integrators import CUDA_REGISTERS
 
     with pytest.raises(ValueError, match="cuda_registers"):
         KernelOptions(cuda_registers=8)
-    rk4, pair = INTEGRATORS["rk4"], EMBEDDED["dopri54"]
+    rk4, pair = SOLVERS["rk4"], SOLVERS["dopri54"]
     cuda = KernelOptions().resolved(rk4, wp.float32, "cuda")
     assert cuda.cuda_registers == CUDA_REGISTERS == 128
     assert cuda.resolved(rk4, wp.float32, "cuda") == cuda  # resolving twice changes nothing

@@ -8,7 +8,7 @@ import pytest
 import warp as wp
 
 from dpwarp.flipmap import pendulum_params
-from dpwarp.kernels.integrators import INTEGRATORS
+from dpwarp.kernels.solvers import SOLVERS
 from dpwarp.kernels.models import MODELS, PendulumParams, coefficient_rhs_tangent, two_link_jacobian
 from dpwarp.params import RunParams
 
@@ -27,8 +27,8 @@ def kernels(model_name, integrator_name, scalar):
         return two_link_jacobian(y, a, b, c, d, e)
 
     coefficient_vector = model.coefficient_vector
-    step = INTEGRATORS[integrator_name].build(rhs)
-    tstep = INTEGRATORS[integrator_name].build_tangent(coefficient_rhs_tangent("native"))
+    step = SOLVERS[integrator_name].build(rhs)
+    tstep = SOLVERS[integrator_name].build_tangent(coefficient_rhs_tangent("native"))
     vec8 = wp.types.vector(8, scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -161,7 +161,7 @@ def _steps(device, model, integrator, pp, y, v, h, scalar=wp.float64):
     return [o.numpy().astype(np.float64) for o in outs]
 
 
-@pytest.mark.parametrize("integrator", sorted(INTEGRATORS))
+@pytest.mark.parametrize("integrator", sorted(k for k, v in SOLVERS.items() if not v.adaptive))
 @pytest.mark.parametrize("model", sorted(MODELS))
 def test_tangent_step_is_the_derivative_of_the_step(device, model, integrator):
     pp = _pp(PARAM_SETS[1])

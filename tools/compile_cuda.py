@@ -18,9 +18,9 @@ from dpwarp.kernels.driver import make_map_kernels
 from dpwarp.kernels.fixed import make_fixed_kernel
 from dpwarp.kernels.options import KernelOptions
 from dpwarp.kernels.flip import FLIP
-from dpwarp.kernels.integrators import INTEGRATORS
 from dpwarp.kernels.models import MODELS
 from dpwarp.kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE
+from dpwarp.kernels.solvers import SOLVERS
 
 
 def main(argv=None):
@@ -36,7 +36,7 @@ def main(argv=None):
     model = MODELS["rod"]
     jobs = []
     for name in a.integrators.split(","):
-        integ = INTEGRATORS[name]
+        integ = SOLVERS[name]
         for scalar in (wp.float32, wp.float64):
             for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
                 for refill in ((True,) if a.quick else (True, False)):
@@ -47,14 +47,13 @@ def main(argv=None):
                         jobs.append((tag + " start", k.start))
             jobs.append((f"fixed {name} {scalar.__name__}", make_fixed_kernel(model, integ, scalar, device="cuda")))
     from dpwarp.kernels.layout import active_flags, active_order
-    from dpwarp.kernels.embedded import EMBEDDED
 
     jobs += [("refill list: active_flags", active_flags), ("refill list: active_order", active_order)]
 
     for name in filter(None, a.pairs.split(",")):  # adaptive pairs: the same driver, every observer
         for scalar in (wp.float32, wp.float64):
             for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
-                k = make_map_kernels(model, EMBEDDED[name], scalar, obs, "cuda", KernelOptions())
+                k = make_map_kernels(model, SOLVERS[name], scalar, obs, "cuda", KernelOptions())
                 tag = f"adaptive {obs.name} {name} {scalar.__name__}"
                 jobs += [(tag + " advance", k.advance), (tag + " start", k.start), (tag + " clock_start", k.clock_start)]
     seen = set()

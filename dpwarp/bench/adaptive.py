@@ -1,4 +1,5 @@
-"""Cost of a reference-grade flip map: fixed-step RK4 against the adaptive pairs at equal accuracy.
+"""Cost of a reference-grade flip map: fixed-step RK4 against the adaptive pairs at equal accuracy
+(any solver may take part: a constant-step one searches its step, an adaptive one its rtol).
 
 For one window (point model by default, t_max 30) the benchmark
 
@@ -6,8 +7,9 @@ For one window (point model by default, t_max 30) the benchmark
    *trusted* pixels are those where both agree on flipping and, if they flip, on the time to
    within ``target / 100``;
 2. for each method, searches the coarsest setting that brings the largest flip-time error on
-   trusted pixels under ``target`` (and the same flip / no-flip verdict there): RK4's step
-   (error ∝ dt⁴) and the pairs' rtol (error ∝ rtol, atol = rtol / 100), each next guess
+   trusted pixels under ``target`` (and the same flip / no-flip verdict there): a constant
+   step (error ∝ dt^order, RK4's dt⁴) or an adaptive solver's rtol (error ∝ rtol, atol =
+   rtol / 100), each next guess
    extrapolated from the last measured error, then three geometric bisections between the
    last setting that missed and the first that reached it (the cheapest one that reaches it
    is reported);
@@ -28,7 +30,7 @@ import time
 import numpy as np
 
 from ..flipmap import compute_flip_map
-from ..kernels.integrators import INTEGRATORS
+from ..kernels.solvers import SOLVERS
 from ..kernels.status import Status
 from ..params import RunParams
 
@@ -48,8 +50,8 @@ class Row:
 
 def _run(params: RunParams, device: str):
     r = compute_flip_map(params, device)
-    if params.integrator in INTEGRATORS:
-        rhs = r.pendulum_steps * INTEGRATORS[params.integrator].rhs_evaluations
+    if not params.solver.adaptive:
+        rhs = r.pendulum_steps * params.solver.rhs_evaluations
     else:
         rhs = r.rhs_evaluations
     return r, rhs
@@ -76,14 +78,15 @@ def measure(base: RunParams, device: str, target: float, methods, log=print, max
         f"({int((trusted & flipped).sum())} flip), {time.perf_counter() - t0:.1f} s")
     rows = []
     for method in methods:
-        if method == "rk4":
-            setting, order = 0.01, 4.0
+        fixed = not SOLVERS[method].adaptive
+        if fixed:
+            setting, order = 0.01, float(SOLVERS[method].order)
         else:
             setting, order = 1e-8, 1.0
 
         def attempt(setting):
-            if method == "rk4":
-                p = base.replace(integrator="rk4", dt=setting)
+            if fixed:
+                p = base.replace(integrator=method, dt=setting)
                 label = f"dt={p.h:.3g}"
             else:
                 p = base.replace(integrator=method, rtol=setting, atol=setting / 100)
@@ -106,7 +109,7 @@ def measure(base: RunParams, device: str, target: float, methods, log=print, max
             ratio = max(row.max_error, target) / (target / 3)
             # (at most 100× at a time: a loose run may miss a crossing entirely, a huge error)
             setting *= max(0.01, min(0.5, ratio ** (-1.0 / order))) if row.max_error > 0 else 0.5
-            if method != "rk4" and setting < 1e-13:
+            if not fixed and setting < 1e-13:
                 break
         if hit is not None and miss is not None:
             for _ in range(3):

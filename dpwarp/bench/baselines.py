@@ -308,8 +308,8 @@ class DpwarpKernelImpl(Impl):
         from .. import devices
         from ..flipmap import SCALARS
         from ..kernels.fixed import make_fixed_kernel
-        from ..kernels.integrators import INTEGRATORS
         from ..kernels.models import MODELS
+        from ..kernels.solvers import SOLVERS
 
         devices.init()
         super().__init__(device, precision, fast_math, h, coefficients)
@@ -317,7 +317,7 @@ class DpwarpKernelImpl(Impl):
         self.scalar = SCALARS[precision]
         opts = dict(options or {})
         opts.setdefault("fast_math", fast_math)
-        self.kernel = make_fixed_kernel(MODELS[model], INTEGRATORS[integrator], self.scalar, device=device, **opts)
+        self.kernel = make_fixed_kernel(MODELS[model], SOLVERS[integrator], self.scalar, device=device, **opts)
         self.p = params
         self.workers = 1 if device.startswith("cuda") else (workers or os.cpu_count() or 1)
         self.vec = wp.types.vector(4, self.scalar)

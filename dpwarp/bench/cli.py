@@ -38,7 +38,7 @@ def build_parser() -> CleanParser:
     p.add_argument("--baselines", default=None, help="main suite: comma list of baselines to run (default: all that import)")
     p.add_argument("--target", type=float, default=None, metavar="TIME",
                    help="adaptive suite: largest flip-time error allowed, in natural time units (default 1e-8)")
-    p.add_argument("--methods", default=None, help="adaptive suite: comma list of integrators to compare (default rk4,dopri54,dop853)")
+    p.add_argument("--methods", default=None, help="adaptive suite: comma list of solvers to compare, any of --integrator's (default rk4,dopri54,dop853)")
     p.add_argument("--budget", type=float, default=None, metavar="SECONDS",
                    help="start no new measurement after this many seconds; what was left out is listed as skipped (default: no limit)")
     p.add_argument("--out", default="bench", help="output prefix: OUT.json, and OUT.png for the main suite (default %(default)s)")
@@ -76,10 +76,10 @@ def settings_from_args(a) -> Settings:
             raise ParamError("--target", f"must be between 0 and 1 time unit, got {a.target}")
         kw["adaptive_target"] = a.target
     if a.methods is not None:
-        from ..kernels.embedded import EMBEDDED
+        from ..kernels.solvers import SOLVERS
 
         methods = tuple(x.strip() for x in a.methods.split(",") if x.strip())
-        choices = ("rk4", *EMBEDDED)
+        choices = tuple(SOLVERS)
         bad = [x for x in methods if x not in choices]
         if bad or not methods:
             raise ParamError("--methods", f"unknown {', '.join(bad) or 'empty list'}; choose from {', '.join(choices)}")

@@ -17,8 +17,8 @@ from ..flipmap import FlipTile
 from ..grid import Tile
 from ..kernels.fixed import make_fixed_kernel
 from ..kernels.options import KernelOptions
-from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
+from ..kernels.solvers import SOLVERS
 from ..params import RunParams
 
 
@@ -29,7 +29,7 @@ class FixedTile:
         self.params, self.tile, self.device = params, tile, device
         self._start = FlipTile(params.replace(energy_skip=False), tile, device)
         self.scalar = self._start.scalar
-        model, integ = MODELS[params.model], INTEGRATORS[params.integrator]
+        model, integ = MODELS[params.model], SOLVERS[params.integrator]
         self.kernel = make_fixed_kernel(model, integ, self.scalar, device=device, **(options or {}))
         self.y = self._start.state.z
         self.p = self._start.sa.params

@@ -28,7 +28,7 @@ from ..kernels.fixed import make_fixed_kernel
 from ..kernels.options import cpu_lanes_setting
 from ..kernels.flip import make_flip_kernels
 from ..kernels.options import REFERENCE
-from ..kernels.integrators import INTEGRATORS
+from ..kernels.solvers import SOLVERS
 from ..kernels.models import MODELS
 from ..params import RunParams
 from . import adaptive, baselines, timing
@@ -47,7 +47,8 @@ class Settings:
     devices: tuple = ()
     res_cpu: int = 256
     res_cuda: int = 2048
-    integrators: tuple = tuple(INTEGRATORS)
+    # the main suite times constant steps (the fixed-length kernel); the adaptive suite takes every solver
+    integrators: tuple = tuple(k for k, v in SOLVERS.items() if not v.adaptive)
     models: tuple = tuple(MODELS)
     precisions: tuple = ("float32", "float64")
     repeats: int = 5
@@ -98,7 +99,7 @@ def available_devices() -> tuple[list[str], list[dict]]:
     out, skipped = [], []
     if wp.is_cpu_available():
         try:  # the GPU machines may ship Warp without its CPU compiler
-            k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], wp.float32)
+            k = make_fixed_kernel(MODELS["rod"], SOLVERS["rk4"], wp.float32)
             k.module.load(wp.get_device("cpu"))
             out.append("cpu")
         except Exception as e:  # noqa: BLE001
@@ -162,7 +163,7 @@ class Bench:
             sc = SCALARS[prec]
             for integ in self.s.integrators:
                 for model in self.s.models:
-                    m, i = MODELS[model], INTEGRATORS[integ]
+                    m, i = MODELS[model], SOLVERS[integ]
                     fk = make_flip_kernels(m, i, sc, device=device, fast_math=fast)
                     jobs.append((f"flip_advance {model} {integ} {prec}{' fast' if fast else ''}", fk.advance))
                     jobs.append((f"fixed_advance {model} {integ} {prec}{' fast' if fast else ''}",
@@ -388,9 +389,9 @@ class Bench:
         jobs = []
         for prec, name, opts in todo:
             sc = SCALARS[prec]
-            fk = make_flip_kernels(MODELS["rod"], INTEGRATORS["rk4"], sc, device=device, **opts)
+            fk = make_flip_kernels(MODELS["rod"], SOLVERS["rk4"], sc, device=device, **opts)
             jobs += [(f"flip_advance {prec} {name}", fk.advance),
-                     (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], sc, device=device, **opts)),
+                     (f"fixed_advance {prec} {name}", make_fixed_kernel(MODELS["rod"], SOLVERS["rk4"], sc, device=device, **opts)),
                      (f"flip_start {prec}", fk.start)]
         self.load_kernels(device, jobs)
         for prec, name, opts in todo:

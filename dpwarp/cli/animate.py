@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from .. import devices
-from ..animate import MAX_FRAMES, ArmsScene, FlipGrowth, FrameClock, GridMotion, frame_count, render
+from ..animate import MAX_FRAMES, ArmsScene, FlipGrowth, FrameClock, GridMotion, constant_step_solver, frame_count, render
 from ..output import Commit, OutputError, check_targets, check_writable, create_temp, remove_stale, temp_tag
 from ..params import ParamError
 from ..render import COLORMAPS, parse_color
@@ -148,7 +148,8 @@ def _main(argv: list[str] | None) -> int:
     frames, out = _check(a)
     params = params_from_args(a)
     clock = FrameClock.make(params.t_max, params.dt, frames)
-    if a.mode != "flip":  # the flip video shows a finished map: no steps between its frames
+    if a.mode != "flip":  # the flip video shows a finished map (any solver): no steps between its frames
+        constant_step_solver(params, a.mode)
         clock.check_steps()
     try:
         pending = parse_color(a.pending_color)[::-1]  # BGR → RGB

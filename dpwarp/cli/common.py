@@ -11,8 +11,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..devices import DeviceError
-from ..kernels.embedded import EMBEDDED
-from ..kernels.integrators import INTEGRATORS
+from ..kernels.solvers import SOLVERS
 from ..kernels.models import MODELS
 from ..output import OutputError
 from ..params import PRECISIONS, TIME_UNITS, ParamError, RunParams
@@ -78,13 +77,14 @@ def add_integration(p: argparse.ArgumentParser, default_t_max: float = 100.0) ->
     g.add_argument("--t-max", type=finite_float, default=default_t_max, help="longest time integrated (default %(default)s)")
     g.add_argument("--dt", type=finite_float, default=0.01, help="largest step; the run uses t_max/ceil(t_max/dt) (default %(default)s)")
     g.add_argument("--time-unit", choices=TIME_UNITS, default="natural", help="default %(default)s")
-    g.add_argument("--integrator", choices=sorted([*INTEGRATORS, *EMBEDDED]), default="rk4",
-                   help="; ".join(f"{k}: {v.description}" for k, v in {**INTEGRATORS, **EMBEDDED}.items()) + " (default %(default)s)")
-    # adaptive integrators: per-pendulum error control (docs/adaptive.md)
+    g.add_argument("--integrator", choices=sorted(SOLVERS), default="rk4",
+                   help="; ".join(f"{k}: {v.description}" for k, v in SOLVERS.items()) + " (default %(default)s)")
+    # adaptive solvers: per-pendulum error control (docs/adaptive.md)
+    adaptive = "/".join(k for k, v in SOLVERS.items() if v.adaptive)
     g.add_argument("--rtol", type=finite_float, default=None,
-                   help=f"{'/'.join(EMBEDDED)}: relative error tolerance per step (default 1e-8, float32 1e-5)")
+                   help=f"{adaptive}: relative error tolerance per step (default 1e-8, float32 1e-5)")
     g.add_argument("--atol", type=finite_float, default=None,
-                   help=f"{'/'.join(EMBEDDED)}: absolute error tolerance per step, rad and rad per time unit "
+                   help=f"{adaptive}: absolute error tolerance per step, rad and rad per time unit "
                    "(default rtol/100); with these --dt sets only the progress granularity")
     g.add_argument("--precision", choices=PRECISIONS, default="float64", help="default %(default)s")
     g.add_argument("--fast-math", action="store_true",
@@ -248,7 +248,7 @@ def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, resu
     from .. import __version__, devices
 
     adaptive = {}
-    if params.integrator in EMBEDDED:  # accepted steps are the pendulum-steps
+    if params.solver.adaptive:  # accepted steps are the pendulum-steps
         adaptive = {"adaptive": {"rtol": params.rtol, "atol": params.atol, "accepted_steps": stats.steps,
                                  "rejected_steps": stats.rejected, "rhs_evaluations": stats.rhs_evaluations}}
     return {

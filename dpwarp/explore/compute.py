@@ -4,7 +4,8 @@ The explorer computes nothing itself: a tile is a small map run
 (:func:`dpwarp.maps.compute_map` on a :class:`~dpwarp.params.RunParams` whose window is
 the tile, through :func:`dpwarp.engine.run_map`), coloured by
 :func:`dpwarp.maps.map_image` with a :class:`~dpwarp.maps.ColorScale`, and a clicked
-start is integrated by :func:`dpwarp.trajectory.integrate`.  What the engine lacks for
+start is integrated by :func:`dpwarp.trajectory.integrate` (an adaptive solver's by
+:func:`~dpwarp.trajectory.integrate_adaptive`).  What the engine lacks for
 an interactive use is built here around it:
 
 * cancellation and a time limit of a running tile: the engine calls its progress sink
@@ -29,18 +30,18 @@ import numpy as np
 
 from .. import devices
 from ..devices import DeviceError
-from ..kernels.integrators import INTEGRATORS
 from ..kernels.models import MODELS
+from ..kernels.solvers import SOLVERS
 from ..maps import (MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale_from_range,
                     compute_map, energy_scale, map_image)
 from ..params import PRECISIONS, ParamError, RunParams
 from ..progress import Progress
 from ..render import COLORMAPS, colormap_lut
 from ..tilestore import StoreError, TileStore, key_hash
-from ..trajectory import energies, integrate
+from ..trajectory import energies, integrate, integrate_adaptive
 
 __all__ = [
-    "COLORMAPS", "DeviceError", "INTEGRATORS", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
+    "COLORMAPS", "DeviceError", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
     "ParamError", "RunParams", "TileCancelled", "TileData", "TileTimeout", "catalogue", "check", "compute_tile",
     "ensure_compiled", "legend", "scale_from_overview", "resolve_devices", "tile_png", "trajectory",
 ]
@@ -203,11 +204,12 @@ def legend(kind: str, params: RunParams, options: MapOptions, scale: ColorScale)
 
 
 def catalogue() -> dict:
-    """The choices the page offers: map kinds, models, integrators, precisions, colour maps."""
+    """The choices the page offers: map kinds, models, every solver (``integrators``: name →
+    ``{"description", "adaptive"}``), precisions, colour maps."""
     return {
         "maps": {k: {"title": m.title, "colormap": m.colormap, "scale": m.scale} for k, m in MAP_KINDS.items()},
         "models": list(MODELS),
-        "integrators": {k: v.description for k, v in INTEGRATORS.items()},
+        "integrators": {k: {"description": v.description, "adaptive": v.adaptive} for k, v in SOLVERS.items()},
         "precisions": list(PRECISIONS),
         "colormaps": list(COLORMAPS),
     }
@@ -238,7 +240,8 @@ def _finite_list(a: np.ndarray) -> list:
 def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t_end: float, frames: int,
                device: str) -> dict:
     """A start (θ1, θ2) and its twin ``options.delta0`` rad away in θ1 (outward, as the maps'
-    twin), integrated with ``params``' model, integrator, precision and step to ``t_end``.
+    twin), integrated with ``params``' model, integrator, precision and step to ``t_end``
+    (an adaptive solver: at ``params.rtol`` / ``atol``, restarted at each sample).
 
     Returns JSON-able lists sampled ``frames`` + 1 times: ``t`` (time units), ``a``/``b``
     states (θ1, θ2, ω1, ω2) of the start and the twin (rad, rad per time unit; continuous
@@ -258,7 +261,11 @@ def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t
     done = 0
     while done < n_total:
         n = min(k, n_total - done)
-        y = integrate(params.model, y, n * h, h, consts, params.integrator, params.precision, device)
+        if params.solver.adaptive:
+            y, _, _, _ = integrate_adaptive(params.model, y, n * h, consts, params.integrator, params.rtol, params.atol,
+                                            params.precision, device)
+        else:
+            y = integrate(params.model, y, n * h, h, consts, params.integrator, params.precision, device)
         done += n
         states.append(y)
         t.append(done * h)

@@ -559,9 +559,9 @@ def kernel_lanes(prec: str) -> int:
     """Pixels per CPU thread of the default rk4 kernel in ``prec``."""
     from dpwarp.flipmap import SCALARS
     from dpwarp.kernels.options import KernelOptions
-    from dpwarp.kernels.integrators import INTEGRATORS
+    from dpwarp.kernels.solvers import SOLVERS
 
-    return KernelOptions().resolved(INTEGRATORS["rk4"], SCALARS[prec]).lanes
+    return KernelOptions().resolved(SOLVERS["rk4"], SCALARS[prec]).lanes
 
 
 def kernel_rate(device: str, precision: str, fast_math: bool, res: int, repeats: int, target_s: float) -> float:
@@ -588,12 +588,12 @@ def measure_floor(device: str, precision: str, fast_math: bool = False, res: int
     """Peaks, operation count, floor and the kernel's measured rate of one (device, precision)."""
     from dpwarp.flipmap import SCALARS
     from dpwarp.kernels.fixed import make_fixed_kernel
-    from dpwarp.kernels.integrators import INTEGRATORS
+    from dpwarp.kernels.solvers import SOLVERS
     from dpwarp.kernels.models import MODELS
 
     pk = measure_peaks(device, precision, fast_math, target_s=0.02 if quick else 0.1)
     trig = "native" if device.startswith("cuda") else "poly"
-    k = make_fixed_kernel(MODELS["rod"], INTEGRATORS["rk4"], SCALARS[precision], device=device, fast_math=fast_math)
+    k = make_fixed_kernel(MODELS["rod"], SOLVERS["rk4"], SCALARS[precision], device=device, fast_math=fast_math)
     k.module.load(wp.get_device(device))
     measured = kernel_rate(device, precision, fast_math, res, repeats, 0.05 if quick else 1.0)
     ops = count_step_ops(k, trig)

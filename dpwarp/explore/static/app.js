@@ -25,7 +25,9 @@
   }
   fill('map', Object.keys(cfg.maps));
   fill('model', cfg.models);
-  fill('integrator', Object.keys(cfg.integrators));
+  // every solver; an adaptive one's steps follow its default tolerance (dt then sets only the progress)
+  fill('integrator', Object.keys(cfg.integrators),
+       Object.fromEntries(Object.entries(cfg.integrators).map(([k, v]) => [k, v.adaptive ? `${k} (adaptive)` : k])));
   fill('precision', cfg.precisions);
   fill('cmap', cfg.colormaps);
 
