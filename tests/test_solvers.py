@@ -147,21 +147,35 @@ def test_atlas_cli_sweeps_across_constant_and_adaptive_solvers(tmp_path):
     assert [p["params"]["integrator"] for p in panels] == ["dopri5", "dop853"]
 
 
-def test_explorer_offers_every_solver_and_draws_an_adaptive_trajectory():
+def test_explorer_offers_every_solver_and_serves_an_adaptive_tile_and_trajectory():
     pytest.importorskip("aiohttp")
-    from dpwarp.explore import compute
-    from dpwarp.maps import MapOptions
+    import urllib.request
+
+    from dpwarp.explore.server import Explorer, ServerThread
+    from dpwarp.explore.view import Limits
     from dpwarp.trajectory import integrate
 
-    cat = compute.catalogue()["integrators"]
-    assert list(cat) == list(NAMES)
-    assert {k for k, v in cat.items() if v["adaptive"]} == {"dopri54", "dop853"}
-    params = RunParams(model="rod", t_max=2.0, integrator="dop853")
-    tr = compute.trajectory(params, MapOptions(), 1.0, 2.0, 2.0, 20, "cpu")
-    a = np.array(tr["a"])
-    assert len(tr["t"]) == len(a) > 10 and tr["t"][-1] == pytest.approx(2.0)
-    ref = integrate("rod", a[:1], 2.0, 1e-3, params.physical_constants())
-    np.testing.assert_allclose(a[-1], ref[0], atol=1e-6)
+    st = ServerThread(Explorer(Limits(tile_px=16, max_res=64, max_queue=8), device="cpu"))
+    try:
+        def get(path):
+            with urllib.request.urlopen(st.url + path, timeout=300) as r:
+                return r.status, r.read()
+
+        cat = json.loads(get("api/config")[1])["integrators"]
+        assert list(cat) == list(NAMES)
+        assert {k for k, v in cat.items() if v["adaptive"]} == {"dopri54", "dop853"}
+        q = "t_max=2&dt=0.01&integrator=dop853"
+        status, png = get(f"tile/2/1/1.png?{q}&res=16")
+        assert status == 200 and png.startswith(b"\x89PNG")
+        status, body = get(f"api/trajectory?{q}&theta1=1.0&theta2=2.0")
+        tr = json.loads(body)
+        a = np.array(tr["a"])
+        assert status == 200 and len(tr["t"]) == len(a) > 10 and tr["t"][-1] == pytest.approx(2.0)
+        # the adaptive trajectory (rtol 1e-8) against a fine constant step
+        ref = integrate("rod", a[:1], 2.0, 1e-3, RunParams(model="rod").physical_constants())
+        np.testing.assert_allclose(a[-1], ref[0], atol=1e-6)
+    finally:
+        st.stop()
     js = (ROOT / "dpwarp" / "explore" / "static" / "app.js").read_text()
     assert "fill('integrator', Object.keys(cfg.integrators)" in js  # the page lists the catalogue's solvers
 
@@ -185,14 +199,24 @@ def test_animate_flip_video_takes_an_adaptive_solver(tmp_path):
     assert meta["params"]["integrator"] == "dopri54" and out.stat().st_size > 0
 
 
-def test_bench_adaptive_suite_takes_every_solver():
+def test_bench_adaptive_suite_takes_every_solver(tmp_path):
     from dpwarp.bench.cli import build_parser, settings_from_args
 
     a = build_parser().parse_args(["--suite", "adaptive", "--methods", ",".join(NAMES)])
     assert settings_from_args(a).adaptive_methods == NAMES
-    a = build_parser().parse_args(["--suite", "adaptive", "--methods", "rk4,euler"])
-    with pytest.raises(ParamError, match="euler"):
-        settings_from_args(a)
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "--suite", "adaptive", "--quick", "--device",
+                        "cpu", "--methods", "dopri5,dopri54", "--out", str(tmp_path / "a")],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (run,) = json.loads((tmp_path / "a.json").read_text())["adaptive"]
+    assert [row["method"] for row in run["rows"]] == ["dopri5", "dopri54"]
+    fixed, pair = run["rows"]
+    assert fixed["setting"].startswith("dt=") and pair["setting"].startswith("rtol=")
+    assert fixed["reached"] and pair["reached"]
+    assert fixed["rhs_evaluations"] == 6 * fixed["pendulum_steps"] and fixed["rejected_steps"] == 0
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "--suite", "adaptive", "--methods", "rk4,euler",
+                        "--out", str(tmp_path / "b")], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    _one_line_refusal(r, "--methods")
 
 
 def test_bench_counts_a_constant_step_solvers_rhs_evaluations():
