@@ -112,6 +112,10 @@ class Solver(abc.ABC):
     def cuda_registers(self) -> int | None:
         """Register cap of this solver's CUDA map kernels; None: the compiler's choice."""
 
+    def _check_controller(self) -> None:
+        if not isinstance(self.controller, (ConstantStep, StepController)):
+            raise TypeError(f"{self.name}: controller must be CONSTANT or a StepController, got {self.controller!r}")
+
     def _requires(self, adaptive: bool, what: str) -> None:
         if self.adaptive != adaptive:
             kind = "adaptive steps" if self.adaptive else "constant steps"
@@ -185,6 +189,7 @@ class ExplicitRK(Solver):
     description: str = ""
 
     def __post_init__(self):
+        self._check_controller()
         if isinstance(self.tableau, ButcherTableau) and not self.tableau.explicit:
             raise ValueError(f"{self.name}: an explicit method needs an explicit tableau")
         if self.controller.adaptive and not isinstance(self.tableau, EmbeddedTableau):
@@ -234,6 +239,7 @@ class GaussLegendre(Solver):
     controller: Any = CONSTANT
 
     def __post_init__(self):
+        self._check_controller()
         if self.iterations < 1:
             raise ValueError("iterations must be at least 1")
         if self.controller.adaptive:

@@ -84,6 +84,8 @@ def test_controllers_and_solvers_are_validated_values():
         ExplicitRK("rk4x", RK4_TABLEAU, StepController())
     with pytest.raises(ValueError, match="constant steps only"):
         GaussLegendre("g", GAUSS4_TABLEAU, 10, "", StepController())
+    with pytest.raises(TypeError, match="controller must be"):
+        ExplicitRK("rk4x", RK4_TABLEAU, "a description where the controller goes")
     with pytest.raises(ValueError, match="explicit tableau"):
         ExplicitRK("g", GAUSS4_TABLEAU)
     with pytest.raises(ValueError, match="h_min"):
