@@ -32,8 +32,8 @@ import numpy as np
 from . import figure
 from .kernels.solvers import SOLVERS
 from .kernels.models import MODELS
-from .map_kinds import TRUST_STATE_CODES
-from .maps import MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
+from .kinds import spec_of
+from .maps import MAP_KINDS, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
 from .output import (Commit, OutputError, check_targets, create_temp, create_temp_dir, encode_png, parse_json,
@@ -48,9 +48,12 @@ MAX_PANELS = 144
 DATA_SUFFIX = ".atlas"
 
 _FLOAT_PARAMS = ("m1", "m2", "l1", "l2", "g", "omega1", "omega2", "dt", "t_max")
-_OPTION_FLOATS = ("delta0", "tol", "trust_tol")
+#: the map options that take numbers (every kind's), by name: their OptionSpec
+_OPTION_NUMBERS = {f.name: spec_of(f) for f in dataclasses.fields(MapOptions) if spec_of(f).number}
+_OPTION_KEYS = (tuple(k for k, s in _OPTION_NUMBERS.items() if s.number == "float")
+                + tuple(k for k, s in _OPTION_NUMBERS.items() if s.number == "int"))
 _CHOICES = {"model": tuple(MODELS), "integrator": tuple(SOLVERS), "precision": PRECISIONS}
-SWEEP_KEYS = ("m2/m1", "l2/l1") + tuple(_CHOICES) + _FLOAT_PARAMS + _OPTION_FLOATS + ("renorm",)
+SWEEP_KEYS = ("m2/m1", "l2/l1") + tuple(_CHOICES) + _FLOAT_PARAMS + _OPTION_KEYS
 #: which RunParams / MapOptions field each key sets (two keys setting one field clash)
 _TARGET = {"m2/m1": "m2", "l2/l1": "l2"}
 
@@ -83,11 +86,13 @@ def parse_sweep(text: str) -> Sweep:
             if v not in _CHOICES[key]:
                 raise ParamError("--sweep", f"{key}: unknown value {v!r}; choose from {', '.join(_CHOICES[key])}")
             out.append(v)
-        elif key == "renorm":
+        elif key in _OPTION_NUMBERS and _OPTION_NUMBERS[key].number == "int":
+            unit = _OPTION_NUMBERS[key].unit
             try:
                 out.append(int(v))
             except ValueError:
-                raise ParamError("--sweep", f"renorm: expected whole numbers of steps, got {v!r}") from None
+                raise ParamError("--sweep", f"{key}: expected whole numbers{' of ' + unit if unit else ''}, "
+                                 f"got {v!r}") from None
         else:
             try:
                 x = float(v)
@@ -157,7 +162,7 @@ def apply_combo(base: RunParams, options: MapOptions, combo) -> tuple[RunParams,
             changes["m2"] = v * base.m1
         elif key == "l2/l1":
             changes["l2"] = v * base.l1
-        elif key in _OPTION_FLOATS or key == "renorm":
+        elif key in _OPTION_NUMBERS:
             ochanges[key] = v
         else:
             changes[key] = v
@@ -241,13 +246,7 @@ def figure_titles(kind: str, base: RunParams, options: MapOptions, sweeps: list[
         run.append(base.precision)
     parts.append(" ".join(run))
     parts.append(f"{base.res}x{base.res} px")
-    extra = {
-        "ftle": [f"{options.ftle_method}", f"renorm={options.renorm}"],
-        "horizon": [f"delta0={options.delta0:g} rad", f"tol={options.tol:g} rad"],
-        "energy": [f"scale={options.energy_scale}"],
-        "trust": [f"{options.trust_on} vs {'dt/2' if options.trust_ref == 'halfdt' else 'fp64'}",
-                  f"tol={options.trust_tol:g}"],
-    }.get(kind, [])
+    extra = mk.subtitle(mk.options_of(options))
     extra = [e for e in extra if e.split("=")[0] not in swept]
     if extra:
         parts.append(" ".join(extra))
@@ -511,7 +510,7 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
 def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
     kind = data.kind
     params = [RunParams(**pd.meta["params"]) for pd in data.panels]
-    if render.scale == "panel" or kind == "trust":
+    if render.scale == "panel" or MAP_KINDS[kind].categorical:
         return [color_scale(kind, [pd.values], p, render.colormap) for pd, p in zip(data.panels, params)]
     longest = max(params, key=lambda p: (p.t_max, -p.h))
     shared = color_scale(kind, [pd.values for pd in data.panels], longest, render.colormap)
@@ -520,16 +519,24 @@ def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
 
 def _side(kind: str, scale: ColorScale, pd: PanelData, height: int):
     units = pd.meta.get("map_units", "")
-    if kind == "trust":
-        codes = TRUST_STATE_CODES if pd.meta.get("options", {}).get("trust_on") == "state" else None
-        entries = [(color, label) for code, color, label in TRUST_PALETTE if codes is None or code in codes]
-        return figure.legend(entries, height, f"trust [{units}]")
     mk = MAP_KINDS[kind]
+    if mk.legend is not None:
+        entries = [(color, label) for _, color, label in mk.legend(_saved_options(mk, pd))]
+        return figure.legend(entries, height, f"{mk.quantity} [{units}]")
     missing = None
     if np.isnan(pd.values).any():
         missing = (mk.missing_color, "NaN: " + mk.missing_label)
     return figure.colorbar(figure.BarSpec(scale.lo, scale.hi, scale.log, scale.colormap, mk.quantity, units,
                                           missing), height)
+
+
+def _saved_options(mk, pd: PanelData):
+    """The kind's own options saved with a panel (the defaults where none are saved)."""
+    saved = pd.meta.get("options")
+    try:
+        return mk.options_of(saved if isinstance(saved, dict) else None)
+    except (ParamError, TypeError) as e:
+        raise ParamError("--from-data", f"panel {pd.meta.get('panel')}: bad map options ({e})") from None
 
 
 def render_atlas(data: AtlasData, render: RenderSettings | None = None) -> tuple[np.ndarray, dict]:

@@ -48,7 +48,7 @@ class RunResult:
     ``pendulum_steps`` and ``elapsed_s`` count this call's work only (``tiles_computed``
     tiles); ``tiles_reused`` tiles came from the store.  ``kind`` is the map kind
     (``flip``, ``ftle``, ``horizon``, ``energy``, ``trust``; None for a job the registry
-    does not know) and ``options`` its :class:`~dpwarp.map_options.MapOptions`, if any.
+    does not know) and ``options`` its :class:`~dpwarp.kinds.MapOptions` (or the kind's own options), if any.
     ``rejected_steps`` and ``rhs_evaluations``: an adaptive run's rejected steps and
     right-hand-side evaluations (this call's tiles; 0 for fixed steps).
 

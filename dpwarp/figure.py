@@ -16,7 +16,7 @@ import math
 import cv2
 import numpy as np
 
-from .map_kinds import MAP_KINDS, TRUST_PALETTE, TRUST_STATE_CODES
+from .kinds import MAP_KINDS
 from .render import NEVER_COLOR, WIKIPEDIA_BANDS, colormap_lut
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -351,25 +351,25 @@ def grid_figure(panels: list[tuple[np.ndarray, PanelLayout]], rows: int, cols: i
 
 
 def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: str, height: int,
-             missing_color=None, render: str = "log", trust_on: str = "flip") -> tuple[np.ndarray, Box]:
+             missing_color=None, render: str = "log", options=None) -> tuple[np.ndarray, Box]:
     """The key beside a map of ``kind``: a colourbar from ``lo`` to ``hi`` with the quantity
-    and ``units``, and a swatch for NaN pixels in ``missing_color`` (BGR); for ``kind``
-    ``trust`` the legend of its status codes; for a flip map drawn with ``render="bands"``
-    the legend of the bands."""
+    and ``units``, and a swatch for NaN pixels in ``missing_color`` (BGR); for a categorical
+    kind the legend of its status codes (:attr:`MapKind.legend` of ``options``, the map's
+    MapOptions or the kind's own); for a map drawn with ``render="bands"`` the legend of
+    the bands."""
     mk = MAP_KINDS[kind]
-    default = NEVER_COLOR if kind == "flip" and render == "bands" else mk.missing_color
+    default = NEVER_COLOR if render == "bands" else mk.missing_color
     miss = default if missing_color is None else tuple(int(c) for c in missing_color)
-    if kind == "trust":
-        codes = TRUST_STATE_CODES if trust_on == "state" else None
-        entries = [(color, label) for code, color, label in TRUST_PALETTE if codes is None or code in codes]
-        return legend(entries, height, f"trust [{units}]")
-    if kind == "flip" and render == "bands":
+    if mk.legend is not None:
+        entries = [(color, label) for _, color, label in mk.legend(mk.options_of(options))]
+        return legend(entries, height, f"{mk.quantity} [{units}]")
+    if render == "bands":
         entries, low = [], 0.0
         for bound, color in WIKIPEDIA_BANDS:
             entries.append((color, f"{low:g} < t <= {bound:g}"))
             low = bound
         entries.append((miss, mk.missing_label))
-        return legend(entries, height, f"flip time [{units}]")
+        return legend(entries, height, f"{mk.quantity} [{units}]")
     return colorbar(BarSpec(lo, hi, log, colormap, mk.quantity, units, (miss, "NaN: " + mk.missing_label)), height)
 
 

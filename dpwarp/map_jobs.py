@@ -8,6 +8,8 @@ how its per-pixel values become the map.  The trust map is two observer runs of 
 judged map's own kernels (the run at ``dt`` and the reference at ``dt/2`` or in
 float64), compared per pixel.
 
+A map job's ``options`` are its kind's own (:mod:`dpwarp.kinds`): the fields it reads.
+
 Map values are float64 (rows, cols), NaN wherever the status says the value is not
 defined; statuses are :class:`~dpwarp.kernels.status.Status` /
 :class:`~dpwarp.kernels.status.MapStatus` codes.
@@ -30,7 +32,6 @@ from .kernels.flip import FLIP, FlipParams
 from .kernels.models import MODELS, PendulumParams
 from .kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams
 from .kernels.status import MapStatus, Status
-from .map_options import MapOptions
 from .params import RunParams
 
 SCALARS = {"float32": wp.float32, "float64": wp.float64}
@@ -229,12 +230,15 @@ def _flip_params(params: RunParams, skip: bool = True) -> FlipParams:
     return op
 
 
-def _sensitivity_params(params: RunParams, options: MapOptions) -> SensitivityParams:
+def _sensitivity_params(params: RunParams, options) -> SensitivityParams:
+    """The observer struct of a sensitivity map: ``options`` (the map kind's own) give
+    ``renorm`` (steps), ``delta0``, ``tol`` (rad) and ``twin_offset`` where the kind has
+    them; the observers of the kinds that lack one never read it (it takes 1 / 0.0)."""
     op = SensitivityParams()
-    op.renorm = options.renorm
-    op.delta0 = options.delta0
-    op.tol = options.tol
-    op.twin_mode = TWIN_OUTWARD if options.twin_offset == "outward" else TWIN_PLUS
+    op.renorm = getattr(options, "renorm", 1)
+    op.delta0 = getattr(options, "delta0", 0.0)
+    op.tol = getattr(options, "tol", 0.0)
+    op.twin_mode = TWIN_PLUS if getattr(options, "twin_offset", "outward") == "plus" else TWIN_OUTWARD
     op.params = pendulum_params(params)
     return op
 
@@ -267,7 +271,7 @@ class FlipTile(_MapTile):
 class FTLETile(_MapTile):
     """FTLE by the tangent equations: λ = ln-growth / t_max (1/time unit) where ``DONE``."""
 
-    def __init__(self, params, tile, device, options: MapOptions = MapOptions(), kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
         self.options = options
         super().__init__(params, tile, device, FTLE, _sensitivity_params(params, options), kernel)
 
@@ -280,7 +284,7 @@ class FTLETile(_MapTile):
 class TwinFTLETile(FTLETile):
     """FTLE from a twin ``delta0`` away, pulled back every ``renorm`` steps (cross-check)."""
 
-    def __init__(self, params, tile, device, options: MapOptions = MapOptions(), kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
         self.options = options
         _MapTile.__init__(self, params, tile, device, TWIN_FTLE, _sensitivity_params(params, options), kernel)
 
@@ -289,14 +293,14 @@ class HorizonTile(_MapTile):
 
     valid = int(MapStatus.SEPARATED)
 
-    def __init__(self, params, tile, device, options: MapOptions = MapOptions(), kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
         self.options = options
         super().__init__(params, tile, device, HORIZON, _sensitivity_params(params, options), kernel)
 
 
-def energy_scale(params: RunParams, options: MapOptions) -> float:
-    """Energy scale of the drift map (model energy unit): ``range`` = max V − min V = 2(d + e)
-    in the integration's units; ``absolute`` = 1."""
+def energy_scale(params: RunParams, options) -> float:
+    """Energy scale of the drift map (model energy unit) for ``options.energy_scale``:
+    ``range`` = max V − min V = 2(d + e) in the integration's units; ``absolute`` = 1."""
     if options.energy_scale == "absolute":
         return params.mass_scale  # integration energy per given energy: 1 unless huge or tiny masses were replaced by their ratio
     _, _, _, d, e = MODELS[params.model].host_coefficients(*params.physical_constants())
@@ -306,7 +310,7 @@ def energy_scale(params: RunParams, options: MapOptions) -> float:
 class EnergyTile(_MapTile):
     """Energy drift: max |E(t) − E(0)| (model energy unit) / :func:`energy_scale`, where ``DONE``."""
 
-    def __init__(self, params, tile, device, options: MapOptions = MapOptions(), kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
         self.options = options
         super().__init__(params, tile, device, ENERGY, _sensitivity_params(params, options), kernel)
 
@@ -405,7 +409,7 @@ class TrustTile:
     counts both runs' pendulum-steps (and rejected steps, rhs evaluations: both runs').
     """
 
-    def __init__(self, params, tile, device, options: MapOptions = MapOptions(), kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
         self.params, self.tile, self.device, self.options = params, tile, device, options
         adaptive = is_adaptive(params)
         rtol_b = None

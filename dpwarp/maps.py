@@ -1,11 +1,11 @@
 """Every map kind dpwarp draws — flip time, FTLE, predictability horizon, energy drift,
 numerical trust — computed on the (θ1, θ2) grid: :func:`compute_map` and the names around it.
 
-The pieces live in their own modules and are re-exported here: the settings
-(:mod:`dpwarp.map_options`), the tile jobs (:mod:`dpwarp.map_jobs`, one advance-driver
-job per map), the registry with colour scales, images and descriptions
-(:mod:`dpwarp.map_kinds`) and the result with its pictures (:mod:`dpwarp.result`); the
-command-line options are in :mod:`dpwarp.cli.map_args`.
+The pieces live in their own modules and are re-exported here: the tile jobs
+(:mod:`dpwarp.map_jobs`, one advance-driver job per map), the kinds (:mod:`dpwarp.kinds`:
+one module a kind with its options, colour scale, image, legend, command-line arguments
+and description, and the registry with the user-facing :class:`MapOptions`) and the result
+with its pictures (:mod:`dpwarp.result`).
 
 Map values (NaN wherever the status says the value is not defined):
 
@@ -35,30 +35,31 @@ from .map_jobs import (  # noqa: F401
     TwinFTLETile,
     energy_scale,
 )
-from .map_kinds import (  # noqa: F401
+from .kinds import (  # noqa: F401
+    ENERGY_SCALES,
+    FTLE_METHODS,
+    KIND_NAMES,
     MAP_KINDS,
+    TRUST_ON,
     TRUST_PALETTE,
+    TRUST_REFS,
     TRUSTED_CODES,
+    TWIN_OFFSETS,
     ColorScale,
+    KindOptions,
     MapKind,
+    MapOptions,
     categorical_image,
+    check_options,
     color_scale,
     color_scale_from_range,
     describe,
     job_factory,
     map_image,
     status_counts,
+    store_key,
     time_label,
     trusted_mask,
-)
-from .map_options import (  # noqa: F401
-    ENERGY_SCALES,
-    FTLE_METHODS,
-    TRUST_ON,
-    TRUST_REFS,
-    TWIN_OFFSETS,
-    MapOptions,
-    check_options,
 )
 from .params import RunParams
 from .result import MapResult
@@ -67,7 +68,8 @@ from .result import MapResult
 def compute_map(kind: str, params: RunParams, options: MapOptions = MapOptions(), device: str | None = "auto",
                 kernel=None, **kw) -> MapResult:
     """Map ``kind`` of ``params``: ``values[i, j]`` float64 in :func:`MapKind.units` (NaN where
-    the status says so), ``status`` int32.  ``kernel``: :class:`~dpwarp.kernels.driver.KernelOptions`
+    the status says so), ``status`` int32.  ``options``: :class:`MapOptions` (the kind reads
+    its own fields) or the kind's own options.  ``kernel``: :class:`~dpwarp.kernels.driver.KernelOptions`
     (default: the fast form).  Keyword arguments go to :func:`dpwarp.engine.run_map`."""
     check_options(kind, params, options)
     return MapResult.of(run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map",

@@ -14,8 +14,7 @@ import numpy as np
 
 from . import figure
 from .engine import RunResult
-from .map_kinds import MAP_KINDS, color_scale, map_image
-from .map_options import MapOptions
+from .kinds import MAP_KINDS, color_scale, map_image
 from .output import encode_png
 from .render import flip_bands_image, to_rgb
 
@@ -43,8 +42,9 @@ class MapResult(RunResult):
             raise ValueError(f"no image for map kind {kind!r}")
         if render not in ("log", "bands"):
             raise ValueError(f"render: expected 'log' or 'bands', got {render!r}")
-        if render == "bands" and kind != "flip":
-            raise ValueError("render='bands' applies to the flip map only")
+        if render not in MAP_KINDS[kind].renders:
+            raise ValueError(f"render={render!r} does not apply to the {kind} map (it draws "
+                             f"{', '.join(MAP_KINDS[kind].renders)}); 'bands' is the flip map's")
         scale = color_scale(kind, [self.values], self.params, colormap)
         if render == "bands":
             return flip_bands_image(self.values), scale
@@ -62,10 +62,10 @@ class MapResult(RunResult):
         img, scale = self._bgr(colormap, render)
         kind = self.kind or "flip"
         mk = MAP_KINDS[kind]
-        options = self.options if self.options is not None else MapOptions()
+        options = mk.options_of(self.options)
         display = figure.display_size(self.params.res, size)
         side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
-                               display, render=render, trust_on=getattr(options, "trust_on", "flip"))
+                               display, render=render, options=options)
         return figure.map_figure(img, f"{mk.title} ({kind})", figure.figure_subtitle(self.params),
                                  self.params.theta1_edges(), self.params.theta2_edges(), side, display)
 

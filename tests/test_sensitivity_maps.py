@@ -260,6 +260,6 @@ def test_every_map_kind_runs_through_the_engine(device):
         r = compute_map(kind, p, MapOptions(), device)
         assert r.values.shape == r.status.shape == (5, 5)
         assert r.values.dtype == np.float64 and r.status.dtype == np.int32
-        codes = {int(s) for s in MAP_KINDS[kind].status_enum}
+        codes = {int(s) for s in MAP_KINDS[kind].status_codes}
         assert set(np.unique(r.status).tolist()) <= codes
         assert callable(job_factory(kind))

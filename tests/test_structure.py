@@ -7,7 +7,8 @@ so an import placed in a function cannot hide a cycle.  The layers, lowest first
 * ``base``: parameters, devices, the host grid, files, colours, progress, memory;
 * ``jobs``: what a tile job is and the map kinds' jobs (and trajectories);
 * ``engine``: the scheduler, the tile store, Dask;
-* ``kinds``: the map-kind registry (colour scales, legends, descriptions);
+* ``kinds``: the map kinds (``dpwarp.kinds``: one module a kind with its options, colour
+  scale, legend, arguments and description, and their registry);
 * ``outputs``: results with pictures, figures, atlases, pyramids, videos, tiled runs;
 * ``cli``: the commands, the benchmark, the explorer, the package's lazy facade.
 
@@ -36,13 +37,12 @@ LAYER_OF = {
     "dpwarp.render": "base",
     "dpwarp.videofile": "base",
     "dpwarp.tile_job": "jobs",
-    "dpwarp.map_options": "jobs",
     "dpwarp.map_jobs": "jobs",
     "dpwarp.trajectory": "jobs",
     "dpwarp.engine": "engine",
     "dpwarp.tilestore": "engine",
     "dpwarp.cluster": "engine",
-    "dpwarp.map_kinds": "kinds",
+    "dpwarp.kinds": "kinds",
     "dpwarp.figure": "outputs",
     "dpwarp.result": "outputs",
     "dpwarp.maps": "outputs",

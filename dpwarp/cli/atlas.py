@@ -130,15 +130,15 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     import json
 
     from ..tiled_run import TiledRun
-    from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image
+    from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image, store_key
     from ..render import parse_color
 
     kind = a.map
     mk = MAP_KINDS[kind]
     options = options or options_from_args(a)
     check_options(kind, params, options)
-    if a.render != "log":
-        raise ParamError("--render", f"{a.render} applies to --map flip only")
+    if a.render not in mk.renders:
+        raise ParamError("--render", f"{a.render} does not apply to --map {kind} (it draws {', '.join(mk.renders)})")
     try:
         missing = parse_color(a.never_color) if a.never_color is not None else mk.missing_color
     except ValueError as e:
@@ -147,7 +147,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     status_npy = params.res <= STATUS_NPY_MAX_RES
     check_map_outputs(a, prefix, params, status_npy=status_npy)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{prog}: {msg}", file=sys.stderr))
-    key = {"map": kind, "params": params.to_dict(), "options": options.to_dict()}
+    key = store_key(kind, params, options)  # the kind's own options only: others' options change no tile
     run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log)
     with run:
         log(f"{params.res}x{params.res} {kind} map, {params.model} model, t_max {params.t_max:g} "
@@ -160,7 +160,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
             return map_image(kind, v, s, scale, missing)
 
         extra = {}
-        counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in mk.status_enum}
+        counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in mk.status_codes}
         meta = {
             **run_metadata(prog, argv, params, run, r, st, counts),
             "options": options.to_dict(),
@@ -172,7 +172,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
         extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         if a.figure:
             extra[FIGURE_SUFFIX] = figure_writer(run, params, render, kind, scale.lo, scale.hi, scale.log, scale.colormap,
-                                                 mk.units(params, options), missing, trust_on=options.trust_on)
+                                                 mk.units(params, mk.options_of(options)), missing, options=options)
         axes = {"x": list(params.theta1_edges()), "y": list(params.theta2_edges()), "x_label": "θ1", "y_label": "θ2"}
         written = run.write(render, extra, axes, status_npy=status_npy)
     log(f"{kind}: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v) + f"; {run.summary()}")

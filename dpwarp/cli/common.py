@@ -141,9 +141,10 @@ def add_figure(g) -> None:
 
 
 def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: float, log: bool, colormap: str,
-                  units: str, missing, mode: str = "log", trust_on: str = "flip"):
+                  units: str, missing, mode: str = "log", options=None):
     """A function returning the PNG bytes of the labelled figure of ``run``'s finished map,
-    drawn from a bounded preview of its tiles with the same ``render`` as NAME.png."""
+    drawn from a bounded preview of its tiles with the same ``render`` as NAME.png
+    (``options``: the map's options, for a categorical kind's legend)."""
 
     def write() -> bytes:
         from .. import figure
@@ -152,7 +153,7 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
 
         display = figure.display_size(params.res, FIGURE_SIZE)
         values, status = run.preview(2 * display)
-        side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, trust_on=trust_on)
+        side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, options=options)
         fig = figure.map_figure(render(values, status), f"{MAP_KINDS[kind].title} ({kind})",
                                 figure.figure_subtitle(params), params.theta1_edges(), params.theta2_edges(),
                                 side, display)

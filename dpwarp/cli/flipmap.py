@@ -36,7 +36,8 @@ def build_parser() -> CleanParser:
                    help="log: log-scaled flip time through --colormap; bands: Wikipedia's bands "
                    "(green ≤ 10, red ≤ 100, purple ≤ 1000, blue ≤ 10000 time units). Default %(default)s")
     g.add_argument("--colormap", choices=sorted(COLORMAPS), default=None,
-                   help="for --render log (default viridis; other maps: inferno for ftle, viridis for horizon, magma for energy)")
+                   help="for --render log (default: the map kind's own, "
+                   + ", ".join(f"{k.colormap} for {k.name}" for k in MAP_KINDS.values() if k.colormap) + ")")
     g.add_argument("--never-color", default=None,
                    help="colour of starts that do not flip within t_max, #rrggbb or r,g,b (default black for log, white for bands)")
     g.add_argument("--no-energy-skip", action="store_true",
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         raise ParamError("--colormap", f"{a.colormap} applies to --render log; --render bands draws Wikipedia's "
                          "fixed band colours (leave --colormap out, or use --render log)")
     if a.colormap is None:
-        a.colormap = "viridis" if a.map == "flip" else MAP_KINDS[a.map].colormap
+        a.colormap = MAP_KINDS[a.map].colormap
     params = params_from_args(a, energy_skip=not a.no_energy_skip)
     check_tile(a)
     check_scale(a)

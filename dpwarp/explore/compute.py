@@ -32,8 +32,8 @@ from .. import devices
 from ..devices import DeviceError
 from ..kernels.models import MODELS
 from ..kernels.solvers import SOLVERS
-from ..maps import (MAP_KINDS, TRUST_PALETTE, ColorScale, MapOptions, check_options, color_scale_from_range,
-                    compute_map, energy_scale, map_image)
+from ..maps import (MAP_KINDS, ColorScale, MapOptions, check_options, color_scale_from_range, compute_map,
+                    energy_scale, map_image)
 from ..params import PRECISIONS, ParamError, RunParams
 from ..progress import Progress
 from ..render import COLORMAPS, colormap_lut
@@ -116,8 +116,9 @@ _compile_lock = threading.Lock()
 
 
 def _variant(kind: str, params: RunParams, options: MapOptions, device: str) -> tuple:
-    return (kind, params.model, params.integrator, params.precision, params.fast_math, options.ftle_method,
-            options.trust_on, options.trust_ref, device)
+    own = MAP_KINDS[kind].options_of(options).store_key()
+    return (kind, params.model, params.integrator, params.precision, params.fast_math,
+            tuple(sorted(own.items())), device)
 
 
 def ensure_compiled(kind: str, params: RunParams, options: MapOptions, device: str) -> None:
@@ -134,8 +135,8 @@ def ensure_compiled(kind: str, params: RunParams, options: MapOptions, device: s
 
 
 def store_key(kind: str, params: RunParams, options: MapOptions) -> dict:
-    """What a cached tile depends on: the map kind, its options and the tile's RunParams."""
-    return {"explorer_tile": 1, "map": kind, "params": params.to_dict(), "options": options.to_dict()}
+    """What a cached tile depends on: the map kind, its own options and the tile's RunParams."""
+    return {"explorer_tile": 1, **MAP_KINDS[kind].store_key(params, options)}
 
 
 def compute_tile(kind: str, params: RunParams, options: MapOptions, device: str, cancel: threading.Event,
@@ -168,9 +169,7 @@ def compute_tile(kind: str, params: RunParams, options: MapOptions, device: str,
 def scale_from_overview(kind: str, overview: TileData, params: RunParams, colormap: str | None) -> ColorScale:
     """The colour scale of every tile of a parameter set, fitted to a coarse map of the whole
     plane (``overview``), so that tiles computed apart agree and the legend holds for all."""
-    finite = overview.values[np.isfinite(overview.values)]
-    if kind == "energy":
-        finite = finite[finite > 0]
+    finite = MAP_KINDS[kind].scale_values(overview.values[np.isfinite(overview.values)])
     lo = float(finite.min()) if finite.size else None
     hi = float(finite.max()) if finite.size else None
     return color_scale_from_range(kind, lo, hi, params, colormap)
@@ -192,12 +191,13 @@ def _rgb(bgr) -> list[int]:
 def legend(kind: str, params: RunParams, options: MapOptions, scale: ColorScale) -> dict:
     """What the page needs to draw the colour legend of ``kind`` (RGB colours)."""
     mk = MAP_KINDS[kind]
-    d = {"map": kind, "title": mk.title, "quantity": mk.quantity, "units": mk.units(params, options),
-         "scale": "categorical" if kind == "trust" else ("log" if scale.log else "linear"),
+    own = mk.options_of(options)
+    d = {"map": kind, "title": mk.title, "quantity": mk.quantity, "units": mk.units(params, own),
+         "scale": "categorical" if mk.categorical else ("log" if scale.log else "linear"),
          "lo": scale.lo, "hi": scale.hi, "colormap": scale.colormap,
          "missing_rgb": _rgb(mk.missing_color), "missing_label": mk.missing_label or mk.nan_means}
-    if kind == "trust":
-        d["categories"] = [{"rgb": _rgb(c), "label": label} for _, c, label in TRUST_PALETTE]
+    if mk.legend is not None:
+        d["categories"] = [{"rgb": _rgb(c), "label": label} for _, c, label in mk.legend(own)]
     else:
         d["lut_rgb"] = [_rgb(c) for c in colormap_lut(scale.colormap)]
     return d
@@ -207,7 +207,8 @@ def catalogue() -> dict:
     """The choices the page offers: map kinds, models, every solver (``integrators``: name →
     ``{"description", "adaptive"}``), precisions, colour maps."""
     return {
-        "maps": {k: {"title": m.title, "colormap": m.colormap, "scale": m.scale} for k, m in MAP_KINDS.items()},
+        "maps": {k: {"title": m.title, "colormap": m.colormap, "scale": m.scale, "fields": list(m.explore_fields)}
+                 for k, m in MAP_KINDS.items()},
         "models": list(MODELS),
         "integrators": {k: {"description": v.description, "adaptive": v.adaptive} for k, v in SOLVERS.items()},
         "precisions": list(PRECISIONS),

@@ -194,7 +194,7 @@ class Explorer:
         z = integer(request.query, "z", 0, max_zoom(layer.params.precision, self.limits.tile_px))
         ck = layer.compute_key()
         out = {"theta1": t1, "theta2": t2, "value": None, "status": None, "res": None,
-               "units": MAP_KINDS[layer.kind].units(layer.params, layer.options)}
+               "units": MAP_KINDS[layer.kind].units(layer.params, MAP_KINDS[layer.kind].options_of(layer.options))}
         for res in (self.limits.tile_px, self.limits.coarse_res):
             x, y, row, col = locate(z, res, t1, t2)
             d = self.scheduler.cache.get(("tile", ck, z, x, y, res))

@@ -25,6 +25,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..kinds import flag_of
 from .compute import COLORMAPS, MAP_KINDS, ColorScale, MapOptions, ParamError, RunParams, check
 
 WORLD_HALF = 3.1415926  #: half-width L of the plane shown (rad)
@@ -103,17 +104,18 @@ class Layer:
         return self.params.replace(center1=c1, center2=c2, span1=half, span2=half, res=res)
 
     def flipmap_args(self) -> list[str]:
-        """The ``flipmap.py`` options of this parameter set (window options excluded)."""
-        p, o = self.params, self.options
+        """The ``flipmap.py`` options of this parameter set (window options excluded): the run's,
+        the colour map (unless the kind is categorical) and the kind's options the explorer offers."""
+        p, mk = self.params, MAP_KINDS[self.kind]
         args = ["--map", self.kind, "--model", p.model, "--m2", f"{p.m2 / p.m1:g}", "--l2", f"{p.l2 / p.l1:g}",
                 "--t-max", f"{p.t_max:g}", "--dt", f"{p.dt:g}", "--integrator", p.integrator,
                 "--precision", p.precision]
-        if self.kind != "trust":
+        if not mk.categorical:
             args += ["--colormap", self.colormap]
-        if self.kind == "horizon" or (self.kind == "ftle" and o.ftle_method == "twin"):
-            args += ["--delta0", f"{o.delta0:g}"]
-        if self.kind == "horizon":
-            args += ["--tol", f"{o.tol:g}"]
+        own = mk.options_of(self.options)
+        for name in mk.explore_fields:
+            v = getattr(own, name)
+            args += [flag_of(name), f"{v:g}" if isinstance(v, float) else str(v)]
         return args
 
 
@@ -229,4 +231,4 @@ def parse_scale(query: Mapping[str, str], layer: Layer) -> ColorScale | None:
         raise ParamError("hi", f"must be above lo ({lo:g}), got {hi:g}")
     if log and lo <= 0:
         raise ParamError("lo", f"the {layer.kind} map has a log scale: lo must be > 0, got {lo:g}")
-    return ColorScale(lo, hi, log, "" if layer.kind == "trust" else layer.colormap)
+    return ColorScale(lo, hi, log, "" if MAP_KINDS[layer.kind].categorical else layer.colormap)

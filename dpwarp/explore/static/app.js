@@ -50,10 +50,13 @@
     }
     return q;
   }
-  function showTwinFields() {
-    const m = form.elements.map.value;
-    for (const el of form.querySelectorAll('label.twin')) el.classList.toggle('hidden', !(m === 'horizon'));
-    form.elements.cmap.disabled = m === 'trust';
+  // the option fields of the chosen map kind (its catalogue entry lists them) are shown, the others hidden
+  function showKindFields() {
+    const kind = cfg.maps[form.elements.map.value];
+    for (const el of form.querySelectorAll('label.option')) {
+      el.classList.toggle('hidden', !kind.fields.includes(el.querySelector('input').name));
+    }
+    form.elements.cmap.disabled = kind.scale === 'categorical';
   }
 
   // ---- the map -------------------------------------------------------------------------------
@@ -145,7 +148,7 @@
   let layer = null;
   let legendInfo = null;
   async function applyParams() {
-    showTwinFields();
+    showKindFields();
     say('');
     closePendulum();
     const q = layerQuery(true);

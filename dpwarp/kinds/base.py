@@ -1,0 +1,331 @@
+"""What a map kind is: :class:`MapKind`, its own options (:class:`KindOptions`, one frozen
+validated dataclass a kind, each field declared with :func:`option`), the colour scale
+(:class:`ColorScale`) and the helpers the kinds share.
+
+A kind's options say, field by field, how they are given on the command line and checked
+(:class:`OptionSpec` in the field's metadata), so the commands add them to their parsers and
+read them back without knowing the kind, and the user-facing :class:`~dpwarp.kinds.MapOptions`
+is built from the fields of every kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from typing import Callable
+
+import numpy as np
+
+from ..params import ParamError, RunParams
+from ..render import flip_time_image, scalar_to_bgr
+
+#: The key of a field's :class:`OptionSpec` in its dataclass metadata.
+SPEC = "dpwarp_option"
+
+#: A twin offset must be at least this many ulps of π in the state's precision (offset
+#: rounding then changes it by < 1/2048 relative).
+DELTA0_ULPS = 1024
+
+
+@dataclasses.dataclass(frozen=True)
+class OptionSpec:
+    """How one option of a map kind is given and checked.
+
+    ``help``: the command-line help (argparse's ``%(default)s`` may appear); ``choices``:
+    the names it may take, or else ``number``: ``"float"`` (a finite number > 0, stored as
+    float) or ``"int"`` (a whole number ≥ 1 and below 2**30, in ``unit``s).  The flag is
+    ``--`` + the field name with ``-`` for ``_``.
+    """
+
+    help: str
+    choices: tuple[str, ...] = ()
+    number: str = ""
+    unit: str = ""
+
+    def __post_init__(self):
+        if bool(self.choices) == bool(self.number) or self.number not in ("", "float", "int"):
+            raise ValueError("an option takes either choices or a number (float or int)")
+
+    def checked(self, name: str, x):
+        """``x`` checked and normalised (float / int); raises ParamError naming the flag."""
+        flag = flag_of(name)
+        if self.choices:
+            if x not in self.choices:
+                raise ParamError(flag, f"unknown value {x!r}; choose from {', '.join(self.choices)}")
+            return x
+        if self.number == "float":
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0:
+                raise ParamError(flag, f"must be a finite number > 0, got {x!r}")
+            return float(x)
+        unit = f" of {self.unit}" if self.unit else ""
+        if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < 1:
+            raise ParamError(flag, f"must be a whole number{unit} ≥ 1, got {x!r}")
+        if x >= 2**30:
+            raise ParamError(flag, f"must be below 2**30{' ' + self.unit if self.unit else ''}, got {x!r}")
+        return int(x)
+
+    def add_to(self, group, name: str, default) -> None:
+        """Add this option (``--name``, default ``default``) to an argparse parser or group."""
+        kw = {"choices": self.choices} if self.choices else {"type": _finite if self.number == "float" else int}
+        group.add_argument(flag_of(name), dest=name, default=default, help=self.help, **kw)
+
+
+def _finite(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return x
+
+
+def flag_of(name: str) -> str:
+    """The command-line flag of option field ``name``: ``trust_tol`` → ``--trust-tol``."""
+    return "--" + name.replace("_", "-")
+
+
+def option(default, help: str, choices=(), number: str = "", unit: str = ""):
+    """A field of a kind's options: its default and its :class:`OptionSpec`."""
+    return dataclasses.field(default=default, metadata={SPEC: OptionSpec(help, tuple(choices), number, unit)})
+
+
+def spec_of(field: dataclasses.Field) -> OptionSpec:
+    return field.metadata[SPEC]
+
+
+@dataclasses.dataclass(frozen=True)
+class KindOptions:
+    """The options of one map kind: a frozen dataclass whose fields are :func:`option`\\ s.
+
+    Construction checks every field (its :class:`OptionSpec`) and then :meth:`check`
+    (checks across fields); a bad value raises :class:`~dpwarp.params.ParamError` naming
+    the command-line flag.  :meth:`store_key` is what the kind's tiles depend on (the
+    tile-store key holds it and nothing of the other kinds).
+    """
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, spec_of(f).checked(f.name, getattr(self, f.name)))
+        self.check()
+
+    def check(self) -> None:
+        """Checks across fields (none here)."""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def store_key(self) -> dict:
+        """The options the kind's values depend on, JSON-able (default: all of them)."""
+        return self.to_dict()
+
+    @classmethod
+    def of(cls, options=None) -> "KindOptions":
+        """This kind's options read from ``options``: an object with (at least) these fields
+        (the user-facing MapOptions, or this kind's own options), a dict holding them (keys of
+        other kinds are ignored, missing ones take their default), or None (the defaults)."""
+        if isinstance(options, cls):
+            return options
+        names = [f.name for f in dataclasses.fields(cls)]
+        if options is None:
+            return cls()
+        if isinstance(options, dict):
+            return cls(**{k: options[k] for k in names if k in options})
+        return cls(**{k: getattr(options, k) for k in names})
+
+
+@dataclasses.dataclass(frozen=True)
+class NoOptions(KindOptions):
+    """The options of a kind that takes none."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ColorScale:
+    """How values become colours: ``lo``/``hi`` in the map's units, ``log`` (base 10)."""
+
+    lo: float
+    hi: float
+    log: bool
+    colormap: str
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def time_label(params: RunParams) -> str:
+    return params.time_unit_label
+
+
+# --- what a kind is -----------------------------------------------------------------------
+
+
+def _no_details(params, options) -> dict:
+    return {}
+
+
+def _no_subtitle(options) -> list:
+    return []
+
+
+def _no_check(params, options) -> None:
+    return None
+
+
+def _all_values(finite: np.ndarray) -> np.ndarray:
+    return finite
+
+
+def _categorical(*args):
+    return ColorScale(0.0, 1.0, False, "")
+
+
+def scalar_image(values, status, scale, miss):
+    """Values through the scale's colormap (log10 if the scale is), NaN in ``miss``."""
+    return scalar_to_bgr(values, scale.lo, scale.hi, scale.colormap, log=scale.log, missing_color=miss)
+
+
+def categorical_image(status: np.ndarray, palette, other=(128, 128, 128)) -> np.ndarray:
+    """(rows, cols, 3) uint8 BGR: each status code in its palette colour (``palette``:
+    ``(code, bgr, label)`` entries), unknown codes grey."""
+    img = np.empty(status.shape + (3,), dtype=np.uint8)
+    img[:] = other
+    for code, color, _ in palette:
+        img[status == code] = color
+    return img
+
+
+@dataclasses.dataclass(frozen=True)
+class MapKind:
+    """One kind of map: everything dpwarp needs to compute it, show it and offer it.
+
+    ``name`` (the ``--map`` value), ``title`` (figure titles), ``quantity`` (a short name
+    for colourbars, ASCII).  ``options``: the :class:`KindOptions` subclass of its own
+    options (its command-line arguments come from its fields).  ``job(options)`` gives the
+    engine's ``(params, tile, device)`` factory of its tiles (it takes a ``kernel=``
+    :class:`~dpwarp.kernels.options.KernelOptions` keyword).  ``units(params, options)``:
+    the value unit (ASCII); ``nan_means``: what a NaN value means; ``status_codes``: the
+    codes its status can take (IntEnum members).
+
+    Showing it: ``scale`` ``linear`` / ``log`` / ``categorical``, ``colormap`` the default
+    (empty for a categorical map), ``missing_color`` (BGR) and ``missing_label`` (ASCII)
+    of NaN pixels; ``fit(finite, params, cmap)`` / ``fit_range(lo, hi, params, cmap)`` give
+    the :class:`ColorScale` from all finite values / from their range only, and
+    ``scale_values(finite)`` picks the values a range is taken over (e.g. positive only for
+    a log scale of errors); ``image(values, status, scale, missing_color)`` the BGR uint8
+    image; ``legend(options)``: for a categorical map the ``(code, bgr, label)`` entries of
+    its key (what figures and the explorer draw beside it), else None (a colourbar);
+    ``renders``: the image modes it can be drawn in (``log``: through the scale; ``bands``:
+    Wikipedia's flip-time bands).
+
+    Describing it: ``details(params, options)`` its own JSON fields; ``subtitle(options)``
+    the settings an atlas subtitle lists (``"key=value"`` words whose key is swept are left
+    out); ``check(params, options)`` its cross-checks against a run (raises ParamError);
+    ``explore_fields``: the options the explorer offers for it (query keys).
+    """
+
+    name: str
+    title: str
+    quantity: str
+    options: type
+    job: Callable
+    units: Callable
+    nan_means: str
+    scale: str
+    colormap: str
+    missing_color: tuple
+    status_codes: tuple
+    missing_label: str = ""
+    fit: Callable = _categorical
+    fit_range: Callable = _categorical
+    scale_values: Callable = _all_values
+    image: Callable = scalar_image
+    legend: Callable | None = None
+    renders: tuple = ("log",)
+    details: Callable = _no_details
+    subtitle: Callable = _no_subtitle
+    check: Callable = _no_check
+    explore_fields: tuple = ()
+
+    def __post_init__(self):
+        if self.scale not in ("linear", "log", "categorical"):
+            raise ValueError(f"{self.name}: scale must be linear, log or categorical, got {self.scale!r}")
+        if (self.legend is not None) != self.categorical:
+            raise ValueError(f"{self.name}: a categorical map, and only one, has a legend")
+        if not (isinstance(self.options, type) and issubclass(self.options, KindOptions)):
+            raise ValueError(f"{self.name}: options must be a KindOptions subclass")
+
+    @property
+    def categorical(self) -> bool:
+        return self.scale == "categorical"
+
+    def options_of(self, options=None) -> KindOptions:
+        """This kind's own options read from ``options`` (see :meth:`KindOptions.of`)."""
+        return self.options.of(options)
+
+    def option_fields(self) -> tuple:
+        return dataclasses.fields(self.options)
+
+    def add_arguments(self, group, skip: set | None = None) -> None:
+        """Add this kind's options to an argparse parser or group (those named in ``skip``
+        are left out, and the added ones are put in it: options two kinds share go once)."""
+        defaults = self.options()
+        for f in self.option_fields():
+            if skip is not None:
+                if f.name in skip:
+                    continue
+                skip.add(f.name)
+            spec_of(f).add_to(group, f.name, getattr(defaults, f.name))
+
+    def options_from_args(self, namespace) -> KindOptions:
+        """This kind's options read back from parsed arguments (checked)."""
+        return self.options.of(namespace)
+
+    def store_key(self, params: RunParams, options=None) -> dict:
+        """What a tile of this kind depends on: the kind, ``params`` and its own options only."""
+        return {"map": self.name, "params": params.to_dict(), "options": self.options_of(options).store_key()}
+
+
+# --- helpers the kinds share --------------------------------------------------------------
+
+
+def delta0_option():
+    return option(1e-9, "twin offset in theta1, rad (horizon, --ftle-method twin; default %(default)g). For the twin "
+                  "FTLE 1e-7 is more accurate: below it, rounding of the states is a visible part of the separation "
+                  "on fast-turning starts (measured: |lambda error| up to 7e-3 at 1e-9, 5e-5 at 1e-7)", number="float")
+
+
+TWIN_OFFSETS = ("outward", "plus")
+
+
+def twin_offset_option():
+    return option("outward", "outward: twin moved away from theta1 = 0 (mirror-symmetric map); plus: +delta0 everywhere "
+                  "(default %(default)s)", choices=TWIN_OFFSETS)
+
+
+def check_twin_offset(params: RunParams, delta0: float) -> None:
+    """A twin ``delta0`` rad away must be resolved by the run's precision (ParamError naming --delta0)."""
+    eps = float(np.finfo(np.float32 if params.precision == "float32" else np.float64).eps)
+    need = DELTA0_ULPS * eps * math.pi
+    if delta0 < need:
+        raise ParamError("--delta0", f"{delta0:g} rad is too small for {params.precision} states "
+                         f"(at least {need:.1e} rad, {DELTA0_ULPS} ulps of π); raise it or use --precision float64")
+
+
+def time_scale(floor, first):
+    """``(fit, fit_range)`` of a log time scale [smallest time, t_max] (flip, horizon):
+    ``floor(params)`` is its lowest bottom, ``first(params)`` its bottom without values."""
+
+    def fit(finite, params, cmap):
+        lo = float(finite.min()) if finite.size else first(params)
+        return ColorScale(max(min(lo, params.t_max * 0.999), floor(params)), params.t_max, True, cmap)
+
+    def fit_range(lo, hi, params, cmap):
+        return fit(np.array([lo]) if lo is not None else np.empty(0), params, cmap)
+
+    return fit, fit_range
+
+
+def flip_image(values, status, scale, miss):
+    """Flip times on the log scale exactly as :func:`dpwarp.render.flip_time_image` draws them."""
+    return flip_time_image(values, scale.hi, scale.colormap, never_color=miss, t_min=scale.lo)

@@ -1,0 +1,21 @@
+"""The flip-time map: the time until either arm first passes the upright position."""
+
+from __future__ import annotations
+
+from ..kernels.status import Status
+from ..map_jobs import FlipTile
+from .base import MapKind, NoOptions, flip_image, time_label, time_scale
+
+
+def _job(options):
+    return FlipTile
+
+
+_fit, _fit_range = time_scale(lambda p: p.t_max * 1e-6, lambda p: p.t_max * 1e-4)
+
+FLIP = MapKind(
+    "flip", "flip time", "flip time", NoOptions, _job, lambda p, o: time_label(p),
+    nan_means="no flip within t_max (or energy too low to ever flip)", scale="log", colormap="viridis",
+    missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by t_max",
+    fit=_fit, fit_range=_fit_range, image=flip_image, renders=("log", "bands"),
+)

@@ -1,0 +1,91 @@
+"""The finite-time Lyapunov exponent map: λ(t_max) = ln(‖v(T)‖/‖v(0)‖)/T, by the tangent
+equations (default) or a renormalised twin."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+
+from ..kernels.status import MapStatus, Status
+from ..map_jobs import FTLETile, TwinFTLETile, is_adaptive
+from ..params import ParamError
+from .base import (ColorScale, KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label,
+                   twin_offset_option)
+
+FTLE_METHODS = ("tangent", "twin")
+
+#: Largest growth exponent assumed between renormalisations (λ · renorm · dt must keep ‖v‖ finite).
+_LAMBDA_BOUND = 10.0
+_MAX_RENORM_TIME = {"float64": 700.0 / _LAMBDA_BOUND / 2.0, "float32": 88.0 / _LAMBDA_BOUND / 2.0}
+
+
+@dataclasses.dataclass(frozen=True)
+class FTLEOptions(KindOptions):
+    """``renorm`` renormalisation period, steps (≥ 1); ``ftle_method`` ``tangent``
+    (variational equations) or ``twin``; ``delta0`` (rad) and ``twin_offset`` place the twin
+    of the twin method (the tangent method reads neither)."""
+
+    renorm: int = option(10, "FTLE renormalisation period in steps (default %(default)s)", number="int", unit="steps")
+    ftle_method: str = option("tangent", "tangent: variational equations (exact Jacobian); twin: renormalised twin "
+                              "(default %(default)s)", choices=FTLE_METHODS)
+    delta0: float = delta0_option()
+    twin_offset: str = twin_offset_option()
+
+    def store_key(self) -> dict:
+        d = self.to_dict()
+        if self.ftle_method == "tangent":
+            del d["delta0"], d["twin_offset"]
+        return d
+
+
+def _job(options: FTLEOptions):
+    return functools.partial(TwinFTLETile if options.ftle_method == "twin" else FTLETile, options=options)
+
+
+def _check(params, options: FTLEOptions) -> None:
+    if options.ftle_method == "twin":
+        check_twin_offset(params, options.delta0)
+    if not is_adaptive(params):
+        # (adaptive: renorm counts accepted steps, whose length the tolerance sets; a
+        # tangent that overflows between renormalisations ends its pixel with NONFINITE)
+        span = options.renorm * params.h
+        limit = _MAX_RENORM_TIME[params.precision]
+        if span > limit:
+            raise ParamError("--renorm", f"{options.renorm} steps of {params.h:g} = {span:g} time units between "
+                             f"renormalisations may overflow {params.precision}; keep it ≤ {limit:g}")
+
+
+def _fit(finite, params, cmap):
+    if not finite.size:
+        return ColorScale(0.0, 1.0, False, cmap)
+    lo = min(0.0, float(np.percentile(finite, 0.5)))
+    hi = float(np.percentile(finite, 99.5))
+    return ColorScale(lo, hi if hi > lo else lo + 1.0, False, cmap)
+
+
+def _fit_range(lo, hi, params, cmap):
+    if lo is None or hi is None:
+        return ColorScale(0.0, 1.0, False, cmap)
+    a = min(0.0, lo)
+    return ColorScale(a, hi if hi > a else a + 1.0, False, cmap)
+
+
+def _details(params, options: FTLEOptions) -> dict:
+    d = {"method": options.ftle_method,
+         "definition": ("largest finite-time Lyapunov exponent ln(|v(T)|/|v(0)|)/T, T = t_max, v(0) = d(theta1), "
+                        "Euclidean norm of (d theta1, d theta2, d omega1, d omega2) in integration units"),
+         "renorm_steps": options.renorm}
+    if options.ftle_method == "twin":
+        d["delta0_rad"] = options.delta0
+    return d
+
+
+FTLE = MapKind(
+    "ftle", "finite-time Lyapunov exponent", "lambda", FTLEOptions, _job, lambda p, o: "1/" + time_label(p),
+    nan_means="state or tangent became non-finite", scale="linear", colormap="inferno", missing_color=(255, 255, 255),
+    status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
+    fit=_fit, fit_range=_fit_range, details=_details, check=_check,
+    subtitle=lambda o: [f"{o.ftle_method}", f"renorm={o.renorm}"],
+)
