@@ -152,3 +152,22 @@ def test_ftle_tiles_resume_after_a_trust_option_changes_and_trust_tiles_do_not(t
     code, err = _run(capsys, "--map", "trust", "--trust-tol", "0.5", "--out", trust)
     assert code == 2 and "other parameters" in err and "trust_tol" in err and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_the_explorer_offers_each_kinds_fields():
+    from dpwarp.explore import compute, view
+
+    cat = compute.catalogue()["maps"]
+    assert list(cat) == KINDS
+    for name, mk in MAP_KINDS.items():
+        assert cat[name]["fields"] == list(mk.explore_fields) and cat[name]["scale"] == mk.scale
+        assert set(mk.explore_fields) <= set(view.LAYER_KEYS)
+        layer = view.parse_layer({"map": name, "delta0": "2e-9", "tol": "0.02"}, view.Limits())
+        args = layer.flipmap_args()
+        offered = [a for a in args if a.startswith("--") and a.replace("-", "_")[2:] in view.OPTION_FIELDS]
+        assert offered == [flag_of(f) for f in mk.explore_fields]
+        assert ("--colormap" in args) != mk.categorical
+    with pytest.raises(ParamError, match="tol"):
+        view.parse_layer({"map": "horizon", "tol": "4"}, view.Limits())
+    with pytest.raises(ParamError, match="delta0"):
+        view.parse_layer({"map": "horizon", "delta0": "x"}, view.Limits())

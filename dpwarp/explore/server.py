@@ -34,7 +34,7 @@ from aiohttp import web
 from . import compute
 from .compute import MAP_KINDS, ParamError, TileCancelled, TileTimeout
 from .scheduler import Busy, TileScheduler
-from .view import (DEFAULTS, LAYER_KEYS, WORLD_HALF, Layer, Limits, check_keys, integer, locate, max_zoom, number, parse_layer,
+from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limits, check_keys, integer, locate, max_zoom, number, parse_layer,
                    parse_scale, pixel_center)
 
 STATIC = Path(__file__).parent / "static"
@@ -107,6 +107,8 @@ class Explorer:
         return web.json_response({
             **compute.catalogue(),
             "defaults": DEFAULTS,
+            "layer_keys": list(LAYER_KEYS),
+            "option_fields": list(OPTION_FIELDS),
             "world_half": WORLD_HALF,
             "tile_px": lim.tile_px,
             "coarse_res": lim.coarse_res,

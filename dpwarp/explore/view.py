@@ -25,7 +25,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..kinds import flag_of
+from ..kinds import flag_of, spec_of
 from .compute import COLORMAPS, MAP_KINDS, ColorScale, MapOptions, ParamError, RunParams, check
 
 WORLD_HALF = 3.1415926  #: half-width L of the plane shown (rad)
@@ -143,13 +143,18 @@ def locate(z: int, res: int, theta1: float, theta2: float) -> tuple[int, int, in
 # ------------------------------------------------------------------------------------------
 # query parsing: every value from the page is checked here, with a message naming it
 
-LAYER_KEYS = ("map", "model", "m2", "l2", "t_max", "dt", "integrator", "precision", "cmap", "delta0", "tol")
+#: the map options the explorer offers: every kind's ``explore_fields`` (the page shows a
+#: kind's own and sends them all: the clicked start's twin reads delta0 and tol whatever the map)
+OPTION_FIELDS = tuple(f.name for f in dataclasses.fields(MapOptions)
+                      if any(f.name in mk.explore_fields for mk in MAP_KINDS.values()))
+LAYER_KEYS = ("map", "model", "m2", "l2", "t_max", "dt", "integrator", "precision", "cmap") + OPTION_FIELDS
 DEFAULTS = {"map": "flip", "model": "rod", "m2": "1", "l2": "1", "t_max": "100", "dt": "0.01",
-            "integrator": "rk4", "precision": "float64", "delta0": "1e-9", "tol": "0.01"}
-#: query key of each RunParams / MapOptions option, for error messages
+            "integrator": "rk4", "precision": "float64",
+            **{f.name: f"{f.default:g}" if isinstance(f.default, float) else str(f.default)
+               for f in dataclasses.fields(MapOptions) if f.name in OPTION_FIELDS}}
+#: query key of each RunParams option, for error messages (a map option ``--name-x`` is ``name_x``)
 _OPTION_KEYS = {"--m2": "m2", "--l2": "l2", "--t-max": "t_max", "--dt": "dt", "--model": "model",
-                "--integrator": "integrator", "--precision": "precision", "--delta0": "delta0", "--tol": "tol",
-                "--map": "map"}
+                "--integrator": "integrator", "--precision": "precision", "--map": "map"}
 
 
 def query_error(option: str, message: str) -> ParamError:
@@ -192,6 +197,17 @@ def check_keys(query: Mapping[str, str], allowed) -> None:
             raise ParamError(k, f"unknown parameter; known: {', '.join(allowed)}")
 
 
+def _option_value(query: Mapping[str, str], name: str):
+    """Map option ``name`` from the query as its kind declares it: a number or one of its names
+    (checked in full when the options are built)."""
+    spec = spec_of(next(f for f in dataclasses.fields(MapOptions) if f.name == name))
+    if spec.number == "float":
+        return number(query, name)
+    if spec.number == "int":
+        return integer(query, name, 1, 2**30 - 1)
+    return _text(query, name, None)
+
+
 def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
     """The :class:`Layer` a page's query describes; :class:`ParamError` (naming the query
     key) when a value is missing, malformed, outside its domain or over ``limits``."""
@@ -209,7 +225,7 @@ def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
         params = RunParams(model=q["model"], m1=1.0, m2=number(q, "m2"), l1=1.0, l2=number(q, "l2"), t_max=t_max,
                            dt=number(q, "dt"), integrator=q["integrator"], precision=q["precision"],
                            center1=0.0, center2=0.0, span1=WORLD_HALF, span2=WORLD_HALF, res=limits.overview_res)
-        options = MapOptions(delta0=number(q, "delta0"), tol=number(q, "tol"))
+        options = MapOptions(**{name: _option_value(q, name) for name in OPTION_FIELDS})
         check(kind, params, options)
     except ParamError as e:
         raise query_error(e.option, e.message) from None

@@ -6,8 +6,8 @@
 (async function main() {
   const $ = (id) => document.getElementById(id);
   const form = $('controls');
-  const LAYER_KEYS = ['map', 'model', 'm2', 'l2', 't_max', 'dt', 'integrator', 'precision', 'cmap', 'delta0', 'tol'];
   const cfg = await (await fetch('/api/config')).json();
+  const LAYER_KEYS = cfg.layer_keys;
   const W = cfg.world_half, T = cfg.tile_px;
 
   // one line over the map: an error (red) or, with info, a note (blue)
@@ -30,6 +30,16 @@
        Object.fromEntries(Object.entries(cfg.integrators).map(([k, v]) => [k, v.adaptive ? `${k} (adaptive)` : k])));
   fill('precision', cfg.precisions);
   fill('cmap', cfg.colormaps);
+  // a map option that the page has no field for gets one (before the scale fields)
+  for (const name of cfg.option_fields) {
+    if (form.elements[name]) continue;
+    const label = document.createElement('label');
+    label.className = 'option';
+    const input = document.createElement('input');
+    input.name = name; input.type = 'text';
+    label.append(name + ' ', input);
+    form.insertBefore(label, form.elements.lo.closest('label'));
+  }
 
   for (const [k, v] of Object.entries(cfg.defaults)) if (form.elements[k]) form.elements[k].value = v;
   const url = new URLSearchParams(location.search);
