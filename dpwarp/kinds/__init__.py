@@ -5,13 +5,16 @@ Each kind is one :class:`~dpwarp.kinds.base.MapKind` value in a module of its ow
 everything about it — its options (a frozen, validated dataclass: they alone enter its
 tile-store key), status codes, colour scale, image, legend, title, command-line arguments
 (declared by its option fields), the fields the explorer offers, its JSON details and its
-tile job — so that nothing outside the kind branches on its name.  One module a kind keeps
+tile job — so that code outside the kinds asks the kind instead of branching on its name
+(one exception: ``flipmap`` writes the flip map in its own long-standing format, with
+Wikipedia's bands, and every other kind through one writer).  One module a kind keeps
 a kind's parts side by side and its imports to what it uses; this package's ``__init__``
 is the one place they are put together.
 
-Adding a kind takes two files: ``dpwarp/kinds/NAME.py`` (its MapKind value; a new tile job
-is a subclass of :class:`dpwarp.map_jobs.ObserverTile` there or in map_jobs.py, over an
-observer of ``kernels/``) and one entry in :data:`MAP_KINDS` below.  Commands, figures,
+Adding a kind takes two files: ``dpwarp/kinds/NAME.py`` (its MapKind value and options;
+a tile job of its own, where none of :mod:`dpwarp.map_jobs` fits, is a subclass of
+:class:`dpwarp.map_jobs.ObserverTile` in the same module, running an observer of the
+device code) and one entry in :data:`MAP_KINDS` below.  Commands, figures,
 atlases, the explorer and the user-facing :class:`MapOptions` (built from every kind's
 option fields) pick it up from here.
 """
