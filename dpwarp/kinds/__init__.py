@@ -27,8 +27,8 @@ import functools
 import numpy as np
 
 from ..params import ParamError, RunParams
-from .base import (TWIN_OFFSETS, ColorScale, KindOptions, MapKind, NoOptions, categorical_image, flag_of,  # noqa: F401
-                   spec_of, time_label)
+from . import base
+from .base import TWIN_OFFSETS, ColorScale, KindOptions, MapKind, NoOptions, flag_of, spec_of, time_label  # noqa: F401
 from .energy import ENERGY, ENERGY_SCALES, EnergyOptions  # noqa: F401
 from .flip import FLIP
 from .ftle import FTLE, FTLE_METHODS, FTLEOptions  # noqa: F401
@@ -109,6 +109,12 @@ def store_key(kind: str, params: RunParams, options=None) -> dict:
     """The tile-store key of a ``kind`` map of ``params``: the kind, the parameters and the
     kind's own options (those of other kinds do not enter)."""
     return MAP_KINDS[kind].store_key(params, options)
+
+
+def categorical_image(status: np.ndarray, palette=TRUST_PALETTE, other=(128, 128, 128)) -> np.ndarray:
+    """(rows, cols, 3) uint8 BGR: each status code in its ``palette`` colour (``(code, bgr,
+    label)`` entries; default the trust map's), unknown codes grey."""
+    return base.categorical_image(status, palette, other)
 
 
 def trusted_mask(status: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..params import ParamError, RunParams
-from ..render import flip_time_image, scalar_to_bgr
+from ..render import scalar_to_bgr
 
 #: The key of a field's :class:`OptionSpec` in its dataclass metadata.
 SPEC = "dpwarp_option"
@@ -325,7 +325,3 @@ def time_scale(floor, first):
 
     return fit, fit_range
 
-
-def flip_image(values, status, scale, miss):
-    """Flip times on the log scale exactly as :func:`dpwarp.render.flip_time_image` draws them."""
-    return flip_time_image(values, scale.hi, scale.colormap, never_color=miss, t_min=scale.lo)

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from ..kernels.status import Status
 from ..map_jobs import FlipTile
-from .base import MapKind, NoOptions, flip_image, time_label, time_scale
+from ..render import flip_time_image
+from .base import MapKind, NoOptions, time_label, time_scale
+
+
+def _image(values, status, scale, miss):
+    """Flip times on the log scale exactly as :func:`dpwarp.render.flip_time_image` draws them."""
+    return flip_time_image(values, scale.hi, scale.colormap, never_color=miss, t_min=scale.lo)
 
 
 def _job(options):
@@ -17,5 +23,5 @@ FLIP = MapKind(
     "flip", "flip time", "flip time", NoOptions, _job, lambda p, o: time_label(p),
     nan_means="no flip within t_max (or energy too low to ever flip)", scale="log", colormap="viridis",
     missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by t_max",
-    fit=_fit, fit_range=_fit_range, image=flip_image, renders=("log", "bands"),
+    fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"),
 )
