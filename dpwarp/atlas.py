@@ -17,14 +17,12 @@ omega2 dt t_max``, and the map options ``delta0 tol renorm trust_tol``.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import itertools
 import json
 import math
 import os
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +34,7 @@ from .kinds import spec_of
 from .maps import MAP_KINDS, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
-from .output import (Commit, OutputError, check_targets, create_temp, create_temp_dir, encode_png, parse_json,
-                     remove_stale, temp_tag, write_bytes)
+from .output import OutputError, OutputPlan, encode_png, parse_json, write_bytes
 from .params import PRECISIONS, ParamError, RunParams
 from .progress import Progress
 from .render import COLORMAPS
@@ -328,13 +325,11 @@ def data_folder(prefix: Path) -> Path:
     return prefix.with_name(prefix.name + DATA_SUFFIX)
 
 
-def check_out(prefix: Path, data: bool = True) -> None:
-    """Fail early, before any work: ``NAME.png`` must be replaceable by a file, and (with
-    ``data``) ``NAME.atlas`` must be absent or an atlas data folder (it would be replaced)."""
-    prefix = Path(prefix)
-    check_targets([prefix.with_name(prefix.name + ".png")])
-    folder = data_folder(prefix)
-    if data and folder.exists() and not (folder.is_dir() and (folder / "atlas.json").is_file()):
+def check_out(prefix: Path) -> None:
+    """Fail early, before any work: ``NAME.atlas`` must be absent or an atlas data folder (it
+    would be replaced)."""
+    folder = data_folder(Path(prefix))
+    if folder.exists() and not (folder.is_dir() and (folder / "atlas.json").is_file()):
         raise OutputError(f"{str(folder)!r} exists and is not an atlas data folder; choose another --out")
 
 
@@ -358,41 +353,29 @@ def _jsonable(x):
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
-def write_atlas(prefix: Path, data: AtlasData, png: bytes, layout: dict) -> list[Path]:
-    """Write ``NAME.atlas/`` and ``NAME.png`` all or nothing: both are built under
-    temporary names, then renamed together (:class:`~dpwarp.output.Commit`: an older
-    atlas of the same name survives any failure)."""
+def output_plan(prefix: Path) -> OutputPlan:
+    """The atlas's :class:`~dpwarp.output.OutputPlan`: ``NAME.png`` and the ``NAME.atlas/``
+    data folder (which must be absent or an atlas data folder: :func:`check_out`)."""
     prefix = Path(prefix)
-    folder = data_folder(prefix)
-    png_path = prefix.with_name(prefix.name + ".png")
-    parent = prefix.parent if str(prefix.parent) else Path(".")
     check_out(prefix)
-    check_targets([png_path], [folder])
-    tag = temp_tag(prefix)
-    remove_stale(parent, [folder.name, png_path.name], tag)
-    commit = Commit(tag)
-    tmp = create_temp_dir(parent, folder.name, tag)
-    try:
-        fd, tmp_png = create_temp(parent, png_path.name, tag)
-        commit.add(tmp_png, png_path)
-        commit.add(tmp, folder)
-        with os.fdopen(fd, "wb") as f:
-            f.write(png)
-            f.flush()
-            os.fsync(f.fileno())
+    return OutputPlan(prefix, [prefix.name + ".png"], [data_folder(prefix).name])
+
+
+def write_atlas(prefix: Path, data: AtlasData, png: bytes, layout: dict) -> list[Path]:
+    """Write ``NAME.atlas/`` and ``NAME.png`` all or nothing (:func:`output_plan`): both are
+    built under temporary names, then renamed together (an older atlas of the same name
+    survives any failure)."""
+    prefix = Path(prefix)
+    with output_plan(prefix) as plan:
+        plan.write(prefix.name + ".png", png)
+        tmp = plan.temp_dir(data_folder(prefix).name)
         meta = dict(data.meta, layout=layout)
         for pd, entry in zip(data.panels, data.meta["panels"]):
             write_bytes(tmp / f"{entry['file']}.npy", _npy_bytes(pd.values))
             write_bytes(tmp / f"{entry['file']}.status.npy", _npy_bytes(pd.status))
             write_bytes(tmp / f"{entry['file']}.json", _json_bytes(pd.meta))
         write_bytes(tmp / "atlas.json", _json_bytes(meta))
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        for t, _ in commit.pairs:
-            with contextlib.suppress(OSError):
-                t.unlink()
-        raise
-    return commit.run()
+        return plan.commit()
 
 
 def resolve_data(path: str | os.PathLike) -> Path:

@@ -228,6 +228,92 @@ class Commit:
         return [final for _, final in self.pairs]
 
 
+# one command's outputs -------------------------------------------------------------------
+
+
+class OutputPlan:
+    """Every file (and folder) one command writes beside an output prefix, declared before any work.
+
+    Making the plan checks each final path (:func:`check_targets`: a folder where a file goes,
+    or a file where a folder goes, is refused with :class:`OutputError`) and deletes the
+    temporaries that a killed run of the same prefix left behind (:func:`remove_stale`).
+    The command then writes each output to a temporary (:meth:`temp_file`, :meth:`temp_dir`,
+    or :meth:`add` for one made elsewhere) and :meth:`commit` renames them all onto their
+    final names, all or nothing (:class:`Commit`): a failure at any point leaves the old set.
+    As a context manager, an exception inside the block removes the temporaries.
+
+    ``files``/``folders``: final names in ``prefix``'s folder (``NAME.png``, ``NAME_files``);
+    ``checked``: more folders that must be folders if they exist but are not written
+    (``NAME.tiles``, kept by the tile store); ``stale``: more names whose killed runs'
+    temporaries are removed (outputs the command may write on some runs only).
+    """
+
+    def __init__(self, prefix: str | os.PathLike, files: Iterable[str], folders: Iterable[str] = (),
+                 checked: Iterable[str] = (), stale: Iterable[str] = ()):
+        self.prefix = Path(prefix)
+        self.folder = self.prefix.parent if str(self.prefix.parent) else Path(".")
+        self.tag = temp_tag(self.prefix)
+        self.files = [self.folder / n for n in files]
+        self.folders = [self.folder / n for n in folders]
+        check_targets(self.files, self.folders + [self.folder / n for n in checked])
+        remove_stale(self.folder, [p.name for p in self.files + self.folders] + list(stale), self.tag)
+        self._commit = Commit(self.tag)
+
+    @property
+    def finals(self) -> list[Path]:
+        """The final paths, files then folders."""
+        return self.files + self.folders
+
+    def _final(self, name: str) -> Path:
+        final = self.folder / name
+        if final not in self.finals:
+            raise ValueError(f"{name!r} is not one of this plan's outputs")
+        return final
+
+    def temp_file(self, name: str) -> tuple[int, Path]:
+        """``(fd, path)`` of a new temporary for the final file ``name`` (opened for writing)."""
+        final = self._final(name)
+        fd, tmp = create_temp(self.folder, final.name, self.tag)
+        self._commit.add(tmp, final)
+        return fd, tmp
+
+    def temp_dir(self, name: str) -> Path:
+        """A new temporary folder for the final folder ``name``."""
+        final = self._final(name)
+        tmp = create_temp_dir(self.folder, final.name, self.tag)
+        self._commit.add(tmp, final)
+        return tmp
+
+    def write(self, name: str, data: bytes) -> None:
+        """Write ``data`` to a new temporary for the final file ``name`` and flush it to disk."""
+        fd, _ = self.temp_file(name)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+
+    def add(self, tmp: Path, name: str) -> None:
+        """A finished temporary made elsewhere (in this folder), to be renamed onto ``name``."""
+        self._commit.add(Path(tmp), self._final(name))
+
+    def commit(self) -> list[Path]:
+        """Rename every temporary onto its final name, all or nothing; returns the final paths."""
+        return self._commit.run()
+
+    def discard(self) -> None:
+        """Remove the temporaries made so far (the final paths are not touched)."""
+        for tmp, _ in self._commit.pairs:
+            _remove(tmp)
+        self._commit.pairs.clear()
+
+    def __enter__(self) -> "OutputPlan":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.discard()
+
+
 # single files ------------------------------------------------------------------------
 
 
@@ -275,8 +361,13 @@ def write_bytes(path: Path, data: bytes) -> None:
     atomic_write(Path(path), lambda f: f.write(data))
 
 
+def json_bytes(obj: dict) -> bytes:
+    """``obj`` as indented, key-sorted JSON text (NumPy numbers and paths as JSON values)."""
+    return (json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n").encode()
+
+
 def write_json(path: Path, obj: dict) -> None:
-    write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n").encode())
+    write_bytes(path, json_bytes(obj))
 
 
 def _jsonable(x):
@@ -290,25 +381,15 @@ def _jsonable(x):
 
 
 def write_outputs(prefix: Path, files: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Write ``{suffix: writer}`` (e.g. ``{".png": …}``) beside ``prefix``, all or nothing:
-    every writer writes a temporary, then :class:`Commit` renames them together (an
-    earlier output of the same name survives a failure)."""
+    """Write ``{suffix: writer}`` (e.g. ``{".png": …}``) beside ``prefix``, all or nothing
+    (an :class:`OutputPlan`): every writer writes a temporary, then they are renamed together
+    (an earlier output of the same name survives a failure)."""
     prefix = Path(prefix)
-    folder = prefix.parent if str(prefix.parent) else Path(".")
-    tag = temp_tag(prefix)
-    finals = [prefix.with_name(prefix.name + s) for s in files]
-    check_targets(finals)
-    commit = Commit(tag)
-    try:
-        for (suffix, writer), final in zip(files.items(), finals):
-            fd, tmp = create_temp(folder, final.name, tag)
+    with OutputPlan(prefix, [prefix.name + s for s in files]) as plan:
+        for suffix, writer in files.items():
+            fd, tmp = plan.temp_file(prefix.name + suffix)
             os.close(fd)
-            commit.add(tmp, final)
             writer(tmp)
             with open(tmp, "rb+") as f:
                 os.fsync(f.fileno())
-    except BaseException:
-        for tmp, _ in commit.pairs:
-            _remove(tmp)
-        raise
-    return commit.run()
+        return plan.commit()

@@ -30,7 +30,6 @@ import json
 import math
 import os
 import queue
-import shutil
 import struct
 import threading
 import zlib
@@ -40,7 +39,7 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
-from .output import Commit, check_targets, create_temp, create_temp_dir, remove_stale, temp_tag
+from .output import OutputPlan
 
 PNG_MAX_PIXELS = 1 << 30
 #: ``pyramid="auto"`` writes a pyramid for images above this many pixels (16384²).
@@ -362,24 +361,15 @@ def output_names(name: str, *, npy: bool = True, png: bool = True, status_npy: b
     return files, folders
 
 
-def check_outputs(prefix: Path, **kw) -> list[Path]:
-    """Check, before any work, that every final path :func:`assemble` would write for
-    ``prefix`` can be replaced (keyword arguments as :func:`output_names`); raises
-    :class:`~dpwarp.output.OutputError`.  Returns the paths."""
+def output_plan(prefix: Path, checked: tuple[str, ...] = (), stale: tuple[str, ...] = (), **kw) -> OutputPlan:
+    """The :class:`~dpwarp.output.OutputPlan` of what :func:`assemble` writes for ``prefix``
+    (keyword arguments as :func:`output_names`; ``checked``/``stale`` as the plan's): made
+    before any work, it refuses a final path that cannot be replaced and removes a killed
+    assembly's temporaries (those of every output it may write)."""
     prefix = Path(prefix)
     files, folders = output_names(prefix.name, **kw)
-    check_targets([prefix.with_name(f) for f in files], [prefix.with_name(d) for d in folders])
-    return [prefix.with_name(n) for n in files + folders]
-
-
-def clean_stale(prefix: Path) -> None:
-    """Remove temporaries that an earlier, killed assembly of ``prefix`` left behind (only
-    those: see :mod:`dpwarp.output`)."""
-    prefix = Path(prefix)
-    folder = prefix.parent if str(prefix.parent) else Path(".")
-    name = prefix.name
-    suffixes = (".npy", ".status.npy", ".png", ".dzi", ".html", ".json", "_files")
-    remove_stale(folder, [name + s for s in suffixes], temp_tag(prefix))
+    every = [prefix.name + s for s in (".npy", ".status.npy", ".png", ".dzi", ".html", ".json", "_files")]
+    return OutputPlan(prefix, files, folders, checked=checked, stale=[*every, *stale])
 
 
 def want_png(res: int) -> bool:
@@ -425,20 +415,15 @@ def assemble(
     missing tiles and call again.  Returns the paths written.
     """
     prefix = Path(prefix)
-    folder = prefix.parent if str(prefix.parent) else Path(".")
     name = prefix.name
     res = store.res
     png = png and want_png(res)
-    check_outputs(prefix, npy=npy, png=png, status_npy=status_npy, pyramid=pyramid, extra=list(extra or {}))
-    clean_stale(prefix)
-    tag = temp_tag(prefix)
-    commit = Commit(tag)
+    plan = output_plan(prefix, npy=npy, png=png, status_npy=status_npy, pyramid=pyramid, extra=list(extra or {}))
     files = []
     feeders: list[_Feeder] = []
 
     def temp(suffix: str):
-        fd, t = create_temp(folder, name + suffix, tag)
-        commit.add(t, prefix.with_name(name + suffix))
+        fd, _ = plan.temp_file(name + suffix)
         f = os.fdopen(fd, "wb")
         files.append(f)
         return f
@@ -456,9 +441,7 @@ def assemble(
         for suffix, data in (extra or {}).items():
             temp(suffix).write(data)
         if pyramid:
-            d = create_temp_dir(folder, name + "_files", tag)
-            commit.add(d, prefix.with_name(name + "_files"))
-            dzi_w = DeepZoomWriter(d, res, res)
+            dzi_w = DeepZoomWriter(plan.temp_dir(name + "_files"), res, res)
         if png_w is not None:
             feeders.append(_Feeder(png_w.write_rows))
         if dzi_w is not None:
@@ -487,14 +470,12 @@ def assemble(
             os.fsync(f.fileno())
             f.close()
         files.clear()
-        return commit.run()
+        return plan.commit()
     except BaseException:
         for fd in feeders:
             fd.abandon()
         for f in files:
             with contextlib.suppress(OSError):
                 f.close()
-        for t, _ in commit.pairs:
-            with contextlib.suppress(OSError):
-                shutil.rmtree(t) if t.is_dir() else t.unlink()
+        plan.discard()
         raise

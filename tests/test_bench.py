@@ -132,11 +132,10 @@ def test_a_full_disk_is_one_line_without_a_resume_promise(tmp_path, capsys, monk
 
     monkeypatch.setattr(runner.Bench, "run", lambda self, devs: None)  # the measurements are not what is tested
 
-    def enospc(path, obj):
-        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+    def enospc(self, name, data):
+        raise OSError(errno.ENOSPC, "No space left on device", name)
 
-    monkeypatch.setattr(output, "write_json", enospc)
-    monkeypatch.setattr(cli, "write_json", enospc)
+    monkeypatch.setattr(output.OutputPlan, "write", enospc)
     (tmp_path / "b.json").write_text("{}")  # an earlier report survives
     assert cli.entry(["--quick", "--device", "cpu", "--out", str(tmp_path / "b")]) == 1
     err = capsys.readouterr().err.strip()

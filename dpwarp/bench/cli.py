@@ -16,7 +16,7 @@ import errno
 import sys
 
 from ..devices import DeviceError
-from ..output import OutputError, check_targets, check_writable, encode_png, write_bytes, write_json, write_outputs
+from ..output import OutputError, OutputPlan, check_writable, encode_png, json_bytes
 from ..params import ParamError
 from .chart import throughput_chart
 from .runner import PROG, SUITES, Bench, Settings, available_devices, chart_series, log, table
@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     # every output path is checked before any work: a folder in the way fails now, not after the run
     prefix = check_writable(a.out)
     suffixes = output_suffixes(a.suite)
-    check_targets([prefix.with_name(prefix.name + s) for s in suffixes])
+    plan = OutputPlan(prefix, [prefix.name + s for s in suffixes])
     found, skipped = available_devices()
     if a.device == "all":
         devs = found
@@ -123,12 +123,14 @@ def main(argv=None) -> int:
         print(f"{PROG}: interrupted; no report was written", file=sys.stderr)
         return 130
     rep = bench.report(PROG.split() + (sys.argv[1:] if argv is None else list(argv)))
-    writers = {".json": lambda p: write_json(p, rep)}
+    files = {".json": json_bytes(rep)}
     if ".png" in suffixes:
-        png = encode_png(throughput_chart(chart_series(rep), f"dpwarp throughput vs resolution ({', '.join(rep['devices'])})"))
-        writers[".png"] = lambda p: write_bytes(p, png)
+        files[".png"] = encode_png(throughput_chart(chart_series(rep), f"dpwarp throughput vs resolution ({', '.join(rep['devices'])})"))
     try:
-        written = write_outputs(prefix, writers)
+        with plan:
+            for suffix, data in files.items():
+                plan.write(prefix.name + suffix, data)
+            written = plan.commit()
     except OSError as e:
         if isinstance(e, OutputError) or e.errno not in (errno.ENOSPC, errno.EDQUOT):
             raise

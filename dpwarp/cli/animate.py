@@ -8,17 +8,15 @@ arms with trails, optionally beside twins.  See docs/videos.md.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
 from .. import devices
 from ..animate import MAX_FRAMES, ArmsScene, FlipGrowth, FrameClock, GridMotion, constant_step_solver, frame_count, render
-from ..output import Commit, OutputError, check_targets, check_writable, create_temp, remove_stale, temp_tag
+from ..output import OutputError, OutputPlan, check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, parse_color
 from ..videofile import FORMATS, PRESETS, VideoError, VideoWriter, check_encoder, video_format
@@ -155,10 +153,11 @@ def _main(argv: list[str] | None) -> int:
         pending = parse_color(a.pending_color)[::-1]  # BGR → RGB
     except ValueError as e:
         raise ParamError("--pending-color", str(e)) from None
-    # every output is checked before any work, and both are committed together at the end
+    # every output is checked before any work (and a killed run's temporaries removed); both
+    # are committed together at the end
     out = check_writable(out, suffix_room=len(".json"))
     sidecar = out.with_name(out.name + ".json")
-    check_targets([out, sidecar])
+    plan = OutputPlan(out, [out.name, sidecar.name])
     try:
         check_encoder(fmt)
     except VideoError as e:
@@ -193,32 +192,22 @@ def _main(argv: list[str] | None) -> int:
             f"{params.precision}, on {where} → {out} ({fmt.label}, {size[0]}×{size[1]})")
         scene = ArmsScene(params, clock, starts, device, size=size, delta0=a.twin, trail=a.trail, clock_label=overlays)
     command = [PROG] + (sys.argv[1:] if argv is None else list(argv))
-    folder = out.parent if str(out.parent) else Path(".")
-    tag = temp_tag(out)
-    remove_stale(folder, [sidecar.name], tag)  # a killed run's sidecar; the writer removes its own video's
     try:
         writer = VideoWriter(out, size[0], size[1], a.fps, quality=a.quality, preset=a.preset,
                              metadata={"comment": "dpwarp " + " ".join(command)})
     except VideoError as e:
         raise OutputError(str(e)) from None
-    commit = Commit(tag)
     try:
         timings = render(scene, writer, progress=not a.quiet)
-        commit.add(writer.finish(), out)
+        video = writer.finish()
+        plan.add(video, out.name)
         meta = _metadata(a, command, params, clock, scene, timings, fmt, size, frames, out, where)
-        fd, tmp = create_temp(folder, sidecar.name, tag)
-        commit.add(tmp, sidecar)
-        with os.fdopen(fd, "wb") as f:
-            f.write((json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
-            f.flush()
-            os.fsync(f.fileno())
-        mb = commit.pairs[0][0].stat().st_size / 1e6
-        commit.run()  # both renamed, or neither: an older video and its JSON survive any failure
+        plan.write(sidecar.name, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+        mb = video.stat().st_size / 1e6
+        plan.commit()  # both renamed, or neither: an older video and its JSON survive any failure
     except BaseException as e:
         writer.abort()
-        for t, _ in commit.pairs:
-            with contextlib.suppress(OSError):
-                t.unlink()
+        plan.discard()
         if isinstance(e, VideoError):
             raise OutputError(str(e)) from None
         raise

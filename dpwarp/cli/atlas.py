@@ -9,7 +9,6 @@ from .. import devices
 from ..atlas import (
     SWEEP_KEYS,
     RenderSettings,
-    check_out,
     compute_atlas,
     load_atlas,
     parse_sweep,
@@ -18,8 +17,9 @@ from ..atlas import (
     render_atlas,
     write_atlas,
 )
+from ..atlas import output_plan as atlas_output_plan
 from .map_args import add_map_arguments, options_from_args
-from ..output import check_writable, write_bytes
+from ..output import OutputPlan, check_writable
 from ..params import ParamError
 from ..render import COLORMAPS
 from .common import (FIGURE_SUFFIX, CleanParser, add_integration, add_physics, add_window, check_map_outputs,
@@ -92,10 +92,10 @@ def main(argv: list[str] | None = None) -> int:
         data = load_atlas(a.from_data)
         render = RenderSettings(**{**data.meta["render"], **_render_changes(a)})
         prefix = check_writable(a.out)
-        check_out(prefix, data=False)
-        image, _ = render_atlas(data, render)
-        path = prefix.with_name(prefix.name + ".png")
-        write_bytes(path, png_bytes(image))
+        with OutputPlan(prefix, [prefix.name + ".png"]) as out:  # checked (and a killed run's temporary removed)
+            image, _ = render_atlas(data, render)
+            out.write(prefix.name + ".png", png_bytes(image))
+            (path,) = out.commit()
         log(f"re-drew {len(data.panels)} panels from saved data; wrote {path}")
         return 0
 
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     sweeps = [parse_sweep(s) for s in a.sweep]
     panels = plan(a.map, base, options, sweeps)
     prefix = check_writable(a.out)
-    check_out(prefix)
+    atlas_output_plan(prefix)  # checked before any work (and a killed run's temporaries removed)
     dev = devices.resolve(a.device)[0]
     log(f"{a.map} atlas: {len(panels)} panels of {base.res}x{base.res}, on {devices.describe(dev)}")
     data = compute_atlas(a.map, panels, sweeps, base, options, render, dev, a.tile, progress=not a.quiet, log=log)

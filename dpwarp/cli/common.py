@@ -7,7 +7,6 @@ import errno
 import math
 import os
 import sys
-from pathlib import Path
 from typing import Callable
 
 from ..devices import DeviceError
@@ -163,20 +162,17 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
 
 
 def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False) -> None:
-    """Before any work: every file the map command will write (``prefix``.npy/.png/.json,
-    .status.npy, the figure, the pyramid) and its tile folder must be replaceable (not a
-    folder in the way); raises :class:`~dpwarp.output.OutputError`.  Then the temporaries
-    of those outputs that a killed run left are deleted (only those whose process is gone)."""
+    """Before any work, the map command's :func:`~dpwarp.pyramid.output_plan`: every file it
+    will write (``prefix``.npy/.png/.json, .status.npy, the figure, the pyramid) must be
+    replaceable and its tile folder a folder if it exists (else
+    :class:`~dpwarp.output.OutputError`), and the temporaries of those outputs that a killed
+    run left are deleted (only those whose process is gone)."""
+    from ..pyramid import output_plan, want_png, want_pyramid
     from ..tilestore import tiles_folder
-    from ..output import check_targets, remove_stale, temp_tag
-    from ..pyramid import check_outputs, want_png, want_pyramid
 
-    finals = check_outputs(prefix, png=want_png(params.res), status_npy=status_npy,
-                           pyramid=want_pyramid(params.res, a.pyramid),
-                           extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))
-    check_targets([], [tiles_folder(prefix)])
-    folder = prefix.parent if str(prefix.parent) else Path(".")
-    remove_stale(folder, [f.name for f in finals] + [prefix.name + FIGURE_SUFFIX], temp_tag(prefix))
+    output_plan(prefix, checked=(tiles_folder(prefix).name,), stale=(prefix.name + FIGURE_SUFFIX,),
+                png=want_png(params.res), status_npy=status_npy, pyramid=want_pyramid(params.res, a.pyramid),
+                extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))
 
 
 def check_tile(a: argparse.Namespace) -> None:
