@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import math
 import os
 import sys
 from typing import Callable
@@ -12,6 +11,7 @@ from typing import Callable
 from ..devices import DeviceError
 from ..kernels.solvers import SOLVERS
 from ..kernels.models import MODELS
+from ..kinds.base import finite_float
 from ..output import OutputError
 from ..params import PRECISIONS, TIME_UNITS, ParamError, RunParams
 
@@ -23,16 +23,6 @@ class CleanParser(argparse.ArgumentParser):
 
     def error(self, message):  # noqa: D401 - argparse API
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def finite_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return x
 
 
 def device_spec(text: str) -> str:

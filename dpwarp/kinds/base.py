@@ -67,11 +67,12 @@ class OptionSpec:
 
     def add_to(self, group, name: str, default) -> None:
         """Add this option (``--name``, default ``default``) to an argparse parser or group."""
-        kw = {"choices": self.choices} if self.choices else {"type": _finite if self.number == "float" else int}
+        kw = {"choices": self.choices} if self.choices else {"type": finite_float if self.number == "float" else int}
         group.add_argument(flag_of(name), dest=name, default=default, help=self.help, **kw)
 
 
-def _finite(text: str) -> float:
+def finite_float(text: str) -> float:
+    """argparse type of a finite number (the commands' physical options use it too)."""
     try:
         x = float(text)
     except ValueError:
