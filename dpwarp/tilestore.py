@@ -70,6 +70,7 @@ MAGIC = b"DPWTILE1"
 _PREFIX = struct.Struct("<8sI32s")
 _ALIGN = 64
 _MAX_HEADER = 1 << 20
+_MANIFEST_TEMP_RE = re.compile(r"^\.manifest\.json\.dpw-tile-(?:\d+-)?[0-9a-f]{8}\.tmp$")
 _TILE_RE = re.compile(r"^(\d{6,})\.tile$")
 
 
@@ -250,6 +251,10 @@ class TileStore:
                 manifest = None
                 damaged = str(e)
                 _delete(manifest_path)
+        # The lock is held, so a temporary of the manifest is a write cut short by a killed run.
+        for p in folder.iterdir():
+            if _MANIFEST_TEMP_RE.match(p.name):
+                _delete(p)
         if manifest is None:
             extra = sorted(p.name for p in folder.iterdir() if p.name not in ("lock", "tiles", "manifest.json"))
             if extra:

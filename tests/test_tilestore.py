@@ -167,6 +167,25 @@ def test_leftover_temporaries_removed(tmp_path):
         assert not tmp.exists() and [t.index for t in st.missing()] == [0]
 
 
+def test_killed_while_writing_the_first_manifest(tmp_path):
+    """A run killed while it wrote its first manifest leaves only the lock and a temporary of
+    the manifest: the folder is still this program's, and the next run starts it afresh."""
+    folder = tmp_path / "m.tiles"
+    folder.mkdir()
+    (folder / "lock").write_bytes(b"")
+    tmp = folder / ".manifest.json.dpw-tile-999999-17704a8f.tmp"
+    tmp.write_bytes(b'{"format": ')
+    with TileStore.open(folder, KEY, 40, tile_size=16) as st:
+        assert len(st.missing()) == len(st.tiles)
+    assert not tmp.exists() and (folder / "manifest.json").is_file()
+    # a temporary of another name is not this program's
+    (folder / ".notes.txt.tmp").write_bytes(b"x")
+    (folder / "manifest.json").unlink()
+    with pytest.raises(StoreError) as e:
+        TileStore.open(folder, KEY, 40)
+    assert "not a dpwarp tile folder" in e.value.message
+
+
 @pytest.mark.parametrize("max_bytes", [1, 40 * 8 * 3, 1 << 20])
 def test_iter_slabs_streams_the_whole_map(tmp_path, max_bytes):
     res, ts = 40, 16
