@@ -395,6 +395,10 @@ class Model:
     description: str
     coefficients: Any
     rhs: Any = dataclasses.field(init=False, repr=False, compare=False)
+    #: coordinates (angles); the state is a vector(2n)
+    n = 2
+    #: the device struct of the physical constants
+    Params = PendulumParams
     energy: Any = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -456,3 +460,39 @@ ROD = Model(
 )
 
 MODELS: dict[str, Model] = {m.name: m for m in (POINT, ROD)}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ChainModel:
+    """A system of ``n`` coordinates whose device functions were generated from its Lagrangian
+    (:mod:`dpwarp.lagrangian`); the same interface as :class:`Model` where it is shared.
+
+    ``Params``: the ``@wp.struct`` of its float64 ``parameters`` (names in device order);
+    ``rhs(y, p)`` and ``energy(y, p)`` for a state ``y = (q, w)``, vector(2n, scalar);
+    ``coefficient_vector(p, like)`` the parameters and their products as a vector of
+    ``like``'s scalar type, computed once per thread; ``coefficient_rhs(trig)`` and
+    ``coefficient_energy(trig)`` factories of ``rhs(y, k)`` / ``energy(y, k)`` on that vector.
+    Compared by identity: one value per generated module.
+    """
+
+    name: str
+    n: int
+    parameters: tuple
+    Params: Any
+    rhs: Any
+    energy: Any
+    coefficient_vector: Any
+    coefficient_rhs: Any
+    coefficient_energy: Any
+
+    @property
+    def dim(self) -> int:
+        """State length 2n."""
+        return 2 * self.n
+
+    def params_struct(self, values: dict):
+        """The device struct of ``values`` (``{name: float}``, every parameter)."""
+        p = self.Params()
+        for name in self.parameters:
+            setattr(p, name, float(values[name]))
+        return p

@@ -29,6 +29,8 @@ LAYER_OF = {
     "dpwarp.kernels": "kernels",
     "dpwarp.version": "base",
     "dpwarp.params": "base",
+    "dpwarp.lagrangian": "base",
+    "dpwarp.systems": "base",
     "dpwarp.devices": "base",
     "dpwarp.grid": "base",
     "dpwarp.progress": "base",
