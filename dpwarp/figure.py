@@ -384,5 +384,5 @@ def map_figure(map_image: np.ndarray, title: str, subtitle: str, x_range: tuple[
 def figure_subtitle(params) -> str:
     """One line of the settings of a single map run (ASCII, for :func:`map_figure`)."""
     p = params
-    return (f"{p.model} model  m1={p.m1:g} m2={p.m2:g} l1={p.l1:g} l2={p.l2:g} | t_max={p.t_max:g} "
+    return (f"{p.physics_label()} | t_max={p.t_max:g} "
             f"{p.time_unit_label} dt={p.h:g} {p.integrator} {p.precision} | {p.res}x{p.res} px")

@@ -25,7 +25,7 @@ import warp as wp
 
 from .tile_job import TileResult
 from .grid import Tile, tile_grid
-from .kernels.driver import make_map_kernels
+from .kernels.driver import make_map_kernels, start_plane
 from .kernels.layout import active_flags, active_order
 from .kernels.options import KernelOptions, device_kind
 from .kernels.flip import FLIP, FlipParams
@@ -48,11 +48,25 @@ REFILL_THREADS_PER_SM = int(os.environ.get("DPWARP_REFILL_THREADS_PER_SM", "1024
 REFILL_LAUNCH_SECONDS = float(os.environ.get("DPWARP_REFILL_LAUNCH_S", "0.01"))
 
 
-def pendulum_params(params: RunParams) -> PendulumParams:
-    """The device struct of ``params``' physical constants, in integration units."""
-    p = PendulumParams()
-    p.m1, p.m2, p.l1, p.l2, p.g = params.physical_constants()
-    return p
+def device_model(params: RunParams):
+    """The device model ``params`` runs: the hand-written two-link kernels of
+    :data:`~dpwarp.kernels.models.MODELS`, or the equations generated from the system's
+    Lagrangian (systems of more links, or ``params.generated``)."""
+    if params.two_link and not params.generated:
+        return MODELS[params.model]
+    return params.system.generated
+
+
+def pendulum_params(params: RunParams):
+    """The device struct of ``params``' physical constants, in integration units: a
+    :class:`~dpwarp.kernels.models.PendulumParams` for the hand-written kernels, else the
+    generated model's ``Params``."""
+    model = device_model(params)
+    if model.Params is PendulumParams:
+        p = PendulumParams()
+        p.m1, p.m2, p.l1, p.l2, p.g = params.physical_constants()
+        return p
+    return model.params_struct(params.system_values())
 
 
 def flip_energy_bound(params: RunParams) -> float:
@@ -62,6 +76,12 @@ def flip_energy_bound(params: RunParams) -> float:
     """
     if not params.energy_skip:
         return float("-inf")
+    if not params.two_link:
+        values = params.system_values()
+        e = params.system.flip_energy(values)
+        if e is None:
+            return float("-inf")
+        return e - 1e-12 * sum(params.system.weights(params.system.n, values))
     e = MODELS[params.model].flip_energy(*params.physical_constants())
     _, _, _, d, ee = MODELS[params.model].host_coefficients(*params.physical_constants())
     return e - 1e-12 * (abs(d) + abs(ee))
@@ -120,7 +140,8 @@ class ObserverTile:
         self.h = params.h / substeps
         self.n_total = params.n_steps * substeps
         kernel = dataclasses.replace(kernel, fast_math=bool(kernel.fast_math or params.fast_math))
-        self.kernels = make_map_kernels(MODELS[params.model], params.solver, self.scalar, observer, device_kind(device), kernel)
+        self.kernels = make_map_kernels(device_model(params), params.solver, self.scalar, observer, device_kind(device),
+                                        kernel)
         k = self.kernels
         self.shape = (tile.rows, tile.cols)
         ts = k.TileState()
@@ -163,8 +184,13 @@ class ObserverTile:
         return self._step0
 
     def start(self) -> None:
-        wp.launch(self.kernels.start, dim=self.shape, inputs=[tile_grid(self.params, self.tile), self.sa.params,
-                                                              self.op, self.state], device=self.device)
+        inputs = [tile_grid(self.params, self.tile), self.sa.params, self.op, self.state]
+        if self.params.system.n != 2:  # the map's plane through the angle space
+            plane = start_plane(2 * self.params.system.n)()
+            plane.base = wp.types.vector(2 * self.params.system.n, wp.float64)(*self.params.start_state())
+            plane.axis1, plane.axis2 = (a - 1 for a in self.params.plane)
+            inputs.append(plane)
+        wp.launch(self.kernels.start, dim=self.shape, inputs=inputs, device=self.device)
         if self.adaptive:
             wp.launch(self.kernels.clock_start, dim=self.shape,
                       inputs=[self.sa.params, self.ctl, float(self.params.t_max), self.state], device=self.device)

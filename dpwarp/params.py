@@ -12,6 +12,7 @@ import numpy as np
 
 from .kernels.models import MODELS
 from .kernels.solvers import SOLVERS
+from .systems import ALIASES, SYSTEMS
 
 PRECISIONS = ("float32", "float64")
 TIME_UNITS = ("natural", "seconds")
@@ -38,7 +39,8 @@ class ParamError(ValueError):
 
 
 #: RunParams fields whose command-line option is not ``--`` + the name with ``-`` for ``_``
-_OPTION_OF = {"center1": "--center", "center2": "--center", "span1": "--span", "span2": "--span"}
+_OPTION_OF = {"center1": "--center", "center2": "--center", "span1": "--span", "span2": "--span", "model": "--system",
+              "masses": "--m", "lengths": "--l"}
 
 
 def option_of(field: str) -> str:
@@ -141,6 +143,15 @@ class RunParams:
 
     The window is ``theta1 ∈ [center1 − span1, center1 + span1]`` and likewise for
     θ2, ``res`` × ``res`` pixels (pixel centres); it must lie inside (−π, π).
+
+    ``model`` names a system of :data:`dpwarp.systems.SYSTEMS` (``point``, ``rod``: the
+    two-link systems, ``triple``, ``triple-rod``, ``chain-4``, ``chain-5``).  A system of
+    n > 2 links takes its masses and lengths per link from ``masses`` and ``lengths`` (n
+    numbers each, default all 1; ``m1, m2, l1, l2`` then follow them), and its map is a
+    plane through the angle space: ``plane`` names the two angles (1-based: θ1 is 1) the window's
+    θ1 and θ2 axes sweep (with ``omega1``/``omega2`` their start velocities), ``fixed`` the
+    start angles of the others (n − 2 radians, default 0), every other velocity 0.
+    For two links ``masses``/``lengths`` may stand for ``m1, m2``/``l1, l2``.
     ``dt`` is an upper bound: the run uses ``t_max / ceil(t_max / dt)``.
     ``fast_math`` compiles the flip kernels with CUDA fast math (approximate sin/cos
     and division; about 10× the float32 error, see docs/performance.md).
@@ -171,14 +182,23 @@ class RunParams:
     # With them --dt sets only the progress granularity.
     rtol: float | None = None
     atol: float | None = None
+    masses: tuple = ()
+    lengths: tuple = ()
+    plane: tuple = (1, 2)
+    fixed: tuple = ()
+    # two-link systems: integrate the equations generated from the Lagrangian instead of the
+    # hand-written kernels (the check of one against the other; systems of more links always are)
+    generated: bool = False
 
     def __post_init__(self):
         set_ = functools.partial(object.__setattr__, self)
-        set_("model", _choice("model", self.model, tuple(MODELS)))
+        model = ALIASES.get(self.model, self.model) if isinstance(self.model, str) else self.model
+        set_("model", _choice("model", model, tuple(SYSTEMS)))
+        self._links(set_)
         set_("integrator", _choice("integrator", self.integrator, tuple(SOLVERS)))
         set_("precision", _choice("precision", self.precision, PRECISIONS))
         set_("time_unit", _choice("time_unit", self.time_unit, TIME_UNITS))
-        for name in ("energy_skip", "fast_math"):
+        for name in ("energy_skip", "fast_math", "generated"):
             set_(name, _flag(name, getattr(self, name)))
         default_rtol = 1e-5 if self.precision == "float32" else 1e-8
         if SOLVERS[self.integrator].adaptive:
@@ -228,9 +248,106 @@ class RunParams:
                          "lower t_max")
         self._check_coefficients()
 
+    def _links(self, set_) -> None:
+        """Check and normalise ``masses``, ``lengths``, ``plane`` and ``fixed`` for the system's n."""
+        n = SYSTEMS[self.model].n
+        for name in ("masses", "lengths", "plane", "fixed"):
+            v = getattr(self, name)
+            if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
+                raise _error(name, f"expected a sequence of numbers, got {v!r}")
+            set_(name, tuple(v))
+        for name, first in (("masses", "m"), ("lengths", "l")):
+            v = getattr(self, name)
+            if not v:
+                if n > 2:  # the first two links from m1, m2 (l1, l2), the others 1
+                    set_(name, (_positive(first + "1", getattr(self, first + "1")),
+                                _positive(first + "2", getattr(self, first + "2"))) + (1.0,) * (n - 2))
+                continue
+            if len(v) != n:
+                raise _error(name, f"{self.model} has {n} links: give {n} {name}, got {len(v)}")
+            vals = tuple(_positive(name, x) for x in v)
+            set_(name, vals if n > 2 else ())
+            set_(first + "1", vals[0])
+            set_(first + "2", vals[1])
+        if n > 2:
+            m, l = self.masses, self.lengths
+            for name, v in (("masses", m), ("lengths", l)):
+                r = max(v) / min(v)
+                if r > MASS_RANGE[1]:
+                    raise _error(name, f"the {name} span a factor {r:.3g}, beyond {MASS_RANGE[1]:.3g}: give them "
+                                 "nearer each other")
+            if min(m) < np.finfo(np.float64).tiny:
+                raise _error("masses", "a mass is below the smallest normal float64: give the masses in a larger unit")
+        sw = self.plane
+        if len(sw) != 2 or any(isinstance(a, (bool, np.bool_)) or not isinstance(a, numbers.Integral) for a in sw) \
+                or not all(1 <= a <= n for a in sw) or sw[0] == sw[1]:
+            raise _error("plane", f"expected two different angles 1 … {n} of {self.model}, got {sw!r}")
+        set_("plane", (int(sw[0]), int(sw[1])))
+        if n == 2 and self.plane != (1, 2):
+            raise _error("plane", "a two-link map sweeps (θ1, θ2): 1,2")
+        fx = self.fixed
+        if fx and len(fx) != n - 2:
+            raise _error("fixed", f"{self.model} has {n - 2} angle(s) besides the swept two: give {n - 2}, got {len(fx)}")
+        fx = tuple(_finite("fixed", a) for a in fx) if fx else ()
+        if any(not -math.pi < a < math.pi for a in fx):
+            raise _error("fixed", f"fixed angles must lie inside (−π, π), got {fx!r}")
+        set_("fixed", fx if any(a != 0.0 for a in fx) else ())
+
+    @property
+    def system(self):
+        """The :class:`~dpwarp.systems.System` this run integrates."""
+        return SYSTEMS[self.model]
+
+    @property
+    def two_link(self) -> bool:
+        """True for the two-link systems (hand-written kernels; every map kind)."""
+        return self.system.n == 2
+
+    def system_values(self) -> dict:
+        """The system's parameters in integration units (``{name: float}``): lengths / l1 and
+        g = 1 for ``natural``; masses as given, or / m1 where m1 lies outside :data:`MASS_RANGE`."""
+        n = self.system.n
+        if n == 2:
+            return dict(zip(("m1", "m2", "l1", "l2", "g"), self.physical_constants()))
+        scale = mass_scale(self.masses[0])
+        out = {f"m{i + 1}": m * scale for i, m in enumerate(self.masses)}
+        if self.time_unit == "natural":
+            out.update({f"l{i + 1}": x / self.lengths[0] for i, x in enumerate(self.lengths)}, g=1.0)
+        else:
+            out.update({f"l{i + 1}": x for i, x in enumerate(self.lengths)}, g=self.g)
+        return out
+
+    @property
+    def axis_names(self) -> tuple[str, str]:
+        """ASCII names of the angles the window's axes sweep (``theta1``, ``theta3``)."""
+        return tuple(f"theta{a}" for a in self.plane)
+
+    def physics_label(self) -> str:
+        """One line naming the system and its parameters (ASCII), for logs and figures."""
+        if self.two_link:
+            gen = " (generated)" if self.generated else ""
+            return f"{self.model} model{gen}  m1={self.m1:g} m2={self.m2:g} l1={self.l1:g} l2={self.l2:g}"
+        n = self.system.n
+        fixed = self.start_state()
+        others = ", ".join(f"theta{i + 1}={fixed[i]:g}" for i in range(n) if i + 1 not in self.plane)
+        return (f"{self.model}  m={','.join(f'{x:g}' for x in self.masses)} l={','.join(f'{x:g}' for x in self.lengths)}"
+                f"  plane {self.axis_names[0]},{self.axis_names[1]} ({others})")
+
+    def start_state(self) -> np.ndarray:
+        """The start every pixel shares before the swept angles are set: float64 (2n,), the fixed
+        angles in the coordinates not swept, zeros elsewhere."""
+        n = self.system.n
+        y = np.zeros(2 * n)
+        others = [i for i in range(n) if i + 1 not in self.plane]
+        for i, a in zip(others, self.fixed or (0.0,) * len(others)):
+            y[i] = a
+        return y
+
     def _check_coefficients(self) -> None:
         """Refuse physical constants whose equations cannot be evaluated in the run's precision
         (with the masses of :func:`integration_masses`), naming the option to change."""
+        if not self.two_link:
+            return
         consts = self.physical_constants()
         why = check_coefficients(self.model, self.precision, consts)
         if why is None:
@@ -288,7 +405,15 @@ class RunParams:
         return (self.center2 - self.span2, self.center2 + self.span2)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The fields as a dict; the fields of systems of more than two links are left out
+        where they hold their defaults, so two-link runs keep the keys they always had."""
+        d = dataclasses.asdict(self)
+        for name, default in (("masses", ()), ("lengths", ()), ("plane", (1, 2)), ("fixed", ()), ("generated", False)):
+            if d[name] == default:
+                del d[name]
+            elif isinstance(d[name], tuple):
+                d[name] = list(d[name])
+        return d
 
     def replace(self, **changes) -> "RunParams":
         return dataclasses.replace(self, **changes)

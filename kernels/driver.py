@@ -82,11 +82,11 @@ import warp as wp
 from .embedded import StepControl, dense_eval_for, propose_step
 from .grid import TileGrid, initial_state
 from .layout import block_pixel, loop_pixel
-from .models import PendulumParams, coefficient_rhs
+from .models import Model, PendulumParams
 from .observer import FIXED_CLOCK, Observer, StepClock, adaptive_step_time
 from .options import KernelOptions, module_options
 from .status import ACTIVE, NONFINITE, STEP_LIMIT
-from .systems import CONTROLLED, SYSTEMS, system_rhs, system_step
+from .systems import CONTROLLED, system_dims, system_rhs, system_step
 
 def _struct(name: str, fields: dict):
     cls = type(name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": name})
@@ -94,17 +94,18 @@ def _struct(name: str, fields: dict):
 
 
 @functools.lru_cache(maxsize=None)
-def step_args(scalar, adaptive: bool = False):
-    """``StepArgs`` struct.  Fixed steps: ``params`` (PendulumParams), ``h`` (scalar, time
+def step_args(scalar, adaptive: bool = False, params_struct=PendulumParams, tag: str = ""):
+    """``StepArgs`` struct.  Fixed steps: ``params`` (the model's ``Params``, ``tag`` its name
+    where it is not :class:`~dpwarp.kernels.models.PendulumParams`), ``h`` (scalar, time
     units), ``step0`` (int64, global step of the launch's start), ``n_steps`` (int32 budget),
     ``n_total`` (int64).  Adaptive: ``params``, ``ctl`` (StepControl), ``t_seg`` (float64 time:
     the launch's budget, attempts while ``t < t_seg``), ``t_end`` (float64, t_max)."""
     if adaptive:
-        return _struct(f"AdaptiveStepArgs_{scalar.__name__}", {
-            "params": PendulumParams, "ctl": StepControl, "t_seg": wp.float64, "t_end": wp.float64,
+        return _struct(f"AdaptiveStepArgs_{scalar.__name__}{tag}", {
+            "params": params_struct, "ctl": StepControl, "t_seg": wp.float64, "t_end": wp.float64,
         })
-    return _struct(f"StepArgs_{scalar.__name__}", {
-        "params": PendulumParams, "h": scalar, "step0": wp.int64, "n_steps": wp.int32, "n_total": wp.int64,
+    return _struct(f"StepArgs_{scalar.__name__}{tag}", {
+        "params": params_struct, "h": scalar, "step0": wp.int64, "n_steps": wp.int32, "n_total": wp.int64,
     })
 
 
@@ -158,14 +159,19 @@ class SolverHooks:
     event_rhs: int = 0
 
     @classmethod
-    def of(cls, solver, system: str, trig: str) -> "SolverHooks":
+    def of(cls, solver, system: str, trig: str, model=None) -> "SolverHooks":
         """The hooks of ``solver`` (a :class:`~dpwarp.kernels.solvers.Solver`: its builders,
-        constant-step or adaptive as it says) stepping ``system`` with ``trig``'s sin/cos."""
+        constant-step or adaptive as it says) stepping ``system`` of ``model`` (None: a two-link
+        model) with ``trig``'s sin/cos."""
+        if isinstance(model, Model):
+            model = None  # the two-link form: the same functions for both hand-written models
         if not solver.adaptive:
-            return cls(step=system_step(system, solver, trig))
-        dim, pend = SYSTEMS[system]
-        rhs = system_rhs(system, trig)
-        return cls(attempt=solver.build_attempt(rhs, dim, CONTROLLED[system]), dense=solver.build_dense(rhs, dim),
+            return cls(step=system_step(system, solver, trig, model))
+        dim, pend = _dims(system, model)
+        rhs = system_rhs(system, trig, model)
+        width = 4 if model is None else model.dim
+        return cls(attempt=solver.build_attempt(rhs, dim, CONTROLLED[system], width),
+                   dense=solver.build_dense(rhs, dim),
                    rhs=rhs, dense_rows=solver.dense_rows,
                    attempt_rhs=solver.rhs_evaluations * pend, event_rhs=solver.event_evaluations * pend)
 
@@ -247,8 +253,33 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
     end; ``ts.counter[0]`` must hold ``threads × lanes`` (the first pixel left for refill),
     and where :attr:`MapKernels.listed`, ``ts.order`` the list of the pixels left active.
     """
-    opt = options.resolved(integrator, scalar, device_kind, SYSTEMS[observer.system][0])
+    opt = options.resolved(integrator, scalar, device_kind, system_dims(observer.system, model)[0])
     return _make_map_kernels(model, integrator, scalar, observer, device_kind, opt)
+
+
+def _dims(system: str, model) -> tuple[int, int]:
+    """:func:`~dpwarp.kernels.systems.system_dims` (None: a two-link model)."""
+    if model is None:
+        from .models import POINT
+
+        model = POINT
+    return system_dims(system, model)
+
+
+def _step_args(scalar, adaptive, model):
+    if model.Params is PendulumParams:
+        return step_args(scalar, adaptive)
+    return step_args(scalar, adaptive, model.Params, "_" + model.name)
+
+
+@functools.lru_cache(maxsize=None)
+def start_plane(dim: int):
+    """``StartPlane`` struct of a model with ``dim`` = 2n > 4: where the map's plane lies in its
+    state space.  ``base`` vector(dim, float64): the start of every pixel (radians, radians per
+    time unit); ``axis1``, ``axis2`` int32: the coordinates (0-based) the tile's grid sweeps as
+    its θ1 and θ2 (their velocities are the grid's ω1, ω2)."""
+    return _struct(f"StartPlane_{dim}", {"base": wp.types.vector(dim, wp.float64), "axis1": wp.int32,
+                                         "axis2": wp.int32})
 
 
 def _clock(integrator) -> StepClock:
@@ -259,33 +290,57 @@ def _clock(integrator) -> StepClock:
 
 @functools.lru_cache(maxsize=None)
 def _start_kernel(model, scalar, observer, trig, adaptive):
-    dim, _ = SYSTEMS[observer.system]
+    dim, _ = system_dims(observer.system, model)
     TS = tile_state(scalar, dim, observer.nv, adaptive)
     start = observer.build(model, scalar, trig, FIXED_CLOCK).start  # (start does not use the clock)
+    Params = model.Params
+    if model.dim == 4:
+
+        @wp.kernel(enable_backward=False, module="unique")
+        def map_start(grid: TileGrid, params: Params, op: observer.Params, ts: TS):
+            r, c = wp.tid()
+            z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
+            ts.z[r, c] = z
+            ts.ov[r, c] = o
+            ts.status[r, c] = st
+            ts.steps[r, c] = 0
+
+        return map_start
+
+    n = model.n
+    Plane = start_plane(model.dim)
 
     @wp.kernel(enable_backward=False, module="unique")
-    def map_start(grid: TileGrid, params: PendulumParams, op: observer.Params, ts: TS):
+    def map_start_plane(grid: TileGrid, params: Params, op: observer.Params, ts: TS, plane: Plane):
         r, c = wp.tid()
-        z, o, st = start(op, params, initial_state(grid, r, c, wp.float64(0.0)))
+        g = initial_state(grid, r, c, wp.float64(0.0))
+        y0 = plane.base
+        y0[plane.axis1] = g[0]
+        y0[plane.axis2] = g[1]
+        y0[wp.static(n) + plane.axis1] = g[2]
+        y0[wp.static(n) + plane.axis2] = g[3]
+        z, o, st = start(op, params, y0)
         ts.z[r, c] = z
         ts.ov[r, c] = o
         ts.status[r, c] = st
         ts.steps[r, c] = 0
 
-    return map_start
+    return map_start_plane
 
 
 @functools.lru_cache(maxsize=None)
 def _clock_kernel(model, integrator, scalar, system, nv, trig):
-    dim, pend = SYSTEMS[system]
+    dim, pend = system_dims(system, model)
     TS = tile_state(scalar, dim, nv, True)
-    rhs = system_rhs(system, trig)
-    initial_step = integrator.build_initial_step(coefficient_rhs(trig))
+    two_link = model.dim == 4
+    rhs = system_rhs(system, trig, None if isinstance(model, Model) else model)
+    initial_step = integrator.build_initial_step(model.coefficient_rhs(trig), model.dim)
     coefficient_vector = model.coefficient_vector
     vec = wp.types.vector(dim, scalar)
+    Params = model.Params
 
     @wp.kernel(enable_backward=False, module="unique")
-    def clock_start(params: PendulumParams, ctl: StepControl, t_end: wp.float64, ts: TS):
+    def clock_start(params: Params, ctl: StepControl, t_end: wp.float64, ts: TS):
         r, c = wp.tid()
         z = ts.z[r, c]
         ts.t[r, c] = wp.float64(0.0)
@@ -299,10 +354,13 @@ def _clock_kernel(model, integrator, scalar, system, nv, trig):
             f = rhs(z, kv)
             rtol = scalar(ctl.rtol)
             atol = scalar(ctl.atol)
-            for g in range(wp.static(pend)):  # (a twin's two pendulums: the shorter step)
-                y = wp.vector(z[4 * g], z[4 * g + 1], z[4 * g + 2], z[4 * g + 3])
-                fy = wp.vector(f[4 * g], f[4 * g + 1], f[4 * g + 2], f[4 * g + 3])
-                h0 = wp.min(wp.float64(initial_step(y, fy, kv, rtol, atol, scalar(t_end))), h0)
+            if wp.static(two_link):
+                for g in range(wp.static(pend)):  # (a twin's two pendulums: the shorter step)
+                    y = wp.vector(z[4 * g], z[4 * g + 1], z[4 * g + 2], z[4 * g + 3])
+                    fy = wp.vector(f[4 * g], f[4 * g + 1], f[4 * g + 2], f[4 * g + 3])
+                    h0 = wp.min(wp.float64(initial_step(y, fy, kv, rtol, atol, scalar(t_end))), h0)
+            else:  # a plain state of 2n components
+                h0 = wp.min(wp.float64(initial_step(z, f, kv, rtol, atol, scalar(t_end))), h0)
             n = 2 * wp.static(pend)
         ts.f[r, c] = f
         ts.h[r, c] = h0
@@ -313,18 +371,20 @@ def _clock_kernel(model, integrator, scalar, system, nv, trig):
 
 @functools.lru_cache(maxsize=None)
 def _make_map_kernels(model, integrator, scalar, observer, kind, opt):
-    dim, pend = SYSTEMS[observer.system]
+    dim, pend = system_dims(observer.system, model)
     nv = observer.nv
     adaptive = integrator.adaptive
-    SA = step_args(scalar, adaptive)
+    SA = _step_args(scalar, adaptive, model)
     TS = tile_state(scalar, dim, nv, adaptive)
     funcs = observer.build(model, scalar, opt.trig, _clock(integrator))
-    solver = SolverHooks.of(integrator, observer.system, opt.trig)
+    solver = SolverHooks.of(integrator, observer.system, opt.trig, model)
     coefficient_vector = model.coefficient_vector
+    # a checkpoint may move z (the FTLE renormalisation): its FSAL slope is then recomputed
+    renormed = adaptive and observer.system != "plain"
     if _one_pixel(opt, kind):
-        run = _pixels(solver, funcs, scalar, dim, nv, pend, _patch(opt, kind), opt.refill, adaptive)
+        run = _pixels(solver, funcs, scalar, dim, nv, pend, _patch(opt, kind), opt.refill, adaptive, renormed)
     else:
-        run = _lanes(solver, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill, adaptive)
+        run = _lanes(solver, funcs, scalar, dim, nv, pend, opt.lanes, opt.lane_rows, opt.refill, adaptive, renormed)
 
     @wp.kernel(enable_backward=False, module="unique", module_options=module_options(opt, scalar),
                cuda_max_registers=opt.cuda_registers or None)
@@ -435,7 +495,7 @@ def _storer(pend, adaptive):
     return store
 
 
-def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
+def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive, renormed):
     """One pixel per thread (CUDA; the CPU with ``lanes=1``), taking more pixels with ``refill``.
 
     One flat loop of steps: each pass steps the thread's current pixel (one attempt of an
@@ -450,7 +510,6 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
     step = solver.step
     attempt, dense, sys_rhs = solver.attempt, solver.dense, solver.rhs
     attempt_rhs, event_rhs = solver.attempt_rhs, solver.event_rhs
-    renormed = adaptive and dim > 4  # a checkpoint may move z: its FSAL slope is recomputed
     vec = wp.types.vector(dim, scalar)
     fmat = wp.types.matrix((solver.dense_rows, dim), scalar)
 
@@ -580,7 +639,7 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive):
     return run
 
 
-def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
+def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive, renormed):
     """A patch of ``L`` pixels per CPU thread in lock step; finished lanes take new pixels.
 
     The lane state is a (dim, L) matrix, component-major: once the step is inlined for
@@ -596,7 +655,6 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive):
     step = solver.step
     attempt, dense, sys_rhs = solver.attempt, solver.dense, solver.rhs
     attempt_rhs, event_rhs = solver.attempt_rhs, solver.event_rhs
-    renormed = adaptive and dim > 4
     pw = L // lane_rows
     vec = wp.types.vector(dim, scalar)
     ovec = wp.types.vector(nv, wp.float64)

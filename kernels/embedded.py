@@ -288,16 +288,22 @@ class StepController:
         return s
 
 
-@wp.func(inline=True)
-def _rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any, j0: int):
-    """``Σ_j (ev_j / (atol + rtol·max(|y0_j|, |y1_j|)))²`` over the 4 components ``j0 … j0 + 3``
-    (one pendulum of a system's state; not yet /4)."""
-    acc = type(rtol)(0.0)
-    for j in range(4):
-        sc = atol + rtol * wp.max(wp.abs(y0[j0 + j]), wp.abs(y1[j0 + j]))
-        q = ev[j0 + j] / sc
-        acc = acc + q * q
-    return acc
+@functools.lru_cache(maxsize=None)
+def _rms_scaled_of(width: int):
+    """``rms_scaled(ev, y0, y1, rtol, atol, j0)``: ``Σ_j (ev_j / (atol + rtol·max(|y0_j|, |y1_j|)))²``
+    over the ``width`` components ``j0 … j0 + width − 1`` (one pendulum of a system's state, 2n
+    components; not yet divided by ``width``)."""
+
+    @wp.func(inline=True)
+    def rms_scaled(ev: Any, y0: Any, y1: Any, rtol: Any, atol: Any, j0: int):
+        acc = type(rtol)(0.0)
+        for j in range(wp.static(width)):
+            sc = atol + rtol * wp.max(wp.abs(y0[j0 + j]), wp.abs(y1[j0 + j]))
+            q = ev[j0 + j] / sc
+            acc = acc + q * q
+        return acc
+
+    return rms_scaled
 
 
 @functools.lru_cache(maxsize=None)
@@ -326,16 +332,18 @@ def _build_stages(tab: EmbeddedTableau, rhs, dim: int = 4):
 
 
 @functools.lru_cache(maxsize=None)
-def build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
+def build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1, width: int = 4):
     """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` of the pair ``tab`` for
     ``rhs(y, p)`` on states of ``dim`` components.
 
     ``f0 = rhs(y, p)``; ``y1`` the propagated solution, ``f1 = rhs(y1, p)`` (FSAL),
     ``err2`` the *square* of the scaled error norm (accept when ≤ 1; +inf when a
     controlled component of ``y1`` is not finite): no square root, so the CPU lanes stay
-    free of calls.  Hairer's RMS over each of the first ``groups`` pendulums (components
-    0–3, 4–7), the largest; later components (a tangent vector) are not controlled.
+    free of calls.  Hairer's RMS over each of the first ``groups`` pendulums (``width`` = 2n
+    components each: 0–3, 4–7 for two links), the largest; later components (a tangent
+    vector) are not controlled.
     """
+    _rms_scaled = _rms_scaled_of(width)
     s = tab.stages
     b = tab.b
     fsal = tab.fsal
@@ -371,17 +379,17 @@ def build_attempt(tab: EmbeddedTableau, rhs, dim: int = 4, groups: int = 1):
             if wp.static(two):
                 # Hairer's DOP853 estimate: e5 (order 5) damped by e3 (order 3) so that the
                 # result behaves as h⁸; |h| ‖e5‖² / sqrt(4 (‖e5‖² + 0.01 ‖e3‖²))
-                n5 = _rms_scaled(ev, y, y1, rtol, atol, 4 * g)
-                n3 = _rms_scaled(ev3, y, y1, rtol, atol, 4 * g)
+                n5 = _rms_scaled(ev, y, y1, rtol, atol, wp.static(width) * g)
+                n3 = _rms_scaled(ev3, y, y1, rtol, atol, wp.static(width) * g)
                 den = n5 + type(h)(0.01) * n3
-                e = wp.where(den > zero, h * h * n5 * n5 / (type(h)(4.0) * den), zero)
+                e = wp.where(den > zero, h * h * n5 * n5 / (type(h)(wp.static(float(width))) * den), zero)
             else:
-                e = h * h * _rms_scaled(ev, y, y1, rtol, atol, 4 * g) * type(h)(0.25)
+                e = h * h * _rms_scaled(ev, y, y1, rtol, atol, wp.static(width) * g) * type(h)(wp.static(1.0 / width))
             err = wp.max(err, e)
         # selects, no branch (the CPU lanes inline this); x·0 is 0 for finite x, NaN otherwise;
         # over the controlled components (a tangent vector's overflow is the observer's business)
         chk = err * zero
-        for j in range(wp.static(4 * groups)):
+        for j in range(wp.static(width * groups)):
             chk = chk + y1[j] * zero
         fin = chk == zero
         return y1, f1, wp.where(fin, err, type(h)(wp.inf))
@@ -491,26 +499,34 @@ def make_dense_crossing(dense_eval):
     return dense_crossing
 
 
-@wp.func
-def _rms4(v: Any, sc: Any):
-    acc = type(v[0])(0.0)
-    for j in range(4):
-        q = v[j] / sc[j]
-        acc = acc + q * q
-    return wp.sqrt(acc * type(v[0])(0.25))
+@functools.lru_cache(maxsize=None)
+def _rms_of(width: int):
+    """``rms(v, sc)``: the RMS of ``v_j / sc_j`` over the first ``width`` components."""
+
+    @wp.func
+    def rms(v: Any, sc: Any):
+        acc = type(v[0])(0.0)
+        for j in range(wp.static(width)):
+            q = v[j] / sc[j]
+            acc = acc + q * q
+        return wp.sqrt(acc * type(v[0])(wp.static(1.0 / width)))
+
+    return rms
 
 
 @functools.lru_cache(maxsize=None)
-def build_initial_step(error_order: int, rhs):
+def build_initial_step(error_order: int, rhs, width: int = 4):
     """``@wp.func initial_step(y, f0, p, rtol, atol, t_span) -> h0`` (time units) for a pair whose
-    error estimate behaves as h^(error_order+1): Hairer's / SciPy's rule, one rhs evaluation."""
+    error estimate behaves as h^(error_order+1): Hairer's / SciPy's rule, one rhs evaluation,
+    on one pendulum's state of ``width`` (2n) components."""
     inv = 1.0 / (error_order + 1)
+    _rms4 = _rms_of(width)
 
     @wp.func
     def initial_step(y: Any, f0: Any, p: Any, rtol: Any, atol: Any, t_span: Any):
         # Hairer, Nørsett & Wanner §II.4 as in SciPy's select_initial_step
         sc = type(y)()
-        for j in range(4):
+        for j in range(wp.static(width)):
             sc[j] = atol + wp.abs(y[j]) * rtol
         d0 = _rms4(y, sc)
         d1 = _rms4(f0, sc)

@@ -17,6 +17,7 @@ one-pixel-per-thread form that ``tests/test_optimised_kernels.py`` checks them a
 """
 
 
+import functools
 from typing import Any
 
 import warp as wp
@@ -83,6 +84,42 @@ def flip_fraction(yc: Any, yn: Any, h: Any):
     return s
 
 
+@functools.lru_cache(maxsize=None)
+def flip_fraction_of(n: int):
+    """:func:`flip_fraction` for a state of ``n`` angles and ``n`` velocities (n = 2: that function)."""
+    if n == 2:
+        return flip_fraction
+
+    @wp.func
+    def flip_fraction_n(yc: Any, yn: Any, h: Any):
+        pi = type(h)(wp.pi)
+        s = type(h)(1.0)
+        for i in range(wp.static(n)):
+            if wp.abs(yn[i]) >= pi:
+                s = wp.min(s, hermite_crossing(yc[i], yn[i], h * yc[i + wp.static(n)], h * yn[i + wp.static(n)],
+                                               wp.sign(yn[i]) * pi))
+        return s
+
+    return flip_fraction_n
+
+
+@functools.lru_cache(maxsize=None)
+def finite_flag_of(dim: int):
+    """:func:`finite_flag` over all ``dim`` components (dim = 4: that function)."""
+    if dim == 4:
+        return finite_flag
+
+    @wp.func(inline=True)
+    def finite_flag_n(z: Any):
+        zero = type(z[0])(0.0)
+        acc = z[0] * zero
+        for j in range(1, wp.static(dim)):
+            acc = acc + z[j] * zero
+        return wp.where(acc == zero, 1, 0)
+
+    return finite_flag_n
+
+
 @wp.struct
 class FlipParams:
     """``e_flip``: energy below which a start cannot flip (float64, model energy unit; −inf: no skip)."""
@@ -99,7 +136,7 @@ def finite_flag(z: Any):
 
 
 class FlipObserver(Observer):
-    """Flip time: the first crossing of |θ1| or |θ2| = π, the time by the Hermite root."""
+    """Flip time: the first crossing of any |θ_i| = π, the time by the Hermite root."""
 
     system = "plain"
     nv = 1
@@ -112,18 +149,31 @@ class FlipObserver(Observer):
 FLIP = FlipObserver("flip")
 
 
-def _flip_fraction(clock):
+def _flip_fraction(clock, n: int = 2):
     """``@wp.func fraction(F, z0, z1, h)``: where in the step ``z0 → z1`` an arm reaches ±π:
     the Hermite root for fixed steps, the root of the pair's dense output ``F`` (order 4 or
-    7, as accurate as the solution) for adaptive ones."""
+    7, as accurate as the solution) for adaptive ones; ``n`` angles."""
     if not clock.adaptive:
+        fraction = flip_fraction_of(n)
 
         @wp.func
         def hermite_fraction(F: Any, z0: Any, z1: Any, h: Any):
-            return flip_fraction(z0, z1, h)
+            return fraction(z0, z1, h)
 
         return hermite_fraction
     crossing = make_dense_crossing(clock.dense_eval)
+    if n != 2:
+
+        @wp.func
+        def dense_fraction_n(F: Any, z0: Any, z1: Any, h: Any):
+            pi = type(h)(wp.pi)
+            x = type(h)(1.0)
+            for i in range(wp.static(n)):
+                if wp.abs(z1[i]) >= pi:
+                    x = wp.min(x, crossing(F, z0[i], i, wp.sign(z1[i]) * pi))
+            return x
+
+        return dense_fraction_n
 
     @wp.func
     def dense_fraction(F: Any, z0: Any, z1: Any, h: Any):
@@ -139,6 +189,8 @@ def _flip_fraction(clock):
 
 
 def _flip_funcs(model, scalar, clock):
+    if model.n != 2:
+        return _flip_funcs_n(model, scalar, clock)
     time_at = clock.time_at
     fraction = _flip_fraction(clock)
     energy = model.energy
@@ -160,6 +212,56 @@ def _flip_funcs(model, scalar, clock):
         pi = scalar(wp.pi)
         up = wp.where(wp.abs(z1[0]) >= pi, 1, 0) | wp.where(wp.abs(z1[1]) >= pi, 1, 0)
         code = wp.where(up != 0, FLIPPED, wp.where(finite_flag(z1) != 0, ACTIVE, NONFINITE))
+        return ov, code
+
+    @wp.func
+    def resolve(op: FlipParams, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64, h: Any,
+                code: int):
+        o = ov
+        if code == FLIPPED:
+            o[0] = time_at(index, t0, h, fraction(F, z0, z1, h))
+        return o
+
+    @wp.func
+    def finish(op: FlipParams, ov: Any, z: Any):
+        return ov, NO_FLIP
+
+    return ObserverHooks.of(start, finish, observe=observe, resolve=resolve)
+
+
+def _flip_funcs_n(model, scalar, clock):
+    """The flip observer of a model of ``n`` angles: the first time any |θ_i| reaches π."""
+    n, dim = model.n, model.dim
+    time_at = clock.time_at
+    fraction = _flip_fraction(clock, n)
+    finite = finite_flag_of(dim)
+    energy = model.energy
+    vec = wp.types.vector(dim, scalar)
+    vec64 = wp.types.vector(dim, wp.float64)
+    ovec = wp.types.vector(1, wp.float64)
+
+    @wp.func
+    def start(op: FlipParams, p: Any, y0: Any):
+        z = vec()
+        y = vec64()
+        for j in range(wp.static(dim)):
+            z[j] = scalar(y0[j])
+        for j in range(wp.static(n)):  # the angles as rounded to the run's precision
+            y[j] = wp.float64(z[j])
+            y[j + wp.static(n)] = y0[j + wp.static(n)]
+        # energy in float64 whatever the run's precision: the skip must be exact
+        st = ACTIVE
+        if energy(y, p) < op.e_flip:
+            st = LOW_ENERGY
+        return z, ovec(wp.float64(0.0)), st
+
+    @wp.func(inline=True)
+    def observe(op: FlipParams, ov: Any, z0: Any, z1: Any, kv: Any):
+        pi = scalar(wp.pi)
+        up = int(0)
+        for i in range(wp.static(n)):
+            up = up | wp.where(wp.abs(z1[i]) >= pi, 1, 0)
+        code = wp.where(up != 0, FLIPPED, wp.where(finite(z1) != 0, ACTIVE, NONFINITE))
         return ov, code
 
     @wp.func

@@ -430,6 +430,16 @@ class Model:
 
         return coefficient_vector
 
+    dim = 4
+
+    def coefficient_rhs(self, trig: str = "native"):
+        """``@wp.func rhs(y, k)`` on :attr:`coefficient_vector`'s ``k`` (the two-link form, shared by both models)."""
+        return coefficient_rhs(trig)
+
+    def coefficient_energy(self, trig: str = "native"):
+        """``@wp.func energy(y, k)`` on :attr:`coefficient_vector`'s ``k``."""
+        return coefficient_energy(trig)
+
     def host_coefficients(self, m1: float, m2: float, l1: float, l2: float, g: float) -> tuple:
         """``(a, b, c, d, e)`` in Python float64: the device function itself, run on the host."""
         p = PendulumParams()

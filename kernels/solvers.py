@@ -129,20 +129,20 @@ class Solver(abc.ABC):
         """``step(z, h, p)`` of the 8-vector ``z = (y, v)``: state and tangent vector together."""
         return self.build(rhs_tangent, 8)
 
-    def build_attempt(self, rhs, dim: int = 4, groups: int = 1):
+    def build_attempt(self, rhs, dim: int = 4, groups: int = 1, width: int = 4):
         """``@wp.func attempt(y, f0, h, p, rtol, atol) -> (y1, f1, err2)`` (adaptive)."""
         self._requires(True, "error estimate")
-        return embedded.build_attempt(self.tableau, rhs, dim, groups)
+        return embedded.build_attempt(self.tableau, rhs, dim, groups, width)
 
     def build_dense(self, rhs, dim: int = 4):
         """``@wp.func dense(y, f0, h, p) -> F`` (:attr:`dense_rows` × dim), a step's dense output (adaptive)."""
         self._requires(True, "dense output")
         return embedded.build_dense(self.tableau, rhs, dim)
 
-    def build_initial_step(self, rhs):
+    def build_initial_step(self, rhs, width: int = 4):
         """``@wp.func initial_step(y, f0, p, rtol, atol, t_span) -> h0`` (adaptive; one rhs evaluation)."""
         self._requires(True, "initial step rule")
-        return embedded.build_initial_step(self.tableau.error_order, rhs)
+        return embedded.build_initial_step(self.tableau.error_order, rhs, width)
 
     @property
     def dense_rows(self) -> int:

@@ -144,7 +144,7 @@ def saved_atlas(tmp_path_factory):
     (["--res", "8"], "--res"),
     (["--map", "ftle"], "--map"),
     (["--delta0", "1e-6"], "--delta0"),
-    (["--model", "point"], "--model"),
+    (["--model", "point"], "--system"),  # --model: the former name of --system
 ])
 def test_from_data_refuses_compute_options(saved_atlas, args, option, tmp_path, capsys):
     _one_line_exit_2(atlas_entry, ["--from-data", str(saved_atlas), *args, "--out", str(tmp_path / "x"), "--quiet"],

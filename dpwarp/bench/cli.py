@@ -7,7 +7,8 @@ kernel on the same grid; accuracy of each at a short horizon; a resolution sweep
 per pixel-step and peak memory), drawn in OUT.png.  ``--suite variants``: the kernel's
 options one at a time, launch sizes, lane efficiency of patch shapes.  ``--suite
 adaptive``: the cost of a reference-grade flip map, RK4 against the adaptive pairs at
-equal flip-time accuracy.  See docs/performance.md.
+equal flip-time accuracy.  ``--suite systems``: the flip map of every built-in system, the
+two-link ones hand-written and generated.  See docs/performance.md.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from ..cli.common import CleanParser, EXIT_FAULT, run_cli
 
 SUITE_HELP = ("main: dpwarp against the baselines, every precision, integrator and model, a resolution sweep; "
               "variants: the kernel's options one at a time; adaptive: RK4 against the adaptive pairs at equal "
-              "accuracy (default %(default)s)")
+              "accuracy; systems: the flip map of every system, hand-written against generated equations "
+              "(default %(default)s)")
 
 
 def build_parser() -> CleanParser:

@@ -35,7 +35,7 @@ from . import adaptive, baselines, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
 PROG = "dpwarp bench"
-SUITES = ("main", "variants", "adaptive")
+SUITES = ("main", "variants", "adaptive", "systems")
 
 
 @dataclasses.dataclass
@@ -67,6 +67,11 @@ class Settings:
     adaptive_t_max: float = 30.0
     adaptive_target: float = 1e-8  # largest flip-time error allowed on the trusted pixels
     adaptive_methods: tuple = ("rk4", "dopri54", "dop853")
+    # systems suite: the flip map of every built-in system (rk4), the two-link ones hand-written
+    # and generated from the Lagrangian, in one run
+    systems_res_cpu: int = 128
+    systems_res_cuda: int = 1024
+    systems_t_max: float = 20.0
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
@@ -143,6 +148,7 @@ class Bench:
         self.variants: list[dict] = []
         self.divergence: list[dict] = []
         self.adaptive: list[dict] = []
+        self.systems: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -474,6 +480,8 @@ class Bench:
                     self.section(name, fn, d)
             elif self.s.suite == "adaptive":
                 self.section("adaptive", self.adaptive_rows, d)
+            elif self.s.suite == "systems":
+                self.section("systems", self.system_rows, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
@@ -493,6 +501,42 @@ class Bench:
         self.adaptive.append(dict(device=device, device_name=devices.describe(device), res=res, t_max=base.t_max,
                                   model=base.model, precision=base.precision, target=self.s.adaptive_target,
                                   trusted_pixels=trusted, rows=[dataclasses.asdict(r) for r in rows]))
+
+    # ------------------------------------------------------------------ systems
+
+    def system_rows(self, device: str) -> None:
+        """The flip map of every built-in system on the standard window (rk4, at rest): the
+        two-link systems with their hand-written kernels and with the equations generated from
+        their Lagrangians (the ratio is ``generated_over_hand``), the chains of 3-5 links on
+        the plane (θ1, θ2) with the others at 0.  Each run is the median of the repeats."""
+        from ..systems import SYSTEMS
+
+        res = self.s.systems_res_cuda if device.startswith("cuda") else self.s.systems_res_cpu
+        if self.s.quick:
+            res = min(res, 32)
+        cases = []
+        for name, system in SYSTEMS.items():
+            cases += [(name, False)] + ([(name, True)] if system.n == 2 else [])
+        for prec in self.s.precisions:
+            hand = {}
+            for name, gen in cases:
+                if self.out_of_time("systems"):
+                    return
+                p = standard_params(res, self.s, model=name, precision=prec, t_max=self.s.systems_t_max,
+                                    generated=gen)
+                st, r = self.engine_run(device, p, "flip", None, repeats=max(2, self.s.repeats // 2))
+                counts = {int(k): int(v) for k, v in zip(*np.unique(r.status, return_counts=True))}
+                row = dict(device=device, device_name=devices.describe(device), system=name, n=p.system.n,
+                           equations="generated" if gen or p.system.n != 2 else "hand-written", precision=prec,
+                           res=res, t_max=p.t_max, steps=p.n_steps, status_counts=counts, **st)
+                if p.system.n == 2 and not gen:
+                    hand[name] = row["steps_per_s"]
+                elif name in hand:
+                    row["generated_over_hand"] = row["steps_per_s"] / hand[name]
+                self.systems.append(row)
+                ratio = f", {row['generated_over_hand']:.2f}× the hand-written" if "generated_over_hand" in row else ""
+                log(f"system {device} {prec} {name:10s} {row['equations']:12s} res {res}: "
+                    f"{row['steps_per_s']:.3e} steps/s{ratio}")
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -516,6 +560,7 @@ class Bench:
             "variants": self.variants,
             "lane_efficiency": self.divergence,
             "adaptive": self.adaptive,
+            "systems": self.systems,
             "skipped": self.skipped,
         }
 
@@ -556,6 +601,10 @@ def table(rep: dict) -> str:
         lines.append(f"adaptive {a['device']} {a['res']}² {a['model']} flip map, t_max {a['t_max']:g}, {a['precision']}: "
                      f"flip times within {a['target']:g} on {a['trusted_pixels']} trusted pixels")
         lines.append(adaptive.table([adaptive.Row(**r) for r in a["rows"]]))
+    for r in rep.get("systems", []):
+        ratio = f"{r['generated_over_hand']:6.2f}× hand" if "generated_over_hand" in r else ""
+        lines.append(f"system {r['device']:7s} {r['precision']:8s} {r['system']:10s} n={r['n']} {r['equations']:12s} "
+                     f"res {r['res']:5d} {r['steps_per_s'] / 1e6:10.1f} Msteps/s {ratio}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

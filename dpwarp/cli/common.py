@@ -10,10 +10,10 @@ from typing import Callable
 
 from ..devices import DeviceError
 from ..kernels.solvers import SOLVERS
-from ..kernels.models import MODELS
 from ..kinds.base import finite_float
 from ..output import OutputError
 from ..params import PRECISIONS, TIME_UNITS, ParamError, RunParams
+from ..systems import ALIASES, SYSTEMS
 
 EXIT_USAGE = 2
 
@@ -40,17 +40,55 @@ def pair(text: str) -> tuple[float, float]:
     return (finite_float(parts[0]), finite_float(parts[1]))
 
 
+def links(text: str) -> tuple[float, ...]:
+    """``--m``/``--l``: one number per link, comma-separated."""
+    try:
+        return tuple(finite_float(x) for x in text.split(","))
+    except argparse.ArgumentTypeError as e:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r} ({e})") from None
+
+
+def angle_list(text: str) -> tuple[float, ...]:
+    """``--fixed``: radians, comma-separated (empty: none)."""
+    return links(text) if text.strip() else ()
+
+
+def plane_pair(text: str) -> tuple[int, int]:
+    """``--plane I,J``: the two angles (1-based, as θ1, θ2, θ3) a map sweeps."""
+    parts = text.split(",")
+    try:
+        i, j = (int(x) for x in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two angle numbers I,J such as 1,3, got {text!r}") from None
+    return (i, j)
+
+
 def add_physics(p: argparse.ArgumentParser, default_model: str = "rod") -> None:
     g = p.add_argument_group("physics (masses in any unit, lengths in metres, g in m/s²)")
-    g.add_argument("--model", choices=sorted(MODELS), default=default_model,
-                   help="rod: two uniform rods (Wikipedia's image); point: point masses on massless rods (the paper). Default %(default)s")
+    names = [*SYSTEMS, *ALIASES]
+    g.add_argument("--system", "--model", dest="model", choices=names, default=default_model, metavar="NAME",
+                   help="; ".join(f"{k}: {v.description}" for k, v in SYSTEMS.items())
+                   + f" (chain-2 and chain-3 are point and triple; default %(default)s)")
     g.add_argument("--m1", type=finite_float, default=1.0, help="mass of arm 1 (default 1)")
     g.add_argument("--m2", type=finite_float, default=1.0, help="mass of arm 2 (default 1)")
     g.add_argument("--l1", type=finite_float, default=1.0, help="length of arm 1 (default 1)")
     g.add_argument("--l2", type=finite_float, default=1.0, help="length of arm 2 (default 1)")
+    g.add_argument("--m", type=links, default=(), metavar="M1,M2,...",
+                   help="the mass of every link, e.g. --m 1,0.8,0.6 for a triple pendulum (default: m1, m2, then 1)")
+    g.add_argument("--l", type=links, default=(), metavar="L1,L2,...",
+                   help="the length of every link (default: l1, l2, then 1)")
     g.add_argument("--g", type=finite_float, default=9.81, help="gravity (default 9.81); with --time-unit natural only l2/l1 and m2/m1 matter")
     g.add_argument("--omega1", type=finite_float, default=0.0, help="initial angular velocity of arm 1, rad per time unit (default 0)")
     g.add_argument("--omega2", type=finite_float, default=0.0, help="initial angular velocity of arm 2, rad per time unit (default 0)")
+    g.add_argument("--plane", type=plane_pair, default=(1, 2), metavar="I,J",
+                   help="systems of three or more links: the two angles the map's axes sweep, e.g. 1,3 for "
+                   "(θ1, θ3); --center, --span and --omega1/--omega2 then apply to them (default 1,2)")
+    g.add_argument("--fixed", type=angle_list, default=(), metavar="A,...",
+                   help="systems of three or more links: the start angles of the angles not swept, in order, rad "
+                   "(default 0)")
+    g.add_argument("--generated", action="store_true",
+                   help="point, rod: integrate the equations generated from the Lagrangian instead of the "
+                   "hand-written kernels (they agree to rounding; see docs/systems.md)")
 
 
 def add_window(p: argparse.ArgumentParser, default_res: int = 1024) -> None:
@@ -115,7 +153,10 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
         model=a.model, m1=a.m1, m2=a.m2, l1=a.l1, l2=a.l2, g=a.g, omega1=a.omega1, omega2=a.omega2,
         center1=a.center[0], center2=a.center[1], span1=a.span[0], span2=a.span[1],
         res=a.res, t_max=a.t_max, dt=a.dt, integrator=a.integrator, precision=a.precision,
-        time_unit=a.time_unit, fast_math=a.fast_math, rtol=a.rtol, atol=a.atol, **extra,
+        time_unit=a.time_unit, fast_math=a.fast_math, rtol=a.rtol, atol=a.atol,
+        masses=getattr(a, "m", ()), lengths=getattr(a, "l", ()),
+        plane=getattr(a, "plane", (1, 2)), fixed=getattr(a, "fixed", ()),
+        generated=getattr(a, "generated", False), **extra,
     )
 
 
@@ -249,7 +290,11 @@ def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, resu
         "n_steps": params.n_steps,
         "step": params.h,
         "time_unit": params.time_unit_label,
-        "grid": "column j: theta1 increasing left to right; row i: theta2 decreasing top to bottom; pixel centres",
+        "system": {"name": params.model, "n": params.system.n, "description": params.system.description,
+                   "equations": "generated" if params.generated or not params.two_link else "hand-written",
+                   "plane": list(params.plane), "start_state": params.start_state().tolist()},
+        "grid": f"column j: {params.axis_names[0]} increasing left to right; row i: {params.axis_names[1]} "
+                "decreasing top to bottom; pixel centres",
         "theta1_range": list(params.theta1_edges()),
         "theta2_range": list(params.theta2_edges()),
         "device": ", ".join(devices.describe(d) for d in run.devices) if run.client is None else run.where(),

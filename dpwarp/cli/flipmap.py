@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _compute_and_write(a, argv, params, never, prefix, run) -> int:
     if not a.quiet:
-        print(f"{PROG}: {params.res}×{params.res} {params.model} model, t_max {params.t_max:g} "
+        print(f"{PROG}: {params.res}×{params.res} {params.physics_label()}, t_max {params.t_max:g} "
               f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}",
               file=sys.stderr)
     r = run.compute()

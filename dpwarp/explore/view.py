@@ -153,7 +153,7 @@ DEFAULTS = {"map": "flip", "model": "rod", "m2": "1", "l2": "1", "t_max": "100",
             **{f.name: f"{f.default:g}" if isinstance(f.default, float) else str(f.default)
                for f in dataclasses.fields(MapOptions) if f.name in OPTION_FIELDS}}
 #: query key of each RunParams option, for error messages (a map option ``--name-x`` is ``name_x``)
-_OPTION_KEYS = {"--m2": "m2", "--l2": "l2", "--t-max": "t_max", "--dt": "dt", "--model": "model",
+_OPTION_KEYS = {"--m2": "m2", "--l2": "l2", "--t-max": "t_max", "--dt": "dt", "--model": "model", "--system": "model",
                 "--integrator": "integrator", "--precision": "precision", "--map": "map"}
 
 
@@ -221,6 +221,8 @@ def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
     t_max = number(q, "t_max")
     if t_max > limits.max_t_max:
         raise ParamError("t_max", f"{t_max:g} is over this server's limit of {limits.max_t_max:g} (--max-t-max)")
+    if q["model"] not in ("point", "rod"):
+        raise ParamError("model", f"unknown model {q['model']!r}; the explorer shows the two-link systems: point, rod")
     try:
         params = RunParams(model=q["model"], m1=1.0, m2=number(q, "m2"), l1=1.0, l2=number(q, "l2"), t_max=t_max,
                            dt=number(q, "dt"), integrator=q["integrator"], precision=q["precision"],

@@ -94,6 +94,9 @@ def check_options(kind: str, params: RunParams, options=None) -> None:
     """Cross-checks of ``options`` (MapOptions, or the kind's own) against ``params`` for map
     ``kind``; raises ParamError."""
     mk = kind_of(kind)
+    if not (mk.any_system or params.two_link):
+        raise ParamError("--system", f"the {kind} map is built for the two-link systems (point, rod), not for "
+                         f"{params.model} ({params.system.n} links); its flip map is")
     mk.check(params, mk.options_of(options))
 
 

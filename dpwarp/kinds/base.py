@@ -247,6 +247,9 @@ class MapKind:
     subtitle: Callable = _no_subtitle
     check: Callable = _no_check
     explore_fields: tuple = ()
+    #: whether it is built for every system (else for the two-link systems only: their
+    #: hand-written tangent equations and coefficients)
+    any_system: bool = False
 
     def __post_init__(self):
         if self.scale not in ("linear", "log", "categorical"):

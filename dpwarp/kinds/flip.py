@@ -23,5 +23,5 @@ FLIP = MapKind(
     "flip", "flip time", "flip time", NoOptions, _job, lambda p, o: time_label(p),
     nan_means="no flip within t_max (or energy too low to ever flip)", scale="log", colormap="viridis",
     missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by t_max",
-    fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"),
+    fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"), any_system=True,
 )

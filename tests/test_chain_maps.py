@@ -1,0 +1,120 @@
+"""Flip maps of systems of any number of links, through the one advance driver.
+
+* a triple pendulum's flip times, on a plane through its angle space with a fixed third
+  angle, against SciPy's DOP853 with event location on independently derived equations
+  (SymPy's LagrangesMethod on the Cartesian positions);
+* the equations generated for the two-link systems against the hand-written kernels, on
+  whole maps: the same statuses (≥ 99.9 %) and the early flips to 1e-10;
+* the mirror symmetry of a triple map, the refusal of the kinds built for two links only.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from dpwarp.flipmap import compute_flip_map
+from dpwarp.kernels.status import Status
+from dpwarp.maps import compute_map
+from dpwarp.params import ParamError, RunParams
+
+scipy_integrate = pytest.importorskip("scipy.integrate")
+sp = pytest.importorskip("sympy")
+
+
+def lagranges_rhs(n, values):
+    """``f(t, y)`` of a chain of point masses from SymPy's LagrangesMethod (Cartesian derivation)."""
+    from sympy.physics.mechanics import LagrangesMethod, dynamicsymbols
+
+    t = dynamicsymbols._t
+    q = dynamicsymbols(" ".join(f"q{i}" for i in range(n)), seq=True)
+    x = y = sp.Integer(0)
+    T = V = sp.Integer(0)
+    for k in range(n):
+        x, y = x + values[f"l{k + 1}"] * sp.sin(q[k]), y - values[f"l{k + 1}"] * sp.cos(q[k])
+        T += values[f"m{k + 1}"] / 2 * (sp.diff(x, t) ** 2 + sp.diff(y, t) ** 2)
+        V += values[f"m{k + 1}"] * values["g"] * y
+    lm = LagrangesMethod(T - V, q)
+    lm.form_lagranges_equations()
+    args = list(q) + [sp.diff(qi, t) for qi in q]
+    mass = sp.lambdify(args, lm.mass_matrix, "numpy")
+    force = sp.lambdify(args, lm.forcing, "numpy")
+
+    def f(_t, s):
+        a = np.linalg.solve(np.array(mass(*s), float), np.array(force(*s), float).ravel())
+        return np.concatenate([s[n:], a])
+
+    return f
+
+
+def scipy_flip_time(f, y0, n, t_max):
+    """First time any |θ_i| reaches π (DOP853, event location), or None."""
+    events = []
+    for i in range(n):
+        for sign in (1.0, -1.0):
+            ev = (lambda i, sign: lambda t, s: s[i] - sign * math.pi)(i, sign)
+            ev.terminal = True
+            events.append(ev)
+    sol = scipy_integrate.solve_ivp(f, (0.0, t_max), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=events)
+    times = [e[0] for e in sol.t_events if len(e)]
+    return min(times) if times else None
+
+
+def pixel_angles(params):
+    """Start angles of the window's pixel centres (θ on the x axis, θ on the y axis)."""
+    res = params.res
+    d1, d2 = 2 * params.span1 / res, 2 * params.span2 / res
+    x = params.center1 + (np.arange(res) - 0.5 * (res - 1)) * d1
+    y = params.center2 - (np.arange(res) - 0.5 * (res - 1)) * d2
+    return x, y
+
+
+def test_triple_pendulum_flip_times_match_scipy_event_location():
+    params = RunParams(model="triple", masses=(1.0, 0.8, 0.6), lengths=(1.0, 0.9, 1.2), plane=(1, 3), fixed=(0.5,),
+                       res=6, t_max=6.0, dt=0.002, span1=2.8, span2=2.8)
+    m = compute_flip_map(params, device="cpu", progress=False)
+    f = lagranges_rhs(3, params.system_values())
+    xs, ys = pixel_angles(params)
+    checked = 0
+    for r in range(params.res):
+        for c in range(params.res):
+            y0 = np.zeros(6)
+            y0[0], y0[2], y0[1] = xs[c], ys[r], 0.5
+            ref = scipy_flip_time(f, y0, 3, params.t_max)
+            if m.status[r, c] == Status.LOW_ENERGY:
+                assert ref is None
+                continue
+            if ref is None:
+                assert m.status[r, c] == Status.NO_FLIP, (r, c, m.values[r, c])
+                continue
+            assert m.status[r, c] == Status.FLIPPED, (r, c, ref)
+            # rk4 at h = 0.002 and a cubic Hermite root: measured within 1e-9 on these starts
+            assert m.values[r, c] == pytest.approx(ref, abs=1e-7), (r, c)
+            checked += 1
+    assert checked >= 6
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "dopri54"])
+def test_generated_two_link_maps_match_the_hand_written_kernels(integrator):
+    base = RunParams(model="point", m2=0.7, l2=1.3, res=48, t_max=20.0, dt=0.01, integrator=integrator)
+    hand = compute_flip_map(base, device="cpu", progress=False)
+    gen = compute_flip_map(base.replace(generated=True), device="cpu", progress=False)
+    same = (hand.status == gen.status).mean()
+    assert same >= 0.999, same
+    early = (hand.status == Status.FLIPPED) & (gen.status == Status.FLIPPED) & (hand.values < 5.0)
+    assert early.sum() > 100
+    np.testing.assert_allclose(gen.values[early], hand.values[early], rtol=0, atol=1e-10)
+
+
+def test_triple_map_is_mirror_symmetric_and_skips_low_energy():
+    m = compute_flip_map(RunParams(model="triple", res=20, t_max=4.0, dt=0.01), device="cpu", progress=False)
+    assert np.array_equal(m.status, m.status[::-1, ::-1])
+    assert np.array_equal(np.nan_to_num(m.values, nan=-1), np.nan_to_num(m.values[::-1, ::-1], nan=-1))
+    # near the bottom no arm can reach the top: skipped without integrating
+    assert m.status[10, 10] == Status.LOW_ENERGY and (m.status == Status.FLIPPED).any()
+
+
+def test_kinds_built_for_two_links_refuse_other_systems():
+    with pytest.raises(ParamError) as e:
+        compute_map("ftle", RunParams(model="triple", res=4, t_max=1.0), device="cpu")
+    assert e.value.option == "--system" and "two-link" in e.value.message
