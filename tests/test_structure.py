@@ -53,6 +53,7 @@ LAYER_OF = {
     "dpwarp.tiled_run": "outputs",
     "dpwarp.atlas": "outputs",
     "dpwarp.animate": "outputs",
+    "dpwarp.boundary": "outputs",
     "dpwarp.cli": "cli",
     "dpwarp.bench": "cli",
     "dpwarp.explore": "cli",
