@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "bench": "dpwarp.bench.cli:entry",
     "explore": "dpwarp.cli.explore:main",
     "animate": "dpwarp.cli.animate:main",
+    "dimension": "dpwarp.cli.dimension:entry",
 }
 
 PROG = "dpwarp"
