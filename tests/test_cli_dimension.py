@@ -105,6 +105,8 @@ def test_bands_fit_range_and_fine_windows(flip_map, tmp_path):
     (["--outcome", "colour"], "--outcome"),
     (["--fine-windows", "4", "--fine-res", "1024", "--fine-ratio", "2"], "--fine-res"),  # wider than the map
     (["--fine-windows", "-1"], "--fine-windows"),
+    (["--fine-windows", "65536", "--fine-res", "1024"], "--fine-windows"),  # 2^36 starts
+    (["--tile", "64"], "--from"),  # the map is already computed
 ])
 def test_bad_analysis_options(flip_map, tmp_path, capsys, args, option):
     assert run(["--from", str(flip_map), "--out", str(tmp_path / "d"), "--quiet", *args]) == 2

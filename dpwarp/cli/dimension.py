@@ -23,11 +23,13 @@ from ..params import ParamError, RunParams
 from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli
 
 PROG = "dpwarp dimension"
+#: most starts the --fine-windows integrate (a 16384² map's worth)
+FINE_STARTS = 1 << 28
 
 #: options that still apply with --from (the map's physics, window and integration come from NAME.json;
-#: --device and --tile run the --fine-windows)
+#: --device runs the --fine-windows)
 _ANALYSIS_DESTS = {"from_map", "outcome", "k_min", "k_max", "lags", "eps_min", "eps_max", "fine_windows",
-                   "fine_res", "fine_ratio", "seed", "confidence", "out", "quiet", "device", "tile", "help"}
+                   "fine_res", "fine_ratio", "seed", "confidence", "out", "quiet", "device", "help"}
 
 
 def build_parser() -> CleanParser:
@@ -156,6 +158,10 @@ def _check_analysis(a, res: int) -> None:
         raise ParamError("--fine-res", f"must be between 4 and 1024 px, got {a.fine_res}")
     if not 2 <= a.fine_ratio <= 2**20:
         raise ParamError("--fine-ratio", f"must be between 2 and {2**20}, got {a.fine_ratio}")
+    starts = math.ceil(math.sqrt(a.fine_windows)) ** 2 * a.fine_res ** 2
+    if starts > FINE_STARTS:
+        raise ParamError("--fine-windows", f"{a.fine_windows} windows of {a.fine_res}² px are {starts:.3g} starts, "
+                         f"more than {FINE_STARTS:.3g}: fewer windows or a smaller --fine-res")
     a.k_max = k_max
 
 
