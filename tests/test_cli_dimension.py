@@ -102,6 +102,9 @@ def test_bands_fit_range_and_fine_windows(flip_map, tmp_path):
     (["--eps-min", "0.2", "--eps-max", "0.1"], "--eps-max"),
     (["--eps-min", "1.0"], "--eps-min"),  # no separation left in the range
     (["--eps-min", "-1"], "--eps-min"),
+    (["--eps-max", "0"], "--eps-max"),
+    (["--eps-max", "nan"], "--eps-max"),
+    (["--seed", "-1"], "--seed"),
     (["--outcome", "colour"], "--outcome"),
     (["--fine-windows", "4", "--fine-res", "1024", "--fine-ratio", "2"], "--fine-res"),  # wider than the map
     (["--fine-windows", "-1"], "--fine-windows"),

@@ -20,6 +20,7 @@ import numpy as np
 from ..boundary import OUTCOMES
 from ..output import OutputPlan, check_writable, json_bytes, parse_json
 from ..params import ParamError, RunParams
+from ..kinds.base import finite_float
 from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli
 
 PROG = "dpwarp dimension"
@@ -55,10 +56,11 @@ def build_parser() -> CleanParser:
     g.add_argument("--k-min", type=int, default=1, help="smallest pixel lag of the grid pairs (default 1)")
     g.add_argument("--k-max", type=int, default=None,
                    help="largest pixel lag of the grid pairs (default res/16, at least k-min + 2)")
-    g.add_argument("--lags", type=int, default=12, help="about this many lags, geometric from k-min to k-max (default 12)")
-    g.add_argument("--eps-min", type=_positive_float, default=None,
+    g.add_argument("--lags", type=int, default=12,
+                   help="about this many lags, geometric from k-min to k-max (default 12)")
+    g.add_argument("--eps-min", type=finite_float, default=None,
                    help="fit only separations >= this, rad (default: every row of the table)")
-    g.add_argument("--eps-max", type=_positive_float, default=None, help="fit only separations <= this, rad")
+    g.add_argument("--eps-max", type=finite_float, default=None, help="fit only separations <= this, rad")
     g.add_argument("--fine-windows", type=int, default=0, metavar="N",
                    help="also measure below the pixel: N windows (rounded up to a square number) of --fine-res "
                    "px of pitch pixel/--fine-ratio at random places, integrated with the map's parameters "
@@ -66,21 +68,12 @@ def build_parser() -> CleanParser:
     g.add_argument("--fine-res", type=int, default=32, help="edge of each fine window, px (default 32)")
     g.add_argument("--fine-ratio", type=int, default=16, help="map pixel / fine window pitch (default 16)")
     g.add_argument("--seed", type=int, default=0, help="seed of the fine windows' places (default 0)")
-    g.add_argument("--confidence", type=float, default=0.95, help="level of the t-interval (default 0.95)")
+    g.add_argument("--confidence", type=finite_float, default=0.95, help="level of the t-interval (default 0.95)")
     g = p.add_argument_group("output")
-    g.add_argument("--out", default="dimension", help="output prefix: writes OUT.json and OUT.png (default %(default)s)")
+    g.add_argument("--out", default="dimension",
+                   help="output prefix: writes OUT.json and OUT.png (default %(default)s)")
     g.add_argument("--quiet", action="store_true", help="no progress messages")
     return p
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
 
 
 def _given(argv: list[str] | None) -> set[str]:
@@ -148,10 +141,16 @@ def _check_analysis(a, res: int) -> None:
                          f"a lag of {k_max} px does not fit a {res} px map: at most {res - 1}")
     if not 3 <= a.lags <= 1000:
         raise ParamError("--lags", f"must be between 3 and 1000 (the fit needs three points), got {a.lags}")
+    for name in ("eps_min", "eps_max"):
+        v = getattr(a, name)
+        if v is not None and not v > 0:
+            raise ParamError("--" + name.replace("_", "-"), f"must be a separation > 0 rad, got {v:g}")
     if a.eps_min is not None and a.eps_max is not None and a.eps_min > a.eps_max:
         raise ParamError("--eps-max", f"{a.eps_max:g} rad is below --eps-min {a.eps_min:g} rad")
     if not 0.0 < a.confidence < 1.0:
         raise ParamError("--confidence", f"must lie strictly between 0 and 1, got {a.confidence:g}")
+    if not 0 <= a.seed < 2**63:
+        raise ParamError("--seed", f"must be a whole number from 0 to 2^63 - 1, got {a.seed}")
     if not 0 <= a.fine_windows <= 65536:
         raise ParamError("--fine-windows", f"must be between 0 and 65536, got {a.fine_windows}")
     if not 4 <= a.fine_res <= 1024:
