@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..boundary import OUTCOMES
-from ..output import OutputPlan, check_writable, json_bytes, parse_json
+from ..output import OutputPlan, check_writable, encode_png, json_bytes, parse_json
 from ..params import ParamError, RunParams
 from ..kinds.base import finite_float
 from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli
@@ -241,8 +241,6 @@ def main(argv: list[str] | None = None) -> int:
         }
         title = f"Uncertainty exponent of the flip map's boundary (outcome: {a.outcome})"
         img = boundary.dimension_figure(scaling, fit, title, figure.figure_subtitle(params))
-        from ..output import encode_png
-
         plan.write(prefix.name + ".json", json_bytes(result))
         plan.write(prefix.name + ".png", encode_png(img))
         written = plan.commit()
