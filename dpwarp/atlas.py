@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import figure
+from . import figure, typeset
 from .kernels.solvers import SOLVERS
 from .kernels.models import MODELS
 from .kinds import spec_of
@@ -221,33 +221,50 @@ class RenderSettings:
 
 
 def figure_titles(kind: str, base: RunParams, options: MapOptions, sweeps: list[Sweep]) -> tuple[str, str]:
-    """Figure title and a subtitle listing the settings shared by every panel (ASCII)."""
+    """Figure title (the map and the system, each once; the model where it is not swept) and
+    a subtitle listing, typeset, the settings shared by every panel."""
     swept = {_TARGET.get(s.key, s.key) for s in sweeps}
-    mk = MAP_KINDS[kind]
+    title = figure.map_title(kind, None if "model" in swept else base.model)
+    return title, figure.figure_subtitle(base, kind, options, swept)
+
+
+#: how a panel title writes each swept key (choices are written as their value)
+_SYMBOLS = {"m2/m1": "m₂/m₁", "l2/l1": "l₂/l₁", "m1": "m₁", "m2": "m₂", "l1": "l₁", "l2": "l₂", "g": "g",
+            "omega1": "ω₁(0)", "omega2": "ω₂(0)", "dt": "Δt", "t_max": "tₘₐₓ", "delta0": "δ₀", "tol": "tol",
+            "renorm": "renorm", "trust_tol": "tol"}
+
+
+def _unit_of(kind: str, key: str, params: RunParams, options) -> str:
+    """The typeset unit of swept ``key``'s values in a panel of ``params`` ("" if none)."""
+    t = typeset.unit(params.time_unit_label)
+    if key in ("t_max", "dt"):
+        return t
+    if key in ("omega1", "omega2"):
+        return f"rad/{t}"
+    if key in ("delta0", "tol"):
+        return "rad"
+    if key == "trust_tol":
+        mk = MAP_KINDS[kind]
+        return typeset.unit(mk.units(params, mk.options_of(options)))
+    if params.time_unit == "seconds" and key in ("l1", "l2", "g"):
+        return "m" if key != "g" else "m/s²"
+    if key in _OPTION_NUMBERS:
+        return _OPTION_NUMBERS[key].unit
+    return ""
+
+
+def panel_title(kind: str, combo, params: RunParams, options) -> str:
+    """A panel's title: its swept values, typeset with their units (``m₂/m₁ = 0.5, tₘₐₓ =
+    30 √(l₁/g)``); empty without sweeps (the figure's title names the map)."""
     parts = []
-    if "model" not in swept:
-        parts.append(f"{base.model} model")
-    masses = [f"{k}={fmt_value(getattr(base, k))}" for k in ("m1", "m2", "l1", "l2") if k not in swept]
-    if masses:
-        parts.append(" ".join(masses))
-    if base.omega1 or base.omega2:
-        parts.append(f"omega=({base.omega1:g},{base.omega2:g})")
-    run = []
-    if "t_max" not in swept:
-        run.append(f"t_max={base.t_max:g} {base.time_unit_label}")
-    if "dt" not in swept:
-        run.append(f"dt={base.h:g}")
-    if "integrator" not in swept:
-        run.append(base.integrator)
-    if "precision" not in swept:
-        run.append(base.precision)
-    parts.append(" ".join(run))
-    parts.append(f"{base.res}x{base.res} px")
-    extra = mk.subtitle(mk.options_of(options))
-    extra = [e for e in extra if e.split("=")[0] not in swept]
-    if extra:
-        parts.append(" ".join(extra))
-    return f"{mk.title} ({kind})", " | ".join(p for p in parts if p)
+    for key, v in combo:
+        if key in _CHOICES:
+            parts.append(f"{v} model" if key == "model" else str(v))
+            continue
+        unit = _unit_of(kind, key, params, options)
+        text = typeset.number(v) if isinstance(v, float) else str(v)
+        parts.append(f"{_SYMBOLS.get(key, key)} = {text}" + (f" {unit}" if unit else ""))
+    return ", ".join(parts)
 
 
 # ------------------------------------------------------------------------------------------
@@ -473,6 +490,11 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
         for key, types in (("options", dict), ("label", (str, type(None))), ("map_units", str)):
             if key in pm and not isinstance(pm[key], types):
                 raise ParamError("--from-data", f"{folder}: {name}.json: {key} is {pm[key]!r}, of the wrong type")
+        combo = pm.get("combo")
+        if combo is not None and not (isinstance(combo, list) and all(
+                isinstance(c, list) and len(c) == 2 and c[0] in SWEEP_KEYS and isinstance(c[1], (str, int, float))
+                and not isinstance(c[1], bool) for c in combo)):
+            raise ParamError("--from-data", f"{folder}: {name}.json: combo is {combo!r}, expected [[key, value], ...]")
         for axis in ("theta1_range", "theta2_range"):
             r = pm.get(axis)
             if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
@@ -500,17 +522,25 @@ def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
     return [shared] * len(data.panels)
 
 
-def _side(kind: str, scale: ColorScale, pd: PanelData, height: int):
-    units = pd.meta.get("map_units", "")
+def _key_of(kind: str, scale: ColorScale, pd: PanelData) -> tuple:
+    """What a panel's key shows, hashable, without its NaN swatch: ``("legend", entries,
+    title)`` or ``("bar", BarSpec)`` (two panels with equal keys can share one)."""
     mk = MAP_KINDS[kind]
+    own = _saved_options(mk, pd)
+    title = mk.key_title(pd.meta.get("map_units", ""), own)
     if mk.legend is not None:
-        entries = [(color, label) for _, color, label in mk.legend(_saved_options(mk, pd))]
-        return figure.legend(entries, height, f"{mk.quantity} [{units}]")
-    missing = None
-    if np.isnan(pd.values).any():
-        missing = (mk.missing_color, "NaN: " + mk.missing_label)
-    return figure.colorbar(figure.BarSpec(scale.lo, scale.hi, scale.log, scale.colormap, mk.quantity, units,
-                                          missing), height)
+        return ("legend", tuple((tuple(int(c) for c in color), label) for _, color, label in mk.legend(own)), title)
+    return ("bar", figure.BarSpec(scale.lo, scale.hi, scale.log, scale.colormap, title))
+
+
+def _draw_key(kind: str, key: tuple, pds: list[PanelData], height: int):
+    """The key ``key`` (from :func:`_key_of`) ``height`` px tall for the panels ``pds``: a
+    colourbar gets a NaN swatch where one of them has NaN pixels."""
+    if key[0] == "legend":
+        return figure.legend(list(key[1]), height, key[2])
+    mk = MAP_KINDS[kind]
+    missing = (mk.missing_color, mk.missing_label) if any(np.isnan(pd.values).any() for pd in pds) else None
+    return figure.colorbar(dataclasses.replace(key[1], missing=missing), height)
 
 
 def _saved_options(mk, pd: PanelData):
@@ -522,26 +552,43 @@ def _saved_options(mk, pd: PanelData):
         raise ParamError("--from-data", f"panel {pd.meta.get('panel')}: bad map options ({e})") from None
 
 
+def _panel_title(kind: str, pd: PanelData) -> str:
+    """The panel's title from its saved sweep values (its saved label where there are none
+    saved, as in older data folders)."""
+    combo = pd.meta.get("combo")
+    if combo is None:
+        return pd.meta.get("label") or ""
+    return panel_title(kind, [tuple(c) for c in combo], RunParams(**pd.meta["params"]),
+                       _saved_options(MAP_KINDS[kind], pd))
+
+
 def render_atlas(data: AtlasData, render: RenderSettings | None = None) -> tuple[np.ndarray, dict]:
     """Draw the atlas figure from its data alone; returns (BGR image, layout dict with the
-    boxes ``[x, y, w, h]`` of the title and of every panel's map, bar and title)."""
+    boxes ``[x, y, w, h]`` of the title, of every panel's map and title, and of the keys:
+    ``bar``, the one key of every panel where all panels' keys are the same (a shared
+    colour scale, the same legend), else each panel's own ``bar``)."""
     render = render or RenderSettings(**data.meta["render"])
     kind = data.kind
     scales = _bar_scales(data, render)
+    keys = [_key_of(kind, sc, pd) for pd, sc in zip(data.panels, scales)]
+    shared = len(set(keys)) == 1
     panels = []
-    for pd, sc in zip(data.panels, scales):
+    for pd, sc, key in zip(data.panels, scales, keys):
         res = pd.values.shape[0]
         disp = figure.display_size(res, render.panel)
         img = map_image(kind, pd.values, pd.status, sc)
-        title = pd.meta.get("label") or MAP_KINDS[kind].title
-        panels.append(figure.panel(img, title, tuple(pd.meta["theta1_range"]), tuple(pd.meta["theta2_range"]),
-                                   _side(kind, sc, pd, disp), disp))
-    fig, lays, tbox = figure.grid_figure(panels, data.meta["rows"], data.meta["cols"], data.meta["title"],
-                                         data.meta.get("subtitle", ""))
+        side = None if shared else _draw_key(kind, key, [pd], disp)
+        panels.append(figure.panel(img, _panel_title(kind, pd), tuple(pd.meta["theta1_range"]),
+                                   tuple(pd.meta["theta2_range"]), side, disp))
+    one = (lambda height: _draw_key(kind, keys[0], data.panels, height)) if shared else None
+    fig, lays, tbox, bar = figure.grid_figure(panels, data.meta["rows"], data.meta["cols"], data.meta["title"],
+                                              data.meta.get("subtitle", ""), key=one)
     layout = {
         "figure_size": [fig.shape[1], fig.shape[0]],
         "title": tbox.to_list(),
-        "panels": [{"map": lay.map.to_list(), "bar": lay.bar.to_list(), "title": lay.title.to_list()} for lay in lays],
+        "bar": bar.to_list() if bar is not None else None,
+        "panels": [{"map": lay.map.to_list(), "title": lay.title.to_list(),
+                    **({"bar": lay.bar.to_list()} if lay.bar is not None else {})} for lay in lays],
         "color_scales": [sc.to_dict() for sc in scales],
         "render": render.to_dict(),
     }

@@ -1,31 +1,39 @@
-"""Figure drawing with OpenCV only: panels with a title, axes in radians and a colourbar
-(or a legend) with units, laid out on a grid.
+"""Figure drawing: panels with a title, axes in radians and a colourbar (or a legend) with
+units, laid out on a grid, on OpenCV/numpy images.
 
 Every function returns BGR uint8 images (OpenCV's channel order) and, where useful, the
 boxes ``(x, y, w, h)`` in pixels of what it drew, so callers (and tests) know where the
-map, the colourbar and the title are.  Drawing is deterministic: the same inputs give
-the same pixels (and the same PNG bytes) on the same OpenCV build.  Text uses OpenCV's
-Hershey fonts, which are ASCII only: write "theta1", not "θ1".
+map, the colourbar and the title are.  Text is Unicode (θ₁, √(l₁/g), 10⁻⁶), drawn
+anti-aliased with the bundled DejaVu Sans (:mod:`dpwarp.typeset`); lines and frames with
+OpenCV.  Drawing is deterministic: the same inputs give the same pixels (and the same PNG
+bytes) with the same Pillow and OpenCV builds.  Text sizes are in px (the font's em).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Callable
 
 import cv2
 import numpy as np
 
+from . import typeset
 from .kinds import MAP_KINDS
-from .render import NEVER_COLOR, WIKIPEDIA_BANDS, colormap_lut
+from .render import NEVER_COLOR, WIKIPEDIA_BANDS, colormap_lut, reachable_bands
 
-FONT = cv2.FONT_HERSHEY_SIMPLEX
 INK = (25, 25, 25)
 PAPER = (255, 255, 255)
 FRAME = (90, 90, 90)
-TEXT_SCALE = 0.42
-TITLE_SCALE = 0.5
-FIGURE_TITLE_SCALE = 0.6
+TEXT_SIZE = 13  #: tick labels, axis names, keys, subtitles (px)
+TITLE_SIZE = 14  #: panel titles
+FIGURE_TITLE_SIZE = 17  #: the figure's title
+
+X_LABEL = "θ₁ [rad]"
+Y_LABEL = "θ₂ [rad]"
+
+#: How a figure title names each model's system (others: "double pendulum, MODEL model").
+SYSTEMS = {"rod": "double pendulum of two uniform rods", "point": "double pendulum of point masses"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,16 +61,18 @@ def blank(h: int, w: int) -> np.ndarray:
     return img
 
 
-def text_size(text: str, scale: float = TEXT_SCALE, thickness: int = 1) -> tuple[int, int, int]:
-    """``(width, height above baseline, depth below baseline)`` of ``text`` in pixels."""
-    (w, h), base = cv2.getTextSize(text, FONT, scale, thickness)
-    return w, h, base
+def text_size(text: str, size: int = TEXT_SIZE) -> tuple[int, int, int]:
+    """``(width, room above the baseline, room below)`` of ``text`` in px at ``size`` px
+    (the font's ascent and descent: the same for every text, so lines align)."""
+    ascent, descent, _ = typeset.metrics(size)
+    return typeset.width(text, size), ascent, descent
 
 
-def put_text(img, text, x, y, scale=TEXT_SCALE, color=INK, thickness=1, align="left", valign="baseline"):
-    """Draw ``text`` with its anchor at ``(x, y)``: ``align`` left/center/right, ``valign``
-    baseline/top/middle.  Returns the box the text occupies."""
-    w, h, base = text_size(text, scale, thickness)
+def put_text(img, text, x, y, size=TEXT_SIZE, color=INK, align="left", valign="baseline"):
+    """Draw ``text`` (``size`` px) with its anchor at ``(x, y)``: ``align`` left/center/right,
+    ``valign`` baseline/top/middle (middle: a capital's middle at ``y``).  Returns the box the
+    text's line occupies (width × ascent + descent)."""
+    w, h, base = text_size(text, size)
     if align == "center":
         x -= w // 2
     elif align == "right":
@@ -70,16 +80,16 @@ def put_text(img, text, x, y, scale=TEXT_SCALE, color=INK, thickness=1, align="l
     if valign == "top":
         y += h
     elif valign == "middle":
-        y += h // 2
-    cv2.putText(img, text, (int(x), int(y)), FONT, scale, color, thickness, cv2.LINE_AA)
+        y += typeset.metrics(size)[2] // 2
+    typeset.draw(img, text, int(x), int(y), size, color)
     return Box(int(x), int(y - h), w, h + base)
 
 
-def vertical_text(text: str, scale: float = TEXT_SCALE, thickness: int = 1) -> np.ndarray:
+def vertical_text(text: str, size: int = TEXT_SIZE) -> np.ndarray:
     """``text`` drawn on white and turned 90° counter-clockwise (reads bottom to top)."""
-    w, h, base = text_size(text, scale, thickness)
+    w, h, base = text_size(text, size)
     img = blank(h + base + 2, w + 2)
-    cv2.putText(img, text, (1, h + 1), FONT, scale, INK, thickness, cv2.LINE_AA)
+    typeset.draw(img, text, 1, h + 1, size, INK)
     return cv2.rotate(img, cv2.ROTATE_90_COUNTERCLOCKWISE)
 
 
@@ -130,15 +140,16 @@ def axis_ticks(lo: float, hi: float, max_ticks: int = 7) -> list[float]:
 
 
 def format_tick(v: float, ticks: list[float]) -> str:
-    """Shortest fixed or scientific text that tells ``ticks`` apart."""
+    """Shortest text that tells ``ticks`` apart, typeset: a true minus sign, powers of ten
+    as ``10⁻⁶`` (``2×10⁻⁶``) where the ticks are large or small."""
     if v == 0:
         return "0"
     big = max(abs(t) for t in ticks)
     if big >= 1e4 or big < 1e-2:
-        return f"{v:.0e}".replace("e-0", "e-").replace("e+0", "e").replace("e+", "e")
+        return typeset.number(v, 1, power=True)
     step = min((abs(b - a) for a, b in zip(ticks, ticks[1:])), default=1.0) or 1.0
     digits = max(0, -math.floor(math.log10(step) + 1e-9))
-    return f"{v:.{digits}f}"
+    return f"{v:.{digits}f}".replace("-", "−")
 
 
 def log_ticks(lo: float, hi: float, max_ticks: int = 7) -> list[float]:
@@ -162,15 +173,14 @@ def log_ticks(lo: float, hi: float, max_ticks: int = 7) -> list[float]:
 
 @dataclasses.dataclass(frozen=True)
 class BarSpec:
-    """A colourbar: values ``lo`` … ``hi`` (log10 if ``log``) through OpenCV colormap ``colormap``;
-    ``label`` (quantity) and ``units`` are printed above it."""
+    """A colourbar: values ``lo`` … ``hi`` (log10 if ``log``) through OpenCV colormap
+    ``colormap``; ``title`` (the quantity and its unit, typeset) is printed above it."""
 
     lo: float
     hi: float
     log: bool
     colormap: str
-    label: str
-    units: str
+    title: str
     missing: tuple | None = None  #: ((b, g, r), label) of a swatch under the bar, e.g. for NaN
 
 
@@ -181,16 +191,15 @@ def bar_fraction(spec: BarSpec, v: float) -> float:
 
 
 def colorbar(spec: BarSpec, height: int, bar_width: int = 14) -> tuple[np.ndarray, Box]:
-    """A vertical colourbar ``height`` px tall (top = ``hi``) with ticks, tick labels and, above,
-    ``label [units]``.  The bar's colours are the colormap's own 256 entries, chosen exactly
+    """A vertical colourbar ``height`` px tall (top = ``hi``) with ticks, tick labels and,
+    above, its title.  The bar's colours are the colormap's own 256 entries, chosen exactly
     as :func:`dpwarp.render.scalar_to_bgr` chooses them.  Returns (image, box of the bar)."""
     lut = colormap_lut(spec.colormap)
     ticks = log_ticks(spec.lo, spec.hi) if spec.log else nice_ticks(spec.lo, spec.hi, 6)
     labels = [format_tick(t, ticks) for t in ticks]
-    head = f"{spec.label} [{spec.units}]" if spec.units else spec.label
-    hw, hh, hb = text_size(head)
+    hw, hh, hb = text_size(spec.title)
     lw = max((text_size(s)[0] for s in labels), default=0)
-    top = hh + hb + 8
+    top = hh + hb + 6
     width = max(hw + 4, bar_width + 6 + lw + 4)
     foot = 0
     if spec.missing is not None:
@@ -198,7 +207,7 @@ def colorbar(spec: BarSpec, height: int, bar_width: int = 14) -> tuple[np.ndarra
         foot = 10 + max(bar_width, mh + mb)
         width = max(width, bar_width + 6 + mw + 2)
     img = blank(top + height + 8 + foot, width)
-    put_text(img, head, 1, hh + 2)
+    put_text(img, spec.title, 1, hh + 1)
     x0 = 1
     u = 1.0 - np.arange(height, dtype=np.float64) / max(height - 1, 1)
     idx = np.rint(np.clip(u, 0.0, 1.0) * 255.0).astype(np.uint8)
@@ -221,9 +230,11 @@ def colorbar(spec: BarSpec, height: int, bar_width: int = 14) -> tuple[np.ndarra
 
 
 def legend(entries: list[tuple[tuple[int, int, int], str]], height: int, title: str = "") -> tuple[np.ndarray, Box]:
-    """Colour swatches with labels (categorical maps), top-aligned in ``height`` px."""
+    """Colour swatches with labels (categorical maps), top-aligned in ``height`` px.
+    Returns (image, box of the swatch column)."""
     sw = 12
-    line = max(text_size("Ag")[1] + text_size("Ag")[2] + 6, sw + 4)
+    _, ha, hd = text_size("")
+    line = max(ha + hd + 3, sw + 4)
     width = max([text_size(lbl)[0] + sw + 8 for _, lbl in entries] + [text_size(title)[0] + 2])
     rows = len(entries) + (1 if title else 0)
     img = blank(max(height, rows * line + 4), width + 2)
@@ -263,20 +274,22 @@ def scale_map(image: np.ndarray, size: int) -> np.ndarray:
 
 @dataclasses.dataclass
 class PanelLayout:
-    """Boxes inside one panel image: the map, the colourbar/legend bar, the title text."""
+    """Boxes inside one panel image: the map, the colourbar/legend bar (None where the
+    figure draws one key for every panel), the title text."""
 
     map: Box
-    bar: Box
+    bar: Box | None
     title: Box
     size: tuple[int, int]
 
 
 def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_range: tuple[float, float],
-          side: tuple[np.ndarray, Box], display: int, x_label: str = "theta1 [rad]",
-          y_label: str = "theta2 [rad]") -> tuple[np.ndarray, PanelLayout]:
-    """One panel: ``title`` on top, the map (shown ``display`` px wide, θ1 along x, θ2 up
-    along y) framed, with ticks and tick labels of both axes in radians and their names,
-    and ``side`` (a colourbar or legend image and the box of its bar) on the right."""
+          side: tuple[np.ndarray, Box] | None, display: int, x_label: str = X_LABEL,
+          y_label: str = Y_LABEL) -> tuple[np.ndarray, PanelLayout]:
+    """One panel: ``title`` on top (none if empty), the map (shown ``display`` px wide, θ₁
+    along x, θ₂ up along y) framed, with ticks and tick labels of both axes in radians and
+    their names, and ``side`` (a colourbar or legend image and the box of its bar; None:
+    no key, the figure has one for every panel) on the right."""
     shown = scale_map(map_image, display)
     n_ticks = max(3, min(7, display // 36))  # about one label per 36 px
     xt = axis_ticks(*x_range, n_ticks)
@@ -286,17 +299,18 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
     ylab = vertical_text(y_label)
     tick_w = max(text_size(s)[0] for s in yl)
     _, th, tb = text_size("0")
-    _, tth, ttb = text_size(title, TITLE_SCALE)
+    _, tth, ttb = text_size(title, TITLE_SIZE)
     left = ylab.shape[1] + 4 + tick_w + 8
-    top = tth + ttb + 10
-    bottom = 6 + th + tb + 6 + th + tb + 6
-    side_img, side_bar = side
-    right = 14 + side_img.shape[1] + 6
+    top = tth + ttb + 8 if title else 8
+    bottom = 6 + th + tb + 4 + th + tb + 6
+    side_img, side_bar = side if side is not None else (np.zeros((0, 0, 3), np.uint8), Box(0, 0, 0, 0))
+    right = 14 + side_img.shape[1] + 6 if side is not None else 10
     sy = max(0, top - side_bar.y)  # the bar's top sits level with the map's top
     h = max(top + display + bottom, sy + side_img.shape[0] + 4)
     w = left + display + right
     img = blank(h, w)
-    title_box = put_text(img, title, left + display // 2, top - ttb - 6, TITLE_SCALE, align="center")
+    title_box = (put_text(img, title, left + display // 2, top - ttb - 6, TITLE_SIZE, align="center") if title
+                 else Box(left + display // 2, 0, 0, 0))
     mbox = paste(img, shown, left, top)
     cv2.rectangle(img, (left - 1, top - 1), (left + display, top + display), FRAME, 1)
     # axes: x = theta1 left → right, y = theta2 bottom → top; ticks at value positions
@@ -304,85 +318,173 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
         f = (t - x_range[0]) / (x_range[1] - x_range[0])
         x = left + int(round(f * (display - 1)))
         cv2.line(img, (x, top + display), (x, top + display + 4), INK, 1)
-        put_text(img, s, x, top + display + 6, align="center", valign="top")
+        put_text(img, s, x, top + display + 5, align="center", valign="top")
     for t, s in zip(yt, yl):
         f = (t - y_range[0]) / (y_range[1] - y_range[0])
         y = top + int(round((1.0 - f) * (display - 1)))
         cv2.line(img, (left - 5, y), (left - 1, y), INK, 1)
         put_text(img, s, left - 7, y, align="right", valign="middle")
-    put_text(img, x_label, left + display // 2, top + display + 6 + th + tb + 6, align="center", valign="top")
+    put_text(img, x_label, left + display // 2, top + display + 5 + th + tb + 4, align="center", valign="top")
     paste(img, ylab, 1, top + max(0, (display - ylab.shape[0]) // 2))
-    sx = left + display + 14
-    paste(img, side_img, sx, sy)
-    return img, PanelLayout(mbox, side_bar.shifted(sx, sy), title_box, (w, h))
+    bar = None
+    if side is not None:
+        sx = left + display + 14
+        paste(img, side_img, sx, sy)
+        bar = side_bar.shifted(sx, sy)
+    return img, PanelLayout(mbox, bar, title_box, (w, h))
 
 
 def grid_figure(panels: list[tuple[np.ndarray, PanelLayout]], rows: int, cols: int, title: str,
-                subtitle: str = "", gap: int = 10) -> tuple[np.ndarray, list[PanelLayout], Box]:
+                subtitle: str = "", gap: int = 10,
+                key: Callable[[int], tuple[np.ndarray, Box]] | None = None) -> tuple[np.ndarray, list[PanelLayout], Box, Box | None]:
     """Panels laid out row-major on a ``rows`` × ``cols`` grid (cells sized to the largest
-    panel) under a figure ``title`` and ``subtitle``.  Returns the figure, each panel's
-    layout in figure coordinates, and the title's box."""
+    panel) under a figure ``title`` and ``subtitle``, and, where ``key`` is given, one key
+    for every panel on the right: ``key(height)`` draws it (a colourbar or legend image and
+    the box of its bar) for a bar spanning the maps from the first row's top to the last
+    row's bottom.  Returns the figure, each panel's layout in figure coordinates, the
+    title's box and the key's bar box (None without a key)."""
     if len(panels) > rows * cols:
         raise ValueError(f"{len(panels)} panels do not fit a {rows}×{cols} grid")
     cw = max(p[0].shape[1] for p in panels)
     ch = max(p[0].shape[0] for p in panels)
-    _, th, tb = text_size(title, FIGURE_TITLE_SCALE)
-    _, sh, sb = text_size(subtitle or "A")
-    head = 8 + th + tb + (6 + sh + sb if subtitle else 0) + 8
-    width = max(cols * cw + (cols + 1) * gap, text_size(title, FIGURE_TITLE_SCALE)[0] + 2 * gap,
-                text_size(subtitle)[0] + 2 * gap if subtitle else 0)
+    tw, th, tb = text_size(title, FIGURE_TITLE_SIZE)
+    sw, sh, sb = text_size(subtitle)
+    head = 8 + th + tb + (4 + sh + sb if subtitle else 0) + 6
+    grid_w = cols * cw + (cols + 1) * gap
+    key_img = key_box = None
+    if key is not None:
+        used = (len(panels) + cols - 1) // cols
+        first, last = panels[0][1].map, panels[(used - 1) * cols][1].map
+        span = (used - 1) * (ch + gap) + last.y + last.h - first.y
+        key_img, key_box = key(span)
+        grid_w += key_img.shape[1] + gap
+    width = max(grid_w, tw + 2 * gap, sw + 2 * gap if subtitle else 0)
     height = head + rows * ch + (rows + 1) * gap
+    kx = ky = 0
+    if key is not None:
+        kx = cols * cw + (cols + 1) * gap
+        ky = max(0, head + gap + panels[0][1].map.y - key_box.y)
+        height = max(height, ky + key_img.shape[0] + gap)
     fig = blank(height, width)
-    tbox = put_text(fig, title, width // 2, 8 + th, FIGURE_TITLE_SCALE, align="center")
+    tbox = put_text(fig, title, width // 2, 8 + th, FIGURE_TITLE_SIZE, align="center")
     if subtitle:
-        put_text(fig, subtitle, width // 2, 8 + th + tb + 6 + sh, align="center")
+        put_text(fig, subtitle, width // 2, 8 + th + tb + 4 + sh, align="center")
     out = []
     for k, (img, lay) in enumerate(panels):
         r, c = divmod(k, cols)
         x = gap + c * (cw + gap) + (cw - img.shape[1]) // 2
         y = head + gap + r * (ch + gap)
         paste(fig, img, x, y)
-        out.append(PanelLayout(lay.map.shifted(x, y), lay.bar.shifted(x, y), lay.title.shifted(x, y), lay.size))
-    return fig, out, tbox
+        bar = lay.bar.shifted(x, y) if lay.bar is not None else None
+        out.append(PanelLayout(lay.map.shifted(x, y), bar, lay.title.shifted(x, y), lay.size))
+    bar = None
+    if key is not None:
+        paste(fig, key_img, kx, ky)
+        bar = key_box.shifted(kx, ky)
+    return fig, out, tbox, bar
 
 
 # ------------------------------------------------------------------------------------------
 # one map as a labelled figure (the flip map and the sensitivity maps; the atlas has many)
 
 
+def bands_side(t_max: float, units: str, height: int, never_color=NEVER_COLOR, bands=WIKIPEDIA_BANDS):
+    """The legend of a map drawn in flip-time ``bands``: only the bands a flip time up to
+    ``t_max`` (``units``, dpwarp's ASCII name) can fall in, the last one cut at ``t_max``,
+    and the colour of starts that did not flip by then (or flipped after the last band)."""
+    reach = reachable_bands(t_max, bands)
+    entries = [(color, f"t ≤ {typeset.number(hi)}" if lo == 0 else
+                f"{typeset.number(lo)} < t ≤ {typeset.number(hi)}") for lo, hi, color in reach]
+    entries.append((tuple(int(c) for c in never_color), f"no flip by t = {typeset.number(reach[-1][1])}"))
+    return legend(entries, height, f"flip time t [{typeset.unit(units)}]")
+
+
 def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: str, height: int,
-             missing_color=None, render: str = "log", options=None) -> tuple[np.ndarray, Box]:
-    """The key beside a map of ``kind``: a colourbar from ``lo`` to ``hi`` with the quantity
-    and ``units``, and a swatch for NaN pixels in ``missing_color`` (BGR); for a categorical
-    kind the legend of its status codes (:attr:`MapKind.legend` of ``options``, the map's
-    MapOptions or the kind's own); for a map drawn with ``render="bands"`` the legend of
-    the bands."""
+             missing_color=None, render: str = "log", options=None, t_max: float | None = None,
+             missing: bool = True) -> tuple[np.ndarray, Box]:
+    """The key beside a map of ``kind``: a colourbar from ``lo`` to ``hi`` titled with the
+    kind's :meth:`~dpwarp.kinds.base.MapKind.key_title` for ``units`` (dpwarp's ASCII unit
+    name) and, where ``missing``, a swatch for NaN pixels in ``missing_color`` (BGR); for a
+    categorical kind the legend of its status codes (:attr:`MapKind.legend` of ``options``,
+    the map's MapOptions or the kind's own); for a map drawn with ``render="bands"`` the
+    legend of the bands a flip by ``t_max`` can reach (:func:`bands_side`)."""
     mk = MAP_KINDS[kind]
     default = NEVER_COLOR if render == "bands" else mk.missing_color
     miss = default if missing_color is None else tuple(int(c) for c in missing_color)
+    own = mk.options_of(options)
     if mk.legend is not None:
-        entries = [(color, label) for _, color, label in mk.legend(mk.options_of(options))]
-        return legend(entries, height, f"{mk.quantity} [{units}]")
+        entries = [(color, label) for _, color, label in mk.legend(own)]
+        return legend(entries, height, mk.key_title(units, own))
     if render == "bands":
-        entries, low = [], 0.0
-        for bound, color in WIKIPEDIA_BANDS:
-            entries.append((color, f"{low:g} < t <= {bound:g}"))
-            low = bound
-        entries.append((miss, mk.missing_label))
-        return legend(entries, height, f"{mk.quantity} [{units}]")
-    return colorbar(BarSpec(lo, hi, log, colormap, mk.quantity, units, (miss, "NaN: " + mk.missing_label)), height)
+        if t_max is None:
+            raise ValueError("the bands legend needs t_max")
+        return bands_side(t_max, units, height, miss)
+    spec = BarSpec(lo, hi, log, colormap, mk.key_title(units, own), (miss, mk.missing_label) if missing else None)
+    return colorbar(spec, height)
 
 
 def map_figure(map_image: np.ndarray, title: str, subtitle: str, x_range: tuple[float, float],
                y_range: tuple[float, float], side: tuple[np.ndarray, Box], display: int) -> np.ndarray:
     """One map as a figure (BGR uint8): ``title`` and ``subtitle`` on top, the map shown
-    ``display`` px wide with θ1/θ2 axes in radians, and ``side`` (from :func:`map_side`)."""
-    fig, _, _ = grid_figure([panel(map_image, "", x_range, y_range, side, display)], 1, 1, title, subtitle)
+    ``display`` px wide with θ₁/θ₂ axes in radians, and ``side`` (from :func:`map_side`)."""
+    fig, _, _, _ = grid_figure([panel(map_image, "", x_range, y_range, side, display)], 1, 1, title, subtitle)
     return fig
 
 
-def figure_subtitle(params) -> str:
-    """One line of the settings of a single map run (ASCII, for :func:`map_figure`)."""
+def map_title(kind: str, model: str | None) -> str:
+    """The figure title: the map and the system, each once (``model`` None: several
+    models, named by the panels)."""
+    what = MAP_KINDS[kind].title
+    what = what[:1].upper() + what[1:]
+    if model is None:
+        return f"{what}: double pendulum"
+    return f"{what}: {SYSTEMS.get(model, f'double pendulum, {model} model')}"
+
+
+def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
+    """The settings of a run as typeset groups (masses and lengths | run | grid), leaving
+    out what ``skip`` names (the atlas's swept keys: ``m2``, ``l2``, ``t_max``, ``dt``,
+    ``integrator``, ``precision``, ``omega1`` …).  With the natural time unit only the
+    ratios m₂/m₁ and l₂/l₁ matter and are shown; with seconds the masses, lengths (m) and g."""
     p = params
-    return (f"{p.physics_label()} | t_max={p.t_max:g} "
-            f"{p.time_unit_label} dt={p.h:g} {p.integrator} {p.precision} | {p.res}x{p.res} px")
+    n = typeset.number
+    t_unit = typeset.unit(p.time_unit_label)
+    system = []
+    if p.time_unit == "natural":
+        if not {"m1", "m2"} & set(skip):
+            system.append(f"m₂/m₁ = {n(p.m2 / p.m1)}")
+        if not {"l1", "l2"} & set(skip):
+            system.append(f"l₂/l₁ = {n(p.l2 / p.l1)}")
+    else:
+        system += [f"{sym} = {n(getattr(p, k))}{u}" for k, sym, u in
+                   (("m1", "m₁", ""), ("m2", "m₂", ""), ("l1", "l₁", " m"), ("l2", "l₂", " m"), ("g", "g", " m/s²"))
+                   if k not in skip]
+    omegas = [(k, sym) for k, sym in (("omega1", "ω₁(0)"), ("omega2", "ω₂(0)")) if k not in skip]
+    if any(getattr(p, k) for k, _ in omegas):
+        system.append(", ".join(f"{sym} = {n(getattr(p, k))}" for k, sym in omegas) + f" rad/{t_unit}")
+    run = []
+    if "t_max" not in skip:
+        run.append(f"tₘₐₓ = {n(p.t_max)} {t_unit}")
+    if p.solver.adaptive:
+        run.append(f"rtol = {n(p.rtol)}")
+    elif "dt" not in skip:
+        run.append(f"Δt = {n(p.h)}")
+    run += [getattr(p, k) for k in ("integrator", "precision") if k not in skip]
+    groups = [", ".join(system), ", ".join(run)]
+    if "res" not in skip:
+        groups.append(f"{p.res} × {p.res} pixels")
+    return [g for g in groups if g]
+
+
+def figure_subtitle(params, kind: str | None = None, options=None, skip: frozenset | set = frozenset()) -> str:
+    """One line of the settings of a map run (typeset, for :func:`map_figure`) and of the
+    map ``kind``'s own ``options`` (its :attr:`~dpwarp.kinds.base.MapKind.subtitle`),
+    leaving out what ``skip`` names (:func:`settings`; option names for the kind's); the
+    system is named by the title (:func:`map_title`)."""
+    groups = settings(params, skip)
+    if kind is not None:
+        mk = MAP_KINDS[kind]
+        words = [text for key, text in mk.subtitle(mk.options_of(options)) if key not in skip]
+        if words:
+            groups.insert(len(groups) - 1 if "res" not in skip else len(groups), ", ".join(words))
+    return "  |  ".join(groups)

@@ -36,6 +36,21 @@ WIKIPEDIA_BANDS = (
 NEVER_COLOR = (255, 255, 255)  # white: no flip within t_max (or cannot flip)
 
 
+def reachable_bands(t_max: float, bands=WIKIPEDIA_BANDS) -> list[tuple[float, float, tuple[int, int, int]]]:
+    """The bands a flip time up to ``t_max`` (time units) can fall in, as ``(low, high,
+    bgr)`` with low < t ≤ high: each band whose lower bound is below ``t_max``, the last
+    one's high end cut at ``t_max`` (a flip after the last band's bound is drawn as no flip)."""
+    if not t_max > 0:
+        raise ValueError(f"t_max must be > 0, got {t_max!r}")
+    out, low = [], 0.0
+    for bound, color in bands:
+        if low >= t_max:
+            break
+        out.append((low, min(bound, t_max), color))
+        low = bound
+    return out
+
+
 def to_rgb(image: np.ndarray) -> np.ndarray:
     """An RGB copy of a BGR (n, m, 3) image (and the reverse: the swap is its own inverse)."""
     img = np.asarray(image)

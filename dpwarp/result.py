@@ -65,14 +65,17 @@ class MapResult(RunResult):
         options = mk.options_of(self.options)
         display = figure.display_size(self.params.res, size)
         side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
-                               display, render=render, options=options)
-        return figure.map_figure(img, f"{mk.title} ({kind})", figure.figure_subtitle(self.params),
+                               display, render=render, options=options, t_max=self.params.t_max,
+                               missing=bool(np.isnan(self.values).any()))
+        return figure.map_figure(img, figure.map_title(kind, self.params.model),
+                                 figure.figure_subtitle(self.params, kind, options),
                                  self.params.theta1_edges(), self.params.theta2_edges(), side, display)
 
     def figure(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
-        """The labelled figure as an RGB uint8 image: title, the map about ``size`` px wide
-        with θ1/θ2 axes in radians, a colourbar with units (or the legend of the bands or of
-        the trust codes)."""
+        """The labelled figure as an RGB uint8 image: a title naming the map and the system,
+        the settings, the map about ``size`` px wide with θ₁/θ₂ axes in radians, a colourbar
+        with units (or the legend of the bands a flip by t_max can reach, or of the trust
+        codes)."""
         return to_rgb(self.figure_bgr(colormap, render, size))
 
     def _repr_png_(self) -> bytes | None:

@@ -52,9 +52,12 @@ def test_every_kind_provides_every_part(name):
         assert mk.legend is None and mk.colormap
     assert "log" in mk.renders
     json.dumps(mk.details(PARAMS, own))
-    assert all(_ascii(s) for s in mk.subtitle(own))
     mk.check(PARAMS, own)  # the defaults fit the default run
     names = {f.name for f in mk.option_fields()}
+    # the figure's words: (option name, text) pairs, and the key's title with a typeset unit
+    assert all(key in names and isinstance(text, str) and text for key, text in mk.subtitle(own))
+    head = mk.key_title(mk.units(PARAMS, own), own)
+    assert head and "sqrt" not in head and "[]" not in head
     assert set(mk.explore_fields) <= names
     key = mk.store_key(PARAMS, MapOptions())
     assert key["map"] == name and set(key["options"]) <= names

@@ -4,7 +4,7 @@ Every ``import`` of every module is read from its source (those inside functions
 so an import placed in a function cannot hide a cycle.  The layers, lowest first:
 
 * ``kernels``: device code (``dpwarp.kernels``), which imports no host module;
-* ``base``: parameters, devices, the host grid, files, colours, progress, memory;
+* ``base``: parameters, devices, the host grid, files, colours, text, progress, memory;
 * ``jobs``: what a tile job is and the map kinds' jobs (and trajectories);
 * ``engine``: the scheduler, the tile store, Dask;
 * ``kinds``: the map kinds (``dpwarp.kinds``: one module a kind with its options, colour
@@ -37,6 +37,7 @@ LAYER_OF = {
     "dpwarp.memory": "base",
     "dpwarp.output": "base",
     "dpwarp.render": "base",
+    "dpwarp.typeset": "base",
     "dpwarp.videofile": "base",
     "dpwarp.tile_job": "jobs",
     "dpwarp.map_jobs": "jobs",

@@ -22,6 +22,7 @@ from .map_args import add_map_arguments, options_from_args
 from ..output import OutputPlan, check_writable
 from ..params import ParamError
 from ..render import COLORMAPS
+from ..typeset import check_font
 from .common import (FIGURE_SUFFIX, CleanParser, add_integration, add_physics, add_window, check_map_outputs,
                      check_tile, figure_writer, params_from_args, run_cli, run_metadata)
 
@@ -87,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     a = p.parse_args(argv)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
+    check_font()  # the figure's font: a missing or damaged file is one line before any work
     if a.from_data is not None:
         _check_from_data_alone(p, argv)
         data = load_atlas(a.from_data)

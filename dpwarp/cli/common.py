@@ -177,30 +177,36 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
     (``options``: the map's options, for a categorical kind's legend)."""
 
     def write() -> bytes:
+        import numpy as np
+
         from .. import figure
-        from ..maps import MAP_KINDS
         from ..output import encode_png
 
         display = figure.display_size(params.res, FIGURE_SIZE)
         values, status = run.preview(2 * display)
-        side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, options=options)
-        fig = figure.map_figure(render(values, status), f"{MAP_KINDS[kind].title} ({kind})",
-                                figure.figure_subtitle(params), params.theta1_edges(), params.theta2_edges(),
-                                side, display)
+        side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, options=options,
+                               t_max=params.t_max, missing=bool(np.isnan(values).any()))
+        fig = figure.map_figure(render(values, status), figure.map_title(kind, params.model),
+                                figure.figure_subtitle(params, kind, options), params.theta1_edges(),
+                                params.theta2_edges(), side, display)
         return encode_png(fig)
 
     return write
 
 
 def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False) -> None:
-    """Before any work, the map command's :func:`~dpwarp.pyramid.output_plan`: every file it
+    """Before any work, the figure's font (with ``--figure``: :class:`~dpwarp.typeset.FontError`
+    if it is missing or damaged) and the map command's :func:`~dpwarp.pyramid.output_plan`: every file it
     will write (``prefix``.npy/.png/.json, .status.npy, the figure, the pyramid) must be
     replaceable and its tile folder a folder if it exists (else
     :class:`~dpwarp.output.OutputError`), and the temporaries of those outputs that a killed
     run left are deleted (only those whose process is gone)."""
     from ..pyramid import output_plan, want_png, want_pyramid
     from ..tilestore import tiles_folder
+    from ..typeset import check_font
 
+    if a.figure:
+        check_font()  # a missing or damaged figure font is one line before any work, not after the map
     output_plan(prefix, checked=(tiles_folder(prefix).name,), stale=(prefix.name + FIGURE_SUFFIX,),
                 png=want_png(params.res), status_npy=status_npy, pyramid=want_pyramid(params.res, a.pyramid),
                 extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))

@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from .. import typeset
 from ..params import ParamError, RunParams
 from ..render import scalar_to_bgr
 
@@ -200,8 +201,8 @@ def categorical_image(status: np.ndarray, palette, other=(128, 128, 128)) -> np.
 class MapKind:
     """One kind of map: everything dpwarp needs to compute it, show it and offer it.
 
-    ``name`` (the ``--map`` value), ``title`` (figure titles), ``quantity`` (a short name
-    for colourbars, ASCII).  ``options``: the :class:`KindOptions` subclass of its own
+    ``name`` (the ``--map`` value), ``title`` (figure titles, lower case, ASCII),
+    ``quantity`` (a short ASCII name, for the explorer).  ``options``: the :class:`KindOptions` subclass of its own
     options (its command-line arguments come from its fields).  ``job(options)`` gives the
     engine's ``(params, tile, device)`` factory of its tiles (it takes a ``kernel=``
     :class:`~dpwarp.kernels.options.KernelOptions` keyword).  ``units(params, options)``:
@@ -210,7 +211,9 @@ class MapKind:
 
     Showing it: ``scale`` ``linear`` / ``log`` / ``categorical``, ``colormap`` the default
     (empty for a categorical map), ``missing_color`` (BGR) and ``missing_label`` (ASCII)
-    of NaN pixels; ``fit(finite, params, cmap)`` / ``fit_range(lo, hi, params, cmap)`` give
+    of NaN pixels (typeset); ``symbol``: the quantity as its key's title names it, typeset
+    (``λ``; default ``quantity``), and ``key_head(unit, options)``, where given, the whole
+    title of its key from the typeset unit (see :meth:`key_title`); ``fit(finite, params, cmap)`` / ``fit_range(lo, hi, params, cmap)`` give
     the :class:`ColorScale` from all finite values / from their range only, and
     ``scale_values(finite)`` picks the values a range is taken over (e.g. positive only for
     a log scale of errors); ``image(values, status, scale, missing_color)`` the BGR uint8
@@ -220,8 +223,8 @@ class MapKind:
     Wikipedia's flip-time bands).
 
     Describing it: ``details(params, options)`` its own JSON fields; ``subtitle(options)``
-    the settings an atlas subtitle lists (``"key=value"`` words whose key is swept are left
-    out); ``check(params, options)`` its cross-checks against a run (raises ParamError);
+    the settings a figure's subtitle lists, as ``(option name, typeset text)`` pairs (an
+    atlas leaves out those whose option is swept); ``check(params, options)`` its cross-checks against a run (raises ParamError);
     ``explore_fields``: the options the explorer offers for it (query keys).
     """
 
@@ -237,6 +240,8 @@ class MapKind:
     missing_color: tuple
     status_codes: tuple
     missing_label: str = ""
+    symbol: str = ""
+    key_head: Callable | None = None
     fit: Callable = _categorical
     fit_range: Callable = _categorical
     scale_values: Callable = _all_values
@@ -262,6 +267,16 @@ class MapKind:
     @property
     def categorical(self) -> bool:
         return self.scale == "categorical"
+
+    def key_title(self, units: str, options=None) -> str:
+        """The title of the map's key (colourbar or legend), typeset: the quantity and, where
+        it means something, its unit (``units``: dpwarp's ASCII unit name, as
+        :attr:`units` gives it; :func:`dpwarp.typeset.unit` typesets it)."""
+        unit = typeset.unit(units)
+        if self.key_head is not None:
+            return self.key_head(unit, self.options_of(options))
+        name = self.symbol or self.quantity
+        return f"{name} [{unit}]" if unit else name
 
     def options_of(self, options=None) -> KindOptions:
         """This kind's own options read from ``options`` (see :meth:`KindOptions.of`)."""

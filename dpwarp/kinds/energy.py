@@ -51,11 +51,18 @@ def _details(params, options: EnergyOptions) -> dict:
                                    else "1 (model energy unit)")}
 
 
+def _key_head(unit: str, options: EnergyOptions) -> str:
+    """Drift relative to the potential's range is a pure number; in the model's energy unit it has one."""
+    if options.energy_scale == "range":
+        return "max |E − E₀| / (max V − min V)"
+    return f"max |E − E₀| [{unit}]"
+
+
 ENERGY = MapKind(
     "energy", "energy drift", "max|E-E0|", EnergyOptions, _job,
     lambda p, o: "maxV-minV" if o.energy_scale == "range" else "energy unit",
     nan_means="state became non-finite", scale="log", colormap="magma", missing_color=(255, 255, 255),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, scale_values=lambda finite: finite[finite > 0], details=_details,
-    subtitle=lambda o: [f"scale={o.energy_scale}"],
+    key_head=_key_head,
 )

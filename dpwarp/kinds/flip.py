@@ -22,6 +22,7 @@ _fit, _fit_range = time_scale(lambda p: p.t_max * 1e-6, lambda p: p.t_max * 1e-4
 FLIP = MapKind(
     "flip", "flip time", "flip time", NoOptions, _job, lambda p, o: time_label(p),
     nan_means="no flip within t_max (or energy too low to ever flip)", scale="log", colormap="viridis",
-    missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by t_max",
+    missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by tₘₐₓ",
+    symbol="flip time",
     fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"), any_system=True,
 )

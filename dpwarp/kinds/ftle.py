@@ -11,6 +11,7 @@ import numpy as np
 from ..kernels.status import MapStatus, Status
 from ..map_jobs import FTLETile, TwinFTLETile, is_adaptive
 from ..params import ParamError
+from ..typeset import number
 from .base import (ColorScale, KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label,
                    twin_offset_option)
 
@@ -82,10 +83,17 @@ def _details(params, options: FTLEOptions) -> dict:
     return d
 
 
+def _subtitle(options: FTLEOptions) -> list:
+    out = [("ftle_method", "tangent equations" if options.ftle_method == "tangent" else "renormalised twin")]
+    if options.ftle_method == "twin":
+        out.append(("delta0", f"δ₀ = {number(options.delta0)} rad"))
+    return out + [("renorm", f"renormalised every {options.renorm} steps")]
+
+
 FTLE = MapKind(
     "ftle", "finite-time Lyapunov exponent", "lambda", FTLEOptions, _job, lambda p, o: "1/" + time_label(p),
     nan_means="state or tangent became non-finite", scale="linear", colormap="inferno", missing_color=(255, 255, 255),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, details=_details, check=_check,
-    subtitle=lambda o: [f"{o.ftle_method}", f"renorm={o.renorm}"],
+    symbol="λ", subtitle=_subtitle,
 )

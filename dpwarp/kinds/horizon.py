@@ -10,6 +10,7 @@ import math
 from ..kernels.status import MapStatus, Status
 from ..map_jobs import HorizonTile
 from ..params import ParamError
+from ..typeset import number
 from .base import KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label, time_scale, twin_offset_option
 
 
@@ -51,6 +52,7 @@ HORIZON = MapKind(
     nan_means="twin still within tol at t_max (or non-finite)", scale="log", colormap="viridis",
     missing_color=(215, 215, 215),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED),
-    missing_label="> t_max", fit=_fit, fit_range=_fit_range, details=_details, check=_check,
-    subtitle=lambda o: [f"delta0={o.delta0:g} rad", f"tol={o.tol:g} rad"], explore_fields=("delta0", "tol"),
+    missing_label="not apart by tₘₐₓ", symbol="horizon time", fit=_fit, fit_range=_fit_range, details=_details,
+    check=_check, subtitle=lambda o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
+    explore_fields=("delta0", "tol"),
 )

@@ -9,6 +9,7 @@ import functools
 from ..kernels.status import MapStatus, Status
 from ..map_jobs import TrustTile, is_adaptive
 from ..params import ParamError
+from ..typeset import number
 from .base import KindOptions, MapKind, categorical_image, option, time_label
 
 TRUST_ON = ("flip", "state")
@@ -18,7 +19,8 @@ TRUSTED_CODES = (int(MapStatus.TRUSTED), int(MapStatus.TRUSTED_NO_FLIP), int(Sta
 #: the codes a trust map compared on the final state (``trust_on="state"``) can take
 TRUST_STATE_CODES = (int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED), int(Status.NONFINITE))
 
-#: Categorical colours of the trust mask (BGR) and their legend labels (ASCII, for OpenCV).
+#: Categorical colours of the trust mask (BGR) and their labels (ASCII: the JSON beside a map keys
+#: its palette by them; :func:`legend` words them for the comparison made).
 TRUST_PALETTE = (
     (int(MapStatus.TRUSTED), (90, 170, 40), "trusted: same flip/state"),
     (int(MapStatus.TRUSTED_NO_FLIP), (200, 225, 185), "trusted: no flip in either"),
@@ -51,11 +53,30 @@ def _check(params, options: TrustOptions) -> None:
         raise ParamError("--trust-ref", "fp64 compares a float32 run with float64; it needs --precision float32")
 
 
+#: the legend's labels where they depend on what is compared (else :data:`TRUST_PALETTE`'s)
+_LABELS = {
+    "flip": {int(MapStatus.TRUSTED): "trusted: same flip time", int(MapStatus.UNTRUSTED): "untrusted: flip times differ"},
+    "state": {int(MapStatus.TRUSTED): "trusted: same final angles", int(MapStatus.UNTRUSTED): "untrusted: angles differ"},
+}
+
+
 def legend(options: TrustOptions) -> tuple:
     """The ``(code, bgr, label)`` entries of the trust mask's key: every code of
-    :data:`TRUST_PALETTE`, or those a comparison of final states can give."""
-    codes = TRUST_STATE_CODES if options.trust_on == "state" else None
-    return tuple(e for e in TRUST_PALETTE if codes is None or e[0] in codes)
+    :data:`TRUST_PALETTE`, or those a comparison of final states can give, each labelled
+    for the comparison made."""
+    labels = _LABELS[options.trust_on]
+    return tuple((c, color, labels.get(c, label)) for c, color, label in TRUST_PALETTE
+                 if options.trust_on == "flip" or c in TRUST_STATE_CODES)
+
+
+def _key_head(unit: str, options: TrustOptions) -> str:
+    """The tolerance is where the trust map's unit means something."""
+    what = "flip times" if options.trust_on == "flip" else "final angles"
+    return f"{what} agree within {number(options.trust_tol)} {unit}"
+
+
+def _subtitle(options: TrustOptions) -> list:
+    return [("trust_ref", "reference: half the step" if options.trust_ref == "halfdt" else "reference: float64")]
 
 
 def _image(values, status, scale, miss):
@@ -85,5 +106,5 @@ TRUST = MapKind(
     status_codes=(Status.ACTIVE, Status.LOW_ENERGY, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.TRUSTED,
                   MapStatus.TRUSTED_NO_FLIP, MapStatus.UNTRUSTED, MapStatus.UNTRUSTED_ONE_FLIP),
     image=_image, legend=legend, details=_details, check=_check,
-    subtitle=lambda o: [f"{o.trust_on} vs {'dt/2' if o.trust_ref == 'halfdt' else 'fp64'}", f"tol={o.trust_tol:g}"],
+    key_head=_key_head, subtitle=_subtitle,
 )
