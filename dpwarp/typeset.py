@@ -49,14 +49,20 @@ def font_path() -> Path:
 @functools.lru_cache(maxsize=None)
 def font(size: int):
     """The bundled DejaVu Sans at ``size`` px (a Pillow FreeTypeFont, basic layout); a
-    missing or damaged file raises :class:`FontError`."""
+    missing or damaged file raises :class:`FontError`.  The file's bytes are handed to
+    FreeType (given a file name, Pillow would look for a font of that name in the system's
+    font folders when the file cannot be read)."""
+    import io
+
     from PIL import ImageFont
 
     path = font_path()
     try:
-        return ImageFont.truetype(str(path), int(size), layout_engine=ImageFont.Layout.BASIC)
-    except OSError as e:  # Pillow: "cannot open resource" (missing), "unknown file format" (damaged)
-        raise FontError(f"the figure font {path} is missing or damaged ({e}); reinstall dpwarp") from None
+        data = path.read_bytes()
+        return ImageFont.truetype(io.BytesIO(data), int(size), layout_engine=ImageFont.Layout.BASIC)
+    except OSError as e:  # missing or unreadable file; Pillow: "unknown file format" (damaged)
+        why = e.strerror or str(e)
+        raise FontError(f"the figure font {path} is missing or damaged ({why}); reinstall dpwarp") from None
 
 
 def check_font() -> None:
@@ -151,7 +157,8 @@ def number(v: float, digits: int = 3, power: bool | None = None) -> str:
     if v == 0 or not math.isfinite(v):
         return "0" if v == 0 else str(v)
     if power is False or (power is None and 1e-3 <= abs(v) < 1e4):
-        return f"{v:.{digits}g}".replace("-", "−")
+        whole = max(1, math.floor(math.log10(abs(v))) + 1)  # 1234 keeps its 4 digits, not 1.23e+03
+        return f"{v:.{max(digits, whole)}g}".replace("-", "−")
     mant, _, exp = f"{v:.{digits - 1}e}".partition("e")
     mant = mant.rstrip("0").rstrip(".")
     power = "10" + str(int(exp)).translate(_SUPERSCRIPT)

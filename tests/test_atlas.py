@@ -96,18 +96,18 @@ def test_atlas_figure_layout_and_saved_data(tmp_path, device):
         assert w == h == 252  # 12 px × 21
         want = cv2.resize(map_image("ftle", values, status, sc), (w, h), interpolation=cv2.INTER_NEAREST)
         np.testing.assert_array_equal(img[y:y + h, x:x + w], want)
-        # the colourbar is the colormap, top = high end
-        bx, by, bw, bh = pl["bar"]
-        col = img[by:by + bh, bx + bw // 2]
-        idx = np.rint((1.0 - np.arange(bh) / (bh - 1)) * 255).astype(int)
-        np.testing.assert_array_equal(col, lut[idx])
-        assert _ink(img, [bx + bw, by - 20, 60, bh + 20]) > 40  # tick labels and the units above
+        assert "bar" not in pl  # the panels share one colour scale: one colourbar for all
         assert _ink(img, pl["title"]) > 20
         assert _ink(img, [x, y + h + 2, w, 30]) > 30  # theta1 tick labels and axis name
         assert _ink(img, [x - 40, y, 38, h]) > 30  # theta2 tick labels
         maps.append(values)
-    # one shared colour range over all panels
+    # one shared colour range over all panels, in one colourbar: the colormap, top = high end
     assert len({json.dumps(s) for s in lay["color_scales"]}) == 1
+    bx, by, bw, bh = lay["bar"]
+    col = img[by:by + bh, bx + bw // 2]
+    idx = np.rint((1.0 - np.arange(bh) / (bh - 1)) * 255).astype(int)
+    np.testing.assert_array_equal(col, lut[idx])
+    assert _ink(img, [bx + bw, by - 20, 60, bh + 20]) > 40  # tick labels and the units above
     xs = sorted({pl["map"][0] for pl in lay["panels"]})
     ys = sorted({pl["map"][1] for pl in lay["panels"]})
     assert len(xs) == 2 and len(ys) == 3
@@ -142,14 +142,14 @@ def test_trust_atlas_has_a_legend(tmp_path, device):
     panels = plan("trust", base, MapOptions(), sweeps)
     data = compute_atlas("trust", panels, sweeps, base, MapOptions(), RenderSettings(panel=100), device)
     img, lay = render_atlas(data)
-    for pl in lay["panels"]:
-        bx, by, bw, bh = pl["bar"]
-        line = bh // len(TRUST_PALETTE)
-        for k, (_, color, _) in enumerate(TRUST_PALETTE):
-            # the centre of each swatch is its palette colour, with its label to the right
-            yc = by + k * line + 6
-            assert tuple(img[yc, bx + 6]) == color
-            assert _ink(img, [bx + bw + 4, yc - 6, 120, 12]) > 10
+    assert all("bar" not in pl for pl in lay["panels"])  # the same legend for both: drawn once
+    bx, by, bw, bh = lay["bar"]
+    line = bh // len(TRUST_PALETTE)
+    for k, (_, color, _) in enumerate(TRUST_PALETTE):
+        # the centre of each swatch is its palette colour, with its label to the right
+        yc = by + k * line + 6
+        assert tuple(img[yc, bx + 6]) == color
+        assert _ink(img, [bx + bw + 4, yc - 6, 120, 12]) > 10
 
 
 def test_figure_ticks():
@@ -157,7 +157,7 @@ def test_figure_ticks():
     assert figure.axis_ticks(-2.2, 2.8) == [-2, -1, 0, 1, 2, 2.8]
     assert figure.log_ticks(1e-9, 1e-3) == [1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3]
     assert figure.log_ticks(17, 40) == [20, 25, 30, 35, 40]
-    assert figure.format_tick(1e-6, [1e-7, 1e-6]) == "1e-6"
+    assert figure.format_tick(1e-6, [1e-7, 1e-6]) == "10⁻⁶"
 
 
 def test_atlas_renders_from_data_alone(tmp_path, device):

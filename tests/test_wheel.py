@@ -3,8 +3,8 @@ holds, install it into a fresh virtual environment (offline: the dependencies co
 this interpreter's site-packages), then, from a folder outside the source tree, import
 every module the source tree has and run every console script's ``--help``.
 
-Fails when a (sub)package is missing from the wheel, when a module imports something the
-wheel lacks, or when an entry point is broken; an editable install (what CI uses) cannot
+Fails when a (sub)package or the figures' font is missing from the wheel, when a module
+imports something the wheel lacks, or when an entry point is broken; an editable install (what CI uses) cannot
 show any of these."""
 
 import os
@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import zipfile
 from importlib import metadata
 from pathlib import Path
 
@@ -77,6 +78,9 @@ def test_wheel_installs_every_module_and_command(tmp_path):
     run([sys.executable, "-m", "pip", "wheel", "--no-deps", *no_iso, *isolation, "-q", "-w", str(tmp_path / "dist"),
          str(src)], cwd=tmp_path)
     (wheel,) = (tmp_path / "dist").glob("dpwarp-*.whl")
+    # the figures' font ships with its licence (package data, not a module: nothing below would miss it)
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert {"dpwarp/fonts/DejaVuSans.ttf", "dpwarp/fonts/LICENSE-DejaVu.txt"} <= names, sorted(names)
 
     # a fresh environment that sees this interpreter's packages (warp, numpy, opencv) but not dpwarp's source
     venv = tmp_path / "venv"
@@ -111,6 +115,12 @@ def test_wheel_installs_every_module_and_command(tmp_path):
         assert dpwarp.__version__ == metadata.version("dpwarp"), dpwarp.__version__
         from dpwarp import RunParams, compute_flip_map, compute_map, integrate, MODELS, INTEGRATORS, MapOptions
         from dpwarp.cli import COMMANDS
+        from dpwarp import figure, typeset
+        font = typeset.font_path()
+        assert site in font.parents and font.is_file(), f"figure font {{font}} is not the installed wheel's"
+        label = figure.blank(30, 100)
+        box = figure.put_text(label, "θ₁ [rad]", 2, 20)
+        assert (label[box.slices()] < 128).any(), "the installed font draws no ink"
         scripts = [e.name for e in metadata.distribution("dpwarp").entry_points if e.group == "console_scripts"]
         print(" ".join(COMMANDS))
         print(" ".join(scripts))
