@@ -36,7 +36,8 @@ def build_parser() -> CleanParser:
     p = CleanParser(
         prog=PROG,
         description="Sensitivity atlas: one map (--map) for every combination of the --sweep values, side by "
-        "side in one figure with titles, axes in radians and colourbars with units. Writes OUT.png and "
+        "side in one figure with titles, axes in radians and a colourbar (or legend) with units, one for "
+        "every panel where they share it. Writes OUT.png and "
         "OUT.atlas/ (atlas.json + panel_NNN.npy/.status.npy/.json); --from-data OUT.atlas re-draws it.",
     )
     add_physics(p)
