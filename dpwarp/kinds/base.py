@@ -202,30 +202,32 @@ class MapKind:
     """One kind of map: everything dpwarp needs to compute it, show it and offer it.
 
     ``name`` (the ``--map`` value), ``title`` (figure titles, lower case, ASCII),
-    ``quantity`` (a short ASCII name, for the explorer).  ``options``: the :class:`KindOptions` subclass of its own
-    options (its command-line arguments come from its fields).  ``job(options)`` gives the
-    engine's ``(params, tile, device)`` factory of its tiles (it takes a ``kernel=``
-    :class:`~dpwarp.kernels.options.KernelOptions` keyword).  ``units(params, options)``:
-    the value unit (ASCII); ``nan_means``: what a NaN value means; ``status_codes``: the
-    codes its status can take (IntEnum members).
+    ``quantity`` (a short ASCII name, for the explorer).  ``options``: the
+    :class:`KindOptions` subclass of its own options (its command-line arguments come from
+    its fields).  ``job(options)`` gives the engine's ``(params, tile, device)`` factory of
+    its tiles (it takes a ``kernel=`` :class:`~dpwarp.kernels.options.KernelOptions`
+    keyword).  ``units(params, options)``: the value unit (ASCII, as the JSON files keep
+    it); ``nan_means``: what a NaN value means; ``status_codes``: the codes its status can
+    take (IntEnum members).
 
     Showing it: ``scale`` ``linear`` / ``log`` / ``categorical``, ``colormap`` the default
-    (empty for a categorical map), ``missing_color`` (BGR) and ``missing_label`` (ASCII)
-    of NaN pixels (typeset); ``symbol``: the quantity as its key's title names it, typeset
-    (``λ``; default ``quantity``), and ``key_head(unit, options)``, where given, the whole
-    title of its key from the typeset unit (see :meth:`key_title`); ``fit(finite, params, cmap)`` / ``fit_range(lo, hi, params, cmap)`` give
-    the :class:`ColorScale` from all finite values / from their range only, and
-    ``scale_values(finite)`` picks the values a range is taken over (e.g. positive only for
-    a log scale of errors); ``image(values, status, scale, missing_color)`` the BGR uint8
-    image; ``legend(options)``: for a categorical map the ``(code, bgr, label)`` entries of
-    its key (what figures and the explorer draw beside it), else None (a colourbar);
-    ``renders``: the image modes it can be drawn in (``log``: through the scale; ``bands``:
-    Wikipedia's flip-time bands).
+    (empty for a categorical map), ``missing_color`` (BGR) and ``missing_label`` (typeset)
+    of NaN pixels; ``symbol``: the quantity as its key's title names it, typeset (``λ``;
+    default ``quantity``), and ``key_head(unit, options)``, where given, the whole title of
+    its key from the typeset unit (see :meth:`key_title`); ``fit(finite, params, cmap)`` /
+    ``fit_range(lo, hi, params, cmap)`` give the :class:`ColorScale` from all finite values
+    / from their range only, and ``scale_values(finite)`` picks the values a range is taken
+    over (e.g. positive only for a log scale of errors); ``image(values, status, scale,
+    missing_color)`` the BGR uint8 image; ``legend(options)``: for a categorical map the
+    ``(code, bgr, label)`` entries of its key (what figures and the explorer draw beside
+    it), else None (a colourbar); ``renders``: the image modes it can be drawn in (``log``:
+    through the scale; ``bands``: Wikipedia's flip-time bands).
 
     Describing it: ``details(params, options)`` its own JSON fields; ``subtitle(options)``
     the settings a figure's subtitle lists, as ``(option name, typeset text)`` pairs (an
-    atlas leaves out those whose option is swept); ``check(params, options)`` its cross-checks against a run (raises ParamError);
-    ``explore_fields``: the options the explorer offers for it (query keys).
+    atlas leaves out those whose option is swept); ``check(params, options)`` its
+    cross-checks against a run (raises ParamError); ``explore_fields``: the options the
+    explorer offers for it (query keys).
     """
 
     name: str
