@@ -573,13 +573,17 @@ def render_atlas(data: AtlasData, render: RenderSettings | None = None) -> tuple
     keys = [_key_of(kind, sc, pd) for pd, sc in zip(data.panels, scales)]
     shared = len(set(keys)) == 1
     panels = []
-    for pd, sc, key in zip(data.panels, scales, keys):
+    n, cols = len(data.panels), data.meta["cols"]
+    for k, (pd, sc, key) in enumerate(zip(data.panels, scales, keys)):
         res = pd.values.shape[0]
         disp = figure.display_size(res, render.panel)
         img = map_image(kind, pd.values, pd.status, sc)
         side = None if shared else _draw_key(kind, key, [pd], disp)
+        # the axes are named once a row (left column) and once a column (lowest panel)
+        x_label = figure.X_LABEL if k + cols >= n else ""
+        y_label = figure.Y_LABEL if k % cols == 0 else ""
         panels.append(figure.panel(img, _panel_title(kind, pd), tuple(pd.meta["theta1_range"]),
-                                   tuple(pd.meta["theta2_range"]), side, disp))
+                                   tuple(pd.meta["theta2_range"]), side, disp, x_label, y_label))
     one = (lambda height: _draw_key(kind, keys[0], data.panels, height)) if shared else None
     fig, lays, tbox, bar = figure.grid_figure(panels, data.meta["rows"], data.meta["cols"], data.meta["title"],
                                               data.meta.get("subtitle", ""), key=one)

@@ -288,21 +288,22 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
           y_label: str = Y_LABEL) -> tuple[np.ndarray, PanelLayout]:
     """One panel: ``title`` on top (none if empty), the map (shown ``display`` px wide, θ₁
     along x, θ₂ up along y) framed, with ticks and tick labels of both axes in radians and
-    their names, and ``side`` (a colourbar or legend image and the box of its bar; None:
-    no key, the figure has one for every panel) on the right."""
+    their names (an empty name is left out, with its room: a grid names the axes on its
+    outer panels only), and ``side`` (a colourbar or legend image and the box of its bar;
+    None: no key, the figure has one for every panel) on the right."""
     shown = scale_map(map_image, display)
     n_ticks = max(3, min(7, display // 36))  # about one label per 36 px
     xt = axis_ticks(*x_range, n_ticks)
     yt = axis_ticks(*y_range, n_ticks)
     xl = [format_tick(t, xt) for t in xt]
     yl = [format_tick(t, yt) for t in yt]
-    ylab = vertical_text(y_label)
+    ylab = vertical_text(y_label) if y_label else np.zeros((0, 0, 3), np.uint8)
     tick_w = max(text_size(s)[0] for s in yl)
     _, th, tb = text_size("0")
     _, tth, ttb = text_size(title, TITLE_SIZE)
-    left = ylab.shape[1] + 4 + tick_w + 8
+    left = (ylab.shape[1] + 4 if y_label else 2) + tick_w + 8
     top = tth + ttb + 8 if title else 8
-    bottom = 6 + th + tb + 4 + th + tb + 6
+    bottom = 6 + th + tb + (4 + th + tb if x_label else 0) + 6
     side_img, side_bar = side if side is not None else (np.zeros((0, 0, 3), np.uint8), Box(0, 0, 0, 0))
     right = 14 + side_img.shape[1] + 6 if side is not None else 10
     sy = max(0, top - side_bar.y)  # the bar's top sits level with the map's top
@@ -324,8 +325,10 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
         y = top + int(round((1.0 - f) * (display - 1)))
         cv2.line(img, (left - 5, y), (left - 1, y), INK, 1)
         put_text(img, s, left - 7, y, align="right", valign="middle")
-    put_text(img, x_label, left + display // 2, top + display + 5 + th + tb + 4, align="center", valign="top")
-    paste(img, ylab, 1, top + max(0, (display - ylab.shape[0]) // 2))
+    if x_label:
+        put_text(img, x_label, left + display // 2, top + display + 5 + th + tb + 4, align="center", valign="top")
+    if y_label:
+        paste(img, ylab, 1, top + max(0, (display - ylab.shape[0]) // 2))
     bar = None
     if side is not None:
         sx = left + display + 14

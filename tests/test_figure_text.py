@@ -193,6 +193,23 @@ def test_an_atlas_whose_panels_share_a_key_draws_it_once(kind):
         assert h == last[1] + last[3] - first[1]  # the bar spans every row of maps
 
 
+def _count(haystack, needle) -> int:
+    """How often ``needle`` occurs pixel for pixel in ``haystack``."""
+    r = cv2.matchTemplate(haystack.astype(np.float32), needle.astype(np.float32), cv2.TM_SQDIFF)
+    hits = [(y, x) for y, x in np.argwhere(r < 1000.0)  # (the search is in float: near zero)
+            if np.array_equal(haystack[y:y + needle.shape[0], x:x + needle.shape[1]], needle)]
+    return len(hits)
+
+
+def test_an_atlas_names_its_axes_on_the_outer_panels():
+    settings = RenderSettings(panel=100)
+    img, _ = render_atlas(_atlas("ftle", ["m2/m1=0.5,1,2", "l2/l1=1,2"], settings), settings)  # 2 rows × 3 columns
+    label = figure.blank(30, 120)
+    box = figure.put_text(label, figure.X_LABEL, 2, 20)
+    assert _count(img, label[box.slices()]) == 3  # under the lowest panel of each column
+    assert _count(img, figure.vertical_text(figure.Y_LABEL)[1:-1, 1:-1]) == 2  # left of each row
+
+
 def test_an_atlas_with_a_scale_per_panel_has_a_bar_per_panel():
     settings = RenderSettings(panel=100, scale="panel")
     img, lay = render_atlas(_atlas("ftle", ["m2/m1=0.5,2"], settings), settings)
