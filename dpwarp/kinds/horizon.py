@@ -52,7 +52,7 @@ HORIZON = MapKind(
     nan_means="twin still within tol at t_max (or non-finite)", scale="log", colormap="viridis",
     missing_color=(215, 215, 215),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED),
-    missing_label="not apart by tₘₐₓ", symbol="horizon time", fit=_fit, fit_range=_fit_range, details=_details,
+    missing_label="still within tol at tₘₐₓ", symbol="horizon time", fit=_fit, fit_range=_fit_range, details=_details,
     check=_check, subtitle=lambda o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
     explore_fields=("delta0", "tol"),
 )
