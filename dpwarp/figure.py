@@ -404,13 +404,14 @@ def bands_side(t_max: float, units: str, height: int, never_color=NEVER_COLOR, b
 
 def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: str, height: int,
              missing_color=None, render: str = "log", options=None, t_max: float | None = None,
-             missing: bool = True) -> tuple[np.ndarray, Box]:
+             show_missing: bool = True) -> tuple[np.ndarray, Box]:
     """The key beside a map of ``kind``: a colourbar from ``lo`` to ``hi`` titled with the
     kind's :meth:`~dpwarp.kinds.base.MapKind.key_title` for ``units`` (dpwarp's ASCII unit
-    name) and, where ``missing``, a swatch for NaN pixels in ``missing_color`` (BGR); for a
-    categorical kind the legend of its status codes (:attr:`MapKind.legend` of ``options``,
-    the map's MapOptions or the kind's own); for a map drawn with ``render="bands"`` the
-    legend of the bands a flip by ``t_max`` can reach (:func:`bands_side`)."""
+    name) and, where ``show_missing`` (the map has NaN pixels), a swatch for them in
+    ``missing_color`` (BGR); for a categorical kind the legend of its status codes
+    (:attr:`MapKind.legend` of ``options``, the map's MapOptions or the kind's own); for a
+    map drawn with ``render="bands"`` the legend of the bands a flip by ``t_max`` can reach
+    (:func:`bands_side`)."""
     mk = MAP_KINDS[kind]
     default = NEVER_COLOR if render == "bands" else mk.missing_color
     miss = default if missing_color is None else tuple(int(c) for c in missing_color)
@@ -422,7 +423,8 @@ def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: s
         if t_max is None:
             raise ValueError("the bands legend needs t_max")
         return bands_side(t_max, units, height, miss)
-    spec = BarSpec(lo, hi, log, colormap, mk.key_title(units, own), (miss, mk.missing_label) if missing else None)
+    swatch = (miss, mk.missing_label) if show_missing else None
+    spec = BarSpec(lo, hi, log, colormap, mk.key_title(units, own), swatch)
     return colorbar(spec, height)
 
 

@@ -141,7 +141,7 @@ def test_units_only_where_they_mean_something():
     assert MAP_KINDS["trust"].key_title("rad", state) == "final angles agree within 0.001 rad"
     # no NaN in the map: no NaN swatch under the bar
     with_nan, _ = figure.map_side("ftle", 0.0, 1.0, False, "inferno", "1/sqrt(l1/g)", 100)
-    without, _ = figure.map_side("ftle", 0.0, 1.0, False, "inferno", "1/sqrt(l1/g)", 100, missing=False)
+    without, _ = figure.map_side("ftle", 0.0, 1.0, False, "inferno", "1/sqrt(l1/g)", 100, show_missing=False)
     assert with_nan.shape[0] > without.shape[0]
 
 

@@ -185,7 +185,7 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
         display = figure.display_size(params.res, FIGURE_SIZE)
         values, status = run.preview(2 * display)
         side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, options=options,
-                               t_max=params.t_max, missing=bool(np.isnan(values).any()))
+                               t_max=params.t_max, show_missing=bool(np.isnan(values).any()))
         fig = figure.map_figure(render(values, status), figure.map_title(kind, params.model),
                                 figure.figure_subtitle(params, kind, options), params.theta1_edges(),
                                 params.theta2_edges(), side, display)
