@@ -338,8 +338,8 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
 
 
 def grid_figure(panels: list[tuple[np.ndarray, PanelLayout]], rows: int, cols: int, title: str,
-                subtitle: str = "", gap: int = 10,
-                key: Callable[[int], tuple[np.ndarray, Box]] | None = None) -> tuple[np.ndarray, list[PanelLayout], Box, Box | None]:
+                subtitle: str = "", gap: int = 10, key: Callable[[int], tuple[np.ndarray, Box]] | None = None
+                ) -> tuple[np.ndarray, list[PanelLayout], Box, Box | None]:
     """Panels laid out row-major on a ``rows`` × ``cols`` grid (cells sized to the largest
     panel) under a figure ``title`` and ``subtitle``, and, where ``key`` is given, one key
     for every panel on the right: ``key(height)`` draws it (a colourbar or legend image and

@@ -12,7 +12,8 @@ import pytest
 
 import dpwarp
 from dpwarp import figure, render, typeset
-from dpwarp.atlas import AtlasData, PanelData, RenderSettings, figure_titles, panel_title, parse_sweep, plan, render_atlas
+from dpwarp.atlas import (AtlasData, PanelData, RenderSettings, figure_titles, panel_title, parse_sweep, plan,
+                          render_atlas)
 from dpwarp.kinds import MAP_KINDS, MapOptions, color_scale, map_image
 from dpwarp.params import RunParams
 
@@ -100,12 +101,14 @@ def test_titles_name_the_map_and_the_system_once(kind, model):
 
 def test_atlas_titles_leave_the_swept_settings_to_the_panels():
     base = RunParams(model="point", res=8, t_max=5.0, dt=0.05)
-    title, sub = figure_titles("horizon", base, MapOptions(), [parse_sweep("model=point,rod"), parse_sweep("tol=0.01,0.1")])
+    sweeps = [parse_sweep("model=point,rod"), parse_sweep("tol=0.01,0.1")]
+    title, sub = figure_titles("horizon", base, MapOptions(), sweeps)
     assert title == "Predictability horizon: double pendulum" and "tol" not in sub and "δ₀ = 10⁻⁹ rad" in sub
     title, sub = figure_titles("ftle", base, MapOptions(), [parse_sweep("t_max=5,10")])
     assert title == "Finite-time Lyapunov exponent: double pendulum of point masses"
     assert "tₘₐₓ" not in sub and "Δt = 0.05" in sub
-    assert panel_title("ftle", (("t_max", 10.0), ("m2/m1", 0.5)), base, MapOptions()) == "tₘₐₓ = 10 √(l₁/g), m₂/m₁ = 0.5"
+    title = panel_title("ftle", (("t_max", 10.0), ("m2/m1", 0.5)), base, MapOptions())
+    assert title == "tₘₐₓ = 10 √(l₁/g), m₂/m₁ = 0.5"
     assert panel_title("trust", (("trust_tol", 0.01),), base, MapOptions(trust_on="state")) == "tol = 0.01 rad"
     assert panel_title("ftle", (), base, MapOptions()) == ""  # no sweep: the figure's title says it all
 
@@ -121,7 +124,8 @@ def test_the_bands_legend_lists_the_reachable_bands(t_max, labels):
     assert [c for _, _, c in reach] == [c for _, c in render.WIKIPEDIA_BANDS][:len(labels) - 1]
     img, box = figure.bands_side(t_max, "sqrt(l1/g)", 100)
     # one swatch per entry down the swatch column: the band colours, then white (no flip)
-    swatches = [tuple(int(v) for v in img[box.y + 6 + k * (box.h // len(labels)), box.x + 6]) for k in range(len(labels))]
+    line = box.h // len(labels)
+    swatches = [tuple(int(v) for v in img[box.y + 6 + k * line, box.x + 6]) for k in range(len(labels))]
     assert swatches == [c for _, _, c in reach] + [render.NEVER_COLOR]
     for _, color in render.WIKIPEDIA_BANDS[len(reach):]:  # the unreachable bands are not drawn at all
         assert not (img == np.array(color, np.uint8)).all(axis=2).any()

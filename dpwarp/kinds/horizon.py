@@ -53,6 +53,7 @@ HORIZON = MapKind(
     missing_color=(215, 215, 215),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED),
     missing_label="still within tol at tₘₐₓ", symbol="horizon time", fit=_fit, fit_range=_fit_range, details=_details,
-    check=_check, subtitle=lambda o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
+    check=_check,
+    subtitle=lambda o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
     explore_fields=("delta0", "tol"),
 )

@@ -55,8 +55,10 @@ def _check(params, options: TrustOptions) -> None:
 
 #: the legend's labels where they depend on what is compared (else :data:`TRUST_PALETTE`'s)
 _LABELS = {
-    "flip": {int(MapStatus.TRUSTED): "trusted: same flip time", int(MapStatus.UNTRUSTED): "untrusted: flip times differ"},
-    "state": {int(MapStatus.TRUSTED): "trusted: same final angles", int(MapStatus.UNTRUSTED): "untrusted: angles differ"},
+    "flip": {int(MapStatus.TRUSTED): "trusted: same flip time",
+             int(MapStatus.UNTRUSTED): "untrusted: flip times differ"},
+    "state": {int(MapStatus.TRUSTED): "trusted: same final angles",
+              int(MapStatus.UNTRUSTED): "untrusted: angles differ"},
 }
 
 
