@@ -292,7 +292,7 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
     outer panels only), and ``side`` (a colourbar or legend image and the box of its bar;
     None: no key, the figure has one for every panel) on the right."""
     shown = scale_map(map_image, display)
-    n_ticks = max(3, min(7, display // 36))  # about one label per 36 px
+    n_ticks = max(2, min(7, display // 24))  # at most one label per 24 px (a 48-px map gets one)
     xt = axis_ticks(*x_range, n_ticks)
     yt = axis_ticks(*y_range, n_ticks)
     xl = [format_tick(t, xt) for t in xt]
@@ -300,17 +300,23 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
     ylab = vertical_text(y_label) if y_label else np.zeros((0, 0, 3), np.uint8)
     tick_w = max(text_size(s)[0] for s in yl)
     _, th, tb = text_size("0")
-    _, tth, ttb = text_size(title, TITLE_SIZE)
+    ttw, tth, ttb = text_size(title, TITLE_SIZE)
     left = (ylab.shape[1] + 4 if y_label else 2) + tick_w + 8
     top = tth + ttb + 8 if title else 8
     bottom = 6 + th + tb + (4 + th + tb if x_label else 0) + 6
     side_img, side_bar = side if side is not None else (np.zeros((0, 0, 3), np.uint8), Box(0, 0, 0, 0))
     right = 14 + side_img.shape[1] + 6 if side is not None else 10
+    # the title is centred over the map where it fits, else it ends short of the key (or of the
+    # panel's right edge) and the panel widens to the left to hold it
+    title_x = display // 2 - ttw // 2  # from the map's left edge
+    title_end = display + (8 if side is not None else right - 2)
+    title_x = min(title_x, title_end - ttw)
+    left = max(left, 2 - title_x)
     sy = max(0, top - side_bar.y)  # the bar's top sits level with the map's top
     h = max(top + display + bottom, sy + side_img.shape[0] + 4)
     w = left + display + right
     img = blank(h, w)
-    title_box = (put_text(img, title, left + display // 2, top - ttb - 6, TITLE_SIZE, align="center") if title
+    title_box = (put_text(img, title, left + title_x, top - ttb - 6, TITLE_SIZE) if title
                  else Box(left + display // 2, 0, 0, 0))
     mbox = paste(img, shown, left, top)
     cv2.rectangle(img, (left - 1, top - 1), (left + display, top + display), FRAME, 1)
@@ -362,10 +368,11 @@ def grid_figure(panels: list[tuple[np.ndarray, PanelLayout]], rows: int, cols: i
         key_img, key_box = key(span)
         grid_w += key_img.shape[1] + gap
     width = max(grid_w, tw + 2 * gap, sw + 2 * gap if subtitle else 0)
+    ox = (width - grid_w) // 2  # the grid (and its key) centred under a wider title
     height = head + rows * ch + (rows + 1) * gap
     kx = ky = 0
     if key is not None:
-        kx = cols * cw + (cols + 1) * gap
+        kx = ox + cols * cw + (cols + 1) * gap
         ky = max(0, head + gap + panels[0][1].map.y - key_box.y)
         height = max(height, ky + key_img.shape[0] + gap)
     fig = blank(height, width)
@@ -375,7 +382,7 @@ def grid_figure(panels: list[tuple[np.ndarray, PanelLayout]], rows: int, cols: i
     out = []
     for k, (img, lay) in enumerate(panels):
         r, c = divmod(k, cols)
-        x = gap + c * (cw + gap) + (cw - img.shape[1]) // 2
+        x = ox + gap + c * (cw + gap) + (cw - img.shape[1]) // 2
         y = head + gap + r * (ch + gap)
         paste(fig, img, x, y)
         bar = lay.bar.shifted(x, y) if lay.bar is not None else None
