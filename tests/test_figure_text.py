@@ -223,6 +223,12 @@ def test_an_atlas_with_a_scale_per_panel_has_a_bar_per_panel():
         bx, by, bw, bh = pl["bar"]
         idx = np.rint((1.0 - np.arange(bh) / (bh - 1)) * 255).astype(int)
         assert np.array_equal(img[by:by + bh, bx + bw // 2], lut[idx])
+    # small panels: a title wider than its map stays clear of the panel's key and inside the figure
+    img, lay = render_atlas(_atlas("ftle", ["m2/m1=0.5,2", "l2/l1=0.5,2"], settings), RenderSettings(panel=40,
+                                                                                                 scale="panel"))
+    for pl in lay["panels"]:
+        tx, _, tw, _ = pl["title"]
+        assert tw > pl["map"][2] and 0 <= tx and tx + tw < pl["bar"][0] - 1
     # a legend that differs between panels (the tolerance is swept) is drawn per panel too
     img, lay = render_atlas(_atlas("trust", ["trust_tol=0.001,0.01"], RenderSettings(panel=100)))
     assert lay["bar"] is None and all("bar" in pl for pl in lay["panels"])
