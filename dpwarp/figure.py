@@ -18,6 +18,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from .systems import ALIASES, SYSTEMS
 from . import typeset
 from .kinds import MAP_KINDS
 from .render import NEVER_COLOR, WIKIPEDIA_BANDS, colormap_lut, reachable_bands
@@ -33,7 +34,12 @@ X_LABEL = "θ₁ [rad]"
 Y_LABEL = "θ₂ [rad]"
 
 #: How a figure title names each model's system (others: "double pendulum, MODEL model").
-SYSTEMS = {"rod": "double pendulum of two uniform rods", "point": "double pendulum of point masses"}
+_SUBSCRIPT = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+
+
+def axis_labels(params) -> tuple[str, str]:
+    """The axis labels of a map of ``params``: the two angles its plane sweeps (``θ₁ [rad]``, ``θ₃ [rad]``)."""
+    return tuple(f"θ{str(a).translate(_SUBSCRIPT)} [rad]" for a in params.plane)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -436,10 +442,13 @@ def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: s
 
 
 def map_figure(map_image: np.ndarray, title: str, subtitle: str, x_range: tuple[float, float],
-               y_range: tuple[float, float], side: tuple[np.ndarray, Box], display: int) -> np.ndarray:
+               y_range: tuple[float, float], side: tuple[np.ndarray, Box], display: int,
+               labels: tuple[str, str] = (X_LABEL, Y_LABEL)) -> np.ndarray:
     """One map as a figure (BGR uint8): ``title`` and ``subtitle`` on top, the map shown
-    ``display`` px wide with θ₁/θ₂ axes in radians, and ``side`` (from :func:`map_side`)."""
-    fig, _, _, _ = grid_figure([panel(map_image, "", x_range, y_range, side, display)], 1, 1, title, subtitle)
+    ``display`` px wide with its axes (``labels``, default θ₁/θ₂) in radians, and ``side``
+    (from :func:`map_side`)."""
+    fig, _, _, _ = grid_figure([panel(map_image, "", x_range, y_range, side, display, *labels)], 1, 1, title,
+                               subtitle)
     return fig
 
 
@@ -450,7 +459,8 @@ def map_title(kind: str, model: str | None) -> str:
     what = what[:1].upper() + what[1:]
     if model is None:
         return f"{what}: double pendulum"
-    return f"{what}: {SYSTEMS.get(model, f'double pendulum, {model} model')}"
+    system = SYSTEMS.get(ALIASES.get(model, model))
+    return f"{what}: {system.title if system is not None else model}"
 
 
 def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
@@ -462,7 +472,17 @@ def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
     n = typeset.number
     t_unit = typeset.unit(p.time_unit_label)
     system = []
-    if p.time_unit == "natural":
+    if not p.two_link:
+        natural = p.time_unit == "natural"
+        ms = [m / p.masses[0] for m in p.masses] if natural else list(p.masses)
+        ls = [x / p.lengths[0] for x in p.lengths] if natural else list(p.lengths)
+        system.append(("m/m₁" if natural else "m") + " = " + ", ".join(n(x) for x in ms))
+        system.append(("l/l₁" if natural else "l") + " = " + ", ".join(n(x) for x in ls) + ("" if natural else " m"))
+        start = p.start_state()
+        fixed = [f"θ{str(i + 1).translate(_SUBSCRIPT)}(0) = {n(start[i])}" for i in range(p.system.n)
+                 if i + 1 not in p.plane]
+        system.append(", ".join(fixed))
+    elif p.time_unit == "natural":
         if not {"m1", "m2"} & set(skip):
             system.append(f"m₂/m₁ = {n(p.m2 / p.m1)}")
         if not {"l1", "l2"} & set(skip):

@@ -69,7 +69,8 @@ class MapResult(RunResult):
                                show_missing=bool(np.isnan(self.values).any()))
         return figure.map_figure(img, figure.map_title(kind, self.params.model),
                                  figure.figure_subtitle(self.params, kind, options),
-                                 self.params.theta1_edges(), self.params.theta2_edges(), side, display)
+                                 self.params.theta1_edges(), self.params.theta2_edges(), side, display,
+                                 figure.axis_labels(self.params))
 
     def figure(self, colormap: str | None = None, render: str = "log", size: int = 512) -> np.ndarray:
         """The labelled figure as an RGB uint8 image: a title naming the map and the system,

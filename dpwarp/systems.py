@@ -116,6 +116,8 @@ class System:
     hand: str = ""
     weights: Callable | None = None
     time_unit: str = "√(l1/g)"
+    #: what a figure's title calls it ("triple pendulum of point masses")
+    title: str = ""
 
     @property
     def dim(self) -> int:
@@ -162,9 +164,12 @@ class System:
 
 
 def _chain_system(name, description, n, rods, module="", hand=""):
+    what = {2: "double pendulum", 3: "triple pendulum"}.get(n)
+    title = (f"{what} of {'two ' if n == 2 and rods else ''}{'uniform rods' if rods else 'point masses'}" if what
+             else f"chain of {n} {'uniform rods' if rods else 'point masses'}")
     return System(name, description, n, _chain_parameters(n), _chain_defaults(n),
                   functools.partial(chain_lagrangian, name, n, rods), module=module, hand=hand,
-                  weights=_rod_weights if rods else _point_weights)
+                  weights=_rod_weights if rods else _point_weights, title=title)
 
 
 _GEN = "dpwarp.kernels.generated."

@@ -188,7 +188,7 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
                                t_max=params.t_max, show_missing=bool(np.isnan(values).any()))
         fig = figure.map_figure(render(values, status), figure.map_title(kind, params.model),
                                 figure.figure_subtitle(params, kind, options), params.theta1_edges(),
-                                params.theta2_edges(), side, display)
+                                params.theta2_edges(), side, display, figure.axis_labels(params))
         return encode_png(fig)
 
     return write
