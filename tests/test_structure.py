@@ -54,6 +54,7 @@ LAYER_OF = {
     "dpwarp.tiled_run": "outputs",
     "dpwarp.atlas": "outputs",
     "dpwarp.animate": "outputs",
+    "dpwarp.volume": "outputs",
     "dpwarp.boundary": "outputs",
     "dpwarp.cli": "cli",
     "dpwarp.bench": "cli",

@@ -19,6 +19,7 @@ import sys
 #: subcommand -> "module:function" (the function takes argv and returns the exit code)
 COMMANDS: dict[str, str] = {
     "flipmap": "dpwarp.cli.flipmap:entry",
+    "volume": "dpwarp.cli.volume:entry",
     "atlas": "dpwarp.cli.atlas:entry",
     "bench": "dpwarp.bench.cli:entry",
     "explore": "dpwarp.cli.explore:main",

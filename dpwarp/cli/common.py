@@ -268,25 +268,16 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv: list[str] 
     return EXIT_USAGE
 
 
-def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, result, stats, counts: dict) -> dict:
-    """The JSON fields every map command writes: provenance, parameters, grid, device and cost.
-
-    ``run`` is the :class:`~dpwarp.tiled_run.TiledRun`, ``result`` its MapResult and ``stats``
-    its store's statistics; callers add their map-specific fields.
-    """
+def run_metadata_fields(prog: str, argv: list[str] | None, params: RunParams) -> dict:
+    """The JSON fields of every run's provenance: program, versions, time, command, parameters,
+    steps and the system (its name, links, equations, plane and start state)."""
     import datetime
-    import platform
 
     import warp as wp
 
-    from .. import __version__, devices
+    from .. import __version__
 
-    adaptive = {}
-    if params.solver.adaptive:  # accepted steps are the pendulum-steps
-        adaptive = {"adaptive": {"rtol": params.rtol, "atol": params.atol, "accepted_steps": stats.steps,
-                                 "rejected_steps": stats.rejected, "rhs_evaluations": stats.rhs_evaluations}}
     return {
-        **adaptive,
         "program": prog,
         "dpwarp_version": __version__,
         "warp_version": wp.config.version,
@@ -299,6 +290,26 @@ def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, resu
         "system": {"name": params.model, "n": params.system.n, "description": params.system.description,
                    "equations": "generated" if params.generated or not params.two_link else "hand-written",
                    "plane": list(params.plane), "start_state": params.start_state().tolist()},
+    }
+
+
+def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, result, stats, counts: dict) -> dict:
+    """The JSON fields every map command writes: provenance, parameters, grid, device and cost.
+
+    ``run`` is the :class:`~dpwarp.tiled_run.TiledRun`, ``result`` its MapResult and ``stats``
+    its store's statistics; callers add their map-specific fields.
+    """
+    import platform
+
+    from .. import devices
+
+    adaptive = {}
+    if params.solver.adaptive:  # accepted steps are the pendulum-steps
+        adaptive = {"adaptive": {"rtol": params.rtol, "atol": params.atol, "accepted_steps": stats.steps,
+                                 "rejected_steps": stats.rejected, "rhs_evaluations": stats.rhs_evaluations}}
+    return {
+        **adaptive,
+        **run_metadata_fields(prog, argv, params),
         "grid": f"column j: {params.axis_names[0]} increasing left to right; row i: {params.axis_names[1]} "
                 "decreasing top to bottom; pixel centres",
         "theta1_range": list(params.theta1_edges()),

@@ -1,0 +1,64 @@
+"""Flip volumes of the triple pendulum: each slice is the plane's flip map, the volume is point
+symmetric, resumes from its slices, and the command's outputs and errors behave."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dpwarp.flipmap import compute_flip_map
+from dpwarp.params import ParamError, RunParams
+from dpwarp.volume import VolumeSpec
+
+RUN = ["--res", "12", "--t-max", "4", "--device", "cpu", "--quiet"]
+
+
+def volume(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "dpwarp", "volume", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+def test_volume_slices_are_flip_maps_and_the_volume_is_point_symmetric(tmp_path):
+    out = tmp_path / "v"
+    r = volume(*RUN, "--m", "1,0.8,0.6", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    v = np.load(f"{out}.npy")
+    s = np.load(f"{out}.status.npy")
+    meta = json.loads(open(f"{out}.json").read())
+    assert v.shape == (12, 12, 12) and v.dtype == np.float64 and s.dtype == np.int8
+    assert meta["shape"] == [12, 12, 12] and len(meta["slice_angles"]) == 12
+    # (θ1, θ2, θ3) → (−θ1, −θ2, −θ3) at rest: the volume is point symmetric, bit for bit
+    assert np.array_equal(np.nan_to_num(v, nan=-1), np.nan_to_num(v[::-1, ::-1, ::-1], nan=-1))
+    assert np.array_equal(s, s[::-1, ::-1, ::-1])
+    # slice 3 is the flip map of the plane at its θ3
+    p = RunParams(model="triple", masses=(1.0, 0.8, 0.6), res=12, t_max=4.0, fixed=(meta["slice_angles"][3],))
+    m = compute_flip_map(p, device="cpu", progress=False)
+    assert np.array_equal(np.nan_to_num(m.values, nan=-1), np.nan_to_num(v[3], nan=-1))
+    assert np.array_equal(m.status.astype(np.int8), s[3])
+    # a rerun reuses every slice and writes the same bytes
+    before = open(f"{out}.npy", "rb").read()
+    r = volume(*RUN, "--m", "1,0.8,0.6", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert json.loads(open(f"{out}.json").read())["slices"]["reused"] == 12
+    assert open(f"{out}.npy", "rb").read() == before
+
+
+@pytest.mark.parametrize("args, option", [
+    (["--system", "point"], "--system"),
+    (["--axis", "1"], "--axis"),
+    (["--depth", "0,3.5"], "--depth"),
+    (["--gallery", "0"], "--gallery"),
+])
+def test_bad_volume_options_get_one_line(tmp_path, args, option):
+    r = volume(*RUN, *args, "--out", str(tmp_path / "v"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and option in r.stderr, r.stderr
+    assert not list(tmp_path.glob("v*"))
+
+
+def test_volume_spec_checks_its_axis():
+    p = RunParams(model="triple", res=4, t_max=1.0, plane=(1, 3))
+    assert VolumeSpec(p, 2).others == [2]
+    with pytest.raises(ParamError):
+        VolumeSpec(p, 3)
