@@ -569,16 +569,18 @@ def _pixels(solver, f, scalar, dim, nv, pend, patch, refill, adaptive, renormed)
                 index = index0 + wp.int64(k)
                 if wp.static(not adaptive):
                     last = index == sa.n_total
-                o1, code = observe(op, o, z, z1, kv)
-                if code != ACTIVE:
+                o1, code = observe(op, o, z, z1, kv, ht)
+                if code != ACTIVE:  # an event, or LOOK_INSIDE: resolve says which status
                     if wp.static(adaptive):
                         F = fmat()
                         if code != NONFINITE:  # the pair's dense output locates the event
                             F = dense(z, fz, ht, kv)
                             nrhs += wp.static(event_rhs)
-                        o = resolve(op, o1, z, z1, F, index - wp.int64(1), t, ht, code)
+                        o1, code = resolve(op, o1, z, z1, F, index - wp.int64(1), t, ht, code)
                     else:
-                        o = resolve(op, o1, z, z1, z, index - wp.int64(1), t, ht, code)
+                        o1, code = resolve(op, o1, z, z1, z, index - wp.int64(1), t, ht, code)
+                if code != ACTIVE:
+                    o = o1
                     st = code
                     done = True
                 else:
@@ -736,7 +738,7 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive, ren
                     acc = a * wp.where(ok, 1, 0)
                 else:
                     z1 = step(z0, h, kv)
-                o1, cd = observe(op, o0, z0, z1, kv)
+                o1, cd = observe(op, o0, z0, z1, kv, ht)
                 kk = k[l] + acc
                 pp = ph[l] + acc
                 ck = wp.where(pp == per, 1, 0)
@@ -890,7 +892,7 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive, ren
                     st = code[l]
                     if not accepted:
                         st = STEP_LIMIT  # a rejected lane is flagged only for that
-                    elif st != ACTIVE:
+                    elif st != ACTIVE:  # an event, or LOOK_INSIDE: resolve says which status
                         if wp.static(adaptive):
                             F = fmat()
                             if st != NONFINITE:
@@ -899,10 +901,10 @@ def _lanes(solver, f, scalar, dim, nv, pend, L, lane_rows, refill, adaptive, ren
                                     f0[q] = pf[q, l]
                                 F = dense(z0, f0, hs[l], kv)
                                 extra[l] = extra[l] + wp.static(event_rhs)
-                            o = resolve(op, o, z0, z1, F, index - wp.int64(1), pt[l], hs[l], st)
+                            o, st = resolve(op, o, z0, z1, F, index - wp.int64(1), pt[l], hs[l], st)
                         else:
-                            o = resolve(op, o, z0, z1, z0, index - wp.int64(1), pt[l], h, st)
-                    else:
+                            o, st = resolve(op, o, z0, z1, z0, index - wp.int64(1), pt[l], h, st)
+                    if accepted and st == ACTIVE:
                         if ph[l] == 0 and per > 0 or last:
                             o, z1, st = checkpoint(op, o, z1, index, last)
                             if wp.static(renormed):

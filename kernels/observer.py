@@ -52,9 +52,9 @@ class Observer:
     ``@wp.struct`` of its parameters.  :meth:`build` (``clock``: a :class:`StepClock`)
     returns the device functions as :class:`ObserverHooks`::
 
-        start(op, p, y0) -> (z, ov, status)        y0: vector(4, float64), the pixel's start
-        observe(op, ov, z0, z1, kv) -> (ov, code)  every accepted step; cheap and branch-free
-        resolve(op, ov, z0, z1, F, index, t0, h, code) -> ov   at an event (code != ACTIVE)
+        start(op, p, y0) -> (z, ov, status)        y0: vector(2n, float64), the pixel's start
+        observe(op, ov, z0, z1, kv, h) -> (ov, code)   every accepted step (length h); cheap, branch-free
+        resolve(op, ov, z0, z1, F, index, t0, h, code) -> (ov, code)   at an event (code != ACTIVE)
         period(op) -> int                          checkpoint every period steps (0: none)
         checkpoint(op, ov, z, index_end, last) -> (ov, z, code)
         finish(op, ov, z) -> (ov, status)          at the run's last step, still ACTIVE
@@ -62,7 +62,10 @@ class Observer:
     ``resolve`` gets the step ``z0 → z1`` (number ``index``, from time ``t0``, length ``h``)
     and, with an adaptive clock, ``F`` the pair's dense output of that step (for any event
     but ``NONFINITE``; with fixed steps ``F`` is a placeholder); its times are
-    ``clock.time_at(index, t0, h, s)``.  ``observe`` and ``start`` are compiled per
+    ``clock.time_at(index, t0, h, s)``.  ``resolve`` returns the pixel's status: the event's
+    code, or ``ACTIVE`` where ``observe`` said :data:`~dpwarp.kernels.status.LOOK_INSIDE` and
+    nothing happened after all (the pixel goes on as if there had been no event).
+    ``observe`` and ``start`` are compiled per
     ``trig``; ``observe`` is inlined into the vectorised lane loop, so it must not branch
     around its result (use ``wp.where``).
     """
@@ -90,7 +93,7 @@ def no_checkpoint(op: Any, ov: Any, z: Any, index: wp.int64, last: bool):
 
 
 @wp.func
-def no_event(op: Any, ov: Any, z0: Any, z1: Any, kv: Any):
+def no_event(op: Any, ov: Any, z0: Any, z1: Any, kv: Any, h: Any):
     """``observe`` of an observer that only acts at checkpoints."""
     return ov, ACTIVE
 
@@ -98,7 +101,7 @@ def no_event(op: Any, ov: Any, z0: Any, z1: Any, kv: Any):
 @wp.func
 def no_resolve(op: Any, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64, h: Any, code: int):
     """``resolve`` of an observer whose events carry no value."""
-    return ov
+    return ov, code
 
 
 @dataclasses.dataclass(frozen=True)

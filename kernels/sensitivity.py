@@ -246,7 +246,7 @@ class Horizon(Observer):
 
     def build(self, model, scalar, trig, clock):
         @wp.func(inline=True)
-        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
+        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any, h: Any):
             d = angle_distance(z1)
             fin = wp.where(d * wp.float64(0.0) == wp.float64(0.0), 1, 0) & finite_flag(first_half(z1)) & finite_flag(second_half(z1))
             code = wp.where(fin == 0, NONFINITE, wp.where(d > op.tol, SEPARATED, ACTIVE))
@@ -261,7 +261,7 @@ class Horizon(Observer):
             o = ov
             if code == SEPARATED:
                 o[0] = time_at(index, t0, h, fraction(op, F, z0, z1))
-            return o
+            return o, code
 
         @wp.func
         def finish(op: SensitivityParams, ov: Any, z: Any):
@@ -290,7 +290,7 @@ class EnergyDrift(Observer):
             return z, ovec(e0, wp.float64(0.0)), ACTIVE
 
         @wp.func(inline=True)
-        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
+        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any, h: Any):
             e = energy(as_float64(z1), coefficient_vector(op.params, wp.float64(0.0)))
             fin = e * wp.float64(0.0) == wp.float64(0.0)
             o = ov
@@ -309,7 +309,7 @@ class FinalState(Observer):
 
     def build(self, model, scalar, trig, clock):
         @wp.func(inline=True)
-        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any):
+        def observe(op: SensitivityParams, ov: Any, z0: Any, z1: Any, kv: Any, h: Any):
             return ov, wp.where(finite_flag(z1) != 0, ACTIVE, NONFINITE)
 
         return _funcs(start=_plain_start(scalar, 1), observe=observe)

@@ -24,6 +24,9 @@ LOW_ENERGY = wp.constant(int(Status.LOW_ENERGY))
 NO_FLIP = wp.constant(int(Status.NO_FLIP))
 NONFINITE = wp.constant(int(Status.NONFINITE))
 STEP_LIMIT = wp.constant(int(Status.STEP_LIMIT))
+#: an observer's event code that is never a status: something may happen inside the step (an
+#: angle's velocity changes sign near ±π); its ``resolve`` looks and returns the status
+LOOK_INSIDE = wp.constant(-1)
 
 
 class MapStatus(enum.IntEnum):

@@ -5,6 +5,14 @@ Run from the repository root (``PYTHONPATH=$PWD python3 tests/reference/make_ada
 The file was written by the flip-only adaptive kernels as they stood before adaptive steps
 moved onto the advance driver (commit "Tests: reference maps of the flip-only adaptive
 kernels"); ``tests/test_reference_maps.py`` checks that today's code still computes them.
+
+Rewritten once since, when flips inside a step (an arm passing π and falling back between two
+step ends) came to be found: of the nine cases two changed, both dop853 at rtol 1e-5 in float32.
+In ``aflip_dop853_point_f32`` six pixels changed (three mirrored pairs): two flips that had been
+missed and one found 3.1 time units late now agree with SciPy's DOP853 event location at rtol
+1e-12 (4.8552 against 4.8553, 10.2955 against 10.2950, 6.4254 against 6.4255); in
+``atrust_dop853_point_fp64ref`` six pixels changed status with them (four now trusted, two
+untrusted by 2e-3 where both runs had missed the flip).  Every other case is bitwise as before.
 Each case of :data:`CASES` is (name, kind, RunParams fields, MapOptions fields); the npz
 holds ``<name>/values`` (float64), ``<name>/status`` (int32), ``<name>/steps`` (int64,
 accepted pendulum-steps) and ``<name>/rejected`` (int64, rejected steps).
