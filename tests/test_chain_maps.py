@@ -69,10 +69,10 @@ def pixel_angles(params):
     return x, y
 
 
-def test_triple_pendulum_flip_times_match_scipy_event_location():
+def test_triple_pendulum_flip_times_match_scipy_event_location(device):
     params = RunParams(model="triple", masses=(1.0, 0.8, 0.6), lengths=(1.0, 0.9, 1.2), plane=(1, 3), fixed=(0.5,),
                        res=6, t_max=6.0, dt=0.002, span1=2.8, span2=2.8)
-    m = compute_flip_map(params, device="cpu", progress=False)
+    m = compute_flip_map(params, device=device, progress=False)
     f = lagranges_rhs(3, params.system_values())
     xs, ys = pixel_angles(params)
     checked = 0
@@ -95,10 +95,10 @@ def test_triple_pendulum_flip_times_match_scipy_event_location():
 
 
 @pytest.mark.parametrize("integrator", ["rk4", "dopri54"])
-def test_generated_two_link_maps_match_the_hand_written_kernels(integrator):
+def test_generated_two_link_maps_match_the_hand_written_kernels(integrator, device):
     base = RunParams(model="point", m2=0.7, l2=1.3, res=48, t_max=20.0, dt=0.01, integrator=integrator)
-    hand = compute_flip_map(base, device="cpu", progress=False)
-    gen = compute_flip_map(base.replace(generated=True), device="cpu", progress=False)
+    hand = compute_flip_map(base, device=device, progress=False)
+    gen = compute_flip_map(base.replace(generated=True), device=device, progress=False)
     same = (hand.status == gen.status).mean()
     assert same >= 0.999, same
     early = (hand.status == Status.FLIPPED) & (gen.status == Status.FLIPPED) & (hand.values < 5.0)
@@ -106,8 +106,8 @@ def test_generated_two_link_maps_match_the_hand_written_kernels(integrator):
     np.testing.assert_allclose(gen.values[early], hand.values[early], rtol=0, atol=1e-10)
 
 
-def test_triple_map_is_mirror_symmetric_and_skips_low_energy():
-    m = compute_flip_map(RunParams(model="triple", res=20, t_max=4.0, dt=0.01), device="cpu", progress=False)
+def test_triple_map_is_mirror_symmetric_and_skips_low_energy(device):
+    m = compute_flip_map(RunParams(model="triple", res=20, t_max=4.0, dt=0.01), device=device, progress=False)
     assert np.array_equal(m.status, m.status[::-1, ::-1])
     assert np.array_equal(np.nan_to_num(m.values, nan=-1), np.nan_to_num(m.values[::-1, ::-1], nan=-1))
     # near the bottom no arm can reach the top: skipped without integrating
