@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Systems of any number of links on a GPU, in priority order, each step bounded in time:
+# the CUDA tests of the generated systems, their maps and the flips inside a step; the systems
+# bench (every built-in's flip map, the two-link ones hand-written and generated, one run);
+# a triple-pendulum flip volume (default 256³, t_max 20, float32) timed; the main bench.
+# Usage: D=cuda:0 R=256 bash tools/gpu_systems.sh OUTDIR   (OUTDIR/systems/*.log, *.json)
+set -uo pipefail
+D=${D:-cuda:0}; R=${R:-256}; O=${1:?usage: gpu_systems.sh OUTDIR}/systems; mkdir -p "$O"; O=$(cd "$O" && pwd)
+cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}
+export PYTHONUNBUFFERED=1
+run() {  # name, limit in seconds, command...
+    local name=$1 lim=$2; shift 2; local s=$(date +%s)
+    timeout "$lim" "$@" > "$O/$name.log" 2>&1; local rc=$?
+    echo "== $name rc=$rc wall=$(( $(date +%s) - s ))s"; grep -v "^Module " "$O/$name.log" | tail -n "${TAIL:-12}"
+}
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
+run tests 240 env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovider -o addopts= -m "not slow" -k cuda -rfE \
+    tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py
+run bench_systems 200 python -m dpwarp bench --suite systems --device $D --budget 150 --out "$O/bench_systems"
+run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
+    --out "$O/volume" --quiet
+python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
+run bench_main 200 python -m dpwarp bench --suite main --device $D --budget 150 --out "$O/bench_main"
