@@ -484,7 +484,7 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
         if not isinstance(pm, dict) or not isinstance(pm.get("params"), dict):
             raise ParamError("--from-data", f"{folder}: {name}.json has no parameters")
         try:
-            params = RunParams(**pm["params"])
+            params = RunParams.from_dict(pm["params"])
         except (ParamError, TypeError) as e:
             raise ParamError("--from-data", f"{folder}: {name}.json: bad parameters ({e})") from None
         for key, types in (("options", dict), ("label", (str, type(None))), ("map_units", str)):
@@ -514,7 +514,7 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
 
 def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
     kind = data.kind
-    params = [RunParams(**pd.meta["params"]) for pd in data.panels]
+    params = [RunParams.from_dict(pd.meta["params"]) for pd in data.panels]
     if render.scale == "panel" or MAP_KINDS[kind].categorical:
         return [color_scale(kind, [pd.values], p, render.colormap) for pd, p in zip(data.panels, params)]
     longest = max(params, key=lambda p: (p.t_max, -p.h))
@@ -558,7 +558,7 @@ def _panel_title(kind: str, pd: PanelData) -> str:
     combo = pd.meta.get("combo")
     if combo is None:
         return pd.meta.get("label") or ""
-    return panel_title(kind, [tuple(c) for c in combo], RunParams(**pd.meta["params"]),
+    return panel_title(kind, [tuple(c) for c in combo], RunParams.from_dict(pd.meta["params"]),
                        _saved_options(MAP_KINDS[kind], pd))
 
 

@@ -18,7 +18,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from .systems import ALIASES, SYSTEMS
+from . import systems
 from . import typeset
 from .kinds import MAP_KINDS
 from .render import NEVER_COLOR, WIKIPEDIA_BANDS, colormap_lut, reachable_bands
@@ -459,8 +459,11 @@ def map_title(kind: str, model: str | None) -> str:
     what = what[:1].upper() + what[1:]
     if model is None:
         return f"{what}: double pendulum"
-    system = SYSTEMS.get(ALIASES.get(model, model))
-    return f"{what}: {system.title if system is not None else model}"
+    try:
+        system = systems.get(model)
+    except ValueError:
+        return f"{what}: {model}"
+    return f"{what}: {system.title or model}"
 
 
 def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
@@ -472,7 +475,13 @@ def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
     n = typeset.number
     t_unit = typeset.unit(p.time_unit_label)
     system = []
-    if not p.two_link:
+    if not p.system.chain:
+        system.append(", ".join(f"{k} = {n(v)}" for k, v in p.system_values().items() if k not in skip))
+        start = p.start_state()
+        fixed = [f"θ{str(i + 1).translate(_SUBSCRIPT)}(0) = {n(start[i])}" for i in range(p.system.n)
+                 if i + 1 not in p.plane]
+        system += [", ".join(fixed)] if fixed else []
+    elif not p.two_link:
         natural = p.time_unit == "natural"
         ms = [m / p.masses[0] for m in p.masses] if natural else list(p.masses)
         ls = [x / p.lengths[0] for x in p.lengths] if natural else list(p.lengths)

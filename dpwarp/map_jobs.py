@@ -81,7 +81,7 @@ def flip_energy_bound(params: RunParams) -> float:
         e = params.system.flip_energy(values)
         if e is None:
             return float("-inf")
-        return e - 1e-12 * sum(params.system.weights(params.system.n, values))
+        return e - 1e-12 * sum(abs(c) for c in params.system.weights(params.system.n, values))
     e = MODELS[params.model].flip_energy(*params.physical_constants())
     _, _, _, d, ee = MODELS[params.model].host_coefficients(*params.physical_constants())
     return e - 1e-12 * (abs(d) + abs(ee))

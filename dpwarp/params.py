@@ -12,6 +12,7 @@ import numpy as np
 
 from .kernels.models import MODELS
 from .kernels.solvers import SOLVERS
+from . import systems as _systems
 from .systems import ALIASES, SYSTEMS
 
 PRECISIONS = ("float32", "float64")
@@ -40,7 +41,7 @@ class ParamError(ValueError):
 
 #: RunParams fields whose command-line option is not ``--`` + the name with ``-`` for ``_``
 _OPTION_OF = {"center1": "--center", "center2": "--center", "span1": "--span", "span2": "--span", "model": "--system",
-              "masses": "--m", "lengths": "--l"}
+              "masses": "--m", "lengths": "--l", "values": "--param"}
 
 
 def option_of(field: str) -> str:
@@ -189,11 +190,20 @@ class RunParams:
     # two-link systems: integrate the equations generated from the Lagrangian instead of the
     # hand-written kernels (the check of one against the other; systems of more links always are)
     generated: bool = False
+    # a system from a file (--system FILE.py): its parameters by name, ((name, value), ...) over
+    # the file's defaults, integrated as given (the chains take masses, lengths and g instead)
+    values: tuple = ()
 
     def __post_init__(self):
         set_ = functools.partial(object.__setattr__, self)
         model = ALIASES.get(self.model, self.model) if isinstance(self.model, str) else self.model
-        set_("model", _choice("model", model, tuple(SYSTEMS)))
+        if isinstance(model, str) and model.endswith(".py"):
+            try:
+                _systems.from_file(model)
+            except _systems.SystemFileError as e:
+                raise _error("model", str(e)) from None
+        else:
+            set_("model", _choice("model", model, tuple(SYSTEMS)))
         self._links(set_)
         set_("integrator", _choice("integrator", self.integrator, tuple(SOLVERS)))
         set_("precision", _choice("precision", self.precision, PRECISIONS))
@@ -250,13 +260,32 @@ class RunParams:
 
     def _links(self, set_) -> None:
         """Check and normalise ``masses``, ``lengths``, ``plane`` and ``fixed`` for the system's n."""
-        n = SYSTEMS[self.model].n
+        system = self.system
+        n = system.n
+        if n < 2:
+            raise _error("model", f"a map sweeps two angles; {self.model} has {n}")
+        if not system.chain:
+            for name in ("masses", "lengths"):
+                if getattr(self, name):
+                    raise _error(name, f"{self.model} has no per-link {name}; set its parameters with --param NAME=VALUE "
+                                 f"({', '.join(system.parameters)})")
+        vals = self.values.items() if isinstance(self.values, dict) else self.values
+        try:
+            vals = tuple((str(k), v) for k, v in vals)
+        except (TypeError, ValueError):
+            raise _error("values", f"expected (name, value) pairs, got {self.values!r}") from None
+        if vals and system.chain:
+            raise _error("values", f"{self.model} takes --m, --l and --g; --param is for systems from a file")
+        for k, v in vals:
+            if k not in system.parameters:
+                raise _error("values", f"{self.model} has no parameter {k!r} (it has {', '.join(system.parameters)})")
+        set_("values", tuple(sorted((k, _positive("values", v)) for k, v in vals)))
         for name in ("masses", "lengths", "plane", "fixed"):
             v = getattr(self, name)
             if isinstance(v, (str, bytes)) or not hasattr(v, "__len__"):
                 raise _error(name, f"expected a sequence of numbers, got {v!r}")
             set_(name, tuple(v))
-        for name, first in (("masses", "m"), ("lengths", "l")):
+        for name, first in (("masses", "m"), ("lengths", "l")) if system.chain else ():
             v = getattr(self, name)
             if not v:
                 if n > 2:  # the first two links from m1, m2 (l1, l2), the others 1
@@ -269,7 +298,7 @@ class RunParams:
             set_(name, vals if n > 2 else ())
             set_(first + "1", vals[0])
             set_(first + "2", vals[1])
-        if n > 2:
+        if n > 2 and system.chain:
             m, l = self.masses, self.lengths
             for name, v in (("masses", m), ("lengths", l)):
                 r = max(v) / min(v)
@@ -296,17 +325,19 @@ class RunParams:
     @property
     def system(self):
         """The :class:`~dpwarp.systems.System` this run integrates."""
-        return SYSTEMS[self.model]
+        return _systems.get(self.model)
 
     @property
     def two_link(self) -> bool:
-        """True for the two-link systems (hand-written kernels; every map kind)."""
-        return self.system.n == 2
+        """True for the hand-written two-link systems (point, rod: every map kind)."""
+        return bool(self.system.hand)
 
     def system_values(self) -> dict:
         """The system's parameters in integration units (``{name: float}``): lengths / l1 and
         g = 1 for ``natural``; masses as given, or / m1 where m1 lies outside :data:`MASS_RANGE`."""
         n = self.system.n
+        if not self.system.chain:
+            return {**self.system.defaults, **dict(self.values)}
         if n == 2:
             return dict(zip(("m1", "m2", "l1", "l2", "g"), self.physical_constants()))
         scale = mass_scale(self.masses[0])
@@ -324,6 +355,8 @@ class RunParams:
 
     def physics_label(self) -> str:
         """One line naming the system and its parameters (ASCII), for logs and figures."""
+        if not self.system.chain:
+            return f"{self.system.name}  " + " ".join(f"{k}={v:g}" for k, v in self.system_values().items())
         if self.two_link:
             gen = " (generated)" if self.generated else ""
             return f"{self.model} model{gen}  m1={self.m1:g} m2={self.m2:g} l1={self.l1:g} l2={self.l2:g}"
@@ -381,6 +414,8 @@ class RunParams:
 
     @property
     def time_unit_label(self) -> str:
+        if not self.system.chain:
+            return self.system.time_unit
         return "sqrt(l1/g)" if self.time_unit == "natural" else "s"
 
     @property
@@ -408,12 +443,26 @@ class RunParams:
         """The fields as a dict; the fields of systems of more than two links are left out
         where they hold their defaults, so two-link runs keep the keys they always had."""
         d = dataclasses.asdict(self)
-        for name, default in (("masses", ()), ("lengths", ()), ("plane", (1, 2)), ("fixed", ()), ("generated", False)):
+        for name, default in (("masses", ()), ("lengths", ()), ("plane", (1, 2)), ("fixed", ()), ("generated", False),
+                              ("values", ())):
             if d[name] == default:
                 del d[name]
-            elif isinstance(d[name], tuple):
-                d[name] = list(d[name])
+            elif isinstance(d[name], tuple):  # as JSON holds it (a key is compared with a saved one)
+                d[name] = [list(x) if isinstance(x, tuple) else x for x in d[name]]
+        if self.system.key:  # a system from a file: its Lagrangian, so an edited file is another run
+            d["system_key"] = self.system.key
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunParams":
+        """The inverse of :meth:`to_dict` (a saved run's ``params``); a system file that changed
+        since is refused (ParamError naming ``--system``)."""
+        d = dict(d)
+        key = d.pop("system_key", None)
+        p = cls(**d)
+        if key is not None and p.system.key != key:
+            raise _error("model", f"{p.model} has changed since this run was made (its Lagrangian differs)")
+        return p
 
     def replace(self, **changes) -> "RunParams":
         return dataclasses.replace(self, **changes)

@@ -39,8 +39,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import importlib
 import math
+import os
+import runpy
+from pathlib import Path
 from typing import Callable, Mapping
 
 from .kernels.models import MODELS as HAND_MODELS
@@ -118,6 +122,12 @@ class System:
     time_unit: str = "√(l1/g)"
     #: what a figure's title calls it ("triple pendulum of point masses")
     title: str = ""
+    #: a chain of links with per-link masses m1.. and lengths l1.. and g (the built-ins); else
+    #: its parameters are set by name (``--param k=0.3``) and integrated as given
+    chain: bool = True
+    #: the hash of its Lagrangian for a system from a file or from_lagrangian ("" for the
+    #: built-ins): part of a run's key, so that an edited file never reuses another's tiles
+    key: str = ""
 
     @property
     def dim(self) -> int:
@@ -160,6 +170,8 @@ class System:
         if self.weights is None:
             return None
         c = self.weights(self.n, values)
+        if c is None:
+            return None
         return min(ck - (sum(c) - ck) for ck in c)
 
 
@@ -190,11 +202,100 @@ ALIASES = {"chain-2": "point", "chain-3": "triple"}
 
 
 def get(name: str) -> System:
-    """The built-in system ``name`` (or an alias); ValueError naming the choices."""
+    """The built-in system ``name`` (or an alias), or the system a ``.py`` file defines
+    (:func:`from_file`); ValueError naming the choices."""
+    if isinstance(name, str) and name.endswith(".py"):
+        return from_file(name)
     key = ALIASES.get(name, name)
     if key not in SYSTEMS:
-        raise ValueError(f"unknown system {name!r} (choose from {', '.join([*SYSTEMS, *ALIASES])})")
+        raise ValueError(f"unknown system {name!r} (choose from {', '.join([*SYSTEMS, *ALIASES])}, or a FILE.py "
+                         "that defines T and V)")
     return SYSTEMS[key]
+
+
+class SystemFileError(ValueError):
+    """A system file that cannot be used (one clear message)."""
+
+
+def _potential_weights(lag):
+    """``weights(n, values)`` giving the ``C_j`` of ``V = const − Σ C_j cos θ_j`` when ``lag``'s
+    potential has that form with every ``C_j`` > 0 at ``values`` (else None: no energy skip)."""
+    import sympy as sp
+
+    V = sp.expand(lag.V)
+    cs = [-V.coeff(sp.cos(qi)) for qi in lag.q]
+    rest = sp.expand(V + sum(c * sp.cos(qi) for c, qi in zip(cs, lag.q)))
+    qset = set(lag.q)
+    if rest.free_symbols & qset or any(c.free_symbols & qset for c in cs) or any(c == 0 for c in cs):
+        return None
+    f = sp.lambdify(lag.params, cs, "math")
+    names = [str(p) for p in lag.params]
+
+    def weights(n, values):
+        c = [float(x) for x in f(*[values[k] for k in names])]
+        return c if all(x > 0 and math.isfinite(x) for x in c) else None
+
+    return weights
+
+
+def from_lagrangian(name: str, T, V, q, w, params: Mapping, *, description: str = "", title: str = "",
+                    time_unit: str = "time unit") -> System:
+    """A :class:`System` from ``T`` and ``V`` (SymPy expressions of the coordinate symbols ``q``,
+    velocity symbols ``w`` and parameter symbols, the keys of ``params`` with their default
+    values, finite and > 0).  Its equations are derived, written and cached on first use
+    (:func:`dpwarp.lagrangian.load`); runs integrate it in its own units (``time_unit``)."""
+    from .lagrangian import Lagrangian, LagrangianError
+
+    syms = tuple(params)
+    defaults = {}
+    for sym, v in params.items():
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise SystemFileError(f"parameter {sym} has default {v!r}: expected a number") from None
+        if not (math.isfinite(x) and x > 0):
+            raise SystemFileError(f"parameter {sym} has default {v!r}: expected a finite number > 0")
+        defaults[str(sym)] = x
+    try:
+        lag = Lagrangian(name.replace("-", "_").replace(".", "_"), T, V, tuple(q), tuple(w), syms)
+    except LagrangianError as e:
+        raise SystemFileError(str(e)) from None
+    return System(name, description or f"{name}, from its Lagrangian", lag.n, tuple(defaults), defaults,
+                  lambda: lag, weights=_potential_weights(lag), time_unit=time_unit, title=title or name,
+                  chain=False, key=lag.key())
+
+
+_FILES: dict = {}
+
+
+def from_file(path: str) -> System:
+    """The system a Python file defines: ``q`` and ``w`` (tuples of SymPy symbols: the angles,
+    radians, and their velocities), ``params`` (``{symbol: default}``), ``T`` and ``V`` (SymPy
+    expressions); optional ``NAME``, ``DESCRIPTION``, ``TIME_UNIT``.  Loaded once per content
+    (an edited file is read again); errors are :class:`SystemFileError` with one line."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise SystemFileError(f"cannot read {path}: {e.strerror or e}") from None
+    cache_key = (os.path.abspath(p), hashlib.sha256(data).hexdigest())
+    if cache_key in _FILES:
+        return _FILES[cache_key]
+    try:
+        ns = runpy.run_path(str(p))
+    except Exception as e:  # the user's file: any error in it is reported in one line
+        raise SystemFileError(f"{path} failed to run: {type(e).__name__}: {e}") from None
+    missing = [k for k in ("q", "w", "params", "T", "V") if k not in ns]
+    if missing:
+        raise SystemFileError(f"{path} must define q, w, params, T and V (SymPy); it lacks {', '.join(missing)}")
+    if not isinstance(ns["params"], Mapping):
+        raise SystemFileError(f"{path}: params must be a dict {{symbol: default value}}")
+    system = from_lagrangian(str(ns.get("NAME", p.stem)), ns["T"], ns["V"], ns["q"], ns["w"], ns["params"],
+                             description=str(ns.get("DESCRIPTION", f"the system of {p.name}")),
+                             time_unit=str(ns.get("TIME_UNIT", "time unit")))
+    system = dataclasses.replace(system, name=str(path))  # runs name the file, so the command reproduces
+    _FILES[cache_key] = system
+    return system
 
 
 def generated_source(system: System) -> str:

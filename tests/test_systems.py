@@ -237,3 +237,59 @@ def test_bad_lagrangians_are_refused_with_a_reason():
     with pytest.raises(LagrangianError, match="identifier"):
         Lagrangian("bad name", m * om**2, sp.cos(th), (th,), (om,), (m, l, g))
     assert "def make_rhs" in emit(derive(Lagrangian("fine", m * om**2, -sp.cos(th), (th,), (om,), (m, l, g))))
+
+
+CARTESIAN_POINT = '''
+"""The paper's double pendulum written from the bodies' positions (no closed form)."""
+import sympy as sp
+
+q = sp.symbols("a b", real=True)
+w = sp.symbols("wa wb", real=True)
+m1, m2, l1, l2, g = sp.symbols("m1 m2 l1 l2 g", positive=True)
+params = {m1: 1.0, m2: 1.0, l1: 1.0, l2: 1.0, g: 1.0}
+x1, y1 = l1 * sp.sin(q[0]), -l1 * sp.cos(q[0])
+x2, y2 = x1 + l2 * sp.sin(q[1]), y1 - l2 * sp.cos(q[1])
+v = lambda x: sum(sp.diff(x, qi) * wi for qi, wi in zip(q, w))
+T = m1 * (v(x1) ** 2 + v(y1) ** 2) / 2 + m2 * (v(x2) ** 2 + v(y2) ** 2) / 2
+V = m1 * g * y1 + m2 * g * y2
+NAME = "cartesian_point"
+'''
+
+
+def test_a_system_file_reproduces_the_hand_written_map(tmp_path, device):
+    """--system FILE.py: T and V from the bodies' positions, derived on first use; its map is the
+    hand-written point model's (same statuses, the energy skip found from V's form, early flips
+    to 1e-10), a parameter set by name changes it, and the run's key names the Lagrangian."""
+    from dpwarp.flipmap import compute_flip_map
+    from dpwarp.params import ParamError, RunParams
+
+    path = tmp_path / "cartesian_point.py"
+    path.write_text(CARTESIAN_POINT)
+    os_env = {"DPWARP_CACHE": str(tmp_path / "cache")}
+    import os
+    old = {k: os.environ.get(k) for k in os_env}
+    os.environ.update(os_env)
+    try:
+        p = RunParams(model=str(path), res=40, t_max=15.0, values=(("m2", 0.7),))
+        hand = RunParams(model="point", res=40, t_max=15.0, m2=0.7)  # natural units: l1 = g = 1
+        a = compute_flip_map(p, device=device, progress=False)
+        b = compute_flip_map(hand, device=device, progress=False)
+        assert (a.status == b.status).mean() >= 0.999
+        early = (a.status == 1) & (b.status == 1) & (b.values < 5.0)
+        assert early.sum() > 50
+        np.testing.assert_allclose(a.values[early], b.values[early], rtol=0, atol=1e-10)
+        assert p.to_dict()["system_key"] == p.system.key and len(list((tmp_path / "cache").rglob("*.py"))) == 1
+        with pytest.raises(ParamError) as e:
+            RunParams(model=str(path), values=(("k", 1.0),))
+        assert e.value.option == "--param" and "no parameter" in e.value.message
+        with pytest.raises(ParamError) as e:
+            RunParams(model=str(path), masses=(1.0, 2.0))
+        assert e.value.option == "--m"
+        bad = tmp_path / "bad.py"
+        bad.write_text("import sympy as sp\nq = (sp.Symbol('a'),)\n")
+        with pytest.raises(ParamError) as e:
+            RunParams(model=str(bad))
+        assert e.value.option == "--system" and "must define" in e.value.message
+    finally:
+        for k, v in old.items():
+            os.environ.pop(k) if v is None else os.environ.__setitem__(k, v)

@@ -53,6 +53,14 @@ def angle_list(text: str) -> tuple[float, ...]:
     return links(text) if text.strip() else ()
 
 
+def named_value(text: str) -> tuple[str, float]:
+    """``--param NAME=VALUE``."""
+    name, eq, value = text.partition("=")
+    if not eq or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return (name.strip(), finite_float(value))
+
+
 def plane_pair(text: str) -> tuple[int, int]:
     """``--plane I,J``: the two angles (1-based, as θ1, θ2, θ3) a map sweeps."""
     parts = text.split(",")
@@ -63,12 +71,20 @@ def plane_pair(text: str) -> tuple[int, int]:
     return (i, j)
 
 
+def system_name(text: str) -> str:
+    """``--system``: a built-in's name or a ``.py`` file."""
+    if text.endswith(".py") or text in SYSTEMS or text in ALIASES:
+        return text
+    raise argparse.ArgumentTypeError(f"unknown system {text!r} (choose from {', '.join([*SYSTEMS, *ALIASES])}, "
+                                     "or FILE.py)")
+
+
 def add_physics(p: argparse.ArgumentParser, default_model: str = "rod") -> None:
     g = p.add_argument_group("physics (masses in any unit, lengths in metres, g in m/s²)")
-    names = [*SYSTEMS, *ALIASES]
-    g.add_argument("--system", "--model", dest="model", choices=names, default=default_model, metavar="NAME",
+    g.add_argument("--system", "--model", dest="model", type=system_name, default=default_model, metavar="NAME",
                    help="; ".join(f"{k}: {v.description}" for k, v in SYSTEMS.items())
-                   + f" (chain-2 and chain-3 are point and triple; default %(default)s)")
+                   + "; or FILE.py, a file that defines q, w, params, T and V with SymPy (docs/systems.md)"
+                   + " (chain-2 and chain-3 are point and triple; default %(default)s)")
     g.add_argument("--m1", type=finite_float, default=1.0, help="mass of arm 1 (default 1)")
     g.add_argument("--m2", type=finite_float, default=1.0, help="mass of arm 2 (default 1)")
     g.add_argument("--l1", type=finite_float, default=1.0, help="length of arm 1 (default 1)")
@@ -86,6 +102,9 @@ def add_physics(p: argparse.ArgumentParser, default_model: str = "rod") -> None:
     g.add_argument("--fixed", type=angle_list, default=(), metavar="A,...",
                    help="systems of three or more links: the start angles of the angles not swept, in order, rad "
                    "(default 0)")
+    g.add_argument("--param", type=named_value, action="append", default=[], metavar="NAME=VALUE",
+                   help="a system from a file (--system FILE.py): one of its parameters, e.g. --param k=0.3 "
+                   "(repeat for more; the others keep the file's defaults)")
     g.add_argument("--generated", action="store_true",
                    help="point, rod: integrate the equations generated from the Lagrangian instead of the "
                    "hand-written kernels (they agree to rounding; see docs/systems.md)")
@@ -156,7 +175,7 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
         time_unit=a.time_unit, fast_math=a.fast_math, rtol=a.rtol, atol=a.atol,
         masses=getattr(a, "m", ()), lengths=getattr(a, "l", ()),
         plane=getattr(a, "plane", (1, 2)), fixed=getattr(a, "fixed", ()),
-        generated=getattr(a, "generated", False), **extra,
+        generated=getattr(a, "generated", False), values=tuple(getattr(a, "param", [])), **extra,
     )
 
 

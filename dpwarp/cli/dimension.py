@@ -113,7 +113,7 @@ def load_flip_map(text: str) -> tuple[np.ndarray, RunParams, dict]:
         raise ParamError("--from", f"{str(js)!r} is a {meta.get('map')!r} map, not a flip map (dpwarp flipmap "
                          "without --map)")
     try:
-        params = RunParams(**meta["params"])
+        params = RunParams.from_dict(meta["params"])
     except (ParamError, TypeError) as e:
         raise ParamError("--from", f"{str(js)!r}: bad parameters ({e})") from None
     try:
