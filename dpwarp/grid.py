@@ -70,3 +70,58 @@ def tile_grid(params: RunParams, tile: Tile) -> TileGrid:
     g.omega1 = params.omega1
     g.omega2 = params.omega2
     return g
+
+
+# --- the point mirror (θ1, θ2) → (−θ1, −θ2) ----------------------------------------------
+
+
+def mirror_tiles(res: int, tile_size: int) -> list[Tile]:
+    """The tiles of a mirrored run: the top ``res // 2`` rows in bands of at most ``tile_size``
+    rows, and for odd ``res`` the middle row (its own mirror, computed whole) as a last band
+    of one row; columns as :func:`tiles`, row-major.  Row ``i`` of the rest of the image is
+    row ``res − 1 − i`` of these, its columns reversed (:func:`mirrored_rows`)."""
+    if tile_size < 1:
+        raise ValueError("tile_size must be at least 1")
+    out = []
+    bands = [(r0, min(tile_size, res // 2 - r0)) for r0 in range(0, res // 2, tile_size)]
+    if res % 2:
+        bands.append((res // 2, 1))
+    for r0, rows in bands:
+        for c0 in range(0, res, tile_size):
+            out.append(Tile(len(out), r0, c0, rows, min(tile_size, res - c0)))
+    return out
+
+
+def mirrored_rows(res: int) -> int:
+    """How many rows of a ``res``-row image a mirrored run fills by reflection (``res // 2``)."""
+    return res // 2
+
+
+def mirror_weight(res: int, tile: Tile) -> int:
+    """Pixels of the full image one pixel of ``tile`` of a mirrored run stands for: 2, or 1 in
+    the middle row of an odd ``res`` (its own mirror)."""
+    return 1 if tile.row0 >= res // 2 else 2
+
+
+def mirror_refusal(params: RunParams) -> str | None:
+    """Why the pixel grid of ``params`` is not point-symmetric bit for bit, or None when it is.
+
+    A mirrored pixel ``(res − 1 − i, res − 1 − j)`` must start at exactly ``(−θ1, −θ2, −ω1,
+    −ω2)`` of pixel ``(i, j)`` for the reflection of the dynamics to give its value.  This
+    evaluates the device's own formula (:func:`dpwarp.kernels.grid.initial_state`: float64
+    ``center + (offset + c) · dθ``, then rounded to the run's precision) for every row and
+    column and compares the bits, rather than trusting the window's numbers."""
+    if params.omega1 != 0.0 or params.omega2 != 0.0:
+        return (f"the start velocities ({params.omega1:g}, {params.omega2:g}) are not zero: the mirrored start "
+                "would need the opposite velocities")
+    if params.center1 != 0.0 or params.center2 != 0.0:
+        return f"the window is centred on ({params.center1:g}, {params.center2:g}), not on (0, 0)"
+    d1, d2 = pixel_size(params)
+    k = np.arange(params.res, dtype=np.float64) - 0.5 * (params.res - 1)
+    cast = np.float32 if params.precision == "float32" else np.float64
+    th1 = (params.center1 + k * d1).astype(cast)
+    th2 = (params.center2 - k * d2).astype(cast)
+    for name, th in (("theta1", th1), ("theta2", th2)):
+        if not np.array_equal(th[::-1], -th):
+            return f"the {name} pixel centres are not exact negatives of their mirrors"
+    return None

@@ -26,6 +26,7 @@ import functools
 
 import numpy as np
 
+from ..grid import mirror_refusal as mirror_refusal_of_grid
 from ..params import ParamError, RunParams
 from . import base
 from .base import TWIN_OFFSETS, ColorScale, KindOptions, MapKind, NoOptions, flag_of, spec_of, time_label  # noqa: F401
@@ -98,6 +99,21 @@ def check_options(kind: str, params: RunParams, options=None) -> None:
         raise ParamError("--system", f"the {kind} map is built for the two-link systems (point, rod), not for "
                          f"{params.model} ({params.system.n} links); its flip map is")
     mk.check(params, mk.options_of(options))
+
+
+def mirror_refusal(kind: str, params: RunParams, options=None) -> str | None:
+    """Why a ``kind`` map of ``params`` with ``options`` cannot be computed on one half and
+    mirrored onto the other, or None when it can: the kind must declare the options
+    symmetric (:attr:`MapKind.mirror`), fast math must be off (CUDA's approximate sin/cos
+    are not odd bit for bit), and the grid must be point-symmetric bit for bit (zero start
+    velocities, a window centred on (0, 0): :func:`dpwarp.grid.mirror_refusal`)."""
+    mk = kind_of(kind)
+    why = mk.mirror(mk.options_of(options))
+    if why is not None:
+        return f"the {kind} map is not symmetric: {why}"
+    if params.fast_math:
+        return "--fast-math is on (approximate sin/cos need not be odd bit for bit)"
+    return mirror_refusal_of_grid(params)
 
 
 def job_factory(kind: str, options=None, kernel=None):

@@ -174,6 +174,15 @@ def _no_check(params, options) -> None:
     return None
 
 
+def _no_mirror(options) -> str:
+    return "the kind declares no symmetry"
+
+
+def always_mirrored(options) -> None:
+    """A kind's ``mirror`` for a map point-symmetric whatever its options."""
+    return None
+
+
 def _all_values(finite: np.ndarray) -> np.ndarray:
     return finite
 
@@ -228,6 +237,12 @@ class MapKind:
     atlas leaves out those whose option is swept); ``check(params, options)`` its
     cross-checks against a run (raises ParamError); ``explore_fields``: the options the
     explorer offers for it (query keys).
+
+    Symmetry: ``mirror(options)`` is None when the map with these options is point-symmetric
+    bit for bit under (θ1, θ2) → (−θ1, −θ2) at rest (pixel (i, j) holds exactly the value
+    and status of (res−1−i, res−1−j) on a centred grid), else why not (a phrase); a run may
+    then compute half of it and mirror the rest (:func:`dpwarp.kinds.mirror_refusal`).
+    The default declares no symmetry.
     """
 
     name: str
@@ -257,6 +272,7 @@ class MapKind:
     #: whether it is built for every system (else for the two-link systems only: their
     #: hand-written tangent equations and coefficients)
     any_system: bool = False
+    mirror: Callable = _no_mirror
 
     def __post_init__(self):
         if self.scale not in ("linear", "log", "categorical"):
@@ -322,6 +338,14 @@ TWIN_OFFSETS = ("outward", "plus")
 def twin_offset_option():
     return option("outward", "outward: twin moved away from theta1 = 0 (mirror-symmetric map); plus: +delta0 everywhere "
                   "(default %(default)s)", choices=TWIN_OFFSETS)
+
+
+def twin_mirror(twin_offset: str) -> str | None:
+    """``mirror`` of a map with a twin: outward twins are mirrored with their starts, a +δ0
+    twin everywhere is not (the mirrored start's twin would sit at −δ0)."""
+    if twin_offset == "outward":
+        return None
+    return "its twin is displaced by +delta0 everywhere (--twin-offset plus), not mirrored with its start"
 
 
 def check_twin_offset(params: RunParams, delta0: float) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..kernels.status import MapStatus, Status
 from ..map_jobs import EnergyTile, energy_scale
-from .base import ColorScale, KindOptions, MapKind, option
+from .base import ColorScale, KindOptions, MapKind, always_mirrored, option
 
 ENERGY_SCALES = ("range", "absolute")
 
@@ -65,4 +65,5 @@ ENERGY = MapKind(
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, scale_values=lambda finite: finite[finite > 0], details=_details,
     key_head=_key_head,
+    mirror=always_mirrored,
 )

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..kernels.status import Status
 from ..map_jobs import FlipTile
 from ..render import flip_time_image
-from .base import MapKind, NoOptions, time_label, time_scale
+from .base import MapKind, NoOptions, always_mirrored, time_label, time_scale
 
 
 def _image(values, status, scale, miss):
@@ -25,4 +25,5 @@ FLIP = MapKind(
     missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by tₘₐₓ",
     symbol="flip time",
     fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"), any_system=True,
+    mirror=always_mirrored,
 )

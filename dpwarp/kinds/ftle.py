@@ -12,7 +12,7 @@ from ..kernels.status import MapStatus, Status
 from ..map_jobs import FTLETile, TwinFTLETile, is_adaptive
 from ..params import ParamError
 from ..typeset import number
-from .base import (ColorScale, KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label,
+from .base import (ColorScale, KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label, twin_mirror,
                    twin_offset_option)
 
 FTLE_METHODS = ("tangent", "twin")
@@ -96,4 +96,6 @@ FTLE = MapKind(
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, details=_details, check=_check,
     symbol="λ", subtitle=_subtitle,
+    # the tangent's start d(theta1) maps to -d(theta1): same norm, same growth
+    mirror=lambda o: twin_mirror(o.twin_offset) if o.ftle_method == "twin" else None,
 )

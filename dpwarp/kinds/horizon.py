@@ -11,7 +11,8 @@ from ..kernels.status import MapStatus, Status
 from ..map_jobs import HorizonTile
 from ..params import ParamError
 from ..typeset import number
-from .base import KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label, time_scale, twin_offset_option
+from .base import (KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label, time_scale, twin_mirror,
+                   twin_offset_option)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,4 +57,5 @@ HORIZON = MapKind(
     check=_check,
     subtitle=lambda o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
     explore_fields=("delta0", "tol"),
+    mirror=lambda o: twin_mirror(o.twin_offset),
 )

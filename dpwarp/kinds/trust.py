@@ -10,7 +10,7 @@ from ..kernels.status import MapStatus, Status
 from ..map_jobs import TrustTile, is_adaptive
 from ..params import ParamError
 from ..typeset import number
-from .base import KindOptions, MapKind, categorical_image, option, time_label
+from .base import KindOptions, MapKind, always_mirrored, categorical_image, option, time_label
 
 TRUST_ON = ("flip", "state")
 TRUST_REFS = ("halfdt", "fp64")
@@ -109,4 +109,6 @@ TRUST = MapKind(
                   MapStatus.TRUSTED_NO_FLIP, MapStatus.UNTRUSTED, MapStatus.UNTRUSTED_ONE_FLIP),
     image=_image, legend=legend, details=_details, check=_check,
     key_head=_key_head, subtitle=_subtitle,
+    # both runs are mirrored with the start; the wrapped angle difference is odd bit for bit
+    mirror=always_mirrored,
 )
