@@ -36,6 +36,12 @@ manifest has another key is refused with a :class:`StoreError` that names the
 differences (or, with ``force=True``, the old tiles are deleted).  Device, worker
 count and rendering options are not part of the key: a run started on a GPU can be
 finished on the CPU, and re-colouring a finished run recomputes nothing.
+
+A *mirrored* store (``mirror=True``, recorded in the manifest; the key must say so too)
+holds only the tiles of the map's top half (:func:`~dpwarp.grid.mirror_tiles`) and reads
+back the whole map, the other half reflected (pixel (i, j) = (res−1−i, res−1−j)): a
+point-symmetric map is computed once per pixel pair, and the folder only ever holds
+computed tiles.
 """
 
 from __future__ import annotations
@@ -58,7 +64,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from .grid import Tile, tiles
+from .grid import Tile, mirror_tiles, mirror_weight, mirrored_rows, tiles
 from .memory import check_memory
 from .output import atomic_write, parse_json
 from .params import ParamError
@@ -138,7 +144,10 @@ class TileRecord:
 class StoreStats:
     """Totals over the finished tiles: ``finite_min``/``finite_max`` of the values (None
     when no value is finite), ``finite_count``, ``status_counts`` {code: pixels},
-    ``steps`` (pendulum-steps), ``tiles_done``; ``rejected`` / ``rhs_evaluations`` of adaptive runs."""
+    ``steps`` (pendulum-steps), ``tiles_done``; ``rejected`` / ``rhs_evaluations`` of adaptive runs;
+    ``pixels_computed`` (integrated) and ``pixels_covered`` (of the map: twice as many, less
+    the middle row, where a mirrored store reflects its tiles), ``covered_steps`` (the
+    pendulum-steps of the covered pixels: ``steps`` unless mirrored)."""
 
     finite_min: float | None
     finite_max: float | None
@@ -148,6 +157,9 @@ class StoreStats:
     tiles_done: int
     rejected: int = 0
     rhs_evaluations: int = 0
+    pixels_computed: int = 0
+    pixels_covered: int = 0
+    covered_steps: int = 0
 
 
 class TileStore:
@@ -155,13 +167,15 @@ class TileStore:
     it as a context manager) to release the lock.  :meth:`save` may be called from several
     threads at once."""
 
-    def __init__(self, folder: Path, key: dict, res: int, tile_size: int, lock_fd: int, log: Callable[[str], None]):
+    def __init__(self, folder: Path, key: dict, res: int, tile_size: int, lock_fd: int, log: Callable[[str], None],
+                 mirror: bool = False):
         self.folder = folder
         self.key = key
         self.key_sha256 = key_hash(key)
         self.res = res
         self.tile_size = tile_size
-        self.tiles: list[Tile] = tiles(res, tile_size)
+        self.mirror = bool(mirror)
+        self.tiles: list[Tile] = mirror_tiles(res, tile_size) if mirror else tiles(res, tile_size)
         # per-tile bookkeeping in flat arrays (a few dozen bytes a tile, whatever the count);
         # digests and offsets are read back from each tile's header when it is read
         n = len(self.tiles)
@@ -174,6 +188,9 @@ class TileStore:
         self._fcount = np.zeros(n, dtype=np.int64)
         self._codes: list[int] = []  # status code of each column of _counts
         self._counts = np.zeros((n, 0), dtype=np.int64)
+        # full-map pixels a tile's pixel stands for (2 in a mirrored store, 1 in its middle row)
+        self._weights = np.array([mirror_weight(res, t) if mirror else 1 for t in self.tiles], dtype=np.int64)
+        self._pixels = np.array([t.pixels for t in self.tiles], dtype=np.int64)
         self._lock_fd = lock_fd
         self._lock_is_dir = stat.S_ISDIR(os.fstat(lock_fd).st_mode)
         self._mutex = threading.Lock()
@@ -192,13 +209,17 @@ class TileStore:
         default_tile_size: int = 128,
         force: bool = False,
         log: Callable[[str], None] | None = None,
+        mirror: bool = False,
     ) -> "TileStore":
         """Open (creating if needed) the work folder ``folder`` for a run with ``key``.
 
         ``tile_size`` None: keep the folder's tiling, or ``default_tile_size`` for a new
         folder.  A folder holding another key, another tiling or a damaged manifest is
         refused (:class:`StoreError`) unless ``force``, which deletes its tiles first.
-        A folder that another live process holds is always refused.
+        A folder that another live process holds is always refused.  ``mirror``: the
+        store holds only the tiles of :func:`~dpwarp.grid.mirror_tiles` (the top half of
+        a point-symmetric map) and reads back the whole map; the caller's ``key`` must say
+        so, since a folder's tiles are only reused for the same key.
         """
         folder = Path(folder)
         log = log or (lambda msg: None)
@@ -215,14 +236,14 @@ class TileStore:
             raise StoreError("--out", f"{folder} exists and is not a folder; pick another --out")
         lock_fd = _lock(folder)
         try:
-            store = cls._open_locked(folder, key, res, tile_size, default_tile_size, force, log, lock_fd)
+            store = cls._open_locked(folder, key, res, tile_size, default_tile_size, force, log, lock_fd, bool(mirror))
         except BaseException:
             os.close(lock_fd)
             raise
         return store
 
     @classmethod
-    def _open_locked(cls, folder, key, res, tile_size, default_tile_size, force, log, lock_fd):
+    def _open_locked(cls, folder, key, res, tile_size, default_tile_size, force, log, lock_fd, mirror):
         manifest_path = folder / "manifest.json"
         tile_dir = folder / "tiles"
         if tile_dir.is_symlink() or (tile_dir.exists() and not tile_dir.is_dir()):
@@ -269,6 +290,9 @@ class TileStore:
             if manifest["key"] != key:
                 raise StoreError("--out", f"{folder} holds a run with other parameters ({_diff(manifest['key'], key)}); "
                                  "use --force to overwrite it, or another --out")
+            if bool(manifest.get("mirror")) != mirror:
+                raise StoreError("--no-symmetry", f"{folder} holds a run {'with' if manifest.get('mirror') else 'without'} "
+                                 "the mirror; use --force to start afresh, or another --out")
             if tile_size is not None and int(manifest["tile_size"]) != tile_size:
                 raise StoreError("--tile", f"{folder} was started with --tile {manifest['tile_size']}; "
                                  "leave --tile out to resume it, or use --force to start afresh")
@@ -284,7 +308,7 @@ class TileStore:
         if not 1 <= ts <= max(res, 1):
             ts = max(1, min(ts, res))
         check_memory(res, ts, keep_map=False)
-        store = cls(folder, key, res, ts, lock_fd, log)
+        store = cls(folder, key, res, ts, lock_fd, log, mirror)
         try:
             tile_dir.mkdir(exist_ok=True)
         except FileExistsError:
@@ -317,6 +341,9 @@ class TileStore:
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "dpwarp_version": __version__,
         }
+        if self.mirror:
+            m["mirror"] = ("(theta1, theta2) -> (-theta1, -theta2): the tiles hold the top res // 2 rows (and the middle "
+                           "row of an odd res); row i below them is row res - 1 - i, columns reversed")
         data = (json.dumps(m, indent=2, sort_keys=True) + "\n").encode()
         _write_atomic(self.folder / "manifest.json", data, fsync=True)
 
@@ -451,20 +478,30 @@ class TileStore:
         return self.tile_dir / f"{index:06d}.tile"
 
     def stats(self) -> StoreStats:
+        """Totals over the finished tiles.  Of a mirrored store, the counts of pixels
+        (``finite_count``, ``status_counts``, ``pixels_covered``) are those of the map the
+        tiles stand for (each tile and its reflection); the costs (``steps``, ``rejected``,
+        ``rhs_evaluations``, ``pixels_computed``) are what was integrated, and
+        ``covered_steps`` what integrating every covered pixel would have cost."""
         with self._mutex:
             d = self._done
             fmin, fmax = self._fmin[d], self._fmax[d]
             has = np.isfinite(fmin)
-            counts = {code: int(self._counts[d, k].sum()) for k, code in enumerate(self._codes)}
+            w = self._weights[d]
+            counts = {code: int((w * self._counts[d, k]).sum()) for k, code in enumerate(self._codes)}
+            px = self._pixels[d]
             return StoreStats(
                 finite_min=float(fmin[has].min()) if has.any() else None,
                 finite_max=float(fmax[has].max()) if has.any() else None,
-                finite_count=int(self._fcount[d].sum()),
+                finite_count=int((w * self._fcount[d]).sum()),
                 status_counts={c: n for c, n in counts.items() if n},
                 steps=int(self._steps[d].sum()),
                 tiles_done=int(d.sum()),
                 rejected=int(self._rejected[d].sum()),
                 rhs_evaluations=int(self._rhs[d].sum()),
+                pixels_computed=int(px.sum()),
+                pixels_covered=int((w * px).sum()),
+                covered_steps=int((w * self._steps[d]).sum()),
             )
 
     # writing -------------------------------------------------------------------------
@@ -570,7 +607,10 @@ class TileStore:
         ``max_bytes`` of values per slab (at least one row), so memory stays bounded
         whatever the resolution.  Every tile's checksums are verified before the last
         slab holding its rows is yielded; a damaged tile raises :class:`CorruptTile`
-        (its file deleted) and the caller should recompute and start again.
+        (its file deleted) and the caller should recompute and start again.  A mirrored
+        store (:attr:`mirror`) yields the whole ``res`` × ``res`` map: its own rows, then
+        the rest as its top rows reflected (read bottom up, rows and columns reversed;
+        each tile's checksums verified again before its rows are read).
         """
         if not self.complete:
             raise RuntimeError(f"{len(self.missing())} tiles are not finished")
@@ -580,47 +620,84 @@ class TileStore:
         for t in self.tiles:
             by_row.setdefault(t.row0, []).append(t)
         for row0 in sorted(by_row):
-            band = by_row[row0]
-            files = []
-            try:
-                recs = [self.record(t.index) for t in band]
-                for t in band:
-                    try:
-                        files.append(open(self.path(t.index), "rb"))
-                    except OSError as e:
+            for s0, values, status in self._band_slabs(by_row[row0], slab_rows, reverse=False):
+                yield row0 + s0, values, status
+        if self.mirror:
+            for row0 in sorted((r for r in by_row if r < mirrored_rows(res)), reverse=True):
+                band = by_row[row0]
+                for s0, values, status in self._band_slabs(band, slab_rows, reverse=True):
+                    n = values.shape[0]
+                    yield (res - row0 - s0 - n, np.ascontiguousarray(values[::-1, ::-1]),
+                           np.ascontiguousarray(status[::-1, ::-1]))
+
+    def _band_slabs(self, band: list[Tile], slab_rows: int, reverse: bool):
+        """``(s0, values, status)`` slabs of ``slab_rows`` rows (from row ``s0`` of the band) of
+        one band of tiles side by side, top down (checksums verified before the last slab is
+        yielded) or, with ``reverse``, bottom up (checksums verified first)."""
+        res = self.res
+        files = []
+        try:
+            recs = [self.record(t.index) for t in band]
+            for t in band:
+                try:
+                    files.append(open(self.path(t.index), "rb"))
+                except OSError as e:
+                    self.discard(t.index)
+                    raise CorruptTile(t.index, self.path(t.index), str(e)) from None
+            if reverse:
+                for t, rec, f in zip(band, recs, files):
+                    self._verify(t, rec, f)
+            hv = [hashlib.sha256() for _ in band]
+            hs = [hashlib.sha256() for _ in band]
+            band_rows = band[0].rows
+            starts = list(range(0, band_rows, slab_rows))
+            for s0 in (reversed(starts) if reverse else starts):
+                n = min(slab_rows, band_rows - s0)
+                values = np.empty((n, res), dtype=np.float64)
+                status = np.empty((n, res), dtype=np.int32)
+                for k, (t, rec, f) in enumerate(zip(band, recs, files)):
+                    cs = slice(t.col0, t.col0 + t.cols)
+                    vsz = np.dtype(rec.values_dtype).itemsize
+                    ssz = np.dtype(rec.status_dtype).itemsize
+                    f.seek(rec.payload_offset + s0 * t.cols * vsz)
+                    vb = f.read(n * t.cols * vsz)
+                    f.seek(rec.payload_offset + rec.values_bytes + s0 * t.cols * ssz)
+                    sb = f.read(n * t.cols * ssz)
+                    if len(vb) != n * t.cols * vsz or len(sb) != n * t.cols * ssz:
                         self.discard(t.index)
-                        raise CorruptTile(t.index, self.path(t.index), str(e)) from None
-                hv = [hashlib.sha256() for _ in band]
-                hs = [hashlib.sha256() for _ in band]
-                band_rows = band[0].rows
-                for s0 in range(0, band_rows, slab_rows):
-                    n = min(slab_rows, band_rows - s0)
-                    values = np.empty((n, res), dtype=np.float64)
-                    status = np.empty((n, res), dtype=np.int32)
-                    for k, (t, rec, f) in enumerate(zip(band, recs, files)):
-                        cs = slice(t.col0, t.col0 + t.cols)
-                        vsz = np.dtype(rec.values_dtype).itemsize
-                        ssz = np.dtype(rec.status_dtype).itemsize
-                        f.seek(rec.payload_offset + s0 * t.cols * vsz)
-                        vb = f.read(n * t.cols * vsz)
-                        f.seek(rec.payload_offset + rec.values_bytes + s0 * t.cols * ssz)
-                        sb = f.read(n * t.cols * ssz)
-                        if len(vb) != n * t.cols * vsz or len(sb) != n * t.cols * ssz:
+                        raise CorruptTile(t.index, self.path(t.index), "file shorter than its header says")
+                    hv[k].update(vb)
+                    hs[k].update(sb)
+                    values[:, cs] = np.frombuffer(vb, "<f8").reshape(n, t.cols)
+                    status[:, cs] = np.frombuffer(sb, rec.status_dtype).reshape(n, t.cols)
+                if not reverse and s0 + n >= band_rows:
+                    for k, (t, rec) in enumerate(zip(band, recs)):
+                        if hv[k].hexdigest() != rec.values_sha256 or hs[k].hexdigest() != rec.status_sha256:
                             self.discard(t.index)
-                            raise CorruptTile(t.index, self.path(t.index), "file shorter than its header says")
-                        hv[k].update(vb)
-                        hs[k].update(sb)
-                        values[:, cs] = np.frombuffer(vb, "<f8").reshape(n, t.cols)
-                        status[:, cs] = np.frombuffer(sb, rec.status_dtype).reshape(n, t.cols)
-                    if s0 + n >= band_rows:
-                        for k, (t, rec) in enumerate(zip(band, recs)):
-                            if hv[k].hexdigest() != rec.values_sha256 or hs[k].hexdigest() != rec.status_sha256:
-                                self.discard(t.index)
-                                raise CorruptTile(t.index, self.path(t.index), "checksum mismatch")
-                    yield row0 + s0, values, status
-            finally:
-                for f in files:
-                    f.close()
+                            raise CorruptTile(t.index, self.path(t.index), "checksum mismatch")
+                yield s0, values, status
+        finally:
+            for f in files:
+                f.close()
+
+    def _verify(self, tile: Tile, rec: TileRecord, f, chunk: int = 8 << 20) -> None:
+        """Check a tile file's payload against its header's digests, reading ``chunk`` bytes at a
+        time (raises :class:`CorruptTile` after deleting a bad file)."""
+        for offset, size, want in ((rec.payload_offset, rec.values_bytes, rec.values_sha256),
+                                   (rec.payload_offset + rec.values_bytes, rec.status_bytes, rec.status_sha256)):
+            h = hashlib.sha256()
+            f.seek(offset)
+            left = size
+            while left:
+                b = f.read(min(chunk, left))
+                if not b:
+                    self.discard(tile.index)
+                    raise CorruptTile(tile.index, self.path(tile.index), "file shorter than its header says")
+                h.update(b)
+                left -= len(b)
+            if h.hexdigest() != want:
+                self.discard(tile.index)
+                raise CorruptTile(tile.index, self.path(tile.index), "checksum mismatch")
 
     # closing -------------------------------------------------------------------------
 
@@ -762,6 +839,16 @@ def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | 
         except (OSError, ValueError, KeyError, TypeError, struct.error):
             continue
     return min(best, res) if best else None
+
+
+def manifest_key(folder) -> dict | None:
+    """The key in ``folder``'s manifest, read without taking the lock (None when there is no
+    readable manifest); for choosing how to open it, which checks it again under the lock."""
+    try:
+        m = parse_json((Path(folder) / "manifest.json").read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return m.get("key") if isinstance(m, dict) and isinstance(m.get("key"), dict) else None
 
 
 def tiles_folder(prefix) -> Path:
