@@ -157,7 +157,7 @@ def run_map_dask(
         keep_map = store is None
     ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: min(res, 128))
     pending = list(pending)
-    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile)
+    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile, store is not None and store.mirror)
     n_total = params.n_steps
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
                                                                     enabled=bool(progress), tiles=len(pending))

@@ -32,7 +32,7 @@ import numpy as np
 import warp as wp
 
 from . import devices as devmod
-from .grid import Tile, tiles
+from .grid import Tile, mirror_tiles, mirror_weight, mirrored_rows, tiles
 from .memory import check_memory
 from .params import ParamError, RunParams
 from .progress import Progress
@@ -50,7 +50,12 @@ class RunResult:
     (``flip``, ``ftle``, ``horizon``, ``energy``, ``trust``; None for a job the registry
     does not know) and ``options`` its :class:`~dpwarp.kinds.MapOptions` (or the kind's own options), if any.
     ``rejected_steps`` and ``rhs_evaluations``: an adaptive run's rejected steps and
-    right-hand-side evaluations (this call's tiles; 0 for fixed steps).
+    right-hand-side evaluations (this call's tiles; 0 for fixed steps).  ``mirrored``: only
+    the tiles of :func:`~dpwarp.grid.mirror_tiles` were computed and the rest of the map is
+    their reflection; ``covered_steps`` is then what this call's tiles and their reflections
+    stand for (the pendulum-steps a full run would have integrated for them), else
+    ``pendulum_steps``; ``steps_per_second`` counts integrated steps, ``covered_steps_per_second``
+    covered ones.
 
     :class:`dpwarp.result.MapResult` is the same with images and a figure.
     """
@@ -68,10 +73,20 @@ class RunResult:
     options: object | None = None
     rejected_steps: int = 0
     rhs_evaluations: int = 0
+    mirrored: bool = False
+    covered_steps: int | None = None
+
+    def __post_init__(self):
+        if self.covered_steps is None:
+            self.covered_steps = self.pendulum_steps
 
     @property
     def steps_per_second(self) -> float:
         return self.pendulum_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+    @property
+    def covered_steps_per_second(self) -> float:
+        return self.covered_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
 
     def __repr__(self) -> str:
         res = self.params.res
@@ -83,11 +98,15 @@ class RunResult:
 class TileSink:
     """Where every finished tile of a run goes (thread-safe): into ``store`` (if any), into
     the full-size map when ``keep_map`` (prefilled with the store's finished tiles), and
-    into the run's counts.  ``where`` names the device (or Dask worker) that computed it."""
+    into the run's counts.  ``where`` names the device (or Dask worker) that computed it.
+    ``mirror``: the tiles are those of :func:`~dpwarp.grid.mirror_tiles`; the map's other
+    half is their reflection (filled in by :meth:`result`)."""
 
     def __init__(self, params: RunParams, all_tiles, pending, store, keep_map: bool, tile_size: int,
-                 on_tile: Callable[[Tile, TileResult, str], None] | None = None):
+                 on_tile: Callable[[Tile, TileResult, str], None] | None = None, mirror: bool = False):
         self.params = params
+        self.mirror = mirror
+        self.covered = 0
         self.store = store
         self.keep_map = keep_map
         self.tile_size = tile_size
@@ -108,6 +127,7 @@ class TileSink:
             self.status[rs, cs] = r.status
         with self._lock:
             self.steps += r.steps
+            self.covered += r.steps * (mirror_weight(self.params.res, tile) if self.mirror else 1)
             self.rejected += r.rejected
             self.rhs_evaluations += r.rhs_evaluations
             self.done += 1
@@ -117,9 +137,14 @@ class TileSink:
             self.on_tile(tile, r, where)
 
     def result(self, elapsed_s: float, devices: list[str], kind: str | None, options) -> RunResult:
+        if self.mirror and self.keep_map:
+            m = mirrored_rows(self.params.res)
+            for a in (self.values, self.status):
+                a[a.shape[0] - m:] = a[:m][::-1, ::-1]
         return RunResult(self.params, self.values, self.status, self.steps, elapsed_s, devices, self.tile_size,
                          tiles_computed=self.done, tiles_reused=self.n_reused, kind=kind, options=options,
-                         rejected_steps=self.rejected, rhs_evaluations=self.rhs_evaluations)
+                         rejected_steps=self.rejected, rhs_evaluations=self.rhs_evaluations, mirrored=self.mirror,
+                         covered_steps=self.covered)
 
 
 def default_tile_size(device: str, res: int) -> int:
@@ -205,9 +230,10 @@ def warm_up(job_factory: JobFactory, params: RunParams, device: str) -> None:
     warm.step(1)
 
 
-def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[], int]):
+def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[], int], mirror: bool = False):
     """``(tile_size, all_tiles, pending)``: the store's tiling and missing tiles when there is a
-    store (``tile_size``, if given, must agree with it), else ``tile_size or default_size()``."""
+    store (``tile_size``, if given, must agree with it), else ``tile_size or default_size()``
+    (``mirror``: the tiles of :func:`~dpwarp.grid.mirror_tiles`)."""
     if store is not None:
         if store.res != res:
             raise ValueError(f"store is for res {store.res}, params have res {res}")
@@ -215,7 +241,7 @@ def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[]
             raise ValueError(f"store has tile size {store.tile_size}, asked for {tile_size}")
         return store.tile_size, store.tiles, store.missing()
     ts = tile_size or default_size()
-    all_tiles = tiles(res, ts)
+    all_tiles = mirror_tiles(res, ts) if mirror else tiles(res, ts)
     return ts, all_tiles, all_tiles
 
 
@@ -252,6 +278,7 @@ def run_map(
     kind: str | None = None,
     options=None,
     log: Callable[[str], None] | None = None,
+    mirror: bool = False,
 ) -> RunResult:
     """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
 
@@ -270,6 +297,12 @@ def run_map(
     ``options`` label the result (default: from ``description`` "KIND map" and from the
     ``options`` bound into ``job_factory``).  ``log(message)`` gets the notice that kernels
     are being compiled (default: stderr when ``progress`` is on).
+
+    ``mirror``: compute only the tiles of :func:`~dpwarp.grid.mirror_tiles` (the top half
+    and an odd ``res``'s middle row) and fill the rest of the map with their reflection
+    (pixel (i, j) = (res−1−i, res−1−j)).  Only for a map known to be point-symmetric bit for
+    bit (:func:`dpwarp.kinds.mirror_refusal` says which are; :func:`dpwarp.maps.compute_map`
+    asks it); with a ``store`` the store's own tiling decides.
     """
     if not isinstance(params, RunParams):
         raise TypeError(f"params: expected a RunParams, got {type(params).__name__}")
@@ -281,8 +314,10 @@ def run_map(
     devs = resolve_devices(device)
     res = params.res
     check_memory(res, store.tile_size if store is not None else tile_size or default_tile_size(devs[0], res), keep_map)
-    ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res))
-    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile)
+    if store is not None:
+        mirror = store.mirror
+    ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res), mirror)
+    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile, mirror)
     n_total = params.n_steps
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
                                                                     enabled=bool(progress), tiles=len(pending))

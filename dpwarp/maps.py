@@ -56,6 +56,7 @@ from .kinds import (  # noqa: F401
     describe,
     job_factory,
     map_image,
+    mirror_refusal,
     status_counts,
     store_key,
     time_label,
@@ -66,11 +67,14 @@ from .result import MapResult
 
 
 def compute_map(kind: str, params: RunParams, options: MapOptions = MapOptions(), device: str | None = "auto",
-                kernel=None, **kw) -> MapResult:
+                kernel=None, symmetry: bool = False, **kw) -> MapResult:
     """Map ``kind`` of ``params``: ``values[i, j]`` float64 in :func:`MapKind.units` (NaN where
     the status says so), ``status`` int32.  ``options``: :class:`MapOptions` (the kind reads
     its own fields) or the kind's own options.  ``kernel``: :class:`~dpwarp.kernels.driver.KernelOptions`
-    (default: the fast form).  Keyword arguments go to :func:`dpwarp.engine.run_map`."""
+    (default: the fast form).  ``symmetry``: compute one half and mirror the other where
+    :func:`mirror_refusal` finds none (the same map bit for bit; the result's ``mirrored``
+    says whether it was).  Keyword arguments go to :func:`dpwarp.engine.run_map`."""
     check_options(kind, params, options)
+    mirror = symmetry and mirror_refusal(kind, params, options) is None
     return MapResult.of(run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map",
-                                kind=kind, options=options, **kw))
+                                kind=kind, options=options, mirror=mirror, **kw))
