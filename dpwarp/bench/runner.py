@@ -30,12 +30,13 @@ from ..kernels.flip import make_flip_kernels
 from ..kernels.options import REFERENCE
 from ..kernels.solvers import SOLVERS
 from ..kernels.models import MODELS
+from ..kinds import mirror_refusal
 from ..params import RunParams
 from . import adaptive, baselines, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
 PROG = "dpwarp bench"
-SUITES = ("main", "variants", "adaptive", "systems")
+SUITES = ("main", "variants", "adaptive", "systems", "symmetry")
 
 
 @dataclasses.dataclass
@@ -72,11 +73,17 @@ class Settings:
     systems_res_cpu: int = 128
     systems_res_cuda: int = 1024
     systems_t_max: float = 20.0
+    # symmetry suite: the main job (flipmap's defaults: rod, rk4, float64, [-3, 3]², at rest, t_max 100)
+    # integrated whole and on its top half, mirrored
+    symmetry_res_cpu: int = 128
+    symmetry_res_cuda: int = 1024
+    symmetry_t_max: float = 100.0
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
-                    adaptive_res_cpu=16, adaptive_res_cuda=64, adaptive_t_max=5.0, repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
+                    adaptive_res_cpu=16, adaptive_res_cuda=64, adaptive_t_max=5.0, symmetry_res_cpu=24, symmetry_res_cuda=64,
+                    symmetry_t_max=5.0, repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
         return cls(**base)
@@ -92,6 +99,9 @@ class Settings:
 
     def adaptive_res(self, device):
         return self.adaptive_res_cuda if device.startswith("cuda") else self.adaptive_res_cpu
+
+    def symmetry_res(self, device):
+        return self.symmetry_res_cuda if device.startswith("cuda") else self.symmetry_res_cpu
 
 
 def log(msg: str) -> None:
@@ -149,6 +159,7 @@ class Bench:
         self.divergence: list[dict] = []
         self.adaptive: list[dict] = []
         self.systems: list[dict] = []
+        self.symmetry: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -482,6 +493,8 @@ class Bench:
                 self.section("adaptive", self.adaptive_rows, d)
             elif self.s.suite == "systems":
                 self.section("systems", self.system_rows, d)
+            elif self.s.suite == "symmetry":
+                self.section("symmetry", self.symmetry_rows, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
@@ -538,6 +551,46 @@ class Bench:
                 log(f"system {device} {prec} {name:10s} {row['equations']:12s} res {res}: "
                     f"{row['steps_per_s']:.3e} steps/s{ratio}")
 
+    # ------------------------------------------------------------------ symmetry
+
+    def symmetry_rows(self, device: str) -> None:
+        """The main job's flip map integrated whole and on its top half (mirrored), timed in
+        alternation repeat by repeat: the rate of each in pendulum-steps per second of the
+        pixels the map covers (the whole run's steps over each run's time), the mirrored
+        run's integrated rate, and whether the two maps are the same bit for bit."""
+        if self.out_of_time("symmetry"):
+            return
+        p = RunParams(model="rod", res=self.s.symmetry_res(device), t_max=self.s.symmetry_t_max, dt=self.s.dt)
+        why = mirror_refusal("flip", p)
+        if why is not None:
+            self.skipped.append({"what": "symmetry", "device": device, "reason": why})
+            return
+        fac = factory(OptionFlipTile, None)
+        runs = {False: [], True: []}
+        for mirror in (False, True):  # warm-up: kernels loaded, memory pools filled
+            run_map(p, fac, device, mirror=mirror)
+        for _ in range(self.s.repeats):
+            for mirror in (False, True):
+                runs[mirror].append(run_map(p, fac, device, mirror=mirror))
+        full, half = runs[False][-1], runs[True][-1]
+        same = (full.values.tobytes() == half.values.tobytes() and full.status.tobytes() == half.status.tobytes())
+        st_full = timing.stats([r.elapsed_s for r in runs[False]])
+        st_half = timing.stats([r.elapsed_s for r in runs[True]])
+        covered = full.pendulum_steps
+        rec = dict(device=device, device_name=devices.describe(device), res=p.res, t_max=p.t_max, dt=p.dt,
+                   model=p.model, integrator=p.integrator, precision=p.precision, tile_size=full.tile_size,
+                   covered_steps=int(covered), same_map=bool(same),
+                   covered_steps_match=bool(half.covered_steps == covered),
+                   full=dict(st_full, pendulum_steps=int(full.pendulum_steps), steps_per_s=covered / st_full["median_s"]),
+                   mirrored=dict(st_half, pendulum_steps=int(half.pendulum_steps),
+                                 integrated_steps_per_s=half.pendulum_steps / st_half["median_s"],
+                                 steps_per_s=covered / st_half["median_s"]),
+                   speedup=st_full["median_s"] / st_half["median_s"])
+        self.symmetry.append(rec)
+        log(f"symmetry {device} {p.res}² flip map t_max {p.t_max:g}: full {rec['full']['steps_per_s']:.3e}, mirrored "
+            f"{rec['mirrored']['steps_per_s']:.3e} covered steps/s ({rec['mirrored']['integrated_steps_per_s']:.3e} "
+            f"integrated), speed-up {rec['speedup']:.2f}, same map: {same}")
+
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
         for mod in ("torch", "cupy", "jax", "cv2"):
@@ -561,6 +614,7 @@ class Bench:
             "lane_efficiency": self.divergence,
             "adaptive": self.adaptive,
             "systems": self.systems,
+            "symmetry": self.symmetry,
             "skipped": self.skipped,
         }
 
@@ -605,6 +659,11 @@ def table(rep: dict) -> str:
         ratio = f"{r['generated_over_hand']:6.2f}× hand" if "generated_over_hand" in r else ""
         lines.append(f"system {r['device']:7s} {r['precision']:8s} {r['system']:10s} n={r['n']} {r['equations']:12s} "
                      f"res {r['res']:5d} {r['steps_per_s'] / 1e6:10.1f} Msteps/s {ratio}")
+    for s in rep.get("symmetry", []):
+        lines.append(f"symmetry {s['device']:7s} {s['res']}² {s['model']} flip map t_max {s['t_max']:g} {s['precision']}: "
+                     f"full {s['full']['steps_per_s'] / 1e6:.1f}, mirrored {s['mirrored']['steps_per_s'] / 1e6:.1f} "
+                     f"Msteps/s of covered pixels ({s['mirrored']['integrated_steps_per_s'] / 1e6:.1f} integrated), "
+                     f"speed-up {s['speedup']:.2f}, same map {s['same_map']}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)
