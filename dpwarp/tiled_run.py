@@ -13,10 +13,11 @@ import numpy as np
 from . import devices as devmod
 from .cluster import connect, run_map_dask, worker_device
 from .engine import RunResult, default_tile_size, resolve_devices, run_map
+from .kinds import mirror_refusal
 from .params import RunParams
 from .pyramid import assemble, want_pyramid
 from .tile_job import JobFactory
-from .tilestore import CorruptTile, TileStore, tiles_folder
+from .tilestore import CorruptTile, TileStore, manifest_key, tiles_folder
 
 
 class TiledRun:
@@ -26,12 +27,19 @@ class TiledRun:
     Open with :meth:`from_args` or the constructor, use as a context manager (releases
     the folder's lock and any Dask client).  :meth:`compute` runs the missing tiles;
     :meth:`write` assembles the outputs, recomputing any tile found damaged meanwhile.
+
+    ``mirror``: the map is point-symmetric bit for bit (the caller asked
+    :func:`dpwarp.kinds.mirror_refusal`), so only its top half is computed, into a mirrored
+    store whose key is ``key`` with ``"symmetry": "mirror"``; the outputs are the whole map.
+    A folder that already holds the unmirrored run of ``key`` (without ``force``) is
+    resumed as it is, unmirrored.  ``no_mirror``: why the map is not mirrored, for the JSON.
     """
 
     def __init__(self, prefix, params: RunParams, key: dict, job_factory: JobFactory, *, device: str = "auto",
                  tile_size: int | None = None, force: bool = False, scheduler: str | None = None,
                  workers: int | None = None, pyramid: str = "auto", progress: bool = False,
-                 description: str = "map", discard_tiles: bool = False, log: Callable[[str], None] | None = None):
+                 description: str = "map", discard_tiles: bool = False, log: Callable[[str], None] | None = None,
+                 mirror: bool = False, no_mirror: str | None = None):
         self.prefix = Path(prefix)
         self.params = params
         self.job_factory = job_factory
@@ -52,8 +60,15 @@ class TiledRun:
             else:
                 self.devices = resolve_devices(device)
             default = default_tile_size("cuda" if any(d.startswith("cuda") for d in self.devices) else "cpu", params.res)
+            folder = tiles_folder(self.prefix)
+            if mirror and not force and manifest_key(folder) == key:
+                mirror, no_mirror = False, f"{folder} holds this map's unmirrored run, resumed as it is"
+                self.log(f"{folder} holds this map computed without the mirror: resuming it so "
+                         "(--force starts afresh with the mirror)")
+            self.mirror, self.no_mirror = mirror, (None if mirror else no_mirror or "not asked for")
             self.store = self._stack.enter_context(TileStore.open(
-                tiles_folder(self.prefix), key, params.res, tile_size, default, force, self.log))
+                folder, {**key, "symmetry": "mirror"} if mirror else key, params.res, tile_size, default, force,
+                self.log, mirror=mirror))
         except BaseException:
             self._stack.close()
             raise
@@ -67,12 +82,19 @@ class TiledRun:
 
     @classmethod
     def from_args(cls, a, prefix, params: RunParams, key: dict, job_factory: JobFactory, description: str = "map",
-                  log: Callable[[str], None] | None = None) -> "TiledRun":
+                  log: Callable[[str], None] | None = None, kind: str | None = None, options=None) -> "TiledRun":
         """From parsed options ``--device --tile --force --scheduler --workers --pyramid --quiet
-        --discard-tiles`` (see :func:`dpwarp.cli.common.add_scale`)."""
+        --discard-tiles --no-symmetry`` (see :func:`dpwarp.cli.common.add_scale`); a ``kind``
+        map (with ``options``) is mirrored where :func:`dpwarp.kinds.mirror_refusal` allows it."""
+        if a.no_symmetry:
+            why = "--no-symmetry"
+        else:
+            why = "the map kind is not given" if kind is None else mirror_refusal(kind, params, options)
+        if why is not None and not a.no_symmetry and log is not None and kind is not None:
+            log(f"computing every pixel: {why}")
         return cls(prefix, params, key, job_factory, device=a.device, tile_size=a.tile, force=a.force,
                    scheduler=a.scheduler, workers=a.workers, pyramid=a.pyramid, progress=not a.quiet,
-                   description=description, discard_tiles=a.discard_tiles, log=log)
+                   description=description, discard_tiles=a.discard_tiles, log=log, mirror=why is None, no_mirror=why)
 
     def where(self) -> str:
         """Where the tiles run, in words."""
@@ -105,6 +127,12 @@ class TiledRun:
     def tiles_computed(self) -> int:
         return sum(r.tiles_computed for r in self.results)
 
+    @property
+    def covered_steps(self) -> int:
+        """The pendulum-steps this run's tiles and their reflections stand for (``steps_computed``
+        unless mirrored)."""
+        return sum(r.covered_steps for r in self.results)
+
     def summary(self) -> str:
         """What this run computed, for the last line of a command: tiles, pendulum-steps and
         the rate, or that the map was reused from the tile folder."""
@@ -112,8 +140,29 @@ class TiledRun:
         if not self.tiles_computed:
             return (f"0 of {n} tiles computed now: the map was reused from {self.store.folder} "
                     "(--force recomputes it)")
-        return (f"{self.tiles_computed} of {n} tiles computed now, {self.steps_computed:.3e} pendulum-steps in "
+        line = (f"{self.tiles_computed} of {n} tiles computed now, {self.steps_computed:.3e} pendulum-steps in "
                 f"{self.elapsed_s:.2f} s = {self.steps_computed / self.elapsed_s:.3e} steps/s")
+        if self.mirror:
+            st = self.store.stats()
+            line += (f"; mirrored: {st.pixels_computed} of {self.params.res ** 2} pixels integrated, this run's tiles "
+                     f"cover {self.covered_steps:.3e} pendulum-steps = {self.covered_steps / self.elapsed_s:.3e} "
+                     "covered steps/s")
+        return line
+
+    def symmetry_meta(self) -> dict:
+        """What the JSON sidecar says about the mirror: whether it was used (else why not), and
+        the pixels and pendulum-steps integrated against those the map covers."""
+        st = self.store.stats()
+        d = {"mirrored": self.mirror}
+        if not self.mirror:
+            d["why_not"] = self.no_mirror
+            return d
+        d.update(
+            reflection="(theta1, theta2) -> (-theta1, -theta2) at rest: pixel (i, j) = pixel (res-1-i, res-1-j)",
+            top_rows_computed=self.params.res // 2, middle_row_computed=bool(self.params.res % 2),
+            pixels_computed=st.pixels_computed, pixels_mirrored=st.pixels_covered - st.pixels_computed,
+            pendulum_steps_integrated=st.steps, pendulum_steps_covered=st.covered_steps)
+        return d
 
     def tiles_meta(self) -> dict:
         """What the JSON sidecar says about the tiles and where they ran."""

@@ -39,7 +39,10 @@ def test_flipmap_writes_each_sensitivity_map(kind, tmp_path):
     np.testing.assert_array_equal(values, r.values)
     np.testing.assert_array_equal(status, r.status)
     assert meta["map"] == kind and meta["map_units"] == MAP_KINDS[kind].units(p, MapOptions(**meta["options"]))
-    assert sum(meta["status_counts"].values()) == 144 and meta["pendulum_steps"] == r.pendulum_steps
+    assert sum(meta["status_counts"].values()) == 144 and meta["symmetry"]["mirrored"]
+    # half the pixels integrated (the map's steps there), the rest mirrored
+    assert meta["pendulum_steps"] == meta["symmetry"]["pendulum_steps_integrated"] < r.pendulum_steps
+    assert meta["symmetry"]["pendulum_steps_covered"] == r.pendulum_steps
     # the PNG is the map, one pixel per start, coloured with the recorded scale
     img = cv2.imread(f"{out}.png")
     sc = ColorScale(**{k: meta["render"][k] for k in ("lo", "hi", "log", "colormap")})

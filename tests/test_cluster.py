@@ -106,7 +106,7 @@ def test_cli_scheduler_and_local_workers_give_the_same_files(cluster, tmp_path):
     import json
 
     meta = json.loads((tmp_path / "sched.json").read_text())
-    assert meta["tiles"]["dask_scheduler"] == c.scheduler_address and meta["tiles"]["computed_this_run"] == 25
+    assert meta["tiles"]["dask_scheduler"] == c.scheduler_address and meta["tiles"]["computed_this_run"] == 15  # the top half's: the rest mirrored
     assert all(" pid " in w for w in meta["tiles"]["ran_on"])
 
 

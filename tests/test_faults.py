@@ -16,7 +16,8 @@ from dpwarp.cli.atlas import entry as atlas
 from dpwarp.cli.flipmap import entry as flipmap
 from dpwarp.tilestore import StoreError, TileStore
 
-SMALL = ["--res", "24", "--tile", "8", "--t-max", "3", "--dt", "0.05", "--device", "cpu", "--quiet"]  # 9 tiles
+# 9 tiles (every pixel integrated: the counts below are the full grid's)
+SMALL = ["--res", "24", "--tile", "8", "--t-max", "3", "--dt", "0.05", "--device", "cpu", "--no-symmetry", "--quiet"]
 OUTS = (".npy", ".png", ".json")
 KEY = {"map": "test", "params": {"res": 24}}
 

@@ -141,7 +141,7 @@ def test_ftle_tiles_resume_after_a_trust_option_changes_and_trust_tiles_do_not(t
     before = np.load(ftle + ".npy")
     code, err = _run(capsys, "--map", "ftle", "--trust-tol", "0.5", "--trust-on", "state", "--out", ftle)
     assert code == 0, err
-    assert "holds every tile of this map: reusing them" in err and "0 of 4 tiles computed now" in err
+    assert "holds every tile of this map: reusing them" in err and "0 of 2 tiles computed now" in err  # the top half: mirrored
     assert np.array_equal(np.load(ftle + ".npy"), before, equal_nan=True)
     # an FTLE option of its own does change its tiles
     code, err = _run(capsys, "--map", "ftle", "--renorm", "3", "--out", ftle)

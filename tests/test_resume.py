@@ -1,4 +1,7 @@
-"""flipmap resumes after SIGKILL, refuses other parameters, and recomputes damaged tiles."""
+"""flipmap resumes after SIGKILL, refuses other parameters, and recomputes damaged tiles.
+
+The runs mirror their top half (the default); the reference is the map integrated on every
+pixel (``--no-symmetry``), so every resumed run is also checked to give its bytes."""
 
 import os
 import signal
@@ -13,8 +16,10 @@ import pytest
 from dpwarp.cli.flipmap import entry
 
 ROOT = Path(__file__).resolve().parents[1]
-# 36 tiles of 16² that take a few tens of ms each on one core: long enough to be killed midway
+# 36 tiles of 16², 18 of them computed (the top half), that take a few tens of ms each on one core:
+# long enough to be killed midway
 RUN = ["--res", "96", "--tile", "16", "--t-max", "100", "--dt", "0.01", "--device", "cpu", "--quiet"]
+N = 18
 OUTPUTS = (".npy", ".png")
 
 
@@ -31,7 +36,7 @@ def tile_files(prefix):
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     d = tmp_path_factory.mktemp("ref")
-    assert entry([*RUN, "--out", str(d / "m")]) == 0
+    assert entry([*RUN, "--out", str(d / "m"), "--no-symmetry"]) == 0
     return {ext: (d / ("m" + ext)).read_bytes() for ext in OUTPUTS}
 
 
@@ -59,16 +64,16 @@ def kill_after(prefix, n_tiles, timeout=120):
 def test_kill_then_rerun_computes_only_missing_tiles(tmp_path, uninterrupted):
     out = tmp_path / "m"
     k = kill_after(out, 4)
-    assert 4 <= k < 36
+    assert 4 <= k < N
     assert not any(Path(str(out) + ext).exists() for ext in OUTPUTS + (".json",))
     # second kill, then finish
     k2 = kill_after(out, k + 3)
-    assert k2 < 36
+    assert k2 < N
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "flipmap.py"), *RUN[:-1], "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert f"resuming, {k2} of 36 tiles already done" in r.stderr
-    assert f"{36 - k2} of 36 tiles computed now" in r.stderr
+    assert f"resuming, {k2} of {N} tiles already done" in r.stderr
+    assert f"{N - k2} of {N} tiles computed now" in r.stderr
     same_outputs(out, uninterrupted)
 
 
@@ -163,7 +168,7 @@ def test_rerender_reuses_every_tile(tmp_path, capsys):
     assert entry([*RUN, "--out", str(out)]) == 0
     npy = Path(str(out) + ".npy").read_bytes()
     assert entry([*RUN[:-1], "--out", str(out), "--render", "bands"]) == 0
-    assert "0 of 36 tiles computed now" in capsys.readouterr().err
+    assert f"0 of {N} tiles computed now" in capsys.readouterr().err
     assert Path(str(out) + ".npy").read_bytes() == npy
 
 
@@ -171,7 +176,7 @@ def test_rerender_reuses_every_tile(tmp_path, capsys):
 def test_damaged_tile_is_recomputed(tmp_path, capsys, uninterrupted, damage):
     out = tmp_path / "m"
     assert entry([*RUN, "--out", str(out)]) == 0
-    victim = sorted(tile_files(out))[20]
+    victim = sorted(tile_files(out))[10]
     b = bytearray(victim.read_bytes())
     if damage == "flip":
         b[-100] ^= 0x01  # one bit of the payload: only the checksum notices
@@ -183,7 +188,7 @@ def test_damaged_tile_is_recomputed(tmp_path, capsys, uninterrupted, damage):
     capsys.readouterr()
     assert entry([*RUN[:-1], "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "damaged" in err and "1 of 36 tiles computed now" in err
+    assert "damaged" in err and f"1 of {N} tiles computed now" in err
     same_outputs(out, uninterrupted)
 
 
@@ -195,7 +200,7 @@ def test_second_run_into_a_busy_folder_is_refused(tmp_path, capsys):
     import json
 
     key = json.loads((tmp_path / "m.tiles" / "manifest.json").read_text())["key"]
-    with TileStore.open(tmp_path / "m.tiles", key, 96):
+    with TileStore.open(tmp_path / "m.tiles", key, 96, mirror=True):
         capsys.readouterr()
         assert entry([*RUN, "--out", str(out)]) == 2
         err = capsys.readouterr().err.strip()

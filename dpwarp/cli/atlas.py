@@ -151,7 +151,8 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
     check_map_outputs(a, prefix, params, status_npy=status_npy)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{prog}: {msg}", file=sys.stderr))
     key = store_key(kind, params, options)  # the kind's own options only: others' options change no tile
-    run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log)
+    run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log,
+                             kind=kind, options=options)
     with run:
         log(f"{params.res}x{params.res} {kind} map, {params.model} model, t_max {params.t_max:g} "
             f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}")

@@ -150,6 +150,9 @@ def add_scale(p: argparse.ArgumentParser) -> None:
                    "where its manifest is damaged, rebuild it, keeping the tiles whose headers show they belong "
                    "to this run")
     g.add_argument("--discard-tiles", action="store_true", help="delete OUT.tiles/ once the outputs are written")
+    g.add_argument("--no-symmetry", action="store_true",
+                   help="integrate every pixel; by default a map that is point-symmetric at rest on a window centred "
+                   "on (0, 0) is integrated on its top half only and mirrored, the same map bit for bit")
     g.add_argument("--pyramid", choices=("auto", "on", "off"), default="auto",
                    help="also write a Deep Zoom pyramid OUT.dzi + OUT_files/ + viewer OUT.html; auto: above 16384² "
                    "(always above 32768², where no PNG is written). Default %(default)s")
@@ -340,6 +343,7 @@ def run_metadata(prog: str, argv: list[str] | None, params: RunParams, run, resu
         "pendulum_steps": stats.steps,
         "pendulum_steps_per_s": run.steps_computed / run.elapsed_s if run.elapsed_s > 0 else None,
         "tiles": run.tiles_meta(),
+        "symmetry": run.symmetry_meta(),
         "status_counts": counts,
         "host": platform.node(),
         "python": platform.python_version(),

@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     # tiles go to OUT.tiles/ (resumable); the outputs are assembled from them (docs/scale.md)
     run = TiledRun.from_args(a, prefix, params, {"map": "flip_time", "params": params.to_dict()}, FlipTile,
-                             description="flip map", log=log)
+                             description="flip map", log=log, kind="flip")
     with run:
         return _compute_and_write(a, argv, params, never, prefix, run)
 
