@@ -38,7 +38,7 @@ def build_parser() -> CleanParser:
     p.add_argument("--device", default="all", help="all (cpu where Warp can compile for it, and every CUDA device), cpu, cuda:N or a comma list (default all)")
     p.add_argument("--res", type=int, default=None,
                    help="pixels per side of the main runs (default 256 on the CPU, 2048 on CUDA; adaptive 64 and 512; "
-                   "symmetry 128 and 1024; quick: 32/256, adaptive 16/64, symmetry 24/64)")
+                   "symmetry 512 and 1024; quick: 32/256, adaptive 16/64, symmetry 24/64)")
     p.add_argument("--repeats", type=int, default=None, help="main and variants: timed repeats per measurement (default 5; quick 2)")
     p.add_argument("--baselines", default=None, help="main suite: comma list of baselines to run (default: all that import)")
     p.add_argument("--target", type=float, default=None, metavar="TIME",

@@ -75,7 +75,7 @@ class Settings:
     systems_t_max: float = 20.0
     # symmetry suite: the main job (flipmap's defaults: rod, rk4, float64, [-3, 3]², at rest, t_max 100)
     # integrated whole and on its top half, mirrored
-    symmetry_res_cpu: int = 128
+    symmetry_res_cpu: int = 512
     symmetry_res_cuda: int = 1024
     symmetry_t_max: float = 100.0
 
