@@ -146,7 +146,8 @@ def test_a_plus_twin_integrates_every_pixel(device):
     ("trust", "rod", "float32", "rk4", dict(trust_ref="fp64")),
 ])
 def test_the_mirrored_map_is_the_full_map_bitwise_across_the_matrix(kind, model, precision, integrator, opts, device):
-    p = RunParams(model=model, precision=precision, integrator=integrator, res=13, t_max=20.0, dt=0.02)
+    p = RunParams(model=model, precision=precision, integrator=integrator, res=13,
+                  t_max=60.0 if kind == "horizon" else 20.0, dt=0.02)
     full = compute_map(kind, p, MapOptions(**opts), device, tile_size=4)
     half = compute_map(kind, p, MapOptions(**opts), device, tile_size=4, symmetry=True)
     assert half.mirrored and varied(full)
