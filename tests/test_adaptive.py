@@ -490,7 +490,7 @@ def test_adaptive_resume_reuses_tiles_and_counts(tmp_path, python_exe):
     ref = (out.with_suffix(".npy").read_bytes(), json.loads(out.with_suffix(".json").read_text())["adaptive"])
     assert ref[1]["rejected_steps"] >= 0 and ref[1]["rhs_evaluations"] > 6 * ref[1]["accepted_steps"]
     tiles = sorted((Path(str(out) + ".tiles") / "tiles").iterdir())
-    assert len(tiles) == 9
+    assert len(tiles) == 6  # the top half's: the rest is mirrored
     for p in tiles[::2]:
         p.unlink()
     r = subprocess.run(cmd, capture_output=True, text=True)
