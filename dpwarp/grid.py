@@ -107,13 +107,18 @@ def mirror_refusal(params: RunParams) -> str | None:
     """Why the pixel grid of ``params`` is not point-symmetric bit for bit, or None when it is.
 
     A mirrored pixel ``(res − 1 − i, res − 1 − j)`` must start at exactly ``(−θ1, −θ2, −ω1,
-    −ω2)`` of pixel ``(i, j)`` for the reflection of the dynamics to give its value.  This
+    −ω2)`` of pixel ``(i, j)`` (and, for more links, the negated angles of the coordinates
+    the plane does not sweep: only zero ones can be) for the reflection of the dynamics to
+    give its value.  This
     evaluates the device's own formula (:func:`dpwarp.kernels.grid.initial_state`: float64
     ``center + (offset + c) · dθ``, then rounded to the run's precision) for every row and
     column and compares the bits, rather than trusting the window's numbers."""
     if params.omega1 != 0.0 or params.omega2 != 0.0:
         return (f"the start velocities ({params.omega1:g}, {params.omega2:g}) are not zero: the mirrored start "
                 "would need the opposite velocities")
+    if params.fixed:
+        return (f"the fixed start angles {', '.join(f'{a:g}' for a in params.fixed)} are not zero: the mirrored start "
+                "would need them negated")
     if params.center1 != 0.0 or params.center2 != 0.0:
         return f"the window is centred on ({params.center1:g}, {params.center2:g}), not on (0, 0)"
     d1, d2 = pixel_size(params)

@@ -66,6 +66,9 @@ def test_which_runs_may_be_mirrored():
     assert "twin-offset plus" in mirror_refusal("ftle", p, MapOptions(ftle_method="twin", twin_offset="plus"))
     assert mirror_refusal("ftle", p, MapOptions(twin_offset="plus")) is None  # the tangent has no twin
     assert mirror_refusal("trust", p, MapOptions(trust_on="state")) is None
+    assert mirror_refusal("flip", RunParams(model="triple", res=16, span1=2.5, span2=2.5, plane=(1, 3))) is None
+    assert "fixed start angles" in mirror_refusal("flip", RunParams(model="triple", res=16, span1=2.5, span2=2.5,
+                                                                    fixed=(0.5,)))
     for change, why in ((dict(omega1=0.5), "velocities"), (dict(omega2=-1e-300), "velocities"),
                         (dict(center1=0.25), "centred"), (dict(center2=-1e-9), "centred"),
                         (dict(fast_math=True), "--fast-math")):
@@ -96,15 +99,19 @@ def test_the_device_starts_mirrored_pixels_at_exactly_opposite_angles(precision,
 
 CASES = [("flip", "rod", "float64", {}), ("flip", "rod", "float32", {}), ("ftle", "rod", "float64", {}),
          ("ftle", "point", "float64", dict(ftle_method="twin")), ("horizon", "rod", "float64", {}),
-         ("energy", "rod", "float64", {}), ("trust", "rod", "float64", {})]
+         ("energy", "rod", "float64", {}), ("trust", "rod", "float64", {}),
+         # other systems on the one driver: the triple pendulum, the generated two-link equations
+         ("flip", "triple", "float64", {}), ("flip", "point", "float64", dict(generated=True))]
+PARAM_FIELDS = ("generated",)
 
 
 @pytest.mark.parametrize("res", [13, 12])
-@pytest.mark.parametrize("case", CASES, ids=["-".join(c[:3]) + ("-" + "-".join(c[3].values()) if c[3] else "")
-                                             for c in CASES])
+@pytest.mark.parametrize("case", CASES, ids=["-".join(c[:3]) + "".join(f"-{k}" for k in c[3]) for c in CASES])
 def test_the_mirrored_map_is_the_full_map_bitwise(case, res, device):
     kind, model, precision, opts = case
-    p = RunParams(model=model, precision=precision, res=res, t_max=60.0 if kind == "horizon" else 20.0, dt=0.02)
+    p = RunParams(model=model, precision=precision, res=res, t_max=60.0 if kind == "horizon" else 20.0, dt=0.02,
+                  **{k: v for k, v in opts.items() if k in PARAM_FIELDS})
+    opts = {k: v for k, v in opts.items() if k not in PARAM_FIELDS}
     full = compute_map(kind, p, MapOptions(**opts), device, tile_size=4)
     half = compute_map(kind, p, MapOptions(**opts), device, tile_size=4, symmetry=True)
     assert half.mirrored and not full.mirrored and varied(full)
