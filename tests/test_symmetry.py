@@ -347,4 +347,4 @@ def test_the_bench_row_times_the_main_job_whole_and_mirrored(tmp_path):
     assert row["mirrored"]["pendulum_steps"] < row["full"]["pendulum_steps"] == row["covered_steps"]
     for k in ("full", "mirrored"):
         assert np.isfinite(row[k]["steps_per_s"]) and row[k]["steps_per_s"] > 0
-    assert row["speedup"] > 0 and any(line.startswith("symmetry cpu") for line in r.stdout.splitlines())
+    assert row["speedup"] > 0 and row["speedup_of_fastest"] > 0 and any(line.startswith("symmetry cpu") for line in r.stdout.splitlines())

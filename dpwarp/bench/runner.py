@@ -556,8 +556,9 @@ class Bench:
     def symmetry_rows(self, device: str) -> None:
         """The main job's flip map integrated whole and on its top half (mirrored), timed in
         alternation repeat by repeat: the rate of each in pendulum-steps per second of the
-        pixels the map covers (the whole run's steps over each run's time), the mirrored
-        run's integrated rate, and whether the two maps are the same bit for bit."""
+        pixels the map covers (the whole run's steps over each run's median time), the
+        mirrored run's integrated rate, the speed-up of the medians and of the fastest runs,
+        and whether the two maps are the same bit for bit."""
         if self.out_of_time("symmetry"):
             return
         p = RunParams(model="rod", res=self.s.symmetry_res(device), t_max=self.s.symmetry_t_max, dt=self.s.dt)
@@ -585,11 +586,13 @@ class Bench:
                    mirrored=dict(st_half, pendulum_steps=int(half.pendulum_steps),
                                  integrated_steps_per_s=half.pendulum_steps / st_half["median_s"],
                                  steps_per_s=covered / st_half["median_s"]),
-                   speedup=st_full["median_s"] / st_half["median_s"])
+                   speedup=st_full["median_s"] / st_half["median_s"],
+                   # the fastest runs: what other jobs on a shared machine disturb least
+                   speedup_of_fastest=st_full["min_s"] / st_half["min_s"])
         self.symmetry.append(rec)
         log(f"symmetry {device} {p.res}² flip map t_max {p.t_max:g}: full {rec['full']['steps_per_s']:.3e}, mirrored "
             f"{rec['mirrored']['steps_per_s']:.3e} covered steps/s ({rec['mirrored']['integrated_steps_per_s']:.3e} "
-            f"integrated), speed-up {rec['speedup']:.2f}, same map: {same}")
+            f"integrated), speed-up {rec['speedup']:.2f} (fastest runs {rec['speedup_of_fastest']:.2f}), same map: {same}")
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -663,7 +666,7 @@ def table(rep: dict) -> str:
         lines.append(f"symmetry {s['device']:7s} {s['res']}² {s['model']} flip map t_max {s['t_max']:g} {s['precision']}: "
                      f"full {s['full']['steps_per_s'] / 1e6:.1f}, mirrored {s['mirrored']['steps_per_s'] / 1e6:.1f} "
                      f"Msteps/s of covered pixels ({s['mirrored']['integrated_steps_per_s'] / 1e6:.1f} integrated), "
-                     f"speed-up {s['speedup']:.2f}, same map {s['same_map']}")
+                     f"speed-up {s['speedup']:.2f} (fastest runs {s['speedup_of_fastest']:.2f}), same map {s['same_map']}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)
