@@ -116,6 +116,9 @@ def mirror_refusal(params: RunParams) -> str | None:
     if params.omega1 != 0.0 or params.omega2 != 0.0:
         return (f"the start velocities ({params.omega1:g}, {params.omega2:g}) are not zero: the mirrored start "
                 "would need the opposite velocities")
+    if not params.system.chain:
+        return (f"{params.model} is a system from its own Lagrangian, whose symmetry under (theta, omega) -> "
+                "(-theta, -omega) is not known")
     if params.fixed:
         return (f"the fixed start angles {', '.join(f'{a:g}' for a in params.fixed)} are not zero: the mirrored start "
                 "would need them negated")

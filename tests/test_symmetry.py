@@ -73,9 +73,29 @@ def test_which_runs_may_be_mirrored():
                         (dict(center1=0.25), "centred"), (dict(center2=-1e-9), "centred"),
                         (dict(fast_math=True), "--fast-math")):
         assert why in mirror_refusal("flip", p.replace(**change)), change
-    # a kind that declares no symmetry is never mirrored
+    # a kind that declares no symmetry is never mirrored, nor a system from a file
     undeclared = dataclasses.replace(FLIP, mirror=MapKind.__dataclass_fields__["mirror"].default)
     assert undeclared.mirror(NoOptions()) is not None
+
+
+TILTED = '''
+"""Two rods under gravity and a torque k on the first: V has a term odd in a."""
+import sympy as sp
+
+q = sp.symbols("a b", real=True)
+w = sp.symbols("wa wb", real=True)
+k = sp.Symbol("k", positive=True)
+params = {k: 0.3}
+T = (w[0] ** 2 + w[1] ** 2 + w[0] * w[1] * sp.cos(q[0] - q[1])) / 2
+V = -2 * sp.cos(q[0]) - sp.cos(q[1]) + k * q[0]
+'''
+
+
+def test_a_system_from_a_file_is_never_mirrored(tmp_path):
+    path = tmp_path / "tilted.py"
+    path.write_text(TILTED)
+    p = RunParams(model=str(path), res=8, span1=2.5, span2=2.5)
+    assert "its own Lagrangian" in mirror_refusal("flip", p)
 
 
 @pytest.mark.parametrize("precision", ["float64", "float32"])
