@@ -13,6 +13,11 @@ plane's ``omega1``/``omega2``.  Slice ``k`` is an ordinary tiled, resumable flip
 * ``NAME.status.npy``: int8 (res, res, res), the :class:`~dpwarp.kernels.status.Status` codes;
 
 so host memory holds one slice at a time whatever ``res`` is.
+
+**Symmetry.**  At rest, with a centred plane, a centred depth range and every other angle at
+0, the flow commutes with θ → −θ, so slice ``res − 1 − k`` is slice ``k`` turned by 180°, bit
+for bit (the swept angles of the two are exact negatives, as the pixels' are): only the first
+half of the slices is integrated (:func:`mirror_refusal` says when not).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import numpy as np
 
 from . import figure
 from .engine import default_tile_size, run_map
+from .kinds import mirror_refusal as kind_mirror_refusal
 from .map_jobs import FlipTile
 from .params import ParamError, RunParams
 from .tilestore import TileStore
@@ -84,6 +90,18 @@ class VolumeSpec:
         return self.params.replace(fixed=tuple(fixed))
 
 
+def mirror_refusal(spec: VolumeSpec) -> str | None:
+    """Why the volume's second half of slices cannot be the first half turned by 180° (None
+    when it can): a centred depth range, the other angles at 0, and a plane the flip map
+    itself could mirror (:func:`dpwarp.kinds.mirror_refusal`)."""
+    if spec.center != 0.0:
+        return "the depth range is not centred on 0"
+    base = spec.params.start_state()
+    if any(base[i - 1] != 0.0 for i in spec.others if i != spec.axis):
+        return "an angle outside the cube is not 0"
+    return kind_mirror_refusal("flip", spec.params.replace(fixed=()))
+
+
 def volume_tile_size(devices: list[str], res: int) -> int:
     """The tile edge of a volume's slices: the maps' own on CUDA; on the CPU a quarter of the
     slice (at least 16 px), so that a slice of 128² keeps every core busy (the maps' 128 px
@@ -107,6 +125,7 @@ class VolumeStats:
     elapsed_s: float = 0.0
     slices_computed: int = 0
     slices_reused: int = 0
+    slices_mirrored: int = 0
     status_counts: dict = dataclasses.field(default_factory=dict)
     finite_min: float | None = None
     finite_max: float | None = None
@@ -115,10 +134,12 @@ class VolumeStats:
 def compute_volume(spec: VolumeSpec, prefix, values_path, status_path, devices: list[str],
                    tile_size: int | None = None, force: bool = False,
                    on_slice: Callable[[int, VolumeStats], None] | None = None,
-                   log: Callable[[str], None] = lambda msg: None) -> VolumeStats:
+                   log: Callable[[str], None] = lambda msg: None, symmetry: bool = True) -> VolumeStats:
     """Compute every slice of ``spec`` (resuming the tiles in ``NAME.slices/``) and write the
     volume into the ``.npy`` files ``values_path`` (float64) and ``status_path`` (int8), created
-    here (shape (res, res, res)).  ``on_slice(k, stats)`` after each slice (progress)."""
+    here (shape (res, res, res)).  ``on_slice(k, stats)`` after each slice (progress).
+    ``symmetry``: where :func:`mirror_refusal` allows, the second half of the slices is the
+    first half turned by 180°."""
     p = spec.params
     res = p.res
     folder = slices_folder(prefix)
@@ -127,8 +148,20 @@ def compute_volume(spec: VolumeSpec, prefix, values_path, status_path, devices: 
     status = np.lib.format.open_memmap(status_path, mode="w+", dtype=np.int8, shape=(res, res, res))
     stats = VolumeStats()
     default = volume_tile_size(devices, res)
+    mirrored = symmetry and mirror_refusal(spec) is None
     try:
         for k in range(res):
+            if mirrored and k >= (res + 1) // 2:
+                src = res - 1 - k
+                values[k] = values[src, ::-1, ::-1]
+                status[k] = status[src, ::-1, ::-1]
+                codes, counts = np.unique(status[k], return_counts=True)
+                for code, count in zip(codes, counts):
+                    stats.status_counts[int(code)] = stats.status_counts.get(int(code), 0) + int(count)
+                stats.slices_mirrored += 1
+                if on_slice is not None:
+                    on_slice(k, stats)
+                continue
             pk = spec.slice_params(k)
             key = {"map": "flip_time", "params": pk.to_dict()}
             with TileStore.open(folder / f"{k:04d}.tiles", key, res, tile_size, default, force, log) as store:

@@ -41,8 +41,25 @@ def test_volume_slices_are_flip_maps_and_the_volume_is_point_symmetric(tmp_path)
     before = open(f"{out}.npy", "rb").read()
     r = volume(*RUN, "--m", "1,0.8,0.6", "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert json.loads(open(f"{out}.json").read())["slices"]["reused"] == 12
+    meta = json.loads(open(f"{out}.json").read())
+    assert meta["slices"]["reused"] == 6 and meta["slices"]["mirrored"] == 6
     assert open(f"{out}.npy", "rb").read() == before
+    # the mirrored half is bitwise what integrating it gives
+    full = tmp_path / "full"
+    r = volume(*RUN, "--m", "1,0.8,0.6", "--out", str(full), "--no-symmetry")
+    assert r.returncode == 0, r.stderr
+    assert open(f"{full}.npy", "rb").read() == before
+    assert open(f"{full}.status.npy", "rb").read() == open(f"{out}.status.npy", "rb").read()
+    assert json.loads(open(f"{full}.json").read())["slices"]["computed_this_run"] == 12
+
+
+def test_an_off_centre_volume_is_not_mirrored(tmp_path):
+    out = tmp_path / "v"
+    r = volume("--res", "6", "--t-max", "2", "--device", "cpu", "--quiet", "--depth", "0.5,2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    meta = json.loads(open(f"{out}.json").read())
+    assert meta["symmetry"]["mirrored_slices"] == 0 and "centred" in meta["symmetry"]["why_not"]
+    assert meta["slices"]["computed_this_run"] == 6
 
 
 @pytest.mark.parametrize("args, option", [

@@ -20,7 +20,7 @@ from ..output import OutputPlan, check_writable, encode_png
 from ..params import ParamError
 from ..progress import Progress
 from ..render import COLORMAPS, flip_time_image
-from ..volume import VolumeSpec, compute_volume, gallery, slices_folder
+from ..volume import VolumeSpec, compute_volume, gallery, mirror_refusal, slices_folder
 from .common import (CleanParser, add_integration, add_physics, add_window, check_tile, pair, params_from_args,
                      run_cli, run_metadata_fields)
 
@@ -41,6 +41,9 @@ def build_parser() -> CleanParser:
                    "--res slices at the pixel centres)")
     g.add_argument("--gallery", type=int, default=16, metavar="N", help="slices shown in OUT.png (default 16)")
     g.add_argument("--colormap", choices=sorted(COLORMAPS), default="viridis", help="default %(default)s")
+    g.add_argument("--no-symmetry", action="store_true",
+                   help="integrate every slice (by default, at rest in a centred cube, the second half of the "
+                   "slices is the first half turned by 180°, bit for bit)")
     g.add_argument("--force", action="store_true", help="discard OUT.slices/ and start afresh")
     g.add_argument("--out", default="volume", help="output prefix (default %(default)s)")
     g.add_argument("--quiet", action="store_true", help="no progress")
@@ -82,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
             bar.update(1)
 
         try:
-            stats = compute_volume(spec, prefix, values_path, status_path, devices, a.tile, a.force, on_slice, log)
+            stats = compute_volume(spec, prefix, values_path, status_path, devices, a.tile, a.force, on_slice, log,
+                                   symmetry=not a.no_symmetry)
         finally:
             bar.close()
         volume = np.load(values_path, mmap_mode="r")
@@ -104,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             "status_counts": counts,
             "status_file": names[1],
             "slices": {"folder": str(slices_folder(prefix)), "computed_this_run": stats.slices_computed,
-                       "reused": stats.slices_reused},
+                       "reused": stats.slices_reused, "mirrored": stats.slices_mirrored},
+            "symmetry": ({"mirrored_slices": stats.slices_mirrored} if stats.slices_mirrored else
+                         {"mirrored_slices": 0, "why_not": "--no-symmetry" if a.no_symmetry else mirror_refusal(spec)}),
             "devices": devices,
             "elapsed_s": stats.elapsed_s,
             "pendulum_steps": stats.pendulum_steps,
@@ -115,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         written = plan.commit()
     rate = f", {meta['pendulum_steps_per_s']:.3g} pendulum-steps/s" if meta["pendulum_steps_per_s"] else ""
     log(f"{counts['flipped']} of {res ** 3} starts flipped; {stats.slices_computed} slices computed now, "
-        f"{stats.slices_reused} reused; {stats.pendulum_steps:.4g} pendulum-steps in {stats.elapsed_s:.1f} s{rate}")
+        f"{stats.slices_reused} reused, {stats.slices_mirrored} mirrored; {stats.pendulum_steps:.4g} pendulum-steps in {stats.elapsed_s:.1f} s{rate}")
     log("wrote " + ", ".join(str(p) for p in written))
     return 0
 
