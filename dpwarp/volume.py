@@ -197,10 +197,11 @@ def compute_volume(spec: VolumeSpec, prefix, values_path, status_path, devices: 
 
 
 def gallery(volume: np.ndarray, spec: VolumeSpec, render: Callable[[np.ndarray], np.ndarray], count: int = 16,
-            size: int = 256) -> np.ndarray:
-    """A BGR uint8 image of ``count`` slices (evenly spaced, first and last included) in a
-    square grid, each ``size`` px and labelled with its swept angle; ``render(values)`` draws
-    one slice (res, res) float64 as BGR."""
+            size: int = 256, first: int = 0) -> np.ndarray:
+    """A BGR uint8 image of ``count`` slices of ``volume`` (evenly spaced, first and last
+    included) in a square grid, each ``size`` px and labelled with its swept angle;
+    ``render(values)`` draws one slice (res, res) float64 as BGR.  ``first``: the index in the
+    whole volume of ``volume[0]`` (``volume`` may be a range of its slices)."""
     import cv2
 
     sub = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
@@ -210,8 +211,8 @@ def gallery(volume: np.ndarray, spec: VolumeSpec, render: Callable[[np.ndarray],
     cols = math.ceil(math.sqrt(len(ks)))
     rows = math.ceil(len(ks) / cols)
     label_h, gap = 24, 4
-    img = np.full((rows * (size + label_h + gap), cols * (size + gap) - gap, 3), 255, np.uint8)
-    angles = spec.angles()
+    img = np.full((rows * (size + label_h + gap) - gap, cols * (size + gap) - gap, 3), 255, np.uint8)
+    angles = spec.angles()[first:]
     for n, k in enumerate(ks):
         r, c = divmod(n, cols)
         tile = cv2.resize(render(np.asarray(volume[k])), (size, size), interpolation=cv2.INTER_NEAREST)

@@ -79,3 +79,21 @@ def test_volume_spec_checks_its_axis():
     assert VolumeSpec(p, 2).others == [2]
     with pytest.raises(ParamError):
         VolumeSpec(p, 3)
+
+
+def test_volume_video_sweeps_the_slices(tmp_path):
+    pytest.importorskip("av")
+    from dpwarp.videofile import probe
+
+    out = tmp_path / "v"
+    r = volume("--res", "8", "--t-max", "2", "--device", "cpu", "--quiet", "--video", "--video-size", "64",
+               "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    info, frames = probe(f"{out}.mp4", keep=(0, 7))
+    assert info.frames == 8 and (info.width, info.height) == (64, 88)
+    # the first and last slices are 180° turns of each other, and so are their frames' maps
+    a, b = frames[0][24:].astype(int), frames[7][24:, ::-1][::-1].astype(int)
+    assert np.abs(a - b).mean() < 6  # (lossy H.264)
+    r = volume("--res", "8", "--t-max", "2", "--device", "cpu", "--quiet", "--video", "--video-size", "63",
+               "--out", str(tmp_path / "w"))
+    assert r.returncode == 2 and "--video-size" in r.stderr

@@ -3,7 +3,8 @@
 A stack of flip maps along a third angle (see :mod:`dpwarp.volume`): ``--res`` slices of
 ``--res`` × ``--res`` starts, each a resumable tiled map in OUT.slices/; OUT.npy is float64
 (res, res, res) ``[slice, row, column]``, OUT.status.npy int8 status codes, OUT.png a gallery
-of slices, OUT.json the run's parameters.
+of slices, OUT.json the run's parameters; with ``--video`` also OUT.mp4, the slices one after
+the other (a sweep of the third angle).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 
 from ..engine import resolve_devices
 from ..kernels.status import Status
-from ..output import OutputPlan, check_writable, encode_png
+from ..output import OutputError, OutputPlan, check_writable, encode_png
 from ..params import ParamError
 from ..progress import Progress
 from ..render import COLORMAPS, flip_time_image
@@ -41,6 +42,11 @@ def build_parser() -> CleanParser:
                    "--res slices at the pixel centres)")
     g.add_argument("--gallery", type=int, default=16, metavar="N", help="slices shown in OUT.png (default 16)")
     g.add_argument("--colormap", choices=sorted(COLORMAPS), default="viridis", help="default %(default)s")
+    g.add_argument("--video", action="store_true",
+                   help="also write OUT.mp4 (H.264): the slices one after the other, labelled with the swept angle "
+                   "(needs pip install 'dpwarp[video]')")
+    g.add_argument("--video-size", type=int, default=512, metavar="PX", help="the video's frame edge (even; default 512)")
+    g.add_argument("--fps", type=float, default=24.0, help="video frames (slices) per second (default 24)")
     g.add_argument("--no-symmetry", action="store_true",
                    help="integrate every slice (by default, at rest in a centred cube, the second half of the "
                    "slices is the first half turned by 180°, bit for bit)")
@@ -55,6 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     check_tile(a)
     if not 1 <= a.gallery <= 256:
         raise ParamError("--gallery", f"must be between 1 and 256 slices, got {a.gallery}")
+    if a.video and not (16 <= a.video_size <= 4096 and a.video_size % 2 == 0):
+        raise ParamError("--video-size", f"must be an even number of pixels from 16 to 4096, got {a.video_size}")
+    if a.video and not (0.1 <= a.fps <= 240):
+        raise ParamError("--fps", f"must be between 0.1 and 240, got {a.fps:g}")
     params = params_from_args(a)
     if params.system.n < 3:
         raise ParamError("--system", f"a volume sweeps three angles; {params.model} has {params.system.n} "
@@ -64,7 +74,16 @@ def main(argv: list[str] | None = None) -> int:
     spec = VolumeSpec(params, axis, a.depth[0], a.depth[1])
     prefix = check_writable(a.out)
     names = [prefix.name + s for s in (".npy", ".status.npy", ".png", ".json")]
-    plan = OutputPlan(prefix, names, checked=(slices_folder(prefix).name,))
+    video_name = prefix.name + ".mp4"
+    if a.video:
+        from ..videofile import VideoError, check_encoder, video_format
+
+        try:
+            check_encoder(video_format(video_name))  # before any work: PyAV and its H.264 encoder
+        except VideoError as e:
+            raise OutputError(str(e)) from None
+    plan = OutputPlan(prefix, names + ([video_name] if a.video else []), checked=(slices_folder(prefix).name,),
+                      stale=(video_name,))
     devices = resolve_devices(a.device)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     res = params.res
@@ -93,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         t_min = stats.finite_min if stats.finite_min is not None else params.t_max * 1e-4
         img = gallery(volume, spec, lambda v: flip_time_image(v, params.t_max, a.colormap, never_color=(0, 0, 0), t_min=t_min), a.gallery)
         plan.write(names[2], encode_png(img))
+        if a.video:
+            _write_video(plan, prefix.with_name(video_name), volume, spec, params, a, t_min, argv)
         counts = {s.name.lower(): int(stats.status_counts.get(int(s), 0)) for s in Status}
         meta = {
             **run_metadata_fields(PROG, argv, params),
@@ -124,6 +145,30 @@ def main(argv: list[str] | None = None) -> int:
         f"{stats.slices_reused} reused, {stats.slices_mirrored} mirrored; {stats.pendulum_steps:.4g} pendulum-steps in {stats.elapsed_s:.1f} s{rate}")
     log("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _write_video(plan, path, volume, spec, params, a, t_min, argv) -> None:
+    """OUT.mp4: every slice in turn at ``--video-size`` px, labelled with its swept angle (committed with the rest)."""
+    from ..videofile import VideoError, VideoWriter
+
+    size = a.video_size
+    command = [PROG] + (sys.argv[1:] if argv is None else list(argv))
+    try:
+        writer = VideoWriter(path, size, size + 24, a.fps, metadata={"comment": "dpwarp " + " ".join(command)})
+    except VideoError as e:
+        raise OutputError(str(e)) from None
+    try:
+        for k in range(volume.shape[0]):
+            frame = gallery(volume[k:k + 1], spec, lambda v: flip_time_image(v, params.t_max, a.colormap,
+                                                                             never_color=(0, 0, 0), t_min=t_min),
+                            1, size, first=k)
+            writer.write(np.ascontiguousarray(frame[..., ::-1]))  # BGR -> RGB
+        plan.add(writer.finish(), path.name)
+    except BaseException as e:
+        writer.abort()
+        if isinstance(e, VideoError):
+            raise OutputError(str(e)) from None
+        raise
 
 
 def entry(argv: list[str] | None = None) -> int:
