@@ -31,7 +31,7 @@ from . import figure, typeset
 from .kernels.solvers import SOLVERS
 from .kernels.models import MODELS
 from .kinds import spec_of
-from .maps import MAP_KINDS, ColorScale, MapOptions, check_options, color_scale, compute_map, map_image
+from .maps import MAP_KINDS, ColorScale, MapOptions, check_options, color_scale, compute_map, fixed_scale, map_image
 from .maps import describe as describe_map
 from .maps import status_counts
 from .output import OutputError, OutputPlan, encode_png, parse_json, write_bytes
@@ -202,13 +202,24 @@ def plan(kind: str, base: RunParams, options: MapOptions, sweeps: list[Sweep]) -
 @dataclasses.dataclass(frozen=True)
 class RenderSettings:
     """How the figure is drawn: ``panel`` map edge in px (about), ``colormap`` (None: the map
-    kind's default), ``scale`` ``shared`` (one colour range for every panel) or ``panel``."""
+    kind's default), ``scale`` ``shared`` (one colour range for every panel) or ``panel``;
+    ``range``: ``(lo, hi)`` in the map's units, one colour scale fixed by hand for every
+    panel (with ``scale`` shared; None: fitted to the values)."""
 
     panel: int = 256
     colormap: str | None = None
     scale: str = "shared"
+    range: tuple | None = None
 
     def __post_init__(self):
+        if self.range is not None:
+            r = self.range
+            if not (isinstance(r, (list, tuple)) and len(r) == 2 and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in r)):
+                raise ParamError("--scale", f"expected LO,HI (two finite numbers), got {r!r}")
+            if self.scale != "shared":
+                raise ParamError("--scale", "a scale fixed by hand is one scale for every panel (shared)")
+            object.__setattr__(self, "range", (float(r[0]), float(r[1])))
         if isinstance(self.panel, bool) or not isinstance(self.panel, int) or not 32 <= self.panel <= 4096:
             raise ParamError("--panel", f"must be a whole number of pixels between 32 and 4096, got {self.panel!r}")
         if self.colormap is not None and self.colormap not in COLORMAPS:
@@ -217,7 +228,12 @@ class RenderSettings:
             raise ParamError("--scale", f"unknown value {self.scale!r}; choose from shared, panel")
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.range is None:
+            del d["range"]  # as before fixed scales: a fitted atlas's JSON is unchanged
+        else:
+            d["range"] = list(self.range)
+        return d
 
 
 def figure_titles(kind: str, base: RunParams, options: MapOptions, sweeps: list[Sweep]) -> tuple[str, str]:
@@ -462,7 +478,8 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
         raise _bad(folder, f"{len(entries)} panels (expected 1 to {MAX_PANELS})")
     if not (1 <= rows and 1 <= cols and len(entries) <= rows * cols <= MAX_PANELS):
         raise _bad(folder, f"a grid of {rows} x {cols} cannot hold its {len(entries)} panels")
-    _check_fields(folder, "render", meta["render"], {}, {"panel": int, "colormap": (str, type(None)), "scale": str})
+    _check_fields(folder, "render", meta["render"], {}, {"panel": int, "colormap": (str, type(None)), "scale": str,
+                                                        "range": list})
     try:
         RenderSettings(**meta["render"])
     except ParamError as e:
@@ -514,6 +531,8 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
 
 def _bar_scales(data: AtlasData, render: RenderSettings) -> list[ColorScale]:
     kind = data.kind
+    if render.range is not None:  # fixed by hand: the same for every panel
+        return [fixed_scale(kind, *render.range, colormap=render.colormap)] * len(data.panels)
     params = [RunParams.from_dict(pd.meta["params"]) for pd in data.panels]
     if render.scale == "panel" or MAP_KINDS[kind].categorical:
         return [color_scale(kind, [pd.values], p, render.colormap) for pd, p in zip(data.panels, params)]

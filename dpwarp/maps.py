@@ -54,6 +54,7 @@ from .kinds import (  # noqa: F401
     color_scale,
     color_scale_from_range,
     describe,
+    fixed_scale,
     job_factory,
     map_image,
     mirror_refusal,

@@ -2,6 +2,7 @@
 byte-identical re-rendering from the saved data."""
 
 import json
+import sys
 
 import cv2
 import numpy as np
@@ -134,6 +135,30 @@ def test_from_data_reproduces_the_png_bytes(tmp_path, device):
                   "--out", str(out), "--res", "10", "--dt", "0.05", "--quiet"]) == 0
     assert len(json.loads((tmp_path / "h.atlas" / "atlas.json").read_text())["panels"]) == 1
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_atlas_scale_fixed_by_hand_is_every_panels_and_is_saved(tmp_path, device, capsys):
+    args = ["--map", "horizon", "--sweep", "model=point,rod", "--t-max", "30", "--device", device,
+            "--res", "10", "--dt", "0.05", "--quiet"]
+    assert entry([*args, "--scale", "0.5,20", "--out", str(tmp_path / "h")]) == 0
+    meta = json.loads((tmp_path / "h.atlas" / "atlas.json").read_text())
+    assert meta["render"]["range"] == [0.5, 20.0] and meta["render"]["scale"] == "shared"
+    assert meta["layout"]["color_scales"] == [{"lo": 0.5, "hi": 20.0, "log": True, "colormap": "viridis"}] * 2
+    first = (tmp_path / "h.png").read_bytes()
+    # re-drawn from the data: the same scale (saved), or another given on the way, or fitted again
+    assert entry(["--from-data", str(tmp_path / "h.atlas"), "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    assert (tmp_path / "a.png").read_bytes() == first
+    assert entry(["--from-data", str(tmp_path / "h.atlas"), "--out", str(tmp_path / "b"), "--scale", "shared",
+                  "--quiet"]) == 0
+    assert (tmp_path / "b.png").read_bytes() != first
+    # bad ranges: one line, exit 2, before any work
+    for bad in (["--scale", "20,0.5"], ["--scale", "0,20"], ["--scale", "nan,1"], ["--scale", "tight"]):
+        with pytest.raises(SystemExit) as e:
+            sys.exit(entry([*args, *bad, "--out", str(tmp_path / "bad")]))
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and len(err.splitlines()) == 1 and "--scale" in err, err
+    assert entry(["--from-data", str(tmp_path / "h.atlas"), "--out", str(tmp_path / "c"), "--scale", "0,1"]) == 2
+    assert not list(tmp_path.glob("bad*")) and not (tmp_path / "c.png").exists()
 
 
 def test_trust_atlas_has_a_legend(tmp_path, device):

@@ -88,6 +88,19 @@ BAD = [
     (["--dt", "1e-300"], "--dt"),
     (["--res", "131072", "--tile", "1"], "--tile"),  # 1.7e10 tiles: refused with the memory they would need
     (["--workers", "0"], "--workers"),
+    (["--scale", "2,1"], "--scale"),
+    (["--scale", "1,1"], "--scale"),
+    (["--scale", "nan,2"], "--scale"),
+    (["--scale", "1,inf"], "--scale"),
+    (["--scale", "0,2"], "--scale"),
+    (["--scale=-1,2"], "--scale"),
+    (["--scale", "1e-9,5"], "--scale"),  # below what the flip image draws: t_max/1e6
+    (["--scale", "1"], "--scale"),
+    (["--scale", "a,b"], "--scale"),
+    (["--scale", "0.1,2", "--render", "bands"], "--scale"),
+    (["--map", "energy", "--scale", "0,1e-3"], "--scale"),
+    (["--map", "horizon", "--scale=-1,2"], "--scale"),
+    (["--map", "trust", "--scale", "0.1,2"], "--scale"),
 ]
 
 
@@ -100,6 +113,35 @@ def test_bad_input_is_one_line_exit_2_no_files(args, option, tmp_path, capsys):
     assert len(err.splitlines()) == 1 and option in err and "error" in err, err
     assert len(err) < 300, err  # no 300-digit numbers
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_fixed_scale_colours_the_map_as_given_and_is_recorded(tmp_path):
+    """--scale LO,HI: the same values, the PNG exactly the kind's image on that scale; without it the
+    scale recorded is the one fitted to the map's values."""
+    from dpwarp.maps import ColorScale, map_image
+
+    assert entry([*SMALL, "--device", "cpu", "--out", str(tmp_path / "fit")]) == 0
+    assert entry([*SMALL, "--device", "cpu", "--scale", "0.5,3", "--out", str(tmp_path / "fixed")]) == 0
+    v = np.load(tmp_path / "fixed.npy")
+    np.testing.assert_array_equal(v, np.load(tmp_path / "fit.npy"))
+    assert np.isfinite(v).any() and np.nanmax(v) > 3 and np.nanmin(v) < 3  # values on both sides of HI
+    img = cv2.imread(str(tmp_path / "fixed.png"))
+    want = map_image("flip", v, np.zeros(v.shape, np.int32), ColorScale(0.5, 3.0, True, "viridis"))
+    np.testing.assert_array_equal(img, want)
+    assert not np.array_equal(img, cv2.imread(str(tmp_path / "fit.png")))
+    fixed = json.loads((tmp_path / "fixed.json").read_text())["render"]["scale"]
+    assert fixed == {"lo": 0.5, "hi": 3.0, "log": True, "fixed": True}
+    fit = json.loads((tmp_path / "fit.json").read_text())["render"]["scale"]
+    assert fit == {"lo": float(np.nanmin(v)), "hi": 5.0, "log": True, "fixed": False}
+
+    # a sensitivity map: linear, and a negative LO written --scale=LO,HI
+    assert entry([*SMALL, "--device", "cpu", "--map", "ftle", "--scale=-0.5,2", "--out", str(tmp_path / "f")]) == 0
+    v = np.load(tmp_path / "f.npy")
+    st = np.load(tmp_path / "f.status.npy")
+    want = map_image("ftle", v, st, ColorScale(-0.5, 2.0, False, "inferno"))
+    np.testing.assert_array_equal(cv2.imread(str(tmp_path / "f.png")), want)
+    render = json.loads((tmp_path / "f.json").read_text())["render"]
+    assert (render["lo"], render["hi"], render["log"], render["fixed"]) == (-0.5, 2.0, False, True)
 
 
 def test_an_empty_device_means_auto_as_in_explore_and_the_api(tmp_path, capsys):

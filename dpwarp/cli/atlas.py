@@ -3,6 +3,7 @@ panel's raw map saved beside it; ``--from-data`` re-draws a saved atlas without 
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from .. import devices
@@ -20,11 +21,12 @@ from ..atlas import (
 from ..atlas import output_plan as atlas_output_plan
 from .map_args import add_map_arguments, options_from_args
 from ..output import OutputPlan, check_writable
+from ..maps import fixed_scale
 from ..params import ParamError
 from ..render import COLORMAPS
 from ..typeset import check_font
 from .common import (FIGURE_SUFFIX, CleanParser, add_integration, add_physics, add_window, check_map_outputs,
-                     check_tile, figure_writer, params_from_args, run_cli, run_metadata)
+                     check_tile, figure_writer, params_from_args, run_cli, run_metadata, scale_range)
 
 PROG = "dpwarp atlas"
 
@@ -56,15 +58,32 @@ def build_parser() -> CleanParser:
                    "--panel, --colormap and --scale may be given with it")
     g.add_argument("--panel", type=int, default=None, help="map size in the figure, px (about; default 256)")
     g.add_argument("--colormap", choices=sorted(COLORMAPS), default=None, help="default: the map kind's own")
-    g.add_argument("--scale", choices=("shared", "panel"), default=None,
-                   help="shared: one colour range for every panel (default); panel: each its own")
+    g.add_argument("--scale", type=_scale_arg, default=None, metavar="shared|panel|LO,HI",
+                   help="shared: one colour range for every panel, fitted to all of them (default); panel: each "
+                   "its own; LO,HI: one range fixed by hand for every panel, in the map's units, log10 where the "
+                   "map's scale is (LO > 0 then; a negative LO is written --scale=-0.1,0.5)")
     g.add_argument("--out", default="atlas", help="output prefix: OUT.png and OUT.atlas/ (default %(default)s)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
+def _scale_arg(text: str):
+    """``--scale``: ``shared``, ``panel`` or ``LO,HI`` (a tuple)."""
+    if text in ("shared", "panel"):
+        return text
+    try:
+        return scale_range(text)
+    except argparse.ArgumentTypeError as e:
+        raise argparse.ArgumentTypeError(f"expected shared, panel or LO,HI ({e})") from None
+
+
 def _render_changes(a) -> dict:
-    return {k: v for k, v in (("panel", a.panel), ("colormap", a.colormap), ("scale", a.scale)) if v is not None}
+    d = {k: v for k, v in (("panel", a.panel), ("colormap", a.colormap)) if v is not None}
+    if isinstance(a.scale, tuple):
+        d.update(scale="shared", range=a.scale)
+    elif a.scale is not None:
+        d.update(scale=a.scale, range=None)  # a saved fixed range gives way to the mode asked for
+    return d
 
 
 def _given(argv: list[str] | None) -> set[str]:
@@ -94,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         _check_from_data_alone(p, argv)
         data = load_atlas(a.from_data)
         render = RenderSettings(**{**data.meta["render"], **_render_changes(a)})
+        if render.range is not None:
+            fixed_scale(data.kind, *render.range)
         prefix = check_writable(a.out)
         with OutputPlan(prefix, [prefix.name + ".png"]) as out:  # checked (and a killed run's temporary removed)
             image, _ = render_atlas(data, render)
@@ -103,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     render = RenderSettings(**_render_changes(a))
+    if render.range is not None:
+        fixed_scale(a.map, *render.range)  # checked against the map kind before any work
     base = params_from_args(a, energy_skip=not a.no_energy_skip)
     check_tile(a)
     options = options_from_args(a)
@@ -126,10 +149,11 @@ def main(argv: list[str] | None = None) -> int:
 STATUS_NPY_MAX_RES = 16384
 
 
-def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
+def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> int:
     """``flipmap --map KIND`` for the sensitivity maps: NAME.png (the map, res × res), NAME.npy
     (float64 values, NaN where undefined), NAME.status.npy (int8 status codes) and NAME.json,
-    computed through the same resumable tile store as the flip map (NAME.tiles/)."""
+    computed through the same resumable tile store as the flip map (NAME.tiles/).  ``fixed``:
+    the colour scale given by ``--scale`` (None: fitted to the map's values)."""
     import json
 
     from ..tiled_run import TiledRun
@@ -158,7 +182,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
             f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}")
         r = run.compute()
         st = run.store.stats()
-        scale = color_scale_from_range(kind, st.finite_min, st.finite_max, params, a.colormap)
+        scale = fixed or color_scale_from_range(kind, st.finite_min, st.finite_max, params, a.colormap)
 
         def render(v, s):
             return map_image(kind, v, s, scale, missing)
@@ -171,7 +195,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None) -> int:
             **describe(kind, params, options),
             "status_file": (prefix.name + ".status.npy") if status_npy else None,
             "status_dtype": "int8",
-            "render": {**scale.to_dict(), "missing_color_bgr": list(missing)},
+            "render": {**scale.to_dict(), "missing_color_bgr": list(missing), "fixed": fixed is not None},
         }
         extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         if a.figure:

@@ -40,6 +40,20 @@ def pair(text: str) -> tuple[float, float]:
     return (finite_float(parts[0]), finite_float(parts[1]))
 
 
+def scale_range(text: str) -> tuple[float, float]:
+    """``--scale LO,HI``: two finite numbers (checked against the map kind by
+    :func:`dpwarp.kinds.fixed_scale`)."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}")
+    return (finite_float(parts[0]), finite_float(parts[1]))
+
+
+def add_color_range(g, help: str) -> None:
+    """``--scale LO,HI``: a colour scale fixed by hand (the map's units)."""
+    g.add_argument("--scale", type=scale_range, default=None, metavar="LO,HI", help=help)
+
+
 def links(text: str) -> tuple[float, ...]:
     """``--m``/``--l``: one number per link, comma-separated."""
     try:

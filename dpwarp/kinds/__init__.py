@@ -116,6 +116,29 @@ def mirror_refusal(kind: str, params: RunParams, options=None) -> str | None:
     return mirror_refusal_of_grid(params)
 
 
+def fixed_scale(kind: str, lo: float, hi: float, colormap: str | None = None, option: str = "--scale") -> ColorScale:
+    """The colour scale ``[lo, hi]`` given by hand for map ``kind`` (in the map's units: time
+    units for flip and horizon, 1/time unit for ftle, the energy drift's unit for energy),
+    log where the kind's scale is; ParamError naming ``option`` when lo/hi are not finite,
+    lo ≥ hi, lo ≤ 0 on a log scale, outside what the kind's image draws, or the kind is
+    categorical (it has no value scale)."""
+    mk = kind_of(kind)
+    if mk.categorical:
+        raise ParamError(option, f"the {kind} map is drawn in the categories of its status, it has no value scale")
+    for v in (lo, hi):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise ParamError(option, f"LO and HI must be finite numbers, got {lo!r}, {hi!r}")
+    if not lo < hi:
+        raise ParamError(option, f"LO must be below HI, got {lo:g},{hi:g}")
+    log = mk.scale == "log"
+    if log and lo <= 0:
+        raise ParamError(option, f"the {kind} map has a log scale: LO must be > 0, got {lo:g}")
+    why = mk.scale_limits(float(lo), float(hi))
+    if why:
+        raise ParamError(option, why)
+    return ColorScale(float(lo), float(hi), log, colormap or mk.colormap)
+
+
 def job_factory(kind: str, options=None, kernel=None):
     """``(params, tile, device) -> job`` for map ``kind`` with ``options`` (MapOptions, or the
     kind's own; None: the defaults) and kernel options."""

@@ -191,6 +191,10 @@ def _categorical(*args):
     return ColorScale(0.0, 1.0, False, "")
 
 
+def _any_range(lo: float, hi: float) -> str:
+    return ""
+
+
 def scalar_image(values, status, scale, miss):
     """Values through the scale's colormap (log10 if the scale is), NaN in ``miss``."""
     return scalar_to_bgr(values, scale.lo, scale.hi, scale.colormap, log=scale.log, missing_color=miss)
@@ -273,6 +277,9 @@ class MapKind:
     #: hand-written tangent equations and coefficients)
     any_system: bool = False
     mirror: Callable = _no_mirror
+    #: ``scale_limits(lo, hi)``: what keeps a fixed scale [lo, hi] from being drawn as given
+    #: (a sentence), or "" (any lo < hi, lo > 0 on a log scale, is drawn as given)
+    scale_limits: Callable = _any_range
 
     def __post_init__(self):
         if self.scale not in ("linear", "log", "categorical"):

@@ -17,6 +17,14 @@ def _job(options):
     return FlipTile
 
 
+def _scale_limits(lo, hi):
+    """flip_time_image draws its log scale from max(min(lo, 0.999·hi), 1e-6·hi) to hi."""
+    if lo < hi * 1e-6 or lo > hi * 0.999:
+        return f"the flip map's log scale is drawn from HI/1e6 to 0.999·HI: LO must be between {hi * 1e-6:g} and " \
+               f"{hi * 0.999:g}, got {lo:g}"
+    return ""
+
+
 _fit, _fit_range = time_scale(lambda p: p.t_max * 1e-6, lambda p: p.t_max * 1e-4)
 
 FLIP = MapKind(
@@ -26,4 +34,5 @@ FLIP = MapKind(
     symbol="flip time",
     fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"), any_system=True,
     mirror=always_mirrored,
+    scale_limits=_scale_limits,
 )
