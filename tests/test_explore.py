@@ -131,7 +131,10 @@ def test_every_map_kind_serves_a_legend_and_tiles(server, kind):
     ("tile/1/0/0.png?cmap=rainbow", "cmap"),
     ("api/probe?theta1=9&theta2=0&z=0", "theta1"),
     ("api/trajectory?theta1=1", "theta2"),
-    ("api/command?c1=0&c2=0&s1=1&s2=1&res=0", "res"),
+    ("api/command?c1=0&c2=0&s1=1&s2=1", "z"),
+    ("api/command?c1=0&c2=0&s1=1&s2=1&z=99", "z"),
+    ("api/command?c1=9&c2=0&s1=1&s2=1&z=2", "c1"),
+    ("api/command?c1=0&c2=0&s1=1&s2=1&z=2&lo=1e-9&hi=2", "lo"),  # below what the flip image draws
 ])
 def test_bad_queries_get_400_with_a_message(server, path, key):
     status, body, _ = get(server, path)
@@ -163,22 +166,95 @@ def test_probe_and_trajectory_agree_with_the_tile(server):
     np.testing.assert_allclose(a[-1], ref[0], atol=1e-9)
 
 
-def test_command_reproduces_the_view(server):
+def _command(server, query):
+    status, body, _ = get(server, "api/command?" + query)
+    assert status == 200, body
+    return json.loads(body)
+
+
+def test_command_gives_the_views_window_options_and_a_name(server):
     from dpwarp.cli.common import params_from_args
     from dpwarp.cli.flipmap import build_parser
 
-    status, body, _ = get(server, "api/command?map=horizon&t_max=50&l2=0.5&c1=0.25&c2=-1.5&s1=1e-11&s2=7.5e-12&res=640")
-    assert status == 200
-    argv = json.loads(body)["argv"]
-    assert argv[:2] == ["python3", "scripts/flipmap.py"]
+    # a view 20 x 12 full-resolution pixels of zoom 30 (16-px tiles), left of θ1 = 0
+    z, T = 30, 16
+    pitch = 2 * WORLD_HALF / (T << z)
+    cmd = _command(server, f"map=horizon&t_max=50&l2=0.5&z={z}&c1=-0.25&c2=-1.5&s1={10 * pitch!r}&s2={6 * pitch!r}"
+                   "&lo=0.01&hi=50")
+    argv = cmd["argv"]
+    assert argv[:2] == ["dpwarp", "flipmap"]  # the installed command, not a script of a source checkout
+    assert all(w.startswith("--") and "=" in w for w in argv[2:])  # no value can be read as an option
+    assert cmd["text"] == " ".join(argv)  # nothing to quote
     a = build_parser().parse_args(argv[2:])
     p = params_from_args(a)
-    assert (p.center1, p.center2, p.span1, p.span2, p.res) == (0.25, -1.5, 1e-11, 7.5e-12, 640)
-    assert (a.map, p.t_max, p.l2, a.delta0, a.tol) == ("horizon", 50, 0.5, 1e-9, 0.01)
-    # a zoomed-out view is clipped to the plane
-    argv = json.loads(get(server, "api/command?c1=0&c2=0&s1=5&s2=4&res=100")[1])["argv"]
-    p = params_from_args(build_parser().parse_args(argv[2:]))
-    assert p.span1 == p.span2 == WORLD_HALF
+    # the square covering the view: its longer side (20 px, or 21 where the centre falls inside a pixel) both ways
+    assert p.res == cmd["res"] in (20, 21) and p.span1 == p.span2 == p.res * pitch / 2
+    assert p.center1 - p.span1 <= -0.25 - 10 * pitch + 1e-6 * pitch and p.center1 + p.span1 >= -0.25 + 10 * pitch
+    assert abs(p.center2 + 1.5) <= pitch
+    for c, s_ in ((p.center1, p.span1), (p.center2, p.span2)):  # edges on the zoom's pixel edges
+        assert ((c - s_ + WORLD_HALF) / pitch) == round((c - s_ + WORLD_HALF) / pitch)
+    assert (a.map, p.t_max, p.l2, a.delta0, a.tol, a.scale) == ("horizon", 50, 0.5, 1e-9, 0.01, (0.01, 50.0))
+    assert a.out == cmd["out"] and a.out.startswith("view-horizon-m") and a.out.endswith(f"-z{z}")
+    c1, c2 = (float(t.replace("m", "-")) for t in a.out.split("-")[2].split("_"))  # the centre, to a pixel
+    assert abs(c1 - p.center1) < pitch and abs(c2 - p.center2) < pitch
+    assert set(a.out) <= set("abcdefghijklmnopqrstuvwxyz0123456789._-") and "square" in cmd["note"]
+    # another view, another name; numbers are written in full
+    other = _command(server, f"t_max=12.3456789&z=5&c1=0.5&c2=0.5&s1=0.05&s2=0.05")
+    assert other["out"] != a.out and build_parser().parse_args(other["argv"][2:]).t_max == 12.3456789
+    # a zoomed-out view is clipped to the plane: the whole plane at its full resolution
+    cmd = _command(server, "z=1&c1=0&c2=0&s1=5&s2=4")
+    p = params_from_args(build_parser().parse_args(cmd["argv"][2:]))
+    assert (p.center1, p.center2, p.span1, p.span2, p.res) == (0.0, 0.0, WORLD_HALF, WORLD_HALF, 32)
+    # a categorical map has no --scale
+    assert not any(w.startswith("--scale") for w in _command(server, "map=trust&z=2&c1=1&c2=1&s1=0.1&s2=0.1")["argv"])
+
+
+def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_path):
+    """The command of a view that is not square, left of θ1 = 0, run as a user runs it: its NAME.npy
+    is the full-resolution tiles' values bit for bit, its PNG their colours (the scale carried)."""
+    import subprocess
+    import sys
+
+    z, T = 3, 16
+    n = T << z
+    pitch = 2 * WORLD_HALF / n
+    status, body, _ = get(server, f"api/scale?{FAST}")
+    lg = json.loads(body)
+    scale = f"lo={lg['lo']!r}&hi={lg['hi']!r}"
+    # 37.4 x 22.6 pixels, not on pixel edges, centred at θ1 < 0
+    cmd = _command(server, f"{FAST}&z={z}&c1={-0.83!r}&c2={1.41!r}&s1={18.7 * pitch!r}&s2={11.3 * pitch!r}&{scale}")
+    assert any(w.startswith("--center=-0.8") for w in cmd["argv"]) and f"--scale={lg['lo']!r},{lg['hi']!r}" in cmd["argv"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-m", "dpwarp", *cmd["argv"][1:], "--device=cpu", "--quiet"], cwd=tmp_path,
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    values = np.load(tmp_path / f"{cmd['out']}.npy")
+    png = cv2.imread(str(tmp_path / f"{cmd['out']}.png"))
+    R = cmd["res"]
+    assert values.shape == (R, R) and R == 38
+    # the same pixels from the explorer's full-resolution tiles, through its tile endpoint
+    (a1, _), (_, b2) = cmd["window"]["theta1"], cmd["window"]["theta2"]
+    i0, r0 = round((a1 + WORLD_HALF) / pitch), round((WORLD_HALF - b2) / pitch)  # first column, top row
+    layer = parse_layer({"t_max": "2", "dt": "0.01"}, server.explorer.limits)
+    want_v = np.empty((R, R))
+    want_png = np.empty((R, R, 3), np.uint8)
+    for y in range(r0 // T, (r0 + R - 1) // T + 1):
+        for x in range(i0 // T, (i0 + R - 1) // T + 1):
+            status, body, _ = get(server, f"tile/{z}/{x}/{y}.png?{FAST}&res={T}&{scale}")
+            assert status == 200
+            tile_png = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+            tile_v = server.explorer.scheduler.cache.get(("tile", layer.compute_key(), z, x, y, T)).values
+            rows = slice(max(r0, y * T), min(r0 + R, (y + 1) * T))
+            cols = slice(max(i0, x * T), min(i0 + R, (x + 1) * T))
+            tr, tc = slice(rows.start - y * T, rows.stop - y * T), slice(cols.start - x * T, cols.stop - x * T)
+            mr, mc = slice(rows.start - r0, rows.stop - r0), slice(cols.start - i0, cols.stop - i0)
+            want_v[mr, mc] = tile_v[tr, tc]
+            want_png[mr, mc] = tile_png[tr, tc]
+    assert np.isfinite(want_v).any() and np.isnan(want_v).any()  # flips and non-flips: the comparison means something
+    np.testing.assert_array_equal(values, want_v)  # bitwise, NaN where the tiles have NaN
+    np.testing.assert_array_equal(png, want_png)
+    meta = json.loads((tmp_path / f"{cmd['out']}.json").read_text())
+    assert meta["render"]["scale"] == {"lo": lg["lo"], "hi": lg["hi"], "log": True, "fixed": True}
 
 
 def _slow_tile(res=16, t_max=1600.0):
@@ -316,4 +392,5 @@ def test_vendored_viewer_is_present_with_its_licence():
     assert "BSD 2-Clause" in (vendor / "LICENSE").read_text() and "1.9.4" in (vendor / "VERSION").read_text()
     html = (ROOT / "dpwarp" / "explore" / "static" / "index.html").read_text()
     assert "http://" not in html and "https://" not in html  # works offline: nothing from a CDN
-    assert math.isclose(WORLD_HALF, math.pi, abs_tol=1e-7) and WORLD_HALF < math.pi
+    # just inside (−π, π), and a number of few bits: pixel edges and centres of every zoom are exact doubles
+    assert math.isclose(WORLD_HALF, math.pi, abs_tol=1e-3) and WORLD_HALF < math.pi and (WORLD_HALF * 64).is_integer()

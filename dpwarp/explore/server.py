@@ -11,7 +11,7 @@ traceback):
 ``GET /tile/Z/X/Y.png?LAYER&res&lo&hi``  one tile, computed for that window at ``res``²
 ``GET /api/probe?LAYER&z&theta1&theta2``  pixel centre and value under the cursor (cached tiles only)
 ``GET /api/trajectory?LAYER&theta1&theta2``  a start and its twin, integrated
-``GET /api/command?LAYER&c1&c2&s1&s2&res``   the ``flipmap.py`` command of a view
+``GET /api/command?LAYER&z&c1&c2&s1&s2&lo&hi``  the ``dpwarp flipmap`` command of a view
 ``GET /api/stats``                queue, cache and the tiles computed so far
 
 ``LAYER`` is the parameter set: ``map model m2 l2 t_max dt integrator precision cmap
@@ -23,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import collections
 import math
-import shlex
 import sys
 import threading
 import time
@@ -34,8 +33,8 @@ from aiohttp import web
 from . import compute
 from .compute import MAP_KINDS, ParamError, TileCancelled, TileTimeout
 from .scheduler import Busy, TileScheduler
-from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limits, check_keys, integer, locate, max_zoom, number, parse_layer,
-                   parse_scale, pixel_center)
+from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limits, check_keys, integer, locate,
+                   max_zoom, number, parse_layer, parse_scale, pixel_center, view_command)
 
 STATIC = Path(__file__).parent / "static"
 TILE_KEYS = LAYER_KEYS + ("res", "lo", "hi")
@@ -224,22 +223,14 @@ class Explorer:
         return web.json_response(body)
 
     async def command(self, request):
-        layer = self._layer(request, LAYER_KEYS + ("c1", "c2", "s1", "s2", "res", "lo", "hi", "z"))
+        layer = self._layer(request, LAYER_KEYS + ("c1", "c2", "s1", "s2", "lo", "hi", "z"))
         c1, c2, s1, s2 = (number(request.query, k) for k in ("c1", "c2", "s1", "s2"))
-        res = integer(request.query, "res", 1, 1 << 16)
-        # the visible window, clipped to the plane (a zoomed-out view shows margins)
-        a1, b1 = max(c1 - abs(s1), -WORLD_HALF), min(c1 + abs(s1), WORLD_HALF)
-        a2, b2 = max(c2 - abs(s2), -WORLD_HALF), min(c2 + abs(s2), WORLD_HALF)
-        if not (a1 < b1 and a2 < b2):
-            raise ParamError("c1", "the view does not overlap the plane")
-        if (a1, b1) != (c1 - abs(s1), c1 + abs(s1)):
-            c1, s1 = (a1 + b1) / 2, (b1 - a1) / 2
-        if (a2, b2) != (c2 - abs(s2), c2 + abs(s2)):
-            c2, s2 = (a2 + b2) / 2, (b2 - a2) / 2
-        args = layer.flipmap_args() + ["--center", f"{c1!r},{c2!r}", "--span", f"{abs(s1)!r},{abs(s2)!r}",
-                                       "--res", str(res)]
-        text = "python3 scripts/flipmap.py " + " ".join(shlex.quote(a) for a in args)
-        return web.json_response({"argv": ["python3", "scripts/flipmap.py"] + args, "text": text})
+        z = integer(request.query, "z", 0, max_zoom(layer.params.precision, self.limits.tile_px))
+        scale = None
+        if not MAP_KINDS[layer.kind].categorical:
+            scale, _ = await self._scale(request, layer)  # the scale the view's tiles are drawn with
+        bounds = (c1 - abs(s1), c1 + abs(s1), c2 - abs(s2), c2 + abs(s2))
+        return web.json_response(view_command(layer, z, bounds, self.limits.tile_px, scale))
 
     async def stats(self, request):
         s = self.scheduler

@@ -1,7 +1,7 @@
 """The tile pyramid over the (θ1, θ2) plane, and the validated parameters of a request.
 
-The plane shown is the square ``θ1, θ2 ∈ [−L, L]`` with ``L = WORLD_HALF`` (3.1415926
-rad, just inside (−π, π), where every map window must lie).  Zoom level ``z`` cuts
+The plane shown is the square ``θ1, θ2 ∈ [−L, L]`` with ``L = WORLD_HALF`` (3.140625 =
+201/64 rad, just inside (−π, π), where every map window must lie).  Zoom level ``z`` cuts
 it into ``2^z × 2^z`` tiles; tile ``(z, x, y)`` (column ``x`` from the left, row ``y``
 from the top) is the window
 
@@ -15,20 +15,27 @@ Float64 resolves a window down to a few ulps of the angle per pixel: at |θ| ≈
 the doubles are 4.4e-16 rad apart, so a tile of 256 pixels stops resolving near zoom 43
 (a tile 7e-13 rad wide, pixels 4 ulps apart); :func:`max_zoom` stops there (zoom 14 in
 float32, whose states are 2.4e-7 rad apart near π).  See docs/explore.md.
+
+L is a number of 8 significant bits, so the pixel pitch of every zoom, 2L/(tile_px · 2^z),
+and every pixel edge and centre are exact doubles down to zoom 45 − log2(tile_px) (37 for
+256-pixel tiles): a ``flipmap`` window whose edges are pixel edges of a zoom (as
+:func:`view_command` writes it) computes each start (centre + offset × pitch) to the same
+double as the tile holding that pixel, so its values are the tiles' bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import shlex
 from typing import Mapping
 
 import numpy as np
 
-from ..kinds import flag_of, spec_of
+from ..kinds import fixed_scale, flag_of, spec_of
 from .compute import COLORMAPS, MAP_KINDS, ColorScale, MapOptions, ParamError, RunParams, check
 
-WORLD_HALF = 3.1415926  #: half-width L of the plane shown (rad)
+WORLD_HALF = 201 / 64  #: half-width L of the plane shown (rad): 3.140625, 8 significant bits
 #: Smallest pixel pitch allowed, in ulps of L in the state's precision.
 MIN_PIXEL_ULPS = 4.0
 #: Leaflet places tiles by integer pixel coordinates held in doubles: tile_px · 2^z ≤ 2^52.
@@ -104,19 +111,91 @@ class Layer:
         return self.params.replace(center1=c1, center2=c2, span1=half, span2=half, res=res)
 
     def flipmap_args(self) -> list[str]:
-        """The ``flipmap.py`` options of this parameter set (window options excluded): the run's,
-        the colour map (unless the kind is categorical) and the kind's options the explorer offers."""
+        """The ``dpwarp flipmap`` options of this parameter set (window, scale and output excluded):
+        the run's, the colour map (unless the kind is categorical) and the kind's options the
+        explorer offers.  Each is one ``--option=value`` word (a value may start with '-') and
+        every number is written in full (``repr``: it reads back as the same double)."""
         p, mk = self.params, MAP_KINDS[self.kind]
-        args = ["--map", self.kind, "--model", p.model, "--m2", f"{p.m2 / p.m1:g}", "--l2", f"{p.l2 / p.l1:g}",
-                "--t-max", f"{p.t_max:g}", "--dt", f"{p.dt:g}", "--integrator", p.integrator,
-                "--precision", p.precision]
+        args = [f"--map={self.kind}", f"--system={p.model}", f"--m2={_num(p.m2 / p.m1)}", f"--l2={_num(p.l2 / p.l1)}",
+                f"--t-max={_num(p.t_max)}", f"--dt={_num(p.dt)}", f"--integrator={p.integrator}",
+                f"--precision={p.precision}"]
         if not mk.categorical:
-            args += ["--colormap", self.colormap]
+            args.append(f"--colormap={self.colormap}")
         own = mk.options_of(self.options)
         for name in mk.explore_fields:
             v = getattr(own, name)
-            args += [flag_of(name), f"{v:g}" if isinstance(v, float) else str(v)]
+            args.append(f"{flag_of(name)}={_num(v) if isinstance(v, float) else v}")
         return args
+
+
+def _num(v: float) -> str:
+    """A number as the shortest text that reads back as the same double."""
+    return repr(float(v))
+
+
+def _covering(lo: float, hi: float, pitch: float, n: int) -> tuple[int, int]:
+    """The pixels ``[i0, i1)`` of a zoom (``n`` pixels of ``pitch`` rad across the plane) that
+    cover the interval [lo, hi] (rad), clipped to the plane; a sliver under 1e-6 pixel of a
+    pixel at either end (the view's own rounding) does not count."""
+    i0 = math.floor((lo + WORLD_HALF) / pitch + 1e-6)
+    i1 = math.ceil((hi + WORLD_HALF) / pitch - 1e-6)
+    return max(0, min(i0, n - 1)), min(n, max(i1, i0 + 1, 1))
+
+
+def _square(i0: int, i1: int, side: int, n: int) -> tuple[int, int]:
+    """``[i0, i1)`` widened to ``side`` pixels about its middle and moved inside ``[0, n)``."""
+    a = i0 - (side - (i1 - i0)) // 2
+    a = min(max(a, 0), n - side)
+    return a, a + side
+
+
+def _name_part(c: float, decimals: int) -> str:
+    return ("m" if c < 0 else "") + f"{abs(c):.{decimals}f}"
+
+
+def view_command(layer: Layer, z: int, bounds: tuple[float, float, float, float], tile_px: int,
+                 scale: ColorScale | None) -> dict:
+    """The ``dpwarp flipmap`` command that computes a view of the page as one map.
+
+    ``bounds`` ``(θ1 west, θ1 east, θ2 south, θ2 north)`` (rad) of the view at zoom ``z``
+    (whose full-resolution pixels are ``2L / (tile_px · 2^z)`` rad).  The map is square: its
+    window is the square of whole pixels of that zoom which covers the view (clipped to the
+    plane; a view wider than tall gets the square of its width), at ``--res`` = its side in
+    those pixels, so every pixel of the map is the pixel of a full-resolution tile (the same
+    start, see the module docstring).  ``scale``: the colour scale the view's tiles are drawn
+    with (``--scale``; None for a categorical kind).  ``--out`` names the view
+    (``view-KIND-C1_C2-zZ``, ``m`` for a minus sign, digits enough to tell pixels apart).
+
+    Returns ``argv`` (the words), ``text`` (one shell line), ``window`` (``theta1``/``theta2``
+    edges, rad), ``res``, ``out`` and ``note`` (a sentence saying how the window was chosen).
+    """
+    n = tile_px << z
+    pitch = 2.0 * WORLD_HALF / n
+    west, east, south, north = bounds
+    if not (west < east and south < north) or east <= -WORLD_HALF or west >= WORLD_HALF or \
+            north <= -WORLD_HALF or south >= WORLD_HALF:
+        raise ParamError("c1", "the view does not overlap the plane")
+    i0, i1 = _covering(west, east, pitch, n)
+    j0, j1 = _covering(south, north, pitch, n)
+    side = max(i1 - i0, j1 - j0)
+    i0, i1 = _square(i0, i1, side, n)
+    j0, j1 = _square(j0, j1, side, n)
+    # edges, centre and half-width are exact doubles (multiples of half a pitch, see above)
+    a1, b1 = -WORLD_HALF + i0 * pitch, -WORLD_HALF + i1 * pitch
+    a2, b2 = -WORLD_HALF + j0 * pitch, -WORLD_HALF + j1 * pitch
+    c1, c2, span = (a1 + b1) / 2, (a2 + b2) / 2, (b1 - a1) / 2
+    decimals = min(17, max(2, math.ceil(-math.log10(pitch)) + 1))
+    out = f"view-{layer.kind}-{_name_part(c1, decimals)}_{_name_part(c2, decimals)}-z{z}"
+    args = layer.flipmap_args() + [f"--center={_num(c1)},{_num(c2)}", f"--span={_num(span)}", f"--res={side}"]
+    if scale is not None:
+        args.append(f"--scale={_num(scale.lo)},{_num(scale.hi)}")
+    args.append(f"--out={out}")
+    argv = ["dpwarp", "flipmap"] + args
+    note = (f"the square of {side} × {side} full-resolution pixels of zoom {z} that covers the view "
+            f"(θ1 {a1!r} to {b1!r}, θ2 {a2!r} to {b2!r} rad): flipmap maps are square, so a view wider than "
+            "tall (or taller than wide) gets its longer side both ways")
+    return {"argv": argv, "text": " ".join(shlex.quote(w) for w in argv), "res": side, "out": out,
+            "window": {"theta1": [a1, b1], "theta2": [a2, b2]}, "note": note}
 
 
 def pixel_center(params: RunParams, row: int, col: int) -> tuple[float, float]:
@@ -249,4 +328,7 @@ def parse_scale(query: Mapping[str, str], layer: Layer) -> ColorScale | None:
         raise ParamError("hi", f"must be above lo ({lo:g}), got {hi:g}")
     if log and lo <= 0:
         raise ParamError("lo", f"the {layer.kind} map has a log scale: lo must be > 0, got {lo:g}")
-    return ColorScale(lo, hi, log, "" if MAP_KINDS[layer.kind].categorical else layer.colormap)
+    if MAP_KINDS[layer.kind].categorical:
+        return ColorScale(lo, hi, log, "")
+    # what flipmap --scale accepts, so that the command of every view runs
+    return fixed_scale(layer.kind, lo, hi, layer.colormap, option="lo")

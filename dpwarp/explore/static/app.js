@@ -286,17 +286,21 @@
     } catch (e) { /* aborted by the next move */ }
   }
 
-  // ---- copy the flipmap.py command -------------------------------------------------------------
+  // ---- copy the dpwarp flipmap command of the view ----------------------------------------------
+  // the server writes it: the square of full-resolution pixels of this zoom that covers the view,
+  // the scale the tiles are drawn with, an --out named after the view
   $('copy').addEventListener('click', async () => {
-    const b = map.getBounds(), size = map.getSize();
+    const b = map.getBounds();
     const q = layerQuery(false);
+    q.set('z', String(map.getZoom()));
     q.set('c1', String((b.getWest() + b.getEast()) / 2)); q.set('s1', String((b.getEast() - b.getWest()) / 2));
     q.set('c2', String((b.getSouth() + b.getNorth()) / 2)); q.set('s2', String((b.getNorth() - b.getSouth()) / 2));
-    q.set('res', String(Math.max(size.x, size.y)));
+    if (legendInfo && legendInfo.scale !== 'categorical') { q.set('lo', String(legendInfo.lo)); q.set('hi', String(legendInfo.hi)); }
     const r = await fetch('/api/command?' + q);
     const body = await r.json();
     if (!r.ok) { say(body.error); return; }
     $('cmd').value = body.text;
+    $('cmd-note').textContent = 'Window: ' + body.note + '.';
     $('cmd').select();
     try { await navigator.clipboard.writeText(body.text); say('command copied', true); setTimeout(() => say(''), 2000); }
     catch (e) { say('the clipboard is not available here: the command is selected in the panel, copy it from there', true); }
