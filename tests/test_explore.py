@@ -166,6 +166,20 @@ def test_probe_and_trajectory_agree_with_the_tile(server):
     np.testing.assert_allclose(a[-1], ref[0], atol=1e-9)
 
 
+def test_a_clicked_start_says_whether_its_kernels_are_built(server, monkeypatch):
+    """The probe before a click tells the page whether the trajectory will first build its kernels;
+    the first trajectory of a variant says how long that took, later ones do not build again."""
+    monkeypatch.setattr(compute, "_trajectory_built", set())  # as in a fresh server process
+    q = f"{FAST}&theta1=1.0&theta2=0.5"
+    assert json.loads(get(server, f"api/probe?{q}&z=0")[1])["trajectory_compiled"] is False
+    status, body, _ = get(server, f"api/trajectory?{q}")
+    assert status == 200 and json.loads(body)["compile_seconds"] > 0
+    assert json.loads(get(server, f"api/probe?{q}&z=0")[1])["trajectory_compiled"] is True
+    assert json.loads(get(server, f"api/trajectory?{q}")[1])["compile_seconds"] is None
+    # another integrator is another set of kernels, not built yet
+    assert json.loads(get(server, f"api/probe?{q}&z=0&integrator=gauss4")[1])["trajectory_compiled"] is False
+
+
 def _command(server, query):
     status, body, _ = get(server, "api/command?" + query)
     assert status == 200, body

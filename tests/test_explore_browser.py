@@ -1,5 +1,6 @@
 """The explorer's page in a real headless Chromium: it loads, zooms three levels computing new
-tiles for the deeper window, animates a clicked pendulum, and logs no console error.
+tiles for the deeper window, copies the command of the view, animates a clicked pendulum (saying
+that its kernels are being built the first time), and logs no console error.
 
 Kept to seconds of CPU: 64-pixel tiles, t_max = 4 √(l/g), a small viewport."""
 
@@ -90,11 +91,28 @@ def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, t
     # the URL holds the view
     assert f"z={z}" in page.url and "map=flip" in page.url
 
-    # click a start: the pendulum and its plots appear
+    # the copied command: the installed dpwarp flipmap, the view's square of full-resolution pixels
+    # (its longer side), the legend's scale, an --out named after the view
+    page.click("#copy")
+    page.wait_for_function("document.getElementById('cmd').value.startsWith('dpwarp flipmap ')", timeout=60_000)
+    words = page.input_value("#cmd").split()
+    opts = dict(w[2:].split("=", 1) for w in words[2:])
+    size = page.evaluate("dpExplore.map.getSize()")
+    assert int(opts["res"]) in (max(size["x"], size["y"]), max(size["x"], size["y"]) + 1), (opts, size)
+    lg = page.evaluate("dpExplore.legend()")
+    assert tuple(float(v) for v in opts["scale"].split(",")) == (lg["lo"], lg["hi"])
+    assert opts["out"].startswith("view-flip-")
+    assert opts["out"].endswith(f"-z{z}") and "square" in page.inner_text("#cmd-note")
+
+    # click a start: the pendulum and its plots appear; the first start of its kernels says it built them
+    from dpwarp.explore import compute
+
+    compute._trajectory_built.discard(("rod", "rk4", "float64", False))  # as in a fresh server process
     box = page.locator("#map").bounding_box()
     page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.6)
     page.mouse.click(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.6)
     page.wait_for_selector("#pendulum:not([hidden])", timeout=120_000)
+    assert "pendulum kernels for rod · rk4 · float64 built in" in page.inner_text("#message")
     page.wait_for_timeout(500)
     n = page.evaluate("dpExplore.pendulum().t.length")
     assert n > 10

@@ -44,6 +44,7 @@ __all__ = [
     "COLORMAPS", "DeviceError", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
     "ParamError", "RunParams", "TileCancelled", "TileData", "TileTimeout", "catalogue", "check", "compute_tile",
     "ensure_compiled", "legend", "scale_from_overview", "resolve_devices", "tile_png", "trajectory",
+    "trajectory_compiled",
 ]
 
 #: Seconds one launch of a tile aims at: a dropped tile stops within about this long.
@@ -238,6 +239,36 @@ def _finite_list(a: np.ndarray) -> list:
     return np.where(np.isfinite(a), a, None).tolist()
 
 
+_trajectory_built: set = set()
+
+
+def _trajectory_variant(params: RunParams) -> tuple:
+    return (params.model, params.integrator, params.precision, params.fast_math)
+
+
+def trajectory_compiled(params: RunParams) -> bool:
+    """Whether this process has built the kernels of a clicked start of ``params``' model,
+    integrator and precision (the first :func:`trajectory` of a variant compiles them, or loads
+    them from Warp's kernel cache)."""
+    return _trajectory_variant(params) in _trajectory_built
+
+
+def _build_trajectory(params: RunParams, options: MapOptions, device: str) -> float | None:
+    """Build the kernels of :func:`trajectory` for ``params`` once, under the compile lock, by
+    a trajectory of one step; the seconds that took, or None when they were built already."""
+    v = _trajectory_variant(params)
+    if v in _trajectory_built:
+        return None
+    with _compile_lock:
+        if v in _trajectory_built:
+            return None
+        t0 = time.perf_counter()
+        one = params.replace(t_max=params.h, dt=params.h)
+        _trajectory(one, options, 1.0, 1.0, one.h, 1, device)
+        _trajectory_built.add(v)
+        return time.perf_counter() - t0
+
+
 def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t_end: float, frames: int,
                device: str) -> dict:
     """A start (θ1, θ2) and its twin ``options.delta0`` rad away in θ1 (outward, as the maps'
@@ -248,8 +279,16 @@ def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t
     states (θ1, θ2, ω1, ω2) of the start and the twin (rad, rad per time unit; continuous
     angles), ``energy_error`` |E − E0| / (max V − min V) of each, ``separation`` the
     Euclidean distance of the twins in (θ1, θ2), rad; and from the map kernels themselves
-    ``flip_time`` of each and the ``horizon`` (None where there is none within t_max).
+    ``flip_time`` of each and the ``horizon`` (None where there is none within t_max);
+    ``compile_seconds``: the seconds its kernels took to build first (None when this process
+    had built them already; see :func:`trajectory_compiled`).
     """
+    built = _build_trajectory(params, options, device)
+    return {**_trajectory(params, options, th1, th2, t_end, frames, device), "compile_seconds": built}
+
+
+def _trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t_end: float, frames: int,
+                device: str) -> dict:
     h = params.h
     n_total = max(1, min(params.n_steps, math.ceil(t_end / h - 1e-9)))
     k = max(1, math.ceil(n_total / frames))

@@ -9,7 +9,8 @@ traceback):
 ``GET /api/config``               choices, limits, deepest zoom per precision, device
 ``GET /api/scale?LAYER``          colour legend of a parameter set (fits a coarse overview)
 ``GET /tile/Z/X/Y.png?LAYER&res&lo&hi``  one tile, computed for that window at ``res``²
-``GET /api/probe?LAYER&z&theta1&theta2``  pixel centre and value under the cursor (cached tiles only)
+``GET /api/probe?LAYER&z&theta1&theta2``  pixel centre and value under the cursor (cached tiles only),
+                                  and whether a click's trajectory kernels are built
 ``GET /api/trajectory?LAYER&theta1&theta2``  a start and its twin, integrated
 ``GET /api/command?LAYER&z&c1&c2&s1&s2&lo&hi``  the ``dpwarp flipmap`` command of a view
 ``GET /api/stats``                queue, cache and the tiles computed so far
@@ -195,7 +196,9 @@ class Explorer:
         z = integer(request.query, "z", 0, max_zoom(layer.params.precision, self.limits.tile_px))
         ck = layer.compute_key()
         out = {"theta1": t1, "theta2": t2, "value": None, "status": None, "res": None,
-               "units": MAP_KINDS[layer.kind].units(layer.params, MAP_KINDS[layer.kind].options_of(layer.options))}
+               "units": MAP_KINDS[layer.kind].units(layer.params, MAP_KINDS[layer.kind].options_of(layer.options)),
+               # whether a click's trajectory runs at once, or first builds its kernels (the page says so)
+               "trajectory_compiled": compute.trajectory_compiled(layer.params)}
         for res in (self.limits.tile_px, self.limits.coarse_res):
             x, y, row, col = locate(z, res, t1, t2)
             d = self.scheduler.cache.get(("tile", ck, z, x, y, res))

@@ -331,11 +331,28 @@
     const pr = await (await fetch('/api/probe?' + q)).json();   // snap to the pixel centre
     if (pr.error) { say(pr.error); return; }
     q.set('theta1', String(pr.theta1)); q.set('theta2', String(pr.theta2));
-    say('integrating the start and its twin…', true);
-    const r = await fetch('/api/trajectory?' + q);
-    const d = await r.json();
+    // the first start of a model, integrator and precision builds its kernels first: say so, with the seconds
+    let ticker = 0;
+    if (pr.trajectory_compiled) {
+      say('integrating the start and its twin…', true);
+    } else {
+      const what = `${q.get('model')} · ${q.get('integrator')} · ${q.get('precision')}`;
+      const t0 = performance.now();
+      const show = () => say(`compiling the pendulum kernels for ${what} (the first start only: about a minute ` +
+        `on a laptop CPU, seconds where Warp's kernel cache has them) · ${((performance.now() - t0) / 1000).toFixed(0)} s`, true);
+      show();
+      ticker = setInterval(show, 1000);
+    }
+    let r, d;
+    try { r = await fetch('/api/trajectory?' + q); d = await r.json(); } finally { clearInterval(ticker); }
     if (!r.ok) { say(d.error); return; }
-    say('');
+    if (d.compile_seconds !== null && d.compile_seconds !== undefined) {
+      say(`pendulum kernels for ${q.get('model')} · ${q.get('integrator')} · ${q.get('precision')} built in ` +
+          `${d.compile_seconds.toFixed(1)} s`, true);
+      setTimeout(() => say(''), 4000);
+    } else {
+      say('');
+    }
     pend.data = d; pend.i = 0; pend.playing = true; pend.last = performance.now();
     pend.speed = d.t[d.t.length - 1] / 20;   // the whole run in about 20 s
     $('pend-play').textContent = 'pause';
