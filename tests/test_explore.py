@@ -237,7 +237,8 @@ def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_pat
     scale = f"lo={lg['lo']!r}&hi={lg['hi']!r}"
     # 37.4 x 22.6 pixels, not on pixel edges, centred at θ1 < 0
     cmd = _command(server, f"{FAST}&z={z}&c1={-0.83!r}&c2={1.41!r}&s1={18.7 * pitch!r}&s2={11.3 * pitch!r}&{scale}")
-    assert any(w.startswith("--center=-0.8") for w in cmd["argv"]) and f"--scale={lg['lo']!r},{lg['hi']!r}" in cmd["argv"]
+    assert any(w.startswith("--center=-0.8") for w in cmd["argv"])
+    assert f"--scale={lg['lo']!r},{lg['hi']!r}" in cmd["argv"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-m", "dpwarp", *cmd["argv"][1:], "--device=cpu", "--quiet"], cwd=tmp_path,
                        env=env, capture_output=True, text=True, timeout=600)

@@ -167,9 +167,11 @@ def test_the_explorer_offers_each_kinds_fields():
         assert set(mk.explore_fields) <= set(view.LAYER_KEYS)
         layer = view.parse_layer({"map": name, "delta0": "2e-9", "tol": "0.02"}, view.Limits())
         args = layer.flipmap_args()
-        offered = [a for a in args if a.startswith("--") and a.replace("-", "_")[2:] in view.OPTION_FIELDS]
+        assert all(a.startswith("--") and "=" in a for a in args)  # one word each: --option=value
+        flags = [a.split("=", 1)[0] for a in args]
+        offered = [f for f in flags if f.replace("-", "_")[2:] in view.OPTION_FIELDS]
         assert offered == [flag_of(f) for f in mk.explore_fields]
-        assert ("--colormap" in args) != mk.categorical
+        assert ("--colormap" in flags) != mk.categorical
     with pytest.raises(ParamError, match="tol"):
         view.parse_layer({"map": "horizon", "tol": "4"}, view.Limits())
     with pytest.raises(ParamError, match="delta0"):

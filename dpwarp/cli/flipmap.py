@@ -14,7 +14,8 @@ from ..output import check_writable
 from ..params import ParamError
 from ..render import COLORMAPS, flip_bands_image, flip_time_image, parse_color
 from .common import (FIGURE_SUFFIX, CleanParser, add_color_range, add_figure, add_integration, add_physics, add_scale,
-                     add_window, check_map_outputs, check_scale, check_tile, figure_writer, params_from_args, run_cli, run_metadata)
+                     add_window, check_map_outputs, check_scale, check_tile, figure_writer, params_from_args, run_cli,
+                     run_metadata)
 
 PROG = "dpwarp flipmap"
 

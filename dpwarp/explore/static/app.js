@@ -295,7 +295,9 @@
     q.set('z', String(map.getZoom()));
     q.set('c1', String((b.getWest() + b.getEast()) / 2)); q.set('s1', String((b.getEast() - b.getWest()) / 2));
     q.set('c2', String((b.getSouth() + b.getNorth()) / 2)); q.set('s2', String((b.getNorth() - b.getSouth()) / 2));
-    if (legendInfo && legendInfo.scale !== 'categorical') { q.set('lo', String(legendInfo.lo)); q.set('hi', String(legendInfo.hi)); }
+    if (legendInfo && legendInfo.scale !== 'categorical') {
+      q.set('lo', String(legendInfo.lo)); q.set('hi', String(legendInfo.hi));
+    }
     const r = await fetch('/api/command?' + q);
     const body = await r.json();
     if (!r.ok) { say(body.error); return; }
@@ -339,7 +341,8 @@
       const what = `${q.get('model')} · ${q.get('integrator')} · ${q.get('precision')}`;
       const t0 = performance.now();
       const show = () => say(`compiling the pendulum kernels for ${what} (the first start only: about a minute ` +
-        `on a laptop CPU, seconds where Warp's kernel cache has them) · ${((performance.now() - t0) / 1000).toFixed(0)} s`, true);
+        `on a laptop CPU, seconds where Warp's kernel cache has them) · ` +
+        `${((performance.now() - t0) / 1000).toFixed(0)} s`, true);
       show();
       ticker = setInterval(show, 1000);
     }
