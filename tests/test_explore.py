@@ -223,21 +223,27 @@ def test_command_gives_the_views_window_options_and_a_name(server):
     assert not any(w.startswith("--scale") for w in _command(server, "map=trust&z=2&c1=1&c2=1&s1=0.1&s2=0.1")["argv"])
 
 
-def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_path):
-    """The command of a view that is not square, left of θ1 = 0, run as a user runs it: its NAME.npy
-    is the full-resolution tiles' values bit for bit, its PNG their colours (the scale carried)."""
+# (zoom, centre, half-widths in pixels of that zoom, side of the square)
+VIEWS = {"left of theta1 = 0, not square, off the pixel edges": (3, (-0.83, 1.41), (18.7, 11.3), 38),
+         "zoomed out: the whole plane (a map mirrored about (0, 0))": (1, (0.0, 0.0), (40.0, 25.0), 32)}
+
+
+@pytest.mark.parametrize("view", VIEWS.values(), ids=VIEWS.keys())
+def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_path, view):
+    """The command of a view, run as a user runs it: its NAME.npy is the full-resolution tiles'
+    values bit for bit, its PNG their colours (the scale carried)."""
     import subprocess
     import sys
 
-    z, T = 3, 16
+    z, (c1, c2), (h1, h2), side = view
+    T = 16
     n = T << z
     pitch = 2 * WORLD_HALF / n
     status, body, _ = get(server, f"api/scale?{FAST}")
     lg = json.loads(body)
     scale = f"lo={lg['lo']!r}&hi={lg['hi']!r}"
-    # 37.4 x 22.6 pixels, not on pixel edges, centred at θ1 < 0
-    cmd = _command(server, f"{FAST}&z={z}&c1={-0.83!r}&c2={1.41!r}&s1={18.7 * pitch!r}&s2={11.3 * pitch!r}&{scale}")
-    assert any(w.startswith("--center=-0.8") for w in cmd["argv"])
+    cmd = _command(server, f"{FAST}&z={z}&c1={c1!r}&c2={c2!r}&s1={h1 * pitch!r}&s2={h2 * pitch!r}&{scale}")
+    assert any(w.startswith(f"--center={c1:.1f}") for w in cmd["argv"])
     assert f"--scale={lg['lo']!r},{lg['hi']!r}" in cmd["argv"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, "-m", "dpwarp", *cmd["argv"][1:], "--device=cpu", "--quiet"], cwd=tmp_path,
@@ -246,7 +252,7 @@ def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_pat
     values = np.load(tmp_path / f"{cmd['out']}.npy")
     png = cv2.imread(str(tmp_path / f"{cmd['out']}.png"))
     R = cmd["res"]
-    assert values.shape == (R, R) and R == 38
+    assert values.shape == (R, R) and R == side
     # the same pixels from the explorer's full-resolution tiles, through its tile endpoint
     (a1, _), (_, b2) = cmd["window"]["theta1"], cmd["window"]["theta2"]
     i0, r0 = round((a1 + WORLD_HALF) / pitch), round((WORLD_HALF - b2) / pitch)  # first column, top row
