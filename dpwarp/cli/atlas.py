@@ -25,7 +25,7 @@ from ..maps import fixed_scale
 from ..params import ParamError
 from ..render import COLORMAPS
 from ..typeset import check_font
-from .common import (FIGURE_SUFFIX, CleanParser, add_integration, add_physics, add_window, check_map_outputs,
+from .common import (FIGURE_SUFFIX, CleanParser, given_options, add_integration, add_physics, add_window, check_map_outputs,
                      check_tile, figure_writer, params_from_args, run_cli, run_metadata, scale_range)
 
 PROG = "dpwarp atlas"
@@ -88,13 +88,7 @@ def _render_changes(a) -> dict:
 
 def _given(argv: list[str] | None) -> set[str]:
     """The destinations of the options written on the command line (defaults left out)."""
-    import argparse
-
-    q = build_parser()
-    q._defaults.clear()
-    for action in q._actions:
-        action.default = argparse.SUPPRESS
-    return set(vars(q.parse_args(argv)))
+    return given_options(build_parser, argv)
 
 
 def _check_from_data_alone(p: CleanParser, argv) -> None:

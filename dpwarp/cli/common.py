@@ -25,6 +25,16 @@ class CleanParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def given_options(build_parser, argv: list[str] | None) -> set[str]:
+    """The destinations of the options written on the command line ``argv`` of the parser
+    ``build_parser()`` makes (defaults left out)."""
+    q = build_parser()
+    q._defaults.clear()
+    for action in q._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(q.parse_args(argv)))
+
+
 def device_spec(text: str) -> str:
     """``--device``: an empty value means ``auto``, as in ``dpwarp explore`` and the Python API."""
     return text if text else "auto"

@@ -21,7 +21,7 @@ from ..boundary import OUTCOMES
 from ..output import OutputPlan, check_writable, encode_png, json_bytes, parse_json
 from ..params import ParamError, RunParams
 from ..kinds.base import finite_float
-from .common import CleanParser, add_integration, add_physics, add_window, check_tile, params_from_args, run_cli
+from .common import CleanParser, add_integration, add_physics, add_window, check_tile, given_options, params_from_args, run_cli
 
 PROG = "dpwarp dimension"
 #: most starts the --fine-windows integrate (a 16384² map's worth)
@@ -78,11 +78,7 @@ def build_parser() -> CleanParser:
 
 def _given(argv: list[str] | None) -> set[str]:
     """The destinations of the options written on the command line (defaults left out)."""
-    q = build_parser()
-    q._defaults.clear()
-    for action in q._actions:
-        action.default = argparse.SUPPRESS
-    return set(vars(q.parse_args(argv)))
+    return given_options(build_parser, argv)
 
 
 def map_prefix(text: str) -> Path:
