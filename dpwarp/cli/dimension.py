@@ -9,7 +9,6 @@ t-interval (see :mod:`dpwarp.boundary`).  Writes OUT.json and OUT.png, all or no
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
