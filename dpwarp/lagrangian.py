@@ -21,7 +21,8 @@ scalar type like the hand-written models of :mod:`dpwarp.kernels.models`):
 * common subexpressions are eliminated (``sympy.cse``), those of the parameters alone
   (``m2 l1 l2``) are moved into the parameter vector computed once per thread;
 * ``M a = f`` is solved by an unrolled LDLᵀ factorisation (no square root, no pivoting:
-  ``M`` is positive definite), one division per coordinate.
+  ``M`` is positive definite), one division per coordinate but the first where ``M₀₀`` is
+  a product of parameters (a chain's): its inverse is in the coefficient vector.
 
 :func:`load` writes the module to a cache folder named by a hash of the expressions and
 imports it; the same Lagrangian is derived once per machine.  The built-in systems
@@ -41,7 +42,7 @@ from pathlib import Path
 from typing import Sequence
 
 #: version of the code :func:`emit` writes; part of every cache key
-EMIT_VERSION = 1
+EMIT_VERSION = 2
 
 
 class LagrangianError(ValueError):
@@ -272,6 +273,11 @@ def emit(eqs: Equations) -> str:
         return out
 
     exprs = [collect(e) for e in exprs]
+    # M00 of a chain is a product of parameters: its inverse, the first pivot's, is one too
+    inv_m00 = None
+    if exprs[0] in set(coef_of.values()):
+        cf = next(k for k, v in coef_of.items() if v == exprs[0])
+        inv_m00 = coef_of.setdefault(1 / cf, sp.Dummy("K_inv"))
     kvec = list(coef_of.values())
     coef_replacements, coef_reduced = sp.cse(list(coef_of.keys()), symbols=sp.numbered_symbols("u", cls=sp.Dummy),
                                             order="none")
@@ -372,7 +378,7 @@ def emit(eqs: Equations) -> str:
     for j in range(n):
         d = Mn(j, j) + "".join(f" - L{j}{k} * L{j}{k} * D{k}" for k in range(j))
         R.append(f"        D{j} = {d}")
-        R.append(f"        iD{j} = one / D{j}")
+        R.append(f"        iD{j} = {names[inv_m00]}" if j == 0 and inv_m00 is not None else f"        iD{j} = one / D{j}")
         for i in range(j + 1, n):
             v = Mn(i, j) + "".join(f" - L{i}{k} * L{j}{k} * D{k}" for k in range(j))
             R.append(f"        L{i}{j} = ({v}) * iD{j}")

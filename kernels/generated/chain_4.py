@@ -21,7 +21,7 @@ from dpwarp.kernels.models import SINCOS, ChainModel
 
 N = 4
 PARAMS = ('m1', 'm2', 'm3', 'm4', 'l1', 'l2', 'l3', 'l4', 'g')
-KEY = '50f906a99c3b6961a6637c1afeb259947ce6603d61f11961a3bfb57c616acaca'
+KEY = '065fd6781698f165930fd5b6b86c3af053461e74f6384f06227a1ccd4f501991'
 
 
 @wp.struct
@@ -52,35 +52,37 @@ def coefficient_vector(p: Params, like: Any):
     p_l3 = type(like)(p.l3)
     p_l4 = type(like)(p.l4)
     p_g = type(like)(p.g)
-    u0 = (p_m3 + p_m4)
-    u1 = (u0 + p_m2)
-    u2 = (u1 + p_m1)
-    u3 = ((p_l1 * p_l1) * u2)
-    u4 = (p_l2 * u1)
-    u5 = (p_l3 * u0)
-    u6 = (p_l4 * p_m4)
-    u7 = ((p_l2 * p_l2) * u1)
-    u8 = ((p_l3 * p_l3) * u0)
-    u9 = (p_m4 * (p_l4 * p_l4))
-    k0 = u3
-    k1 = (p_l1 * u4)
-    k2 = (p_l1 * u5)
-    k3 = (p_l1 * u6)
-    k4 = u7
-    k5 = (p_l2 * u5)
-    k6 = (p_l2 * u6)
-    k7 = u8
-    k8 = (p_l3 * u6)
-    k9 = u9
-    k10 = (-(p_g * p_l1 * u2))
-    k11 = (-(p_g * u4))
-    k12 = (-(p_g * u5))
-    k13 = (-(p_g * u6))
-    k14 = (type(like)(0.5) * u3)
-    k15 = (type(like)(0.5) * u7)
-    k16 = (type(like)(0.5) * u8)
-    k17 = (type(like)(0.5) * u9)
-    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17)
+    u0 = (p_l1 * p_l1)
+    u1 = (p_m3 + p_m4)
+    u2 = (u1 + p_m2)
+    u3 = (u2 + p_m1)
+    u4 = (u0 * u3)
+    u5 = (p_l2 * u2)
+    u6 = (p_l3 * u1)
+    u7 = (p_l4 * p_m4)
+    u8 = ((p_l2 * p_l2) * u2)
+    u9 = ((p_l3 * p_l3) * u1)
+    u10 = (p_m4 * (p_l4 * p_l4))
+    k0 = u4
+    k1 = (p_l1 * u5)
+    k2 = (p_l1 * u6)
+    k3 = (p_l1 * u7)
+    k4 = u8
+    k5 = (p_l2 * u6)
+    k6 = (p_l2 * u7)
+    k7 = u9
+    k8 = (p_l3 * u7)
+    k9 = u10
+    k10 = (-(p_g * p_l1 * u3))
+    k11 = (-(p_g * u5))
+    k12 = (-(p_g * u6))
+    k13 = (-(p_g * u7))
+    k14 = (type(like)(0.5) * u4)
+    k15 = (type(like)(0.5) * u8)
+    k16 = (type(like)(0.5) * u9)
+    k17 = (type(like)(0.5) * u10)
+    k18 = (one / (u0 * u3))
+    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17, k18)
 
 
 
@@ -114,6 +116,7 @@ def make_rhs(trig: str = 'native'):
         k15 = k[15]
         k16 = k[16]
         k17 = k[17]
+        k18 = k[18]
         w0 = y[4]
         w1 = y[5]
         w2 = y[6]
@@ -173,7 +176,7 @@ def make_rhs(trig: str = 'native'):
         f2 = ((k12 * s2) + (-(x10 * x15)) + (x12 * x9) + (x13 * x6))
         f3 = ((k13 * s3) + (x11 * x12) + (x14 * x6) + (x15 * x8))
         D0 = M00
-        iD0 = one / D0
+        iD0 = k18
         L10 = (M01) * iD0
         L20 = (M02) * iD0
         L30 = (M03) * iD0
@@ -229,6 +232,7 @@ def make_energy(trig: str = 'native'):
         k15 = k[15]
         k16 = k[16]
         k17 = k[17]
+        k18 = k[18]
         w0 = y[4]
         w1 = y[5]
         w2 = y[6]

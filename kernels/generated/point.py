@@ -21,7 +21,7 @@ from dpwarp.kernels.models import SINCOS, ChainModel
 
 N = 2
 PARAMS = ('m1', 'm2', 'l1', 'l2', 'g')
-KEY = 'fee9779844ae51845b56bfc5f9f6dcc3d8d38a18b25c1230135d82a103dd23bc'
+KEY = '6d1b56222a0be7bd14de4e2d9ea4372115b16220374d4d97776ca518474cdca2'
 
 
 @wp.struct
@@ -44,18 +44,20 @@ def coefficient_vector(p: Params, like: Any):
     p_l1 = type(like)(p.l1)
     p_l2 = type(like)(p.l2)
     p_g = type(like)(p.g)
-    u0 = (p_m1 + p_m2)
-    u1 = ((p_l1 * p_l1) * u0)
-    u2 = (p_l2 * p_m2)
-    u3 = (p_m2 * (p_l2 * p_l2))
-    k0 = u1
-    k1 = (p_l1 * u2)
-    k2 = u3
-    k3 = (-(p_g * p_l1 * u0))
-    k4 = (-(p_g * u2))
-    k5 = (type(like)(0.5) * u1)
-    k6 = (type(like)(0.5) * u3)
-    return wp.vector(k0, k1, k2, k3, k4, k5, k6)
+    u0 = (p_l1 * p_l1)
+    u1 = (p_m1 + p_m2)
+    u2 = (u0 * u1)
+    u3 = (p_l2 * p_m2)
+    u4 = (p_m2 * (p_l2 * p_l2))
+    k0 = u2
+    k1 = (p_l1 * u3)
+    k2 = u4
+    k3 = (-(p_g * p_l1 * u1))
+    k4 = (-(p_g * u3))
+    k5 = (type(like)(0.5) * u2)
+    k6 = (type(like)(0.5) * u4)
+    k7 = (one / (u0 * u1))
+    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7)
 
 
 
@@ -76,6 +78,7 @@ def make_rhs(trig: str = 'native'):
         k4 = k[4]
         k5 = k[5]
         k6 = k[6]
+        k7 = k[7]
         w0 = y[2]
         w1 = y[3]
         sc0 = sincos(q0)
@@ -96,7 +99,7 @@ def make_rhs(trig: str = 'native'):
         f0 = ((k3 * s0) + (-(x1 * x2)))
         f1 = ((k4 * s1) + (x2 * x3))
         D0 = M00
-        iD0 = one / D0
+        iD0 = k7
         L10 = (M01) * iD0
         D1 = M11 - L10 * L10 * D0
         iD1 = one / D1
@@ -126,6 +129,7 @@ def make_energy(trig: str = 'native'):
         k4 = k[4]
         k5 = k[5]
         k6 = k[6]
+        k7 = k[7]
         w0 = y[2]
         w1 = y[3]
         sc0 = sincos(q0)

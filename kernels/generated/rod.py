@@ -21,7 +21,7 @@ from dpwarp.kernels.models import SINCOS, ChainModel
 
 N = 2
 PARAMS = ('m1', 'm2', 'l1', 'l2', 'g')
-KEY = 'bd37739ae41079d8d5cf8a4113b85cb1bc62a0c5b25ad83bfe83aa435439e28c'
+KEY = '13a30504c67dc43d5d1e47fc2f0b093ee338f764aa710e736c73e84f12b0a73b'
 
 
 @wp.struct
@@ -44,18 +44,21 @@ def coefficient_vector(p: Params, like: Any):
     p_l1 = type(like)(p.l1)
     p_l2 = type(like)(p.l2)
     p_g = type(like)(p.g)
-    u0 = ((p_l1 * p_l1) * (p_m1 + (type(like)(3.0) * p_m2)))
-    u1 = (type(like)(0.5) * p_l1)
-    u2 = (p_l2 * p_m2)
-    u3 = (p_m2 * (p_l2 * p_l2))
-    k0 = (type(like)(0.3333333333333333) * u0)
-    k1 = (u1 * u2)
-    k2 = (type(like)(0.3333333333333333) * u3)
-    k3 = (-(p_g * (p_m1 + (type(like)(2.0) * p_m2)) * u1))
-    k4 = (-(type(like)(0.5) * p_g * u2))
-    k5 = (type(like)(0.16666666666666666) * u0)
-    k6 = (type(like)(0.16666666666666666) * u3)
-    return wp.vector(k0, k1, k2, k3, k4, k5, k6)
+    u0 = (p_l1 * p_l1)
+    u1 = (p_m1 + (type(like)(3.0) * p_m2))
+    u2 = (u0 * u1)
+    u3 = (type(like)(0.5) * p_l1)
+    u4 = (p_l2 * p_m2)
+    u5 = (p_m2 * (p_l2 * p_l2))
+    k0 = (type(like)(0.3333333333333333) * u2)
+    k1 = (u3 * u4)
+    k2 = (type(like)(0.3333333333333333) * u5)
+    k3 = (-(p_g * (p_m1 + (type(like)(2.0) * p_m2)) * u3))
+    k4 = (-(type(like)(0.5) * p_g * u4))
+    k5 = (type(like)(0.16666666666666666) * u2)
+    k6 = (type(like)(0.16666666666666666) * u5)
+    k7 = (type(like)(3.0) * one / (u0 * u1))
+    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7)
 
 
 
@@ -76,6 +79,7 @@ def make_rhs(trig: str = 'native'):
         k4 = k[4]
         k5 = k[5]
         k6 = k[6]
+        k7 = k[7]
         w0 = y[2]
         w1 = y[3]
         sc0 = sincos(q0)
@@ -96,7 +100,7 @@ def make_rhs(trig: str = 'native'):
         f0 = ((k3 * s0) + (-(x1 * x2)))
         f1 = ((k4 * s1) + (x2 * x3))
         D0 = M00
-        iD0 = one / D0
+        iD0 = k7
         L10 = (M01) * iD0
         D1 = M11 - L10 * L10 * D0
         iD1 = one / D1
@@ -126,6 +130,7 @@ def make_energy(trig: str = 'native'):
         k4 = k[4]
         k5 = k[5]
         k6 = k[6]
+        k7 = k[7]
         w0 = y[2]
         w1 = y[3]
         sc0 = sincos(q0)

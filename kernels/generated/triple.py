@@ -21,7 +21,7 @@ from dpwarp.kernels.models import SINCOS, ChainModel
 
 N = 3
 PARAMS = ('m1', 'm2', 'm3', 'l1', 'l2', 'l3', 'g')
-KEY = 'b3b1c26fe5aaef62f6f3383c41114e89212e78730d83cda7493340a2d461f41c'
+KEY = '478b4727fade19369d4f5bcd62287e67650ba16c12f5dcc396f44dc9ec32e18c'
 
 
 @wp.struct
@@ -48,26 +48,28 @@ def coefficient_vector(p: Params, like: Any):
     p_l2 = type(like)(p.l2)
     p_l3 = type(like)(p.l3)
     p_g = type(like)(p.g)
-    u0 = (p_m2 + p_m3)
-    u1 = (u0 + p_m1)
-    u2 = ((p_l1 * p_l1) * u1)
-    u3 = (p_l2 * u0)
-    u4 = (p_l3 * p_m3)
-    u5 = ((p_l2 * p_l2) * u0)
-    u6 = (p_m3 * (p_l3 * p_l3))
-    k0 = u2
-    k1 = (p_l1 * u3)
-    k2 = (p_l1 * u4)
-    k3 = u5
-    k4 = (p_l2 * u4)
-    k5 = u6
-    k6 = (-(p_g * p_l1 * u1))
-    k7 = (-(p_g * u3))
-    k8 = (-(p_g * u4))
-    k9 = (type(like)(0.5) * u2)
-    k10 = (type(like)(0.5) * u5)
-    k11 = (type(like)(0.5) * u6)
-    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11)
+    u0 = (p_l1 * p_l1)
+    u1 = (p_m2 + p_m3)
+    u2 = (u1 + p_m1)
+    u3 = (u0 * u2)
+    u4 = (p_l2 * u1)
+    u5 = (p_l3 * p_m3)
+    u6 = ((p_l2 * p_l2) * u1)
+    u7 = (p_m3 * (p_l3 * p_l3))
+    k0 = u3
+    k1 = (p_l1 * u4)
+    k2 = (p_l1 * u5)
+    k3 = u6
+    k4 = (p_l2 * u5)
+    k5 = u7
+    k6 = (-(p_g * p_l1 * u2))
+    k7 = (-(p_g * u4))
+    k8 = (-(p_g * u5))
+    k9 = (type(like)(0.5) * u3)
+    k10 = (type(like)(0.5) * u6)
+    k11 = (type(like)(0.5) * u7)
+    k12 = (one / (u0 * u2))
+    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12)
 
 
 
@@ -94,6 +96,7 @@ def make_rhs(trig: str = 'native'):
         k9 = k[9]
         k10 = k[10]
         k11 = k[11]
+        k12 = k[12]
         w0 = y[3]
         w1 = y[4]
         w2 = y[5]
@@ -131,7 +134,7 @@ def make_rhs(trig: str = 'native'):
         f1 = ((k7 * s1) + (x4 * x7) + (-(x5 * x8)))
         f2 = ((k8 * s2) + (x3 * x8) + (x6 * x7))
         D0 = M00
-        iD0 = one / D0
+        iD0 = k12
         L10 = (M01) * iD0
         L20 = (M02) * iD0
         D1 = M11 - L10 * L10 * D0
@@ -173,6 +176,7 @@ def make_energy(trig: str = 'native'):
         k9 = k[9]
         k10 = k[10]
         k11 = k[11]
+        k12 = k[12]
         w0 = y[3]
         w1 = y[4]
         w2 = y[5]

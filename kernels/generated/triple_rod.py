@@ -21,7 +21,7 @@ from dpwarp.kernels.models import SINCOS, ChainModel
 
 N = 3
 PARAMS = ('m1', 'm2', 'm3', 'l1', 'l2', 'l3', 'g')
-KEY = '962cd475a30eed60ed494d2e421ee98d72e969e76c9d730073e3bf4f7f869525'
+KEY = '05ea53ecb86aba2c5063229b2ac9f042df5240d00c296db674b5f79b5e08ffae'
 
 
 @wp.struct
@@ -48,28 +48,31 @@ def coefficient_vector(p: Params, like: Any):
     p_l2 = type(like)(p.l2)
     p_l3 = type(like)(p.l3)
     p_g = type(like)(p.g)
-    u0 = (type(like)(3.0) * p_m3)
-    u1 = ((p_l1 * p_l1) * (u0 + p_m1 + (type(like)(3.0) * p_m2)))
-    u2 = (type(like)(0.5) * p_l1)
-    u3 = (type(like)(2.0) * p_m3)
-    u4 = (p_l2 * (u3 + p_m2))
-    u5 = (p_l3 * p_m3)
-    u6 = ((p_l2 * p_l2) * (u0 + p_m2))
-    u7 = (type(like)(0.5) * u5)
-    u8 = (p_m3 * (p_l3 * p_l3))
-    k0 = (type(like)(0.3333333333333333) * u1)
-    k1 = (u2 * u4)
-    k2 = (u2 * u5)
-    k3 = (type(like)(0.3333333333333333) * u6)
-    k4 = (p_l2 * u7)
-    k5 = (type(like)(0.3333333333333333) * u8)
-    k6 = (-(p_g * (u3 + p_m1 + (type(like)(2.0) * p_m2)) * u2))
-    k7 = (-(type(like)(0.5) * p_g * u4))
-    k8 = (-(p_g * u7))
-    k9 = (type(like)(0.16666666666666666) * u1)
-    k10 = (type(like)(0.16666666666666666) * u6)
-    k11 = (type(like)(0.16666666666666666) * u8)
-    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11)
+    u0 = (p_l1 * p_l1)
+    u1 = (type(like)(3.0) * p_m3)
+    u2 = (u1 + p_m1 + (type(like)(3.0) * p_m2))
+    u3 = (u0 * u2)
+    u4 = (type(like)(0.5) * p_l1)
+    u5 = (type(like)(2.0) * p_m3)
+    u6 = (p_l2 * (u5 + p_m2))
+    u7 = (p_l3 * p_m3)
+    u8 = ((p_l2 * p_l2) * (u1 + p_m2))
+    u9 = (type(like)(0.5) * u7)
+    u10 = (p_m3 * (p_l3 * p_l3))
+    k0 = (type(like)(0.3333333333333333) * u3)
+    k1 = (u4 * u6)
+    k2 = (u4 * u7)
+    k3 = (type(like)(0.3333333333333333) * u8)
+    k4 = (p_l2 * u9)
+    k5 = (type(like)(0.3333333333333333) * u10)
+    k6 = (-(p_g * (u5 + p_m1 + (type(like)(2.0) * p_m2)) * u4))
+    k7 = (-(type(like)(0.5) * p_g * u6))
+    k8 = (-(p_g * u9))
+    k9 = (type(like)(0.16666666666666666) * u3)
+    k10 = (type(like)(0.16666666666666666) * u8)
+    k11 = (type(like)(0.16666666666666666) * u10)
+    k12 = (type(like)(3.0) * one / (u0 * u2))
+    return wp.vector(k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12)
 
 
 
@@ -96,6 +99,7 @@ def make_rhs(trig: str = 'native'):
         k9 = k[9]
         k10 = k[10]
         k11 = k[11]
+        k12 = k[12]
         w0 = y[3]
         w1 = y[4]
         w2 = y[5]
@@ -133,7 +137,7 @@ def make_rhs(trig: str = 'native'):
         f1 = ((k7 * s1) + (x4 * x7) + (-(x5 * x8)))
         f2 = ((k8 * s2) + (x3 * x8) + (x6 * x7))
         D0 = M00
-        iD0 = one / D0
+        iD0 = k12
         L10 = (M01) * iD0
         L20 = (M02) * iD0
         D1 = M11 - L10 * L10 * D0
@@ -175,6 +179,7 @@ def make_energy(trig: str = 'native'):
         k9 = k[9]
         k10 = k[10]
         k11 = k[11]
+        k12 = k[12]
         w0 = y[3]
         w1 = y[4]
         w2 = y[5]
