@@ -283,6 +283,10 @@ def from_file(path: str) -> System:
         return _FILES[cache_key]
     try:
         ns = runpy.run_path(str(p))
+    except ImportError as e:
+        if (e.name or "").split(".")[0] == "sympy" or "sympy" in str(e):
+            raise SystemFileError(f"{path} needs SymPy to derive its equations: pip install sympy") from None
+        raise SystemFileError(f"{path} failed to run: {type(e).__name__}: {e}") from None
     except Exception as e:  # the user's file: any error in it is reported in one line
         raise SystemFileError(f"{path} failed to run: {type(e).__name__}: {e}") from None
     missing = [k for k in ("q", "w", "params", "T", "V") if k not in ns]
