@@ -33,13 +33,23 @@ FIGURE_TITLE_SIZE = 17  #: the figure's title
 X_LABEL = "θ₁ [rad]"
 Y_LABEL = "θ₂ [rad]"
 
-#: How a figure title names each model's system (others: "double pendulum, MODEL model").
 _SUBSCRIPT = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+
+
+def angle_symbol(i: int) -> str:
+    """The typeset name of angle ``i`` (1-based): ``θ₃``."""
+    return f"θ{str(i).translate(_SUBSCRIPT)}"
 
 
 def axis_labels(params) -> tuple[str, str]:
     """The axis labels of a map of ``params``: the two angles its plane sweeps (``θ₁ [rad]``, ``θ₃ [rad]``)."""
-    return tuple(f"θ{str(a).translate(_SUBSCRIPT)} [rad]" for a in params.plane)
+    return tuple(f"{angle_symbol(a)} [rad]" for a in params.plane)
+
+
+def _fixed_angles(p, n) -> list[str]:
+    """``θ₃(0) = 0.5``: the start angles of a run's angles outside its plane (``n``: the number format)."""
+    start = p.start_state()
+    return [f"{angle_symbol(i + 1)}(0) = {n(start[i])}" for i in range(p.system.n) if i + 1 not in p.plane]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -477,9 +487,7 @@ def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
     system = []
     if not p.system.chain:
         system.append(", ".join(f"{k} = {n(v)}" for k, v in p.system_values().items() if k not in skip))
-        start = p.start_state()
-        fixed = [f"θ{str(i + 1).translate(_SUBSCRIPT)}(0) = {n(start[i])}" for i in range(p.system.n)
-                 if i + 1 not in p.plane]
+        fixed = _fixed_angles(p, n)
         system += [", ".join(fixed)] if fixed else []
     elif not p.two_link:
         natural = p.time_unit == "natural"
@@ -487,10 +495,7 @@ def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
         ls = [x / p.lengths[0] for x in p.lengths] if natural else list(p.lengths)
         system.append(("m/m₁" if natural else "m") + " = " + ", ".join(n(x) for x in ms))
         system.append(("l/l₁" if natural else "l") + " = " + ", ".join(n(x) for x in ls) + ("" if natural else " m"))
-        start = p.start_state()
-        fixed = [f"θ{str(i + 1).translate(_SUBSCRIPT)}(0) = {n(start[i])}" for i in range(p.system.n)
-                 if i + 1 not in p.plane]
-        system.append(", ".join(fixed))
+        system.append(", ".join(_fixed_angles(p, n)))
     elif p.time_unit == "natural":
         if not {"m1", "m2"} & set(skip):
             system.append(f"m₂/m₁ = {n(p.m2 / p.m1)}")

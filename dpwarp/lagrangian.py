@@ -353,14 +353,13 @@ def emit(eqs: Equations) -> str:
          f"    return wp.vector({', '.join(cnames[p] for p in kvec)})",
          ""]
 
-    def header(need_trig):
+    def header():
         out = [f"        q{i} = y[{i}]" for i in range(n)]
         out += ["        one = type(q0)(1.0)"]
         out += [f"        k{j} = k[{j}]" for j in range(len(kvec))]
         out += [f"        w{i} = y[{n + i}]" for i in range(n)]
         for i in range(n):
-            if need_trig:
-                out += [f"        sc{i} = sincos(q{i})", f"        s{i} = sc{i}[0]", f"        c{i} = sc{i}[1]"]
+            out += [f"        sc{i} = sincos(q{i})", f"        s{i} = sc{i}[0]", f"        c{i} = sc{i}[1]"]
         out += [f"        {names[t]} = {pr(v)}" for t, v in trig_lines]
         return out
 
@@ -368,7 +367,7 @@ def emit(eqs: Equations) -> str:
     R = ["", "", "@functools.lru_cache(maxsize=None)", "def make_rhs(trig: str = 'native'):",
          '    """``@wp.func rhs(y, k)``: the time derivative ``(w, a)`` of ``y`` (``k``: coefficient_vector)."""',
          "    sincos = SINCOS[trig]", "", "    @wp.func(inline=True)", "    def rhs(y: Any, k: Any):"]
-    R += header(True)
+    R += header()
     R += [f"        {names[sym]} = {pr(e)}" for sym, e in body_defs]
     for (i, j), e in zip(upper, m_exprs):
         R.append(f"        M{i}{j} = {pr(e)}")
@@ -392,7 +391,7 @@ def emit(eqs: Equations) -> str:
     E = ["", "", "@functools.lru_cache(maxsize=None)", "def make_energy(trig: str = 'native'):",
          '    """``@wp.func energy(y, k)``: the total energy ``T + V`` of ``y``."""',
          "    sincos = SINCOS[trig]", "", "    @wp.func(inline=True)", "    def energy(y: Any, k: Any):"]
-    E += header(True)
+    E += header()
     E += [f"        {names[sym]} = {pr(e)}" for sym, e in body_defs]
     E += [f"        return {pr(e_expr)}", "", "    return energy"]
 

@@ -204,7 +204,6 @@ def gallery(volume: np.ndarray, spec: VolumeSpec, render: Callable[[np.ndarray],
     whole volume of ``volume[0]`` (``volume`` may be a range of its slices)."""
     import cv2
 
-    sub = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
     res = volume.shape[0]
     count = max(1, min(count, res))
     ks = np.unique(np.round(np.linspace(0, res - 1, count)).astype(int))
@@ -218,6 +217,6 @@ def gallery(volume: np.ndarray, spec: VolumeSpec, render: Callable[[np.ndarray],
         tile = cv2.resize(render(np.asarray(volume[k])), (size, size), interpolation=cv2.INTER_NEAREST)
         y0, x0 = r * (size + label_h + gap), c * (size + gap)
         img[y0 + label_h:y0 + label_h + size, x0:x0 + size] = tile
-        figure.put_text(img, f"θ{str(spec.axis).translate(sub)} = {angles[k]:.3f} rad", x0 + size // 2,
+        figure.put_text(img, f"{figure.angle_symbol(spec.axis)} = {angles[k]:.3f} rad", x0 + size // 2,
                         y0 + label_h // 2, align="center", valign="middle")
     return img
