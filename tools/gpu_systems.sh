@@ -4,12 +4,14 @@
 # bench (every built-in's flip map, the two-link ones hand-written and generated, one run);
 # a triple-pendulum flip volume (default 256³, t_max 20, float32) timed; the main bench.
 # Usage: D=cuda:0 R=256 bash tools/gpu_systems.sh OUTDIR   (OUTDIR/systems/*.log, *.json)
+#        ONLY="tests bench_systems" runs only the named steps (one device call is limited to 600 s)
 set -uo pipefail
 D=${D:-cuda:0}; R=${R:-256}; O=${1:?usage: gpu_systems.sh OUTDIR}/systems; mkdir -p "$O"; O=$(cd "$O" && pwd)
 cd "$(dirname "$0")/.."; export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}
 export PYTHONUNBUFFERED=1
 run() {  # name, limit in seconds, command...
     local name=$1 lim=$2; shift 2; local s=$(date +%s)
+    if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then return; fi
     timeout "$lim" "$@" > "$O/$name.log" 2>&1; local rc=$?
     echo "== $name rc=$rc wall=$(( $(date +%s) - s ))s"; grep -v "^Module " "$O/$name.log" | tail -n "${TAIL:-12}"
 }
@@ -20,5 +22,5 @@ run tests 240 env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovi
 run bench_systems 200 python -m dpwarp bench --suite systems --device $D --budget 150 --out "$O/bench_systems"
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
-python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
+[ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
 run bench_main 200 python -m dpwarp bench --suite main --device $D --budget 150 --out "$O/bench_main"
