@@ -22,7 +22,13 @@ scalar type like the hand-written models of :mod:`dpwarp.kernels.models`):
   (``m2 l1 l2``) are moved into the parameter vector computed once per thread;
 * ``M a = f`` is solved by an unrolled LDLᵀ factorisation (no square root, no pivoting:
   ``M`` is positive definite), one division per coordinate but the first where ``M₀₀`` is
-  a product of parameters (a chain's): its inverse is in the coefficient vector.
+  a product of parameters (a chain's): its inverse is in the coefficient vector;
+* the tangent (variational) equations, for the FTLE and the other sensitivity maps: the
+  derivative of ``f(y) = (w, a)`` along a tangent vector ``v = (δq, δw)`` is
+  ``J v = (δw, δa)`` with ``M δa = r``, ``r = Σ_l (∂f/∂q_l − (∂M/∂q_l) a) δq_l + Σ_l (∂f/∂w_l) δw_l``
+  (differentiating ``M a = f``).  The n×2n matrix of ``r`` is derived symbolically from the
+  collected expressions (so it uses the same parameter products) with ``a`` as symbols; each of
+  ``m`` tangent vectors then costs one n×2n product and one solve with the state's LDLᵀ factors.
 
 :func:`load` writes the module to a cache folder named by a hash of the expressions and
 imports it; the same Lagrangian is derived once per machine.  The built-in systems
@@ -42,7 +48,7 @@ from pathlib import Path
 from typing import Sequence
 
 #: version of the code :func:`emit` writes; part of every cache key
-EMIT_VERSION = 2
+EMIT_VERSION = 3
 
 
 class LagrangianError(ValueError):
@@ -218,6 +224,42 @@ def _trig_atoms(sp, exprs, q):
     return out, s, c
 
 
+def _tangent_parts(sp, M_upper, f, upper, q, w, s, c, trig_names, trig_lines):
+    """The n×2n matrix ``A`` of the tangent's right-hand side ``r = A (δq, δw)`` (see the module
+    docstring), derived from the collected ``M`` (upper triangle) and ``f`` so that it uses
+    their atoms and coefficient symbols, with the accelerations as the symbols ``acc``; and the
+    trig lines the derivatives need beyond the state's (the sin of a difference whose cos alone
+    appeared).  Returns ``(new trig lines, A as a list of n rows of 2n, acc)``."""
+    n = len(q)
+    back = {d: a for a, d in trig_names.items()}  # dummy -> its sin/cos atom
+    back |= {si: sp.sin(qi) for si, qi in zip(s, q)} | {ci: sp.cos(qi) for ci, qi in zip(c, q)}
+    forward = {a: d for d, a in back.items()}
+    base = {sp.sin(qi): si for qi, si in zip(q, s)} | {sp.cos(qi): ci for qi, ci in zip(q, c)}
+    acc = [sp.Dummy(f"a{i}") for i in range(n)]
+    Mfull = [[None] * n for _ in range(n)]
+    for (i, j), e in zip(upper, M_upper):
+        Mfull[i][j] = Mfull[j][i] = e.xreplace(back)
+    fq = [e.xreplace(back) for e in f]
+    new_lines = []
+
+    def to_atoms(e):
+        e = sp.expand(e)
+        for a in sorted(e.atoms(sp.sin, sp.cos), key=sp.default_sort_key):
+            if a not in forward:
+                t = sp.Dummy(f"t{len(trig_lines) + len(new_lines)}")
+                new_lines.append((t, sp.expand(sp.expand_trig(a)).xreplace(base)))
+                forward[a] = t
+        return e.xreplace(forward)
+
+    A = []
+    for i in range(n):
+        row = [to_atoms(sp.diff(fq[i], q[l]) - sum(sp.diff(Mfull[i][k], q[l]) * acc[k] for k in range(n)))
+               for l in range(n)]
+        row += [to_atoms(sp.diff(fq[i], w[l])) for l in range(n)]
+        A.append(row)
+    return new_lines, A, acc
+
+
 def emit(eqs: Equations) -> str:
     """Python source of a module of Warp functions for ``eqs`` (see the module docstring).
 
@@ -287,6 +329,9 @@ def emit(eqs: Equations) -> str:
         kvec = [params[0]] if params else []
         coef_defs = []
 
+    tan_lines, A, acc = _tangent_parts(sp, exprs[:len(upper)], exprs[len(upper):len(upper) + n], upper, q, w, s, c,
+                                       trig_names, trig_lines)
+
     names = {}
     for i in range(n):
         names[q[i]] = f"q{i}"
@@ -303,6 +348,14 @@ def emit(eqs: Equations) -> str:
         cnames[p] = f"p_{p}"
     for k, (sym, _) in enumerate(coef_replacements):
         cnames[sym] = f"u{k}"
+    for k, (t, _) in enumerate(tan_lines):
+        names[t] = f"t{len(trig_lines) + k}"
+    for i, a in enumerate(acc):
+        names[a] = f"a{i}"
+    tan_defs, tan_reduced = sp.cse([e for row in A for e in row], symbols=sp.numbered_symbols("g", cls=sp.Dummy),
+                                   order="none")
+    for k, (sym, _) in enumerate(tan_defs):
+        names[sym] = f"g{k}"
     for j, p in enumerate(kvec):
         names[p] = f"k{j}"
         cnames.setdefault(p, f"k{j}")
@@ -364,29 +417,62 @@ def emit(eqs: Equations) -> str:
         return out
 
     # rhs: M a = f by LDLᵀ, straight-line code
-    R = ["", "", "@functools.lru_cache(maxsize=None)", "def make_rhs(trig: str = 'native'):",
-         '    """``@wp.func rhs(y, k)``: the time derivative ``(w, a)`` of ``y`` (``k``: coefficient_vector)."""',
-         "    sincos = SINCOS[trig]", "", "    @wp.func(inline=True)", "    def rhs(y: Any, k: Any):"]
-    R += header()
-    R += [f"        {names[sym]} = {pr(e)}" for sym, e in body_defs]
+    B = [f"        {names[sym]} = {pr(e)}" for sym, e in body_defs]
     for (i, j), e in zip(upper, m_exprs):
-        R.append(f"        M{i}{j} = {pr(e)}")
+        B.append(f"        M{i}{j} = {pr(e)}")
     for i, e in enumerate(f_exprs):
-        R.append(f"        f{i} = {pr(e)}")
+        B.append(f"        f{i} = {pr(e)}")
     Mn = lambda i, j: f"M{min(i, j)}{max(i, j)}"  # noqa: E731
     for j in range(n):
         d = Mn(j, j) + "".join(f" - L{j}{k} * L{j}{k} * D{k}" for k in range(j))
-        R.append(f"        D{j} = {d}")
-        R.append(f"        iD{j} = {names[inv_m00]}" if j == 0 and inv_m00 is not None else f"        iD{j} = one / D{j}")
+        B.append(f"        D{j} = {d}")
+        B.append(f"        iD{j} = {names[inv_m00]}" if j == 0 and inv_m00 is not None else f"        iD{j} = one / D{j}")
         for i in range(j + 1, n):
             v = Mn(i, j) + "".join(f" - L{i}{k} * L{j}{k} * D{k}" for k in range(j))
-            R.append(f"        L{i}{j} = ({v}) * iD{j}")
-    for i in range(n):
-        R.append(f"        z{i} = f{i}" + "".join(f" - L{i}{k} * z{k}" for k in range(i)))
-    for i in reversed(range(n)):
-        R.append(f"        a{i} = z{i} * iD{i}" + "".join(f" - L{k}{i} * a{k}" for k in range(i + 1, n)))
-    R.append(f"        return type(y)({', '.join([f'w{i}' for i in range(n)] + [f'a{i}' for i in range(n)])})")
+            B.append(f"        L{i}{j} = ({v}) * iD{j}")
+
+    def solve(r, z, x):  # M x = r by the factors above (forward, then backward substitution)
+        lines = [f"        {z}{i} = {r[i]}" + "".join(f" - L{i}{k} * {z}{k}" for k in range(i)) for i in range(n)]
+        lines += [f"        {x}{i} = {z}{i} * iD{i}" + "".join(f" - L{k}{i} * {x}{k}" for k in range(i + 1, n))
+                  for i in reversed(range(n))]
+        return lines
+
+    B += solve([f"f{i}" for i in range(n)], "z", "a")
+    state_out = [f"w{i}" for i in range(n)] + [f"a{i}" for i in range(n)]
+    R = ["", "", "@functools.lru_cache(maxsize=None)", "def make_rhs(trig: str = 'native'):",
+         '    """``@wp.func rhs(y, k)``: the time derivative ``(w, a)`` of ``y`` (``k``: coefficient_vector)."""',
+         "    sincos = SINCOS[trig]", "", "    @wp.func(inline=True)", "    def rhs(y: Any, k: Any):"]
+    R += header() + B
+    R.append(f"        return type(y)({', '.join(state_out)})")
     R += ["", "    return rhs"]
+
+    # the tangent: (f(y), J v_1, ..., J v_m) of z = (y, v_1..v_m), emitted for m = 1 and m = 2n
+    R += ["", "", "@functools.lru_cache(maxsize=None)", "def make_rhs_tangent(trig: str = 'native', m: int = 1):",
+          '    """``@wp.func rhs(z, k)`` of ``z = (y, v_1..v_m)``, a vector(2n(1 + m)): ``(f(y), J(y) v_1, ..,',
+          "    J(y) v_m)`` with ``J = ∂f/∂y``, one evaluation of the state's terms and LDLᵀ factors for",
+          f'    all the vectors; ``m`` is 1 (the FTLE map) or {2 * n} (the Lyapunov spectrum)."""',
+          "    sincos = SINCOS[trig]"]
+    for idx, m in enumerate((1, 2 * n)):
+        body = header() + [f"        {names[t]} = {pr(v)}" for t, v in tan_lines] + B
+        body += [f"        {names[sym]} = {pr(e)}" for sym, e in tan_defs]
+        outs = list(state_out)
+        for j in range(m):
+            off = 2 * n * (j + 1)
+            body += [f"        v{j}_{i} = y[{off + i}]" for i in range(2 * n)]
+            rs = []
+            for i in range(n):
+                terms = [f"{pr(tan_reduced[i * 2 * n + l])} * v{j}_{l}" for l in range(2 * n)
+                         if tan_reduced[i * 2 * n + l] != 0]
+                body.append(f"        r{j}_{i} = {' + '.join(terms) if terms else 'type(q0)(0.0)'}")
+                rs.append(f"r{j}_{i}")
+            body += solve(rs, f"z{j}_", f"d{j}_")
+            outs += [f"v{j}_{n + i}" for i in range(n)] + [f"d{j}_{i}" for i in range(n)]
+        body.append(f"        return type(y)({', '.join(outs)})")
+        R += ["", f"    {'if' if idx == 0 else 'elif'} m == {m}:", "", "        @wp.func(inline=True)",
+              "        def rhs_tangent(y: Any, k: Any):"]
+        R += ["    " + ln for ln in body]
+    R += ["", "    else:", f"        raise ValueError(f'the tangent of {lag.name} is emitted for m = 1 and m = {2 * n}, not {{m}}')",
+          "    return rhs_tangent"]
 
     E = ["", "", "@functools.lru_cache(maxsize=None)", "def make_energy(trig: str = 'native'):",
          '    """``@wp.func energy(y, k)``: the total energy ``T + V`` of ``y``."""',
@@ -404,7 +490,7 @@ def emit(eqs: Equations) -> str:
             "    return _energy(y, coefficient_vector(p, y[0]))", "", "",
             f"MODEL = ChainModel(name={lag.name!r}, n=N, parameters=PARAMS, Params=Params, rhs=rhs, energy=energy,",
             "                   coefficient_vector=coefficient_vector, coefficient_rhs=make_rhs,",
-            "                   coefficient_energy=make_energy)", ""]
+            "                   coefficient_energy=make_energy, coefficient_rhs_tangent=make_rhs_tangent)", ""]
     return "\n".join(L + R + E + tail)
 
 

@@ -30,7 +30,7 @@ from .kernels.layout import active_flags, active_order
 from .kernels.options import KernelOptions, device_kind
 from .kernels.flip import FLIP, FlipParams
 from .kernels.models import MODELS, PendulumParams
-from .kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams
+from .kernels.sensitivity import FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams, energy_observer
 from .kernels.status import MapStatus, Status
 from .params import RunParams
 
@@ -256,16 +256,20 @@ def _flip_params(params: RunParams, skip: bool = True) -> FlipParams:
     return op
 
 
-def _sensitivity_params(params: RunParams, options) -> SensitivityParams:
+def _sensitivity_params(params: RunParams, options, Params=SensitivityParams):
     """The observer struct of a sensitivity map: ``options`` (the map kind's own) give
     ``renorm`` (steps), ``delta0``, ``tol`` (rad) and ``twin_offset`` where the kind has
-    them; the observers of the kinds that lack one never read it (it takes 1 / 0.0)."""
-    op = SensitivityParams()
+    them; the observers of the kinds that lack one never read it (it takes 1 / 0.0).
+    ``params`` holds the model's constants where the struct (``Params``) has room for them:
+    the two-link models' in :class:`SensitivityParams`, a generated model's in its energy
+    observer's own struct (the other observers never read them)."""
+    op = Params()
     op.renorm = getattr(options, "renorm", 1)
     op.delta0 = getattr(options, "delta0", 0.0)
     op.tol = getattr(options, "tol", 0.0)
     op.twin_mode = TWIN_PLUS if getattr(options, "twin_offset", "outward") == "plus" else TWIN_OUTWARD
-    op.params = pendulum_params(params)
+    if Params is not SensitivityParams or device_model(params).Params is PendulumParams:
+        op.params = pendulum_params(params)
     return op
 
 
@@ -329,6 +333,11 @@ def energy_scale(params: RunParams, options) -> float:
     ``range`` = max V − min V = 2(d + e) in the integration's units; ``absolute`` = 1."""
     if options.energy_scale == "absolute":
         return params.mass_scale  # integration energy per given energy: 1 unless huge or tiny masses were replaced by their ratio
+    if not params.two_link:  # V = −Σ c_k cos θ_k: its range is 2 Σ c_k
+        weights = params.system.weights(params.system.n, params.system_values())
+        if weights is None:
+            raise ValueError(f"the energy range of {params.system.name} is not known: use --energy-scale absolute")
+        return 2.0 * sum(weights)
     _, _, _, d, e = MODELS[params.model].host_coefficients(*params.physical_constants())
     return 2.0 * (d + e)
 
@@ -338,7 +347,8 @@ class EnergyTile(_MapTile):
 
     def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
         self.options = options
-        super().__init__(params, tile, device, ENERGY, _sensitivity_params(params, options), kernel)
+        observer = energy_observer(device_model(params))
+        super().__init__(params, tile, device, observer, _sensitivity_params(params, options, observer.Params), kernel)
 
     def value(self, ov):
         return ov[..., 1] / energy_scale(self.params, self.options)
@@ -353,11 +363,15 @@ def _wrap_angle(x: np.ndarray) -> np.ndarray:
     return x - two_pi * r
 
 
-def torus_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of the (θ1, θ2) parts (…, 4) on the torus, each difference wrapped to [−π, π] (rad)."""
-    d1 = _wrap_angle(a[..., 0] - b[..., 0])
-    d2 = _wrap_angle(a[..., 1] - b[..., 1])
-    return np.sqrt(d1 * d1 + d2 * d2)
+def torus_distance(a: np.ndarray, b: np.ndarray, n: int = 2) -> np.ndarray:
+    """Distance of the angle parts (θ1..θn) of states (…, 2n) on the torus, each difference
+    wrapped to [−π, π] (rad)."""
+    if n == 2:  # (the two-link maps' arithmetic, term by term)
+        d1 = _wrap_angle(a[..., 0] - b[..., 0])
+        d2 = _wrap_angle(a[..., 1] - b[..., 1])
+        return np.sqrt(d1 * d1 + d2 * d2)
+    d = _wrap_angle(a[..., :n] - b[..., :n])
+    return np.sqrt(np.sum(d * d, axis=-1))
 
 
 _NEVER = np.int64(1) << 62
@@ -431,7 +445,7 @@ class TrustTile:
     ``trust_on="flip"``: two flip-map runs, compared by :func:`trust_status` (fixed steps)
     or :func:`adaptive_trust_status`; the value is |ta − tb| (time units) where both
     flipped.  ``"state"``: two runs to t_max (the final-state observer); the value is the
-    torus distance of the final (θ1, θ2) (rad), ``TRUSTED`` if ≤ ``trust_tol``.  ``steps``
+    torus distance of the final angles (θ1..θn) (rad), ``TRUSTED`` if ≤ ``trust_tol``.  ``steps``
     counts both runs' pendulum-steps (and rejected steps, rhs evaluations: both runs').
     """
 
@@ -474,7 +488,7 @@ class TrustTile:
         steps = stepsa + stepsb
         cost = [x + y for x, y in zip(self.a.costs(), self.b.costs())]
         if self.on_state:
-            d = torus_distance(za, zb)
+            d = torus_distance(za, zb, self.params.system.n)
             bad = (sa == Status.NONFINITE) | (sb == Status.NONFINITE)
             status = np.where(d <= self.options.trust_tol, int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED))
             status = np.where(bad, int(Status.NONFINITE), status)

@@ -481,7 +481,9 @@ class ChainModel:
     ``rhs(y, p)`` and ``energy(y, p)`` for a state ``y = (q, w)``, vector(2n, scalar);
     ``coefficient_vector(p, like)`` the parameters and their products as a vector of
     ``like``'s scalar type, computed once per thread; ``coefficient_rhs(trig)`` and
-    ``coefficient_energy(trig)`` factories of ``rhs(y, k)`` / ``energy(y, k)`` on that vector.
+    ``coefficient_energy(trig)`` factories of ``rhs(y, k)`` / ``energy(y, k)`` on that vector;
+    ``coefficient_rhs_tangent(trig, m)`` the factory of ``rhs(z, k)`` for the state followed by
+    ``m`` tangent vectors (``m`` = 1 or 2n): ``(f(y), J(y) v_1, ..., J(y) v_m)``.
     Compared by identity: one value per generated module.
     """
 
@@ -494,6 +496,7 @@ class ChainModel:
     coefficient_vector: Any
     coefficient_rhs: Any
     coefficient_energy: Any
+    coefficient_rhs_tangent: Any
 
     @property
     def dim(self) -> int:

@@ -2,9 +2,9 @@
 model, 2n components), ``tangent`` (the state and a tangent vector, for the FTLE map) and
 ``twin`` (the state and a twin start).
 
-The two-link models (:mod:`~dpwarp.kernels.models`) have n = 2; the generated chains
-(:class:`~dpwarp.kernels.models.ChainModel`) any n.  ``tangent`` and ``twin`` are built for
-the two-link models (their tangent equations are hand-written).
+The two-link models (:mod:`~dpwarp.kernels.models`) have n = 2 and hand-written tangent
+equations; the generated chains (:class:`~dpwarp.kernels.models.ChainModel`) any n, with the
+tangent equations generated from their Lagrangian.
 """
 
 import functools
@@ -28,8 +28,6 @@ def system_dims(system: str, model) -> tuple[int, int]:
     if system not in SYSTEMS:
         raise ValueError(f"unknown system {system!r}")
     per, pend = SYSTEMS[system]
-    if system != "plain" and model.n != 2:
-        raise ValueError(f"the {system} state is built for two-link models, not {model.name} (n = {model.n})")
     return per * model.dim, pend
 
 
@@ -38,21 +36,81 @@ def system_step(system: str, integrator, trig: str, model=None):
     """``@wp.func step(z, h, kv)`` of ``system`` with ``integrator`` (``kv`` the model's coefficient
     vector; ``model`` None: the two-link form)."""
     rhs = _model_rhs(model, trig)
+    dim = 4 if model is None else model.dim
     if system == "plain":
-        return integrator.build(rhs, 4 if model is None else model.dim)
+        return integrator.build(rhs, dim)
     if system == "tangent":
-        return integrator.build_tangent(coefficient_rhs_tangent(trig))
+        if model is None:
+            return integrator.build_tangent(coefficient_rhs_tangent(trig))
+        return integrator.build(model.coefficient_rhs_tangent(trig, 1), 2 * dim)
     if system != "twin":
         raise ValueError(f"unknown system {system!r}")
-    step = integrator.build(rhs)
+    return _pair_of(integrator.build(rhs, dim), dim, with_h=True)
+
+
+def _pair_of(f, dim: int, with_h: bool):
+    """``g(z, [h,] kv)`` applying ``f`` to both halves of ``z`` (a twin: state, twin state)."""
+    if dim == 4:  # the two-link form, written out (the kernels of the reference maps)
+        if with_h:
+            @wp.func(inline=True)
+            def twin_step(z: Any, h: Any, kv: Any):
+                a = f(wp.vector(z[0], z[1], z[2], z[3]), h, kv)
+                b = f(wp.vector(z[4], z[5], z[6], z[7]), h, kv)
+                return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+
+            return twin_step
+
+        @wp.func(inline=True)
+        def twin_rhs(z: Any, kv: Any):
+            a = f(wp.vector(z[0], z[1], z[2], z[3]), kv)
+            b = f(wp.vector(z[4], z[5], z[6], z[7]), kv)
+            return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+
+        return twin_rhs
+
+    first, second, join = halves(dim)
+    if with_h:
+        @wp.func(inline=True)
+        def twin_step_n(z: Any, h: Any, kv: Any):
+            return join(z, f(first(z), h, kv), f(second(z), h, kv))
+
+        return twin_step_n
 
     @wp.func(inline=True)
-    def twin_step(z: Any, h: Any, kv: Any):
-        a = step(wp.vector(z[0], z[1], z[2], z[3]), h, kv)
-        b = step(wp.vector(z[4], z[5], z[6], z[7]), h, kv)
-        return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+    def twin_rhs_n(z: Any, kv: Any):
+        return join(z, f(first(z), kv), f(second(z), kv))
 
-    return twin_step
+    return twin_rhs_n
+
+
+@functools.lru_cache(maxsize=None)
+def halves(dim: int):
+    """``(first(z), second(z), join(z, a, b))`` for a state ``z`` of two vector(dim) halves:
+    the halves as vector(dim)s of ``z``'s scalar type, and ``(a, b)`` as ``z``'s type."""
+
+    @wp.func(inline=True)
+    def first(z: Any):
+        out = wp.vector(length=wp.static(dim), dtype=type(z[0]))
+        for i in range(wp.static(dim)):
+            out[i] = z[i]
+        return out
+
+    @wp.func(inline=True)
+    def second(z: Any):
+        out = wp.vector(length=wp.static(dim), dtype=type(z[0]))
+        for i in range(wp.static(dim)):
+            out[i] = z[wp.static(dim) + i]
+        return out
+
+    @wp.func(inline=True)
+    def join(z: Any, a: Any, b: Any):
+        out = z
+        for i in range(wp.static(dim)):
+            out[i] = a[i]
+            out[wp.static(dim) + i] = b[i]
+        return out
+
+    return first, second, join
 
 
 def _model_rhs(model, trig):
@@ -67,15 +125,10 @@ def _model_rhs(model, trig):
 def system_rhs(system: str, trig: str, model=None):
     """``@wp.func rhs(z, kv)`` of ``system``'s whole state (the adaptive pairs step it as one vector)."""
     if system == "tangent":
-        return coefficient_rhs_tangent(trig)
+        return coefficient_rhs_tangent(trig) if model is None else model.coefficient_rhs_tangent(trig, 1)
     rhs = _model_rhs(model, trig)
     if system == "plain":
         return rhs
-
-    @wp.func(inline=True)
-    def twin_rhs(z: Any, kv: Any):
-        a = rhs(wp.vector(z[0], z[1], z[2], z[3]), kv)
-        b = rhs(wp.vector(z[4], z[5], z[6], z[7]), kv)
-        return type(z)(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
-
-    return twin_rhs
+    if system != "twin":
+        raise ValueError(f"unknown system {system!r}")
+    return _pair_of(rhs, 4 if model is None else model.dim, with_h=False)

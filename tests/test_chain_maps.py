@@ -5,7 +5,8 @@
   (SymPy's LagrangesMethod on the Cartesian positions);
 * the equations generated for the two-link systems against the hand-written kernels, on
   whole maps: the same statuses (≥ 99.9 %) and the early flips to 1e-10;
-* the mirror symmetry of a triple map, the refusal of the kinds built for two links only.
+* the mirror symmetry of a triple map; every other kind of map of a triple pendulum: its FTLE
+  against SciPy neighbours, horizon, energy drift and trust.
 """
 
 import math
@@ -14,7 +15,8 @@ import numpy as np
 import pytest
 
 from dpwarp.flipmap import compute_flip_map
-from dpwarp.kernels.status import Status
+from dpwarp.kernels.status import MapStatus, Status
+from dpwarp.kinds import MapOptions
 from dpwarp.maps import compute_map
 from dpwarp.params import ParamError, RunParams
 
@@ -114,7 +116,43 @@ def test_triple_map_is_mirror_symmetric_and_skips_low_energy(device):
     assert m.status[10, 10] == Status.LOW_ENERGY and (m.status == Status.FLIPPED).any()
 
 
-def test_kinds_built_for_two_links_refuse_other_systems():
-    with pytest.raises(ParamError) as e:
-        compute_map("ftle", RunParams(model="triple", res=4, t_max=1.0), device="cpu")
-    assert e.value.option == "--system" and "two-link" in e.value.message
+def test_triple_ftle_matches_the_growth_of_scipy_neighbours(device):
+    """The triple pendulum's FTLE by its generated tangent equations against ln‖δ(T)‖/T of two
+    SciPy DOP853 neighbours ±ε δθ1 of the independent LagrangesMethod equations (central
+    difference: relative error ~ε² e^{2λT}, rounding ~1e-12/ε)."""
+    params = RunParams(model="triple", res=4, t_max=3.0, dt=0.002, span1=2.0, span2=2.0)
+    m = compute_map("ftle", params, device=device, progress=False)
+    assert (m.status == int(MapStatus.DONE)).all()
+    f = lagranges_rhs(3, params.system_values())
+    xs, ys = pixel_angles(params)
+    eps = 1e-6
+    for r, c in [(0, 0), (1, 2), (3, 1)]:
+        y0 = np.zeros(6)
+        y0[0], y0[1] = xs[c], ys[r]
+        ends = []
+        for sgn in (1.0, -1.0):
+            y = y0.copy()
+            y[0] += sgn * eps
+            ends.append(scipy_integrate.solve_ivp(f, (0.0, params.t_max), y, method="DOP853", rtol=1e-12,
+                                                  atol=1e-12).y[:, -1])
+        ref = math.log(np.linalg.norm((ends[0] - ends[1]) / (2 * eps))) / params.t_max
+        assert m.values[r, c] == pytest.approx(ref, rel=1e-5, abs=1e-6), (r, c)
+
+
+def test_every_kind_maps_a_triple_pendulum(device):
+    """Horizon, energy drift and trust of a triple pendulum: mirror-symmetric bit for bit where
+    the kind is, the drift falling at the solver's order, the twin leaving its tolerance."""
+    params = RunParams(model="triple", res=6, t_max=4.0, dt=0.01, span1=2.5, span2=2.5)
+    h = compute_map("horizon", params.replace(t_max=20.0), MapOptions(delta0=1e-5), device=device, progress=False)
+    assert (h.status == int(MapStatus.SEPARATED)).any()
+    assert np.array_equal(h.status, h.status[::-1, ::-1])
+    assert np.array_equal(np.nan_to_num(h.values, nan=-1), np.nan_to_num(h.values[::-1, ::-1], nan=-1))
+    e1 = compute_map("energy", params, device=device, progress=False)
+    e2 = compute_map("energy", params.replace(dt=0.005), device=device, progress=False)
+    assert (e1.status == int(MapStatus.DONE)).all()
+    calm = e1.values > 1e-13  # (starts whose drift is above rounding)
+    ratio = np.median(e1.values[calm] / e2.values[calm])
+    assert 12 < ratio < 20, ratio  # rk4: 2⁴ = 16
+    t = compute_map("trust", params, device=device, progress=False)
+    assert set(np.unique(t.status)) <= {int(c) for c in MapStatus} | {int(c) for c in Status}
+    assert (t.status == int(MapStatus.TRUSTED)).any() or (t.status == int(MapStatus.TRUSTED_NO_FLIP)).any()

@@ -113,6 +113,49 @@ def test_generated_accelerations_match_lagranges_method(name, rods, values, devi
     np.testing.assert_allclose(got[:, system.n:], ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
 
 
+def run_tangent(model, values, states, vectors, device):
+    """``(f(y), J(y) v_1..v_m)`` of the generated tangent for ``states`` (count, 2n) and
+    ``vectors`` (count, m, 2n); returns (count, 1 + m, 2n)."""
+    count, m, d = vectors.shape
+    vec = wp.types.vector(d * (1 + m), wp.float64)
+    rhs_tangent = model.coefficient_rhs_tangent("native", m)
+    coefficient_vector = model.coefficient_vector
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def tangent_eval(params: model.Params, z: wp.array(dtype=vec), dz: wp.array(dtype=vec)):
+        i = wp.tid()
+        dz[i] = rhs_tangent(z[i], coefficient_vector(params, wp.float64(0.0)))
+
+    z = wp.array(np.concatenate([states[:, None, :], vectors], axis=1).reshape(count, -1), dtype=vec, device=device)
+    dz = wp.zeros_like(z)
+    wp.launch(tangent_eval, dim=count, inputs=[struct_of(model, values), z, dz], device=device)
+    return dz.numpy().reshape(count, 1 + m, d)
+
+
+@pytest.mark.parametrize("name, rods, values, m", [
+    ("point", False, {"m1": 1.3, "m2": 0.7, "l1": 0.9, "l2": 1.4, "g": 9.81}, 1),
+    ("triple-rod", True, VALUES3, 6),
+])
+def test_generated_tangent_is_the_derivative_of_lagranges_method_accelerations(name, rods, values, m, device):
+    """J v of the generated tangent equations against central differences of the independent
+    LagrangesMethod accelerations (step 1e-5: truncation ~1e-10, rounding ~1e-11 relative)."""
+    system = systems.get(name)
+    n = system.n
+    states = random_states(n, 6, seed=11)
+    states[:, n:] *= 0.5
+    rng = np.random.default_rng(5)
+    vectors = rng.normal(size=(len(states), m, 2 * n))
+    got = run_tangent(system.generated, values, states, vectors, device)
+    np.testing.assert_allclose(got[:, 0], run_rhs(system.generated, values, states, device), rtol=0, atol=0)
+    eps = 1e-5
+    for j in range(m):
+        up = lagranges_method_accelerations(n, rods, values, states + eps * vectors[:, j])
+        down = lagranges_method_accelerations(n, rods, values, states - eps * vectors[:, j])
+        ref = (up - down) / (2 * eps)
+        np.testing.assert_array_equal(got[:, 1 + j, :n], vectors[:, j, n:])
+        np.testing.assert_allclose(got[:, 1 + j, n:], ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("name", ["point", "rod"])
 def test_generated_two_link_code_matches_the_hand_written_kernels(name, device):
     system = systems.get(name)

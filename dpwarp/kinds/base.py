@@ -273,9 +273,9 @@ class MapKind:
     subtitle: Callable = _no_subtitle
     check: Callable = _no_check
     explore_fields: tuple = ()
-    #: whether it is built for every system (else for the two-link systems only: their
-    #: hand-written tangent equations and coefficients)
-    any_system: bool = False
+    #: whether it is built for every system (False: for the two-link systems only, a kind
+    #: that needs what only their hand-written kernels have)
+    any_system: bool = True
     mirror: Callable = _no_mirror
     #: ``scale_limits(lo, hi)``: what keeps a fixed scale [lo, hi] from being drawn as given
     #: (a sentence), or "" (any lo < hi, lo > 0 on a log scale, is drawn as given)

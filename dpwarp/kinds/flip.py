@@ -32,7 +32,7 @@ FLIP = MapKind(
     nan_means="no flip within t_max (or energy too low to ever flip)", scale="log", colormap="viridis",
     missing_color=(0, 0, 0), status_codes=tuple(Status), missing_label="no flip by tₘₐₓ",
     symbol="flip time",
-    fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"), any_system=True,
+    fit=_fit, fit_range=_fit_range, image=_image, renders=("log", "bands"),
     mirror=always_mirrored,
     scale_limits=_scale_limits,
 )

@@ -76,7 +76,8 @@ def _fit_range(lo, hi, params, cmap):
 def _details(params, options: FTLEOptions) -> dict:
     d = {"method": options.ftle_method,
          "definition": ("largest finite-time Lyapunov exponent ln(|v(T)|/|v(0)|)/T, T = t_max, v(0) = d(theta1), "
-                        "Euclidean norm of (d theta1, d theta2, d omega1, d omega2) in integration units"),
+                        f"Euclidean norm of (d theta1..d theta{params.system.n}, d omega1..d omega{params.system.n}) "
+                        "in integration units"),
          "renorm_steps": options.renorm}
     if options.ftle_method == "twin":
         d["delta0_rad"] = options.delta0

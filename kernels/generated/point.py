@@ -21,7 +21,7 @@ from dpwarp.kernels.models import SINCOS, ChainModel
 
 N = 2
 PARAMS = ('m1', 'm2', 'l1', 'l2', 'g')
-KEY = '6d1b56222a0be7bd14de4e2d9ea4372115b16220374d4d97776ca518474cdca2'
+KEY = '4dcbd24f20a8c15690f20325a8abf873235ea0cdc46d3db997387209d4b358f8'
 
 
 @wp.struct
@@ -113,6 +113,168 @@ def make_rhs(trig: str = 'native'):
 
 
 @functools.lru_cache(maxsize=None)
+def make_rhs_tangent(trig: str = 'native', m: int = 1):
+    """``@wp.func rhs(z, k)`` of ``z = (y, v_1..v_m)``, a vector(2n(1 + m)): ``(f(y), J(y) v_1, ..,
+    J(y) v_m)`` with ``J = ∂f/∂y``, one evaluation of the state's terms and LDLᵀ factors for
+    all the vectors; ``m`` is 1 (the FTLE map) or 4 (the Lyapunov spectrum)."""
+    sincos = SINCOS[trig]
+
+    if m == 1:
+
+        @wp.func(inline=True)
+        def rhs_tangent(y: Any, k: Any):
+            q0 = y[0]
+            q1 = y[1]
+            one = type(q0)(1.0)
+            k0 = k[0]
+            k1 = k[1]
+            k2 = k[2]
+            k3 = k[3]
+            k4 = k[4]
+            k5 = k[5]
+            k6 = k[6]
+            k7 = k[7]
+            w0 = y[2]
+            w1 = y[3]
+            sc0 = sincos(q0)
+            s0 = sc0[0]
+            c0 = sc0[1]
+            sc1 = sincos(q1)
+            s1 = sc1[0]
+            c1 = sc1[1]
+            t0 = ((-(c0 * s1)) + (c1 * s0))
+            t1 = ((c0 * c1) + (s0 * s1))
+            x0 = (k1 * t1)
+            x1 = (w1 * w1)
+            x2 = (k1 * t0)
+            x3 = (w0 * w0)
+            M00 = k0
+            M01 = x0
+            M11 = k2
+            f0 = ((k3 * s0) + (-(x1 * x2)))
+            f1 = ((k4 * s1) + (x2 * x3))
+            D0 = M00
+            iD0 = k7
+            L10 = (M01) * iD0
+            D1 = M11 - L10 * L10 * D0
+            iD1 = one / D1
+            z0 = f0
+            z1 = f1 - L10 * z0
+            a1 = z1 * iD1
+            a0 = z0 * iD0 - L10 * a1
+            g0 = (k1 * t0)
+            g1 = (k1 * t1)
+            g2 = ((a1 * g0) + (-((w1 * w1) * g1)))
+            g3 = (type(q0)(2.0) * g0)
+            g4 = ((a0 * g0) + ((w0 * w0) * g1))
+            v0_0 = y[4]
+            v0_1 = y[5]
+            v0_2 = y[6]
+            v0_3 = y[7]
+            r0_0 = ((k3 * c0) + g2) * v0_0 + (-(g2)) * v0_1 + (-(w1 * g3)) * v0_3
+            r0_1 = g4 * v0_0 + ((k4 * c1) + (-(g4))) * v0_1 + (w0 * g3) * v0_2
+            z0_0 = r0_0
+            z0_1 = r0_1 - L10 * z0_0
+            d0_1 = z0_1 * iD1
+            d0_0 = z0_0 * iD0 - L10 * d0_1
+            return type(y)(w0, w1, a0, a1, v0_2, v0_3, d0_0, d0_1)
+
+    elif m == 4:
+
+        @wp.func(inline=True)
+        def rhs_tangent(y: Any, k: Any):
+            q0 = y[0]
+            q1 = y[1]
+            one = type(q0)(1.0)
+            k0 = k[0]
+            k1 = k[1]
+            k2 = k[2]
+            k3 = k[3]
+            k4 = k[4]
+            k5 = k[5]
+            k6 = k[6]
+            k7 = k[7]
+            w0 = y[2]
+            w1 = y[3]
+            sc0 = sincos(q0)
+            s0 = sc0[0]
+            c0 = sc0[1]
+            sc1 = sincos(q1)
+            s1 = sc1[0]
+            c1 = sc1[1]
+            t0 = ((-(c0 * s1)) + (c1 * s0))
+            t1 = ((c0 * c1) + (s0 * s1))
+            x0 = (k1 * t1)
+            x1 = (w1 * w1)
+            x2 = (k1 * t0)
+            x3 = (w0 * w0)
+            M00 = k0
+            M01 = x0
+            M11 = k2
+            f0 = ((k3 * s0) + (-(x1 * x2)))
+            f1 = ((k4 * s1) + (x2 * x3))
+            D0 = M00
+            iD0 = k7
+            L10 = (M01) * iD0
+            D1 = M11 - L10 * L10 * D0
+            iD1 = one / D1
+            z0 = f0
+            z1 = f1 - L10 * z0
+            a1 = z1 * iD1
+            a0 = z0 * iD0 - L10 * a1
+            g0 = (k1 * t0)
+            g1 = (k1 * t1)
+            g2 = ((a1 * g0) + (-((w1 * w1) * g1)))
+            g3 = (type(q0)(2.0) * g0)
+            g4 = ((a0 * g0) + ((w0 * w0) * g1))
+            v0_0 = y[4]
+            v0_1 = y[5]
+            v0_2 = y[6]
+            v0_3 = y[7]
+            r0_0 = ((k3 * c0) + g2) * v0_0 + (-(g2)) * v0_1 + (-(w1 * g3)) * v0_3
+            r0_1 = g4 * v0_0 + ((k4 * c1) + (-(g4))) * v0_1 + (w0 * g3) * v0_2
+            z0_0 = r0_0
+            z0_1 = r0_1 - L10 * z0_0
+            d0_1 = z0_1 * iD1
+            d0_0 = z0_0 * iD0 - L10 * d0_1
+            v1_0 = y[8]
+            v1_1 = y[9]
+            v1_2 = y[10]
+            v1_3 = y[11]
+            r1_0 = ((k3 * c0) + g2) * v1_0 + (-(g2)) * v1_1 + (-(w1 * g3)) * v1_3
+            r1_1 = g4 * v1_0 + ((k4 * c1) + (-(g4))) * v1_1 + (w0 * g3) * v1_2
+            z1_0 = r1_0
+            z1_1 = r1_1 - L10 * z1_0
+            d1_1 = z1_1 * iD1
+            d1_0 = z1_0 * iD0 - L10 * d1_1
+            v2_0 = y[12]
+            v2_1 = y[13]
+            v2_2 = y[14]
+            v2_3 = y[15]
+            r2_0 = ((k3 * c0) + g2) * v2_0 + (-(g2)) * v2_1 + (-(w1 * g3)) * v2_3
+            r2_1 = g4 * v2_0 + ((k4 * c1) + (-(g4))) * v2_1 + (w0 * g3) * v2_2
+            z2_0 = r2_0
+            z2_1 = r2_1 - L10 * z2_0
+            d2_1 = z2_1 * iD1
+            d2_0 = z2_0 * iD0 - L10 * d2_1
+            v3_0 = y[16]
+            v3_1 = y[17]
+            v3_2 = y[18]
+            v3_3 = y[19]
+            r3_0 = ((k3 * c0) + g2) * v3_0 + (-(g2)) * v3_1 + (-(w1 * g3)) * v3_3
+            r3_1 = g4 * v3_0 + ((k4 * c1) + (-(g4))) * v3_1 + (w0 * g3) * v3_2
+            z3_0 = r3_0
+            z3_1 = r3_1 - L10 * z3_0
+            d3_1 = z3_1 * iD1
+            d3_0 = z3_0 * iD0 - L10 * d3_1
+            return type(y)(w0, w1, a0, a1, v0_2, v0_3, d0_0, d0_1, v1_2, v1_3, d1_0, d1_1, v2_2, v2_3, d2_0, d2_1, v3_2, v3_3, d3_0, d3_1)
+
+    else:
+        raise ValueError(f'the tangent of point is emitted for m = 1 and m = 4, not {m}')
+    return rhs_tangent
+
+
+@functools.lru_cache(maxsize=None)
 def make_energy(trig: str = 'native'):
     """``@wp.func energy(y, k)``: the total energy ``T + V`` of ``y``."""
     sincos = SINCOS[trig]
@@ -167,4 +329,4 @@ def energy(y: Any, p: Params):
 
 MODEL = ChainModel(name='point', n=N, parameters=PARAMS, Params=Params, rhs=rhs, energy=energy,
                    coefficient_vector=coefficient_vector, coefficient_rhs=make_rhs,
-                   coefficient_energy=make_energy)
+                   coefficient_energy=make_energy, coefficient_rhs_tangent=make_rhs_tangent)
