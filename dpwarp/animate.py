@@ -37,14 +37,15 @@ import warp as wp
 from . import devices
 from .flipmap import compute_flip_map, pendulum_params
 from .grid import Tile, tile_grid
+from .map_jobs import device_model
 from .params import ParamError, RunParams
 from .render import colormap_lut
 
 # Kernel internals used by the videos — kept in this one block, so that a reorganisation
 # of kernels/ has a single place to re-point.
+from .kernels.driver import start_plane  # noqa: E402
 from .kernels.fixed import make_fixed_kernel  # noqa: E402  (the maps' fixed-step loop without tests)
 from .kernels.frames import TORUS_LUT_SIZE, colour_flips, fill_torus_lut, make_angle_colour_kernel, make_grid_kernels  # noqa: E402
-from .kernels.models import MODELS  # noqa: E402
 from .kernels.solvers import SOLVERS  # noqa: E402
 from .kernels.status import Status  # noqa: E402
 
@@ -209,13 +210,19 @@ class _Band:
     def __init__(self, params: RunParams, tile: Tile, device: str, kernels, scalar):
         self.tile = tile
         self.device = device
-        vec = wp.types.vector(4, scalar)
+        dim = 2 * params.system.n
+        vec = wp.types.vector(dim, scalar)
         self.y = wp.empty((tile.rows, tile.cols), dtype=vec, device=device)
         self.status = wp.empty((tile.rows, tile.cols), dtype=wp.int32, device=device)
         self.rgb = wp.empty((tile.rows, tile.cols, 3), dtype=wp.uint8, device=device)
         start, _ = kernels
-        wp.launch(start, dim=(tile.rows, tile.cols), inputs=[tile_grid(params, tile)],
-                  outputs=[self.y, self.status], device=device)
+        inputs = [tile_grid(params, tile)]
+        if dim != 4:  # the plane through the angle space of n links, as the maps' starts
+            plane = start_plane(dim)()
+            plane.base = wp.types.vector(dim, wp.float64)(*params.start_state())
+            plane.axis1, plane.axis2 = (a - 1 for a in params.plane)
+            inputs.append(plane)
+        wp.launch(start, dim=(tile.rows, tile.cols), inputs=inputs, outputs=[self.y, self.status], device=device)
 
 
 class GridMotion:
@@ -249,10 +256,12 @@ class GridMotion:
         self.clock_label, self.key = clock_label, key
         self.timings = Timings()
         self.scalar = SCALARS[params.precision]
-        model, integrator = MODELS[params.model], constant_step_solver(params, "grid")
+        model, integrator = device_model(params), constant_step_solver(params, "grid")
         self.kernels = make_grid_kernels(model, integrator, self.scalar)
-        self.fixed = make_fixed_kernel(model, integrator, self.scalar, fast_math=params.fast_math) if kernel == "fast" else None
-        self.colour_kernel = make_angle_colour_kernel(self.scalar)
+        # (the fixed-step map loop is the two-link form's; n links advance by the plain loop)
+        fast = kernel == "fast" and model.dim == 4
+        self.fixed = make_fixed_kernel(model, integrator, self.scalar, fast_math=params.fast_math) if fast else None
+        self.colour_kernel = make_angle_colour_kernel(self.scalar, model.dim, tuple(a - 1 for a in params.plane))
         self.lut = torus_lut(device)
         self.p = pendulum_params(params)
         res = params.res
@@ -300,7 +309,7 @@ class GridMotion:
         return out
 
     def states(self) -> np.ndarray:
-        """The grid's current states (res, res, 4) float64 (θ1, θ2, ω1, ω2)."""
+        """The grid's current states (res, res, 2n) float64 (θ1..θn, ω1..ωn)."""
         return np.concatenate([b.y.numpy().astype(np.float64) for b in self.bands], axis=0)
 
     def status(self) -> np.ndarray:
@@ -342,8 +351,9 @@ class GridMotion:
                 img[y0:y0 + k, x0:x0 + k] = key
                 cv2.rectangle(img, (x0 - 1, y0 - 1), (x0 + k, y0 + k), (255, 255, 255), 1)
                 ks = s * 0.6
-                put_label(img, "th1", (x0, y0 - 6), ks)
-                put_label(img, "th2", (x0 - int(34 * ks / 0.42), y0 + k // 2), ks)
+                a1, a2 = self.params.plane
+                put_label(img, f"th{a1}", (x0, y0 - 6), ks)
+                put_label(img, f"th{a2}", (x0 - int(34 * ks / 0.42), y0 + k // 2), ks)
 
 
 def torus_lut(device: str, n: int = TORUS_LUT_SIZE) -> wp.array:
@@ -472,13 +482,25 @@ TIP_RGB = (255, 150, 40)
 TWIN_RGB = (70, 200, 255)
 
 
+def arm_lengths(params: RunParams) -> list[float]:
+    """The drawn length of each link (the system's ``l1..ln``, in the run's units; 1 each
+    for a system without link lengths)."""
+    if params.two_link:
+        _, _, l1, l2, _ = params.physical_constants()
+        return [l1, l2]
+    values = params.system_values()
+    return [float(values.get(f"l{k + 1}", 1.0)) for k in range(params.system.n)]
+
+
 class ArmsScene:
-    """Pendulums drawn as arms (pivot, elbow, tip) with a fading trail of the tip.
+    """Pendulums drawn as arms (pivot, joints, tip: one arm a link) with a fading trail of the tip.
 
     ``starts``: ``[(θ1, θ2), …]`` (radians; the velocities are ``params.omega1/2``), one
-    panel each, laid out in a near-square grid.  ``delta0`` > 0 adds to each a twin
-    started at ``(θ1 + delta0, θ2)``, drawn over it in another colour, with the twins'
-    angle separation ``|Δθ|`` printed: the motion is determined, yet the twins part.
+    panel each, laid out in a near-square grid; for a system of n links they are the angles
+    of the plane's two coordinates (``params.plane``), the others at ``params.fixed``.
+    ``delta0`` > 0 adds to each a twin started ``delta0`` away in the first of the two,
+    drawn over it in another colour, with the twins' angle separation ``|Δθ|`` (all angles)
+    printed: the motion is determined, yet the twins part.
     ``trail``: time units of tip history drawn.  ``substeps``: tip samples per frame.
     """
 
@@ -495,15 +517,19 @@ class ArmsScene:
         self.clock_label = clock_label
         self.timings = Timings()
         self.scalar = SCALARS[params.precision]
-        _, self.advance = make_grid_kernels(MODELS[params.model], constant_step_solver(params, "arms"), self.scalar)
+        model = device_model(params)
+        _, self.advance = make_grid_kernels(model, constant_step_solver(params, "arms"), self.scalar)
         self.p = pendulum_params(params)
+        n = params.system.n
+        i1, i2 = (a - 1 for a in params.plane)
         y0 = []
         for th1, th2 in self.starts:
-            y0.append((th1, th2, params.omega1, params.omega2))
-            if self.delta0 > 0:
-                y0.append((th1 + self.delta0, th2, params.omega1, params.omega2))
+            for d in ((0.0, self.delta0) if self.delta0 > 0 else (0.0,)):
+                y = params.start_state()
+                y[i1], y[i2], y[n + i1], y[n + i2] = th1 + d, th2, params.omega1, params.omega2
+                y0.append(y)
         y0 = np.asarray(y0, dtype=np.float64)[None]
-        vec = wp.types.vector(4, self.scalar)
+        vec = wp.types.vector(2 * n, self.scalar)
         self.y = wp.array(y0.astype(np.float32 if self.scalar is wp.float32 else np.float64), dtype=vec, device=device)
         self.status = wp.zeros(self.y.shape, dtype=wp.int32, device=device)
         wp.launch(self.advance, dim=self.y.shape, inputs=[self.p, self.scalar(clock.h), 0],  # compile now
@@ -514,11 +540,11 @@ class ArmsScene:
         sample_dt = clock.h * k / sub
         self.trail_len = max(2, int(round(trail / sample_dt)) + 1) if trail > 0 else 0
         self.trails = [collections.deque(maxlen=max(self.trail_len, 1)) for _ in range(y0.shape[1])]
-        n = len(self.starts)
-        self.cols = math.ceil(math.sqrt(n))
-        self.rows = math.ceil(n / self.cols)
-        _, _, l1, l2, _ = params.physical_constants()
-        self.l1, self.l2 = l1, l2
+        count = len(self.starts)
+        self.cols = math.ceil(math.sqrt(count))
+        self.rows = math.ceil(count / self.cols)
+        self.n = n
+        self.lengths = arm_lengths(params)
 
     @staticmethod
     def default_size(n: int) -> tuple[int, int]:
@@ -528,7 +554,7 @@ class ArmsScene:
         return (ph * cols, ph * rows)
 
     def states(self) -> np.ndarray:
-        """Current states (M, 4) float64: start 0, its twin (if any), start 1, …"""
+        """Current states (M, 2n) float64: start 0, its twin (if any), start 1, …"""
         return self.y.numpy().astype(np.float64)[0]
 
     def _panel(self, j: int):
@@ -536,18 +562,20 @@ class ArmsScene:
         return (j % self.cols) * pw, (j // self.cols) * ph, pw, ph
 
     def _points(self, y, j):
+        """Pivot, joints and tip of state ``y`` in panel ``j`` (pixels; angles from the downward vertical)."""
         x0, y0, pw, ph = self._panel(j)
-        s = 0.45 * min(pw, ph) / (self.l1 + self.l2)
-        px, py = x0 + pw / 2.0, y0 + ph / 2.0
-        ex, ey = px + s * self.l1 * math.sin(y[0]), py + s * self.l1 * math.cos(y[0])
-        tx, ty = ex + s * self.l2 * math.sin(y[1]), ey + s * self.l2 * math.cos(y[1])
-        return (px, py), (ex, ey), (tx, ty)
+        s = 0.45 * min(pw, ph) / sum(self.lengths)
+        pts = [(x0 + pw / 2.0, y0 + ph / 2.0)]
+        for k, length in enumerate(self.lengths):
+            px, py = pts[-1]
+            pts.append((px + s * length * math.sin(y[k]), py + s * length * math.cos(y[k])))
+        return pts
 
     def _sample(self, ys) -> None:
         per = 2 if self.delta0 > 0 else 1
         for m, y in enumerate(ys):
             if self.trail_len:
-                self.trails[m].append(self._points(y, m // per)[2])
+                self.trails[m].append(self._points(y, m // per)[-1])
 
     def frames(self) -> Iterator[np.ndarray]:
         ys = self.states()
@@ -592,18 +620,20 @@ class ArmsScene:
                     a = (q + 1) / (len(edges) - 1)
                     col = tuple(int(v) for v in bg + (np.asarray(tip_c) - bg) * a * 0.8)
                     cv2.polylines(img, [pts[edges[q]:edges[q + 1] + 1]], False, col, max(1, width // 2), cv2.LINE_AA, sh)
-            p0, p1, p2 = self._points(ys[m], m // per)
-            cv2.line(img, pt(p0), pt(p1), arm_c, width, cv2.LINE_AA, sh)
-            cv2.line(img, pt(p1), pt(p2), arm_c, width, cv2.LINE_AA, sh)
-            cv2.circle(img, pt(p1), int((width + 2) * f), arm_c, -1, cv2.LINE_AA, sh)
-            cv2.circle(img, pt(p2), int((width + 3) * f), tip_c, -1, cv2.LINE_AA, sh)
-            cv2.circle(img, pt(p0), int((width + 1) * f), (150, 150, 150), -1, cv2.LINE_AA, sh)
+            pts = self._points(ys[m], m // per)
+            for a, b in zip(pts[:-1], pts[1:]):
+                cv2.line(img, pt(a), pt(b), arm_c, width, cv2.LINE_AA, sh)
+            for joint in pts[1:-1]:
+                cv2.circle(img, pt(joint), int((width + 2) * f), arm_c, -1, cv2.LINE_AA, sh)
+            cv2.circle(img, pt(pts[-1]), int((width + 3) * f), tip_c, -1, cv2.LINE_AA, sh)
+            cv2.circle(img, pt(pts[0]), int((width + 1) * f), (150, 150, 150), -1, cv2.LINE_AA, sh)
+        a1, a2 = self.params.plane
         for j, (th1, th2) in enumerate(self.starts):
             x0, y0, pw, ph = self._panel(j)
             lh = int(30 * sc / 0.7)
-            put_label(img, f"start th1 {th1:+.4f}, th2 {th2:+.4f}", (x0 + 10, y0 + ph - 12), sc * 0.8)
+            put_label(img, f"start th{a1} {th1:+.4f}, th{a2} {th2:+.4f}", (x0 + 10, y0 + ph - 12), sc * 0.8)
             if per == 2:
-                d = float(np.hypot(ys[2 * j + 1, 0] - ys[2 * j, 0], ys[2 * j + 1, 1] - ys[2 * j, 1]))
+                d = float(np.linalg.norm(ys[2 * j + 1, :self.n] - ys[2 * j, :self.n]))
                 put_label(img, f"twin +{self.delta0:.0e}: |d th| = {d:.2e} rad", (x0 + 10, y0 + ph - 12 - lh), sc * 0.8,
                           TWIN_RGB)
         if self.clock_label:

@@ -23,6 +23,7 @@ import functools
 
 import warp as wp
 
+from .driver import start_plane
 from .grid import TileGrid, initial_state
 from .models import PendulumParams
 from .status import ACTIVE, FLIPPED, NONFINITE
@@ -104,7 +105,14 @@ def make_grid_kernels(model, integrator, scalar):
     ACTIVE pixel.  A pixel whose state is no longer finite after the ``n`` steps keeps
     its state of before the call and is marked NONFINITE (it is not advanced again).
     Works on any (rows, cols) array, also a (1, N) list of pendulums.
+
+    A model of n ≠ 2 links (state vector(2n, scalar)) takes its own parameter struct, and
+    ``grid_start(grid, plane, y, status)`` a :func:`~dpwarp.kernels.driver.start_plane`
+    ``plane`` as well: the grid's angles and velocities go to the plane's two coordinates, the
+    others are the plane's base state (as the maps' starts).
     """
+    if model.dim != 4:
+        return _grid_kernels_n(model, integrator, scalar)
     vec = wp.types.vector(4, scalar)
     step = integrator.build(model.rhs)
 
@@ -136,6 +144,50 @@ def make_grid_kernels(model, integrator, scalar):
             status[r, c] = NONFINITE
 
     return grid_start, grid_advance
+
+
+def _grid_kernels_n(model, integrator, scalar):
+    dim, n = model.dim, model.n
+    vec = wp.types.vector(dim, scalar)
+    vec64 = wp.types.vector(dim, wp.float64)
+    step = integrator.build(model.rhs, dim)
+    Plane = start_plane(dim)
+    Params = model.Params
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def grid_start_n(grid: TileGrid, plane: Plane, y: wp.array2d(dtype=vec), status: wp.array2d(dtype=wp.int32)):
+        r, c = wp.tid()
+        g = initial_state(grid, r, c, wp.float64(0.0))
+        y0 = plane.base
+        y0[plane.axis1] = g[0]
+        y0[plane.axis2] = g[1]
+        y0[wp.static(n) + plane.axis1] = g[2]
+        y0[wp.static(n) + plane.axis2] = g[3]
+        out = vec()
+        for i in range(wp.static(dim)):
+            out[i] = scalar(y0[i])
+        y[r, c] = out
+        status[r, c] = ACTIVE
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def grid_advance_n(params: Params, h: scalar, n_steps: wp.int32, y: wp.array2d(dtype=vec),
+                       status: wp.array2d(dtype=wp.int32)):
+        r, c = wp.tid()
+        if status[r, c] != ACTIVE:
+            return
+        yi = y[r, c]
+        for _k in range(n_steps):
+            yi = step(yi, h, params)
+        finite = int(1)
+        for i in range(wp.static(dim)):
+            if not wp.isfinite(wp.float64(yi[i])):
+                finite = 0
+        if finite != 0:
+            y[r, c] = yi
+        else:
+            status[r, c] = NONFINITE
+
+    return grid_start_n, grid_advance_n
 
 
 TORUS_LUT_SIZE = 256
@@ -185,11 +237,14 @@ def torus_lut_rgb(lut: wp.array3d(dtype=wp.float32), th1: wp.float64, th2: wp.fl
 
 
 @functools.lru_cache(maxsize=None)
-def make_angle_colour_kernel(scalar):
+def make_angle_colour_kernel(scalar, dim: int = 4, axes: tuple = (0, 1)):
     """``colour_angles(y, status, lut, nonfinite, rgb)``: pixel ``(r, c)`` of ``rgb`` (rows, cols, 3)
     = the colour wheel (:func:`torus_lut_rgb` of the table ``lut``) at the angles of ``y[r, c]``;
     NONFINITE pixels, and pixels whose state is not finite (an advance that keeps no status),
-    get ``nonfinite``."""
+    get ``nonfinite``.  ``dim`` = 2n > 4: the states of n links, coloured by the angles of the
+    coordinates ``axes`` (0-based: the map's plane)."""
+    if dim != 4:
+        return _colour_kernel_n(scalar, dim, axes)
     vec = wp.types.vector(4, scalar)
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -209,6 +264,32 @@ def make_angle_colour_kernel(scalar):
         store_rgb(rgb, r, c, colour)
 
     return colour_angles
+
+
+def _colour_kernel_n(scalar, dim, axes):
+    vec = wp.types.vector(dim, scalar)
+    a1, a2 = axes
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def colour_angles_n(
+        y: wp.array2d(dtype=vec),
+        status: wp.array2d(dtype=wp.int32),
+        lut: wp.array3d(dtype=wp.float32),
+        nonfinite: wp.vec3f,
+        rgb: wp.array3d(dtype=wp.uint8),
+    ):
+        r, c = wp.tid()
+        colour = nonfinite
+        yi = y[r, c]
+        finite = int(1)
+        for i in range(wp.static(dim)):
+            if not wp.isfinite(wp.float64(yi[i])):
+                finite = 0
+        if status[r, c] != NONFINITE and finite != 0:
+            colour = torus_lut_rgb(lut, wp.float64(yi[wp.static(a1)]), wp.float64(yi[wp.static(a2)]))
+        store_rgb(rgb, r, c, colour)
+
+    return colour_angles_n
 
 
 @wp.kernel(enable_backward=False)

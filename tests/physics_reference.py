@@ -48,3 +48,28 @@ def reference_rhs(model, constants):
         return np.array([y[2], y[3], a1, a2], dtype=np.float64)
 
     return f
+
+
+def lagranges_rhs(n, values):
+    """``f(t, y)`` of a chain of point masses from SymPy's LagrangesMethod (Cartesian derivation)."""
+    from sympy.physics.mechanics import LagrangesMethod, dynamicsymbols
+
+    t = dynamicsymbols._t
+    q = dynamicsymbols(" ".join(f"q{i}" for i in range(n)), seq=True)
+    x = y = sp.Integer(0)
+    T = V = sp.Integer(0)
+    for k in range(n):
+        x, y = x + values[f"l{k + 1}"] * sp.sin(q[k]), y - values[f"l{k + 1}"] * sp.cos(q[k])
+        T += values[f"m{k + 1}"] / 2 * (sp.diff(x, t) ** 2 + sp.diff(y, t) ** 2)
+        V += values[f"m{k + 1}"] * values["g"] * y
+    lm = LagrangesMethod(T - V, q)
+    lm.form_lagranges_equations()
+    args = list(q) + [sp.diff(qi, t) for qi in q]
+    mass = sp.lambdify(args, lm.mass_matrix, "numpy")
+    force = sp.lambdify(args, lm.forcing, "numpy")
+
+    def f(_t, s):
+        a = np.linalg.solve(np.array(mass(*s), float), np.array(force(*s), float).ravel())
+        return np.concatenate([s[n:], a])
+
+    return f

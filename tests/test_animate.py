@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 av = pytest.importorskip("av", reason="videos need PyAV (pip install 'dpwarp[video]')")
 
-from physics_reference import reference_rhs  # noqa: E402
+from physics_reference import lagranges_rhs, reference_rhs  # noqa: E402
 
 from dpwarp import trajectory  # noqa: E402
 from dpwarp.animate import ArmsScene, FlipGrowth, FrameClock, GridMotion, render  # noqa: E402
@@ -171,6 +171,33 @@ def test_arms_follow_the_integration():
     (_, _), (_, _), (tx, ty) = scene._points(ref[2], 1)
     patch = frames[-1][int(ty) - 2:int(ty) + 3, int(tx) - 2:int(tx) + 3].reshape(-1, 3)
     assert any(np.abs(p.astype(int) - (255, 150, 40)).max() < 40 for p in patch)
+
+
+def test_arms_and_grid_of_a_triple_pendulum_follow_scipy(device):
+    """n links: the arms scene draws n arms and the grid moves the plane's starts (the fixed
+    angle kept), both against SciPy's DOP853 on the independent LagrangesMethod equations."""
+    params = RunParams(model="triple", plane=(1, 3), fixed=(0.4,), res=8, t_max=1.0, dt=0.005, span1=2.0, span2=2.0)
+    clock = FrameClock.make(params.t_max, params.dt, 3)
+    f = lagranges_rhs(3, params.system_values())
+    scene = ArmsScene(params, clock, [(2.0, -1.0)], device, size=(240, 240), delta0=1e-4, trail=0.5)
+    frames = list(scene.frames())
+    y0 = np.array([2.0, 0.4, -1.0, 0, 0, 0])
+    ref = solve_ivp(f, (0.0, params.t_max), y0, rtol=1e-11, atol=1e-12, method="DOP853").y[:, -1]
+    np.testing.assert_allclose(scene.states()[0], ref, rtol=0, atol=1e-6)
+    pts = scene._points(ref, 0)
+    assert len(pts) == 4  # pivot, two joints, tip
+    tx, ty = pts[-1]
+    patch = frames[-1][int(ty) - 2:int(ty) + 3, int(tx) - 2:int(tx) + 3].reshape(-1, 3)
+    assert any(np.abs(p.astype(int) - (255, 150, 40)).max() < 40 for p in patch)
+    grid = GridMotion(params, clock, device, clock_label=False, key=False)
+    for _ in grid.frames():
+        pass
+    y = grid.states()
+    xs, ys = axes(params)
+    for r, c in [(0, 0), (3, 6), (7, 2)]:
+        start = np.array([xs[c], 0.4, ys[r], 0, 0, 0])
+        ref = solve_ivp(f, (0.0, params.t_max), start, rtol=1e-11, atol=1e-12, method="DOP853").y[:, -1]
+        np.testing.assert_allclose(y[r, c], ref, rtol=0, atol=1e-6)
 
 
 def run_cli(*args, cwd=None):
