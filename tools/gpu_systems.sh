@@ -2,7 +2,8 @@
 # Systems of any number of links on a GPU, in priority order, each step bounded in time:
 # the CUDA tests of the generated systems, their maps and the flips inside a step; the systems
 # bench (every built-in's flip map, the two-link ones hand-written and generated, one run);
-# a triple-pendulum flip volume (default 256³, t_max 20, float32) timed; the main bench.
+# a triple-pendulum flip volume (default 256³, t_max 20, float32) timed; Wikipedia's map (rod 1024²,
+# t_max 10⁴, float32 and float64, twice each) timed; the main bench.
 # Usage: D=cuda:0 R=256 bash tools/gpu_systems.sh OUTDIR   (OUTDIR/systems/*.log, *.json)
 #        ONLY="tests bench_systems" runs only the named steps (one device call is limited to 600 s)
 set -uo pipefail
@@ -23,4 +24,15 @@ run bench_systems 200 python -m dpwarp bench --suite systems --device $D --budge
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
 [ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
+run wikipedia 90 python -c "
+import sys
+from dpwarp.flipmap import compute_flip_map
+from dpwarp.params import RunParams
+for prec in ('float32', 'float64'):
+    p = RunParams(model='rod', res=1024, t_max=10000.0, precision=prec)
+    compute_flip_map(p.replace(res=64, t_max=1.0), sys.argv[1], progress=False)
+    for _ in range(2):
+        r = compute_flip_map(p, sys.argv[1], progress=False)
+        print(f'Wikipedia rod 1024² t_max 1e4 {prec}: {r.elapsed_s:.3f} s, {r.steps_per_second:.3e} needed pixel-steps/s', flush=True)
+" $D
 run bench_main 200 python -m dpwarp bench --suite main --device $D --budget 150 --out "$O/bench_main"
