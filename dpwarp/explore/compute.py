@@ -36,7 +36,7 @@ from ..maps import (MAP_KINDS, ColorScale, MapOptions, check_options, color_scal
                     energy_scale, map_image)
 from ..params import PRECISIONS, ParamError, RunParams
 from ..progress import Progress
-from ..render import COLORMAPS, colormap_lut
+from ..render import COLORMAPS, colormap_lut, flip_bands_image
 from ..tilestore import StoreError, TileStore, key_hash
 from ..trajectory import energies, integrate, integrate_adaptive
 
@@ -176,9 +176,11 @@ def scale_from_overview(kind: str, overview: TileData, params: RunParams, colorm
     return color_scale_from_range(kind, lo, hi, params, colormap)
 
 
-def tile_png(kind: str, values: np.ndarray, status: np.ndarray, scale: ColorScale) -> bytes:
-    """PNG bytes of a tile, coloured exactly as ``flipmap`` colours its images."""
-    img = map_image(kind, values, status, scale)
+def tile_png(kind: str, values: np.ndarray, status: np.ndarray, scale: ColorScale | None,
+             render: str = "log") -> bytes:
+    """PNG bytes of a tile, coloured exactly as ``flipmap`` colours its images (``render``
+    ``bands``: a flip map in Wikipedia's bands, as ``flipmap --render bands``; no scale)."""
+    img = flip_bands_image(values) if render == "bands" else map_image(kind, values, status, scale)
     ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise RuntimeError("PNG encoding failed")

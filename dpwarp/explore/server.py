@@ -13,10 +13,13 @@ traceback):
                                   and whether a click's trajectory kernels are built
 ``GET /api/trajectory?LAYER&theta1&theta2``  a start and its twin, integrated
 ``GET /api/command?LAYER&z&c1&c2&s1&s2&lo&hi``  the ``dpwarp flipmap`` command of a view
+``GET /api/fit?LAYER&z&c1&c2&s1&s2``  a colour scale fitted to the values of a view's tiles
+                                  (those computed so far; never computes)
 ``GET /api/stats``                queue, cache and the tiles computed so far
 
-``LAYER`` is the parameter set: ``map model m2 l2 t_max dt integrator precision cmap
-delta0 tol`` (m2 and l2 are the ratios m2/m1 and l2/l1; times in √(l1/g)).
+``LAYER`` is the parameter set: ``map model m2 l2 omega1 omega2 plane fixed t_max dt
+integrator rtol atol precision cmap render`` and the map kinds' options the explorer offers
+(m2 and l2 are the ratios m2/m1 and l2/l1; times in √(l1/g), velocities in rad per √(l1/g)).
 """
 
 from __future__ import annotations
@@ -29,13 +32,16 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from aiohttp import web
 
 from . import compute
 from .compute import MAP_KINDS, ParamError, TileCancelled, TileTimeout
 from .scheduler import Busy, TileScheduler
-from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limits, check_keys, integer, locate,
-                   max_zoom, number, parse_layer, parse_scale, pixel_center, view_command)
+from ..systems import SYSTEMS
+from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limits, bands_legend, check_keys, fit_view,
+                   integer, locate, max_zoom, no_scale, number, option_specs, parse_layer, parse_scale, pixel_center,
+                   view_command)
 
 STATIC = Path(__file__).parent / "static"
 TILE_KEYS = LAYER_KEYS + ("res", "lo", "hi")
@@ -91,6 +97,7 @@ class Explorer:
         r.add_get("/api/probe", self.probe)
         r.add_get("/api/trajectory", self.trajectory)
         r.add_get("/api/command", self.command)
+        r.add_get("/api/fit", self.fit)
         r.add_get("/api/stats", self.stats)
         self.app.on_shutdown.append(self._shutdown)
 
@@ -109,6 +116,10 @@ class Explorer:
             "defaults": DEFAULTS,
             "layer_keys": list(LAYER_KEYS),
             "option_fields": list(OPTION_FIELDS),
+            "options": option_specs(),
+            "renders": {k: list(m.renders) if not m.categorical else ["log"] for k, m in MAP_KINDS.items()},
+            "systems": {k: {"n": s.n, "description": s.description, "two_link": bool(s.hand)}
+                        for k, s in SYSTEMS.items()},
             "world_half": WORLD_HALF,
             "tile_px": lim.tile_px,
             "coarse_res": lim.coarse_res,
@@ -155,6 +166,10 @@ class Explorer:
 
     async def scale(self, request):
         layer = self._layer(request, TILE_KEYS)
+        if layer.render == "bands":
+            parse_scale(request.query, layer)  # refuses a lo/hi: the bands have no scale
+            return web.json_response({**bands_legend(layer), "fitted": False,
+                                      "max_zoom": max_zoom(layer.params.precision, self.limits.tile_px)})
         sc, fitted = await self._scale(request, layer)
         body = compute.legend(layer.kind, layer.params, layer.options, sc)
         body["fitted"] = fitted
@@ -176,9 +191,9 @@ class Explorer:
         layer = self._layer(request, TILE_KEYS)
         z, x, y = self._tile_coords(request, layer)
         res = integer(request.query, "res", 1, self.limits.max_res, default=str(self.limits.tile_px))
-        sc, _ = await self._scale(request, layer)
+        sc = (await self._scale(request, layer))[0] if layer.render == "log" else None
         d = await self._tile_data(layer, z, x, y, res, priority=res)
-        png = compute.tile_png(layer.kind, d.values, d.status, sc)
+        png = compute.tile_png(layer.kind, d.values, d.status, sc, layer.render)
         headers = {"Cache-Control": "no-store", "X-Tile-Seconds": f"{d.seconds:.4f}",
                    "X-Tile-Steps": str(d.steps), "X-Tile-Device": d.device}
         return web.Response(body=png, content_type="image/png", headers=headers)
@@ -194,14 +209,13 @@ class Explorer:
         layer = self._layer(request, LAYER_KEYS + ("z", "theta1", "theta2", "lo", "hi"))
         t1, t2 = self._theta(request)
         z = integer(request.query, "z", 0, max_zoom(layer.params.precision, self.limits.tile_px))
-        ck = layer.compute_key()
         out = {"theta1": t1, "theta2": t2, "value": None, "status": None, "res": None,
                "units": MAP_KINDS[layer.kind].units(layer.params, MAP_KINDS[layer.kind].options_of(layer.options)),
                # whether a click's trajectory runs at once, or first builds its kernels (the page says so)
                "trajectory_compiled": compute.trajectory_compiled(layer.params)}
         for res in (self.limits.tile_px, self.limits.coarse_res):
             x, y, row, col = locate(z, res, t1, t2)
-            d = self.scheduler.cache.get(("tile", ck, z, x, y, res))
+            d = self._cached(layer, z, x, y, res)
             if d is None:
                 continue
             c1, c2 = pixel_center(layer.tile_params(z, x, y, res), row, col)
@@ -211,9 +225,16 @@ class Explorer:
             break
         return web.json_response(out)
 
+    def _cached(self, layer: Layer, z: int, x: int, y: int, res: int):
+        """The computed tile (z, x, y) at ``res`` (a TileData) if it is in the cache, else None."""
+        return self.scheduler.cache.get(("tile", layer.compute_key(), z, x, y, res))
+
     async def trajectory(self, request):
         layer = self._layer(request, LAYER_KEYS + ("theta1", "theta2", "lo", "hi", "z"))
         t1, t2 = self._theta(request)
+        if not layer.params.two_link:
+            raise ParamError("model", f"the animated pendulum is drawn for the two-link systems (point, rod), not for "
+                             f"{layer.params.model} ({layer.params.system.n} links); its map is shown")
         t_end = min(layer.params.t_max, self.limits.traj_t_max)
         frames = self.limits.traj_frames
         p = layer.params
@@ -230,10 +251,47 @@ class Explorer:
         c1, c2, s1, s2 = (number(request.query, k) for k in ("c1", "c2", "s1", "s2"))
         z = integer(request.query, "z", 0, max_zoom(layer.params.precision, self.limits.tile_px))
         scale = None
-        if not MAP_KINDS[layer.kind].categorical:
+        if layer.scaled:
             scale, _ = await self._scale(request, layer)  # the scale the view's tiles are drawn with
         bounds = (c1 - abs(s1), c1 + abs(s1), c2 - abs(s2), c2 + abs(s2))
         return web.json_response(view_command(layer, z, bounds, self.limits.tile_px, scale))
+
+    async def fit(self, request):
+        """A colour scale fitted to the values the view shows (:func:`~dpwarp.explore.view.fit_view`),
+        from the tiles of zoom z under the view computed so far (each at its finest resolution
+        cached: full, else coarse), the pixels whose centres lie inside the view's bounds."""
+        layer = self._layer(request, LAYER_KEYS + ("c1", "c2", "s1", "s2", "z"))
+        if not layer.scaled:
+            raise ParamError("lo", no_scale(layer) + " to fit")
+        c1, c2, s1, s2 = (number(request.query, k) for k in ("c1", "c2", "s1", "s2"))
+        z = integer(request.query, "z", 0, max_zoom(layer.params.precision, self.limits.tile_px))
+        west, east, south, north = c1 - abs(s1), c1 + abs(s1), c2 - abs(s2), c2 + abs(s2)
+        n = 1 << z
+        step = 2.0 * WORLD_HALF / n
+        x0, x1 = (min(n - 1, max(0, math.floor((v + WORLD_HALF) / step))) for v in (west, east))
+        y0, y1 = (min(n - 1, max(0, math.floor((WORLD_HALF - v) / step))) for v in (north, south))
+        parts, counts = [], {"full": 0, "coarse": 0, "missing": 0}
+        for x in range(x0, x1 + 1):
+            for y in range(y0, y1 + 1):
+                for res, name in ((self.limits.tile_px, "full"), (self.limits.coarse_res, "coarse")):
+                    d = self._cached(layer, z, x, y, res)
+                    if d is not None:
+                        break
+                else:
+                    counts["missing"] += 1
+                    continue
+                counts[name] += 1
+                # pixel centres of this tile (module docstring of view.py), kept where inside the view
+                p = layer.tile_params(z, x, y, res)
+                k = np.arange(res) - 0.5 * (res - 1)
+                th1 = p.center1 + k * (2.0 * p.span1 / res)
+                th2 = p.center2 - k * (2.0 * p.span2 / res)
+                rows = (th2 >= south) & (th2 <= north)
+                cols = (th1 >= west) & (th1 <= east)
+                parts.append(d.values[np.ix_(rows, cols)].ravel())
+        values = np.concatenate(parts) if parts else np.empty(0)
+        scale, info = fit_view(layer, values)
+        return web.json_response({"lo": scale.lo, "hi": scale.hi, "log": scale.log, **info, "tiles": counts})
 
     async def stats(self, request):
         s = self.scheduler

@@ -33,6 +33,8 @@ from typing import Mapping
 import numpy as np
 
 from ..kinds import fixed_scale, flag_of, spec_of
+from ..render import reachable_bands
+from ..systems import SYSTEMS
 from .compute import COLORMAPS, MAP_KINDS, ColorScale, MapOptions, ParamError, RunParams, check
 
 WORLD_HALF = 201 / 64  #: half-width L of the plane shown (rad): 3.140625, 8 significant bits
@@ -92,12 +94,22 @@ def max_zoom(precision: str, tile_px: int) -> int:
 @dataclasses.dataclass(frozen=True)
 class Layer:
     """One parameter set of the explorer: a map kind, its run parameters (window: the whole
-    plane at ``params.res`` = the overview resolution), map options and colour map."""
+    plane at ``params.res`` = the overview resolution), map options, colour map and
+    ``render``, how the values become colours: ``log`` (through the colour scale) or, for a
+    kind that offers it (:attr:`MapKind.renders`: the flip map), ``bands`` (Wikipedia's
+    flip-time bands, a fixed palette)."""
 
     kind: str
     params: RunParams
     options: MapOptions
     colormap: str
+    render: str = "log"
+
+    @property
+    def scaled(self) -> bool:
+        """Whether the tiles are drawn through a colour scale (lo, hi): not for a categorical
+        kind, nor in bands."""
+        return not MAP_KINDS[self.kind].categorical and self.render == "log"
 
     def compute_key(self) -> tuple:
         """What the map values depend on (the colour map does not enter)."""
@@ -116,10 +128,20 @@ class Layer:
         explorer offers.  Each is one ``--option=value`` word (a value may start with '-') and
         every number is written in full (``repr``: it reads back as the same double)."""
         p, mk = self.params, MAP_KINDS[self.kind]
-        args = [f"--map={self.kind}", f"--system={p.model}", f"--m2={_num(p.m2 / p.m1)}", f"--l2={_num(p.l2 / p.l1)}",
-                f"--t-max={_num(p.t_max)}", f"--dt={_num(p.dt)}", f"--integrator={p.integrator}",
-                f"--precision={p.precision}"]
-        if not mk.categorical:
+        args = [f"--map={self.kind}", f"--system={p.model}", f"--m2={_num(p.m2 / p.m1)}", f"--l2={_num(p.l2 / p.l1)}"]
+        if p.omega1 or p.omega2:
+            args += [f"--omega1={_num(p.omega1)}", f"--omega2={_num(p.omega2)}"]
+        if p.system.n > 2:
+            args.append(f"--plane={p.plane[0]},{p.plane[1]}")
+            if p.fixed:
+                args.append("--fixed=" + ",".join(_num(a) for a in p.fixed))
+        args += [f"--t-max={_num(p.t_max)}", f"--dt={_num(p.dt)}", f"--integrator={p.integrator}"]
+        if p.solver.adaptive:
+            args += [f"--rtol={_num(p.rtol)}", f"--atol={_num(p.atol)}"]
+        args.append(f"--precision={p.precision}")
+        if self.render != "log":
+            args.append(f"--render={self.render}")
+        elif not mk.categorical:
             args.append(f"--colormap={self.colormap}")
         own = mk.options_of(self.options)
         for name in mk.explore_fields:
@@ -226,14 +248,20 @@ def locate(z: int, res: int, theta1: float, theta2: float) -> tuple[int, int, in
 #: kind's own and sends them all: the clicked start's twin reads delta0 and tol whatever the map)
 OPTION_FIELDS = tuple(f.name for f in dataclasses.fields(MapOptions)
                       if any(f.name in mk.explore_fields for mk in MAP_KINDS.values()))
-LAYER_KEYS = ("map", "model", "m2", "l2", "t_max", "dt", "integrator", "precision", "cmap") + OPTION_FIELDS
-DEFAULTS = {"map": "flip", "model": "rod", "m2": "1", "l2": "1", "t_max": "100", "dt": "0.01",
-            "integrator": "rk4", "precision": "float64",
+LAYER_KEYS = ("map", "model", "m2", "l2", "omega1", "omega2", "plane", "fixed", "t_max", "dt", "integrator",
+              "rtol", "atol", "precision", "cmap", "render") + OPTION_FIELDS
+#: the query's defaults; an empty rtol/atol is the solver's default tolerance, an empty
+#: ``fixed`` every angle not swept at 0
+DEFAULTS = {"map": "flip", "model": "rod", "m2": "1", "l2": "1", "omega1": "0", "omega2": "0", "plane": "1,2",
+            "fixed": "", "t_max": "100", "dt": "0.01", "integrator": "rk4", "rtol": "", "atol": "",
+            "precision": "float64", "render": "log",
             **{f.name: f"{f.default:g}" if isinstance(f.default, float) else str(f.default)
                for f in dataclasses.fields(MapOptions) if f.name in OPTION_FIELDS}}
 #: query key of each RunParams option, for error messages (a map option ``--name-x`` is ``name_x``)
 _OPTION_KEYS = {"--m2": "m2", "--l2": "l2", "--t-max": "t_max", "--dt": "dt", "--model": "model", "--system": "model",
-                "--integrator": "integrator", "--precision": "precision", "--map": "map"}
+                "--integrator": "integrator", "--precision": "precision", "--map": "map", "--omega1": "omega1",
+                "--omega2": "omega2", "--rtol": "rtol", "--atol": "atol", "--plane": "plane", "--fixed": "fixed",
+                "--m": "m2", "--l": "l2"}
 
 
 def query_error(option: str, message: str) -> ParamError:
@@ -300,11 +328,19 @@ def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
     t_max = number(q, "t_max")
     if t_max > limits.max_t_max:
         raise ParamError("t_max", f"{t_max:g} is over this server's limit of {limits.max_t_max:g} (--max-t-max)")
-    if q["model"] not in ("point", "rod"):
-        raise ParamError("model", f"unknown model {q['model']!r}; the explorer shows the two-link systems: point, rod")
+    if q["model"] not in SYSTEMS:
+        raise ParamError("model", f"unknown system {q['model']!r}; choose from {', '.join(SYSTEMS)}")
+    render = q["render"]
+    renders = MAP_KINDS[kind].renders if not MAP_KINDS[kind].categorical else ("log",)
+    if render not in renders:
+        raise ParamError("render", f"the {kind} map is drawn {' or '.join(renders)}, not {render!r}")
     try:
-        params = RunParams(model=q["model"], m1=1.0, m2=number(q, "m2"), l1=1.0, l2=number(q, "l2"), t_max=t_max,
+        params = RunParams(model=q["model"], m1=1.0, m2=number(q, "m2"), l1=1.0, l2=number(q, "l2"),
+                           omega1=number(q, "omega1"), omega2=number(q, "omega2"),
+                           plane=_numbers(q, "plane", int), fixed=_numbers(q, "fixed", float), t_max=t_max,
                            dt=number(q, "dt"), integrator=q["integrator"], precision=q["precision"],
+                           rtol=number(q, "rtol") if q["rtol"].strip() else None,
+                           atol=number(q, "atol") if q["atol"].strip() else None,
                            center1=0.0, center2=0.0, span1=WORLD_HALF, span2=WORLD_HALF, res=limits.overview_res)
         options = MapOptions(**{name: _option_value(q, name) for name in OPTION_FIELDS})
         check(kind, params, options)
@@ -315,13 +351,44 @@ def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
         per_pixel = limits.max_tile_steps / limits.max_res ** 2
         raise ParamError("t_max", f"{params.n_steps} steps per pixel is over this server's limit of {per_pixel:.0f} "
                          "(--max-tile-steps); lower t_max or raise dt")
-    return Layer(kind, params, options, cmap)
+    return Layer(kind, params, options, cmap, render)
+
+
+def _numbers(query: Mapping[str, str], key: str, kind) -> tuple:
+    """A comma-separated list of numbers (``kind`` int or float; empty text: none)."""
+    text = _text(query, key, None).strip()
+    if not text:
+        return ()
+    out = []
+    for part in text.split(","):
+        try:
+            v = kind(part)
+        except ValueError:
+            what = "whole numbers" if kind is int else "numbers"
+            raise ParamError(key, f"expected {what} separated by commas, got {text!r}") from None
+        if kind is float and not math.isfinite(v):
+            raise ParamError(key, f"must be finite numbers, got {text!r}")
+        out.append(v)
+    return tuple(out)
+
+
+def no_scale(layer: Layer) -> str:
+    """Why a layer drawn without a colour scale has none (a phrase)."""
+    why = "is drawn in Wikipedia's fixed band colours" if layer.render == "bands" else \
+        "is drawn in the categories of its status"
+    return f"the {layer.kind} map {why}: it has no value scale"
 
 
 def parse_scale(query: Mapping[str, str], layer: Layer) -> ColorScale | None:
     """The colour scale given as ``lo``/``hi`` (both or neither; None when neither)."""
     if "lo" not in query and "hi" not in query:
         return None
+    if not layer.scaled:
+        raise ParamError("lo", f"{no_scale(layer)}; leave lo and hi empty")
+    for given, other in (("lo", "hi"), ("hi", "lo")):
+        if given in query and other not in query:
+            raise ParamError(other, f"a fixed scale takes both lo and hi: {given} is {query[given]}, {other} is not "
+                             f"given (leave both empty for the scale fitted to the plane)")
     lo, hi = number(query, "lo"), number(query, "hi")
     log = MAP_KINDS[layer.kind].scale == "log"
     if not lo < hi:
@@ -332,3 +399,59 @@ def parse_scale(query: Mapping[str, str], layer: Layer) -> ColorScale | None:
         return ColorScale(lo, hi, log, "")
     # what flipmap --scale accepts, so that the command of every view runs
     return fixed_scale(layer.kind, lo, hi, layer.colormap, option="lo")
+
+
+def bands_legend(layer: Layer) -> dict:
+    """The legend of a map drawn in bands: the bands a flip by t_max can fall in (each
+    ``low < t ≤ high``, time units) and the colour of no flip by t_max (RGB)."""
+    unit = layer.params.time_unit_label
+    cats = [{"rgb": [int(c[2]), int(c[1]), int(c[0])], "label": f"flip in ({lo:g}, {hi:g}] {unit}"}
+            for lo, hi, c in reachable_bands(layer.params.t_max)]
+    cats.append({"rgb": [255, 255, 255], "label": "no flip by t_max"})
+    return {"map": layer.kind, "title": MAP_KINDS[layer.kind].title, "quantity": "flip time, Wikipedia's bands",
+            "units": unit, "scale": "categorical", "lo": None, "hi": None, "colormap": "", "categories": cats,
+            "missing_rgb": [255, 255, 255], "missing_label": "no flip by t_max"}
+
+
+#: the percentiles of the visible values a scale "fit to view" spans
+FIT_PERCENTILES = (0.5, 99.5)
+
+
+def fit_view(layer: Layer, values: np.ndarray) -> tuple[ColorScale, dict]:
+    """The colour scale that spans the values a view shows: from the 0.5th to the 99.5th
+    percentile of ``values`` (float64, any shape, the map's units; NaN ignored, a log scale
+    takes the kind's :attr:`~MapKind.scale_values`, e.g. positive ones), moved inside what
+    the kind's image draws (:func:`dpwarp.kinds.fixed_scale` checks it, so that the copied
+    command's ``--scale`` runs).  A view of one value gets a scale of ±0.05 % about it.
+
+    Returns the scale and ``{"pixels", "percentiles"}`` (how many values it was fitted to).
+    ParamError naming ``lo`` when no value is finite (nothing to fit to)."""
+    mk = MAP_KINDS[layer.kind]
+    finite = values[np.isfinite(values)]
+    finite = mk.scale_values(finite) if finite.size else finite
+    if not finite.size:
+        raise ParamError("lo", f"the view holds no {mk.quantity} value to fit a scale to "
+                               f"({mk.nan_means} everywhere, or no tile computed yet)")
+    lo, hi = (float(v) for v in np.percentile(finite, FIT_PERCENTILES))
+    log = mk.scale == "log"
+    if not lo < hi:
+        lo, hi = (lo * (1 - 5e-4), hi * (1 + 5e-4)) if log or lo != 0 else (-1e-12, 1e-12)
+        if not log and lo > hi:
+            lo, hi = hi, lo
+    if layer.kind == "flip":  # its log scale is drawn from HI/1e6 to 0.999·HI (kinds/flip.py)
+        lo = min(max(lo, hi * 1e-6), hi * 0.999)
+    scale = fixed_scale(layer.kind, lo, hi, layer.colormap, option="lo")
+    return scale, {"pixels": int(finite.size), "percentiles": list(FIT_PERCENTILES)}
+
+
+def option_specs() -> dict:
+    """What the page needs to draw a field for each map option it offers: ``{name: {"flag",
+    "choices", "number" ("float"/"int"/""), "unit", "help", "default"}}``."""
+    out = {}
+    for f in dataclasses.fields(MapOptions):
+        if f.name in OPTION_FIELDS:
+            sp = spec_of(f)
+            out[f.name] = {"flag": flag_of(f.name), "choices": list(sp.choices), "number": sp.number,
+                           "unit": sp.unit, "help": sp.help.replace("%(default)g", repr(f.default))
+                           .replace("%(default)s", str(f.default)), "default": DEFAULTS[f.name]}
+    return out

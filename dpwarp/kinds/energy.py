@@ -64,6 +64,6 @@ ENERGY = MapKind(
     nan_means="state became non-finite", scale="log", colormap="magma", missing_color=(255, 255, 255),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, scale_values=lambda finite: finite[finite > 0], details=_details,
-    key_head=_key_head,
+    key_head=_key_head, explore_fields=("energy_scale",),
     mirror=always_mirrored,
 )

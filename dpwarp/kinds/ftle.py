@@ -96,7 +96,7 @@ FTLE = MapKind(
     nan_means="state or tangent became non-finite", scale="linear", colormap="inferno", missing_color=(255, 255, 255),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, details=_details, check=_check,
-    symbol="λ", subtitle=_subtitle,
+    symbol="λ", subtitle=_subtitle, explore_fields=("ftle_method", "renorm", "delta0", "twin_offset"),
     # the tangent's start d(theta1) maps to -d(theta1): same norm, same growth
     mirror=lambda o: twin_mirror(o.twin_offset) if o.ftle_method == "twin" else None,
 )

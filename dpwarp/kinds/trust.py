@@ -108,7 +108,7 @@ TRUST = MapKind(
     status_codes=(Status.ACTIVE, Status.LOW_ENERGY, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.TRUSTED,
                   MapStatus.TRUSTED_NO_FLIP, MapStatus.UNTRUSTED, MapStatus.UNTRUSTED_ONE_FLIP),
     image=_image, legend=legend, details=_details, check=_check,
-    key_head=_key_head, subtitle=_subtitle,
+    key_head=_key_head, subtitle=_subtitle, explore_fields=("trust_on", "trust_ref", "trust_tol"),
     # both runs are mirrored with the start; the wrapped angle difference is odd bit for bit
     mirror=always_mirrored,
 )

@@ -13,32 +13,68 @@
   // one line over the map: an error (red) or, with info, a note (blue)
   function say(text, info) { const m = $('message'); m.textContent = text || ''; m.className = info ? 'info' : ''; }
 
+  // ---- numbers: nice steps (1, 2 or 5 × 10^k) and text with the digits a step needs ------------
+  function niceStep(raw) {          // the smallest nice step ≥ raw
+    const e = Math.floor(Math.log10(raw)), f = raw / Math.pow(10, e);
+    return (f <= 1 + 1e-9 ? 1 : f <= 2 + 1e-9 ? 2 : f <= 5 + 1e-9 ? 5 : 10) * Math.pow(10, e);
+  }
+  function niceFloor(raw) {         // the largest nice number ≤ raw
+    const e = Math.floor(Math.log10(raw)), f = raw / Math.pow(10, e);
+    return (f >= 5 - 1e-9 ? 5 : f >= 2 - 1e-9 ? 2 : 1) * Math.pow(10, e);
+  }
+  function stepDecimals(step) { return Math.max(0, -Math.floor(Math.log10(step) + 1e-9)); }
+  function ticksOf(lo, hi, step) {  // the multiples of step in [lo, hi]
+    const out = [];
+    for (let k = Math.ceil(lo / step - 1e-9); k <= Math.floor(hi / step + 1e-9); k++) out.push(k * step);
+    return out;
+  }
+  // a tick's text: fixed decimals where they are few, else the mantissa digits the step needs
+  function tickText(v, step) {
+    if (Math.abs(v) < step * 1e-6) return '0';
+    const dec = stepDecimals(step);
+    if (dec <= 4 && Math.abs(v) < 1e5) return v.toFixed(dec);
+    return v.toExponential(Math.max(0, Math.floor(Math.log10(Math.abs(v)) + 1e-9) - Math.floor(Math.log10(step) + 1e-9)));
+  }
+  const typeUnit = (u) => String(u || '').replace('sqrt(l1/g)', '√(l₁/g)');
+
   // ---- controls, filled from the server's catalogue and the URL ------------------------------
-  function fill(name, values, labels) {
+  function fill(name, values, labels, titles) {
     const sel = form.elements[name];
+    sel.textContent = '';
     for (const v of values) {
       const o = document.createElement('option');
       o.value = v; o.textContent = labels ? labels[v] || v : v;
-      if (labels && labels[v]) o.title = labels[v];
+      if (titles && titles[v]) o.title = titles[v];
       sel.appendChild(o);
     }
   }
   fill('map', Object.keys(cfg.maps));
-  fill('model', cfg.models);
-  // every solver; an adaptive one's steps follow its default tolerance (dt then sets only the progress)
+  fill('model', Object.keys(cfg.systems),
+       Object.fromEntries(Object.entries(cfg.systems).map(([k, v]) => [k, `${k} (${v.n} links)`])),
+       Object.fromEntries(Object.entries(cfg.systems).map(([k, v]) => [k, v.description])));
+  // every solver of the registry; an adaptive one's steps follow rtol/atol (dt then sets only the progress)
   fill('integrator', Object.keys(cfg.integrators),
-       Object.fromEntries(Object.entries(cfg.integrators).map(([k, v]) => [k, v.adaptive ? `${k} (adaptive)` : k])));
+       Object.fromEntries(Object.entries(cfg.integrators).map(([k, v]) => [k, v.adaptive ? `${k} (adaptive)` : k])),
+       Object.fromEntries(Object.entries(cfg.integrators).map(([k, v]) => [k, v.description])));
   fill('precision', cfg.precisions);
   fill('cmap', cfg.colormaps);
-  // a map option that the page has no field for gets one (before the scale fields)
+  // a field for each map option of the kinds (the registry's specs: a menu for names, else a number)
   for (const name of cfg.option_fields) {
-    if (form.elements[name]) continue;
+    const spec = cfg.options[name];
     const label = document.createElement('label');
-    label.className = 'option';
-    const input = document.createElement('input');
-    input.name = name; input.type = 'text';
-    label.append(name + ' ', input);
-    form.insertBefore(label, form.elements.lo.closest('label'));
+    label.className = 'option'; label.dataset.option = name; label.title = spec.help;
+    let input;
+    if (spec.choices.length) {
+      input = document.createElement('select');
+      for (const c of spec.choices) { const o = document.createElement('option'); o.value = o.textContent = c; input.appendChild(o); }
+    } else {
+      input = document.createElement('input');
+      input.type = 'number'; input.step = spec.number === 'int' ? '1' : 'any'; input.min = spec.number === 'int' ? '1' : '0';
+    }
+    input.name = name;
+    const unit = name === 'delta0' || name === 'tol' ? ' (rad)' : (spec.unit ? ` (${spec.unit})` : '');
+    label.append(name + unit + ' ', input);
+    form.insertBefore(label, $('render-field'));
   }
 
   for (const [k, v] of Object.entries(cfg.defaults)) if (form.elements[k]) form.elements[k].value = v;
@@ -48,25 +84,83 @@
   }
   if (!url.has('cmap')) form.elements.cmap.value = cfg.maps[form.elements.map.value].colormap || 'viridis';
 
-  function layerQuery(withScale) {
+  // ---- a system of n links: the two swept angles (plane) and a slider for each fixed one --------
+  const nLinks = () => (cfg.systems[form.elements.model.value] || { n: 2 }).n;
+  function plane() {
+    const p = form.elements.plane.value.split(',').map(Number);
+    const n = nLinks();
+    return p.length === 2 && p.every((a) => Number.isInteger(a) && a >= 1 && a <= n) && p[0] !== p[1] ? p : [1, 2];
+  }
+  function fixedAngles() {     // {angle index (1-based): start angle, rad} of the angles not swept
+    const p = plane(), n = nLinks(), vals = form.elements.fixed.value.split(',').filter((s) => s.trim() !== '').map(Number);
+    const out = {};
+    let k = 0;
+    for (let i = 1; i <= n; i++) if (!p.includes(i)) { out[i] = Number.isFinite(vals[k]) ? vals[k] : 0; k++; }
+    return out;
+  }
+  function writeFixed(angles) {
+    const vals = Object.keys(angles).sort((a, b) => a - b).map((i) => angles[i]);
+    form.elements.fixed.value = vals.some((v) => v !== 0) ? vals.map(String).join(',') : '';
+  }
+  function buildLinks() {
+    const n = nLinks(), p = plane();
+    for (const [name, a] of [['plane-x', p[0]], ['plane-y', p[1]]]) {
+      fill(name, Array.from({ length: n }, (_, i) => String(i + 1)),
+           Object.fromEntries(Array.from({ length: n }, (_, i) => [String(i + 1), `θ${i + 1}`])));
+      form.elements[name].value = String(a);
+    }
+    form.elements.plane.value = n > 2 ? p.join(',') : '1,2';
+    const box = $('fixed-angles');
+    box.textContent = '';
+    const angles = fixedAngles();
+    for (const i of Object.keys(angles)) {
+      const row = document.createElement('div');
+      row.className = 'fixed-angle';
+      const name = document.createElement('span'); name.textContent = `θ${i}`;
+      name.title = `start angle θ${i} (rad), fixed: the map sweeps θ${p[0]} and θ${p[1]}`;
+      const range = document.createElement('input');
+      range.type = 'range'; range.min = '-3.14'; range.max = '3.14'; range.step = '0.01'; range.value = String(angles[i]);
+      const num = document.createElement('input');
+      num.type = 'number'; num.step = 'any'; num.min = '-3.14159'; num.max = '3.14159'; num.value = String(angles[i]);
+      range.dataset.angle = num.dataset.angle = i;
+      range.setAttribute('aria-label', `θ${i} (rad)`);
+      range.addEventListener('input', () => { num.value = range.value; });
+      row.append(name, range, num);
+      box.appendChild(row);
+    }
+    for (const el of form.querySelectorAll('.links')) el.classList.toggle('hidden', n <= 2);
+    $('omega1-label').textContent = `ω of θ${p[0]} (rad/√(l₁/g))`;
+    $('omega2-label').textContent = `ω of θ${p[1]} (rad/√(l₁/g))`;
+  }
+  buildLinks();
+
+  // the parameters of a layer as the form gives them (lo/hi as typed: one without the other is refused)
+  function formQuery() {
     const q = new URLSearchParams();
     for (const k of LAYER_KEYS) {
       const v = form.elements[k].value.trim();
       if (v !== '') q.set(k, v);
     }
-    if (withScale) {
-      const lo = form.elements.lo.value.trim(), hi = form.elements.hi.value.trim();
-      if (lo !== '' && hi !== '') { q.set('lo', lo); q.set('hi', hi); }
+    for (const k of ['lo', 'hi']) {
+      const v = form.elements[k].value.trim();
+      if (v !== '' && !form.elements[k].disabled) q.set(k, v);
     }
     return q;
   }
-  // the option fields of the chosen map kind (its catalogue entry lists them) are shown, the others hidden
+  // the fields of the chosen kind, solver, rendering and system are shown, the others hidden
   function showKindFields() {
     const kind = cfg.maps[form.elements.map.value];
-    for (const el of form.querySelectorAll('label.option')) {
-      el.classList.toggle('hidden', !kind.fields.includes(el.querySelector('input').name));
-    }
-    form.elements.cmap.disabled = kind.scale === 'categorical';
+    for (const el of form.querySelectorAll('label.option')) el.classList.toggle('hidden', !kind.fields.includes(el.dataset.option));
+    const adaptive = (cfg.integrators[form.elements.integrator.value] || {}).adaptive;
+    for (const el of form.querySelectorAll('label.adaptive')) el.classList.toggle('hidden', !adaptive);
+    const renders = cfg.renders[form.elements.map.value], was = form.elements.render.value;
+    fill('render', renders);
+    form.elements.render.value = renders.includes(was) ? was : renders[0];
+    $('render-field').classList.toggle('hidden', renders.length < 2);
+    const bands = form.elements.render.value === 'bands', categorical = kind.scale === 'categorical';
+    form.elements.cmap.disabled = categorical || bands;
+    for (const k of ['lo', 'hi']) form.elements[k].disabled = categorical || bands;
+    $('fit').disabled = $('fit-plane').disabled = categorical || bands;
   }
 
   // ---- the map -------------------------------------------------------------------------------
@@ -74,16 +168,19 @@
     transformation: new L.Transformation(T / (2 * W), T / 2, -T / (2 * W), T / 2),
   });
   const world = L.latLngBounds([[-W, -W], [W, W]]);
+  // the zoom control on the right (the θ2 axis is on the left); the wheel is handled below, a notch a level
   const map = L.map('map', {
-    crs, minZoom: 0, maxZoom: cfg.max_zoom.float64, zoomSnap: 1, attributionControl: false,
-    maxBounds: world.pad(0.25), maxBoundsViscosity: 0.8, fadeAnimation: false,
+    crs, minZoom: 0, maxZoom: cfg.max_zoom.float64, zoomSnap: 1, attributionControl: false, zoomControl: false,
+    scrollWheelZoom: false, maxBounds: world.pad(0.25), maxBoundsViscosity: 0.8, fadeAnimation: false,
   });
+  L.control.zoom({ position: 'topright' }).addTo(map);
   const c = (url.get('c') || '').split(',').map(Number);
   if (c.length === 2 && c.every(Number.isFinite) && url.has('z')) {
     map.setView([c[1], c[0]], Math.max(0, Math.min(cfg.max_zoom.float64, parseInt(url.get('z'), 10) || 0)));
   } else {
     map.fitBounds(world);
   }
+
 
   // ---- progress: every tile fetch (coarse and full pass) counts ------------------------------
   const prog = { total: 0, done: 0, coarse: 0, coarseDone: 0, hideTimer: 0, t0: 0 };
@@ -155,19 +252,51 @@
     },
   });
 
+
+  // ---- applying a parameter set --------------------------------------------------------------
+  // `shown` is the query of the layer on the map (what the readout, the copy and fit buttons and a
+  // click use); after an error it stays, and the page says which of its parameters are still shown.
   let layer = null;
   let legendInfo = null;
+  let shown = null;
+  let scaleSource = 'plane';   // where lo/hi come from: 'plane' (fitted to it), 'view' (fit to view), 'hand'
+  let fitInfo = null;
+  function markBad(key) {
+    for (const el of form.querySelectorAll('.bad')) el.classList.remove('bad');
+    const el = form.elements[key];
+    if (el && el.classList) el.classList.add('bad');
+  }
+  function staleText(q) {      // the parameters the map still shows that differ from the form's
+    const out = [];
+    for (const k of LAYER_KEYS.concat(['lo', 'hi'])) {
+      const a = shown.get(k) || '', b = q.get(k) || '';
+      if (a !== b) out.push(`${k} ${a === '' ? (k === 'lo' || k === 'hi' ? 'fitted' : 'default') : a}`);
+    }
+    return out.join(', ');
+  }
   async function applyParams() {
     showKindFields();
     say('');
+    const q = formQuery();
+    let r, body;
+    try { r = await fetch('/api/scale?' + q); body = await r.json(); } catch (e) { body = { error: String(e.message) }; }
+    if (!r || !r.ok) {
+      markBad(String(body.error).split(':')[0]);
+      if (shown) {
+        const stale = staleText(q);
+        say(`${body.error}\nThe map still shows the last parameters that worked` + (stale ? `: ${stale}.` : '.'));
+      } else {
+        if (layer) { map.removeLayer(layer); layer = null; }
+        say(`${body.error}\nNothing is shown until the parameters are valid.`);
+      }
+      return;
+    }
+    markBad('');
     closePendulum();
-    const q = layerQuery(true);
-    const r = await fetch('/api/scale?' + q);
-    const body = await r.json();
-    if (!r.ok) { say(body.error); return; }
     legendInfo = body;
     drawLegend(body);
     map.setMaxZoom(body.max_zoom);
+    shown = new URLSearchParams(q);
     // the tiles carry the legend's scale, so every tile is coloured as the legend says
     if (body.scale !== 'categorical') { q.set('lo', String(body.lo)); q.set('hi', String(body.hi)); }
     if (layer) map.removeLayer(layer);
@@ -176,35 +305,90 @@
     layer.on('tileunload', (e) => { if (e.tile._dpAbort) e.tile._dpAbort.abort(); });
     layer.addTo(map);
     saveUrl();
+    drawAxes();
+    readout();
   }
   form.addEventListener('change', (e) => {
-    if (e.target.name === 'map') {
+    const name = e.target.name;
+    if (e.target.dataset.angle) {          // a fixed angle's slider or number
+      const angles = fixedAngles();
+      angles[e.target.dataset.angle] = Number(e.target.value);
+      writeFixed(angles);
+      buildLinks();
+    } else if (name === 'plane-x' || name === 'plane-y') {
+      const angles = fixedAngles();
+      const p = [Number(form.elements['plane-x'].value), Number(form.elements['plane-y'].value)];
+      if (p[0] === p[1]) p[name === 'plane-x' ? 1 : 0] = plane()[name === 'plane-x' ? 0 : 1];
+      form.elements.plane.value = p.join(',');
+      const keep = {};
+      for (let i = 1; i <= nLinks(); i++) if (!p.includes(i)) keep[i] = angles[i] || 0;
+      writeFixed(keep);
+      buildLinks();
+    } else if (name === 'model') {
+      form.elements.plane.value = '1,2'; form.elements.fixed.value = '';
+      buildLinks();
+    } else if (name === 'map') {
       form.elements.cmap.value = cfg.maps[e.target.value].colormap || form.elements.cmap.value;
       form.elements.lo.value = form.elements.hi.value = '';
+      scaleSource = 'plane';
+    } else if (name === 'lo' || name === 'hi') {
+      scaleSource = form.elements.lo.value.trim() === '' && form.elements.hi.value.trim() === '' ? 'plane' : 'hand';
     }
     applyParams();
   });
   form.addEventListener('submit', (e) => { e.preventDefault(); applyParams(); });
 
   function saveUrl() {
-    const q = layerQuery(true);
+    if (!shown) return;
+    const q = new URLSearchParams(shown);
     const ctr = map.getCenter();
     q.set('c', `${ctr.lng},${ctr.lat}`);
     q.set('z', String(map.getZoom()));
     history.replaceState(null, '', '?' + q.toString());
   }
-  map.on('moveend zoomend', () => { saveUrl(); showZoom(); });
+  map.on('moveend zoomend', () => { saveUrl(); showZoom(); readout(); });
+  map.on('move zoom resize viewreset', () => drawAxes());
 
   // ---- legend ----------------------------------------------------------------------------------
   function fmt(v) {
     if (v === null || v === undefined) return '–';
     const a = Math.abs(v);
-    return (a !== 0 && (a < 1e-3 || a >= 1e5)) ? v.toExponential(2) : String(Number(v.toPrecision(4)));
+    return (a !== 0 && (a < 1e-3 || a >= 1e5)) ? v.toExponential(3) : String(Number(v.toPrecision(4)));
   }
   function rgb(c) { return `rgb(${c[0]},${c[1]},${c[2]})`; }
+  // the legend's ticks: nice numbers inside [lo, hi] (decades on a log scale, with 2 and 5 between
+  // them when the range holds few decades; nice linear steps when it holds less than a factor of 10)
+  function legendTicks(lg) {
+    const span = 4;   // about this many ticks
+    if (lg.scale === 'log') {
+      const a = Math.log10(lg.lo), b = Math.log10(lg.hi);
+      let marks = [];
+      const every = Math.max(1, Math.ceil((b - a) / (span + 1)));
+      for (let e = Math.ceil(a - 1e-9); e <= Math.floor(b + 1e-9); e += 1) {
+        if (e % every === 0) marks.push({ v: Math.pow(10, e), text: tickText(Math.pow(10, e), Math.pow(10, e)) });
+      }
+      if (marks.length < 3) {
+        const more = [];
+        for (let e = Math.floor(a) ; e <= Math.ceil(b); e++) {
+          for (const m of [1, 2, 5]) {
+            const v = m * Math.pow(10, e);
+            if (v >= lg.lo * (1 - 1e-9) && v <= lg.hi * (1 + 1e-9)) more.push({ v, text: tickText(v, Math.pow(10, e)) });
+          }
+        }
+        if (more.length >= 3) marks = more;
+      }
+      if (marks.length < 3) {    // less than a factor of 10 or so: linear steps on the log bar
+        const step = niceStep((lg.hi - lg.lo) / span);
+        marks = ticksOf(lg.lo, lg.hi, step).map((v) => ({ v, text: tickText(v, step) }));
+      }
+      return marks;
+    }
+    const step = niceStep((lg.hi - lg.lo) / span);
+    return ticksOf(lg.lo, lg.hi, step).map((v) => ({ v, text: tickText(v, step) }));
+  }
   function drawLegend(lg) {
-    $('legend-title').textContent = lg.scale === 'categorical' ? lg.quantity : `${lg.quantity} [${lg.units}]` +
-      (lg.scale === 'log' ? ', log scale' : '');
+    $('legend-title').textContent = lg.scale === 'categorical' || !lg.units ? lg.quantity
+      : `${lg.quantity} [${typeUnit(lg.units)}]` + (lg.scale === 'log' ? ', log scale' : '');
     const cv = $('legend-bar'), ctx = cv.getContext('2d');
     const ticks = $('legend-ticks'), extra = $('legend-extra');
     ticks.textContent = ''; extra.textContent = '';
@@ -214,7 +398,7 @@
       for (const cat of lg.categories) {
         const d = document.createElement('div');
         d.innerHTML = `<span class="swatch" style="background:${rgb(cat.rgb)}"></span>`;
-        d.appendChild(document.createTextNode(cat.label));
+        d.appendChild(document.createTextNode(typeUnit(cat.label)));
         extra.appendChild(d);
       }
       return;
@@ -224,77 +408,203 @@
     const pos = (v) => lg.scale === 'log'
       ? (Math.log10(v) - Math.log10(lg.lo)) / (Math.log10(lg.hi) - Math.log10(lg.lo))
       : (v - lg.lo) / (lg.hi - lg.lo);
-    let inner = [];
-    if (lg.scale === 'log') {
-      for (let e = Math.ceil(Math.log10(lg.lo)); e <= Math.floor(Math.log10(lg.hi)); e++) inner.push(Math.pow(10, e));
-    } else {
-      inner = [lg.lo + (lg.hi - lg.lo) / 3, lg.lo + 2 * (lg.hi - lg.lo) / 3];
-    }
-    const marks = [lg.lo];
-    for (const v of inner) if (pos(v) - pos(marks[marks.length - 1]) > 0.2 && pos(v) < 0.8) marks.push(v);
-    marks.push(lg.hi);
-    for (const v of marks) {
+    let last = -1;
+    for (const m of legendTicks(lg)) {
+      const x = 256 * pos(m.v);
+      if (x - last < 6 * m.text.length + 4 && last >= 0) continue;   // no overprinting
       const s = document.createElement('span');
-      s.style.left = Math.min(236, Math.max(18, 256 * pos(v))) + 'px';
-      s.textContent = fmt(v);
+      s.style.left = x + 'px';
+      s.textContent = m.text;
+      s.dataset.value = String(m.v);
       ticks.appendChild(s);
+      last = x;
     }
     const d = document.createElement('div');
     d.innerHTML = `<span class="swatch" style="background:${rgb(lg.missing_rgb)}"></span>`;
-    d.appendChild(document.createTextNode(lg.missing_label + (lg.fitted ? '' : ' · scale set by hand')));
+    d.appendChild(document.createTextNode(typeUnit(lg.missing_label)));
     extra.appendChild(d);
+    const src = document.createElement('div');
+    src.id = 'legend-source';
+    src.textContent = `scale ${fmt(lg.lo)} to ${fmt(lg.hi)}: ` + (lg.fitted ? 'fitted to the whole plane'
+      : scaleSource === 'view' && fitInfo ? `fitted to the view (${fitInfo.percentiles[0]}–${fitInfo.percentiles[1]}th ` +
+        `percentile of ${fitInfo.pixels} pixels)` : 'set by hand');
+    extra.appendChild(src);
+  }
+
+  // ---- axes over the map: θ ticks on nice numbers that follow zoom and pan, and a scale bar ----
+  const axisNames = () => { const p = plane(); return [`θ${p[0]}`, `θ${p[1]}`]; };
+  let axesNow = { x: [], y: [] };
+  // the nice step whose labels (10 px monospace, about 6.1 px a character) do not touch
+  function axisStep(lo, hi, px, vertical) {
+    let step = niceStep((hi - lo) / Math.max(1, px / (vertical ? 45 : 80)));
+    for (let i = 0; i < 60; i++) {
+      const chars = Math.max(Math.abs(lo), Math.abs(hi)).toFixed(stepDecimals(step)).length + 1;
+      const need = vertical ? 22 : chars * 6.1 + 16;
+      if (step / (hi - lo) * px >= need) break;
+      step = niceStep(step * 1.5);
+    }
+    return step;
+  }
+  function drawAxes() {
+    const svg = $('axes');
+    const size = map.getSize(), b = map.getBounds();
+    const west = Math.max(b.getWest(), -W), east = Math.min(b.getEast(), W);
+    const south = Math.max(b.getSouth(), -W), north = Math.min(b.getNorth(), W);
+    const parts = [];
+    const names = axisNames();
+    const out = { x: [], y: [], names };
+    const text = (x, y, s, anchor, cls) =>
+      `<text x="${x.toFixed(1)}" y="${y.toFixed(1)}" text-anchor="${anchor}"${cls ? ` class="${cls}"` : ''}>${s}</text>`;
+    const tick = (x1, y1, x2, y2) => `<line class="halo" x1="${x1}" y1="${y1}" x2="${x2}" y2="${y2}"/>` +
+      `<line x1="${x1}" y1="${y1}" x2="${x2}" y2="${y2}"/>`;
+    if (east > west) {      // θ (x axis) along the bottom edge
+      const step = axisStep(west, east, size.x * (east - west) / (b.getEast() - b.getWest()), false);
+      out.stepX = step;
+      for (const v of ticksOf(west, east, step)) {
+        const x = map.latLngToContainerPoint([0, v]).x;
+        if (x < 78 || x > size.x - 8) continue;   // clear of the axis name in the corner
+        const label = tickText(v, step);
+        parts.push(tick(x, size.y, x, size.y - 6), text(x, size.y - 9, label, 'middle'));
+        out.x.push({ value: v, label, px: x });
+      }
+    }
+    if (north > south) {    // θ (y axis) along the left edge
+      const step = axisStep(south, north, size.y * (north - south) / (b.getNorth() - b.getSouth()), true);
+      out.stepY = step;
+      for (const v of ticksOf(south, north, step)) {
+        const y = map.latLngToContainerPoint([v, 0]).y;
+        if (y < 44 || y > size.y - 34) continue;
+        const label = tickText(v, step);
+        parts.push(tick(0, y, 6, y), text(9, y + 3.5, label, 'start'));
+        out.y.push({ value: v, label, px: y });
+      }
+    }
+    parts.push(text(6, size.y - 6, `${names[0]} (rad) →`, 'start', 'name'));
+    parts.push(text(6, 36, `↑ ${names[1]} (rad)`, 'start', 'name'));
+    svg.innerHTML = parts.join('');
+    axesNow = out;
+    // the scale bar: the longest nice length up to 120 px
+    const radPerPx = (b.getEast() - b.getWest()) / size.x;
+    const len = niceFloor(120 * radPerPx);
+    $('scalebar-bar').style.width = (len / radPerPx).toFixed(1) + 'px';
+    $('scalebar-text').textContent = `${tickText(len, len)} rad`;
+    $('scalebar').dataset.rad = String(len);
   }
 
   // ---- cursor readout --------------------------------------------------------------------------
   function ulp(x) { return Math.pow(2, Math.floor(Math.log2(Math.max(Math.abs(x), 1e-300))) - 52); }
-  function digits() {   // decimals that resolve a pixel of the current zoom
-    return Math.max(4, Math.min(17, Math.ceil(-Math.log10(2 * W / T / Math.pow(2, map.getZoom()))) + 2));
-  }
+  const pitch = () => 2 * W / (T * Math.pow(2, map.getZoom()));   // a full-resolution pixel, rad
+  // decimals that tell neighbouring pixels apart (10^-d ≤ the pixel), no more
+  function digits() { return Math.max(0, Math.ceil(-Math.log10(pitch()) - 1e-9)); }
   function showZoom() {
-    const px = 2 * W / (T * Math.pow(2, map.getZoom()));
+    const px = pitch();
     const ctr = map.getCenter();
     const ulps = px / ulp(Math.max(Math.abs(ctr.lat), Math.abs(ctr.lng)));
     $('r-zoom').textContent = String(map.getZoom());
     const el = $('r-px');
     el.textContent = `${px.toExponential(2)} rad` + (ulps < 1e6 ? ` (${ulps.toFixed(0)} ulp)` : '');
     el.className = ulps < 64 ? 'warn' : '';
+    const names = axisNames();
+    $('r-n1').textContent = names[0]; $('r-n2').textContent = names[1];
   }
   showZoom();
-  let probeCtl = null, probeTimer = 0, lastMove = null;
-  map.on('mousemove', (e) => {
-    lastMove = e.latlng;
-    const n = digits();
-    $('r-t1').textContent = e.latlng.lng.toFixed(n);
-    $('r-t2').textContent = e.latlng.lat.toFixed(n);
-    if (!probeTimer) probeTimer = setTimeout(probe, 120);
-  });
+  // the readout follows the point under the cursor (a container point): it is redrawn when the map
+  // moves or zooms under a still cursor, and asked again while its tile's full pass is still to come
+  let probeCtl = null, probeTimer = 0, cursor = null, hovering = false;
+  map.on('mousemove', (e) => { cursor = e.containerPoint; hovering = true; readout(); });
+  map.on('mouseout', () => { hovering = false; });
+  function readout() {
+    if (!cursor) return;
+    const ll = map.containerPointToLatLng(cursor), n = digits();
+    $('r-t1').textContent = ll.lng.toFixed(n);
+    $('r-t2').textContent = ll.lat.toFixed(n);
+    clearTimeout(probeTimer);
+    probeTimer = setTimeout(probe, 120);
+  }
   async function probe() {
     probeTimer = 0;
-    if (!lastMove || !legendInfo) return;
+    if (!cursor || !legendInfo || !shown) return;
     if (probeCtl) probeCtl.abort();
     probeCtl = new AbortController();
-    const q = layerQuery(false);
+    const ll = map.containerPointToLatLng(cursor);
+    const q = new URLSearchParams(shown);
+    q.delete('lo'); q.delete('hi');
     q.set('z', String(map.getZoom()));
-    q.set('theta1', String(Math.max(-W, Math.min(W, lastMove.lng))));
-    q.set('theta2', String(Math.max(-W, Math.min(W, lastMove.lat))));
+    q.set('theta1', String(Math.max(-W, Math.min(W, ll.lng))));
+    q.set('theta2', String(Math.max(-W, Math.min(W, ll.lat))));
     try {
       const r = await fetch('/api/probe?' + q, { signal: probeCtl.signal });
       const b = await r.json();
       if (!r.ok) return;
+      const units = typeUnit(b.units);
       $('r-val').textContent = b.res === null ? 'not computed yet'
-        : (b.value === null ? legendInfo.missing_label : `${fmt(b.value)} ${b.units}`) + (b.res !== T ? ' (coarse)' : '');
+        : (b.value === null ? typeUnit(legendInfo.missing_label) : `${fmt(b.value)} ${units}`) + (b.res !== T ? ' (coarse)' : '');
+      if ((b.res === null || b.res !== T) && hovering) probeTimer = setTimeout(probe, 700);   // until its full pass lands
     } catch (e) { /* aborted by the next move */ }
   }
+
+  // ---- the wheel: one notch, one zoom level, about the cursor ------------------------------------
+  // (Leaflet's own wheel zoom turns a 100-pixel notch into 1.7 levels, rounded to 2 with zoomSnap 1)
+  const wheel = { acc: 0, pending: 0, point: null };
+  function wheelStep() {
+    if (!wheel.pending || map._animatingZoom) return;
+    const d = Math.sign(wheel.pending);
+    wheel.pending -= d;
+    const z = Math.max(map.getMinZoom(), Math.min(map.getMaxZoom(), map.getZoom() + d));
+    if (z === map.getZoom()) { wheel.pending = 0; return; }
+    map.setZoomAround(wheel.point, z);
+  }
+  map.on('zoomend', () => setTimeout(wheelStep, 0));
+  map.getContainer().addEventListener('wheel', (e) => {
+    e.preventDefault();
+    const px = e.deltaY * (e.deltaMode === 1 ? 40 : e.deltaMode === 2 ? 800 : 1);
+    let dir = 0;
+    if (Math.abs(px) >= 40) { wheel.acc = 0; dir = -Math.sign(px); }         // a mouse wheel's notch
+    else { wheel.acc += px; if (Math.abs(wheel.acc) >= 100) { dir = -Math.sign(wheel.acc); wheel.acc = 0; } }   // a touchpad
+    if (!dir) return;
+    wheel.point = map.mouseEventToContainerPoint(e);
+    wheel.pending += dir;
+    wheelStep();
+  }, { passive: false });
+
+  // ---- the view's window, for the copy and fit buttons ------------------------------------------
+  function viewQuery() {
+    const b = map.getBounds();
+    const q = new URLSearchParams(shown);
+    q.delete('lo'); q.delete('hi');
+    q.set('z', String(map.getZoom()));
+    q.set('c1', String((b.getWest() + b.getEast()) / 2)); q.set('s1', String((b.getEast() - b.getWest()) / 2));
+    q.set('c2', String((b.getSouth() + b.getNorth()) / 2)); q.set('s2', String((b.getNorth() - b.getSouth()) / 2));
+    return q;
+  }
+
+  // ---- colour scale fitted to the view: lo/hi from the values of the tiles it shows ------------
+  $('fit').addEventListener('click', async () => {
+    if (!shown) return;
+    const r = await fetch('/api/fit?' + viewQuery());
+    const body = await r.json();
+    if (!r.ok) { say(body.error); return; }
+    form.elements.lo.value = String(body.lo); form.elements.hi.value = String(body.hi);
+    scaleSource = 'view'; fitInfo = body;
+    await applyParams();
+    if (body.tiles.coarse || body.tiles.missing) {
+      say(`scale fitted to the view's tiles so far (${body.tiles.full} full, ${body.tiles.coarse} coarse, ` +
+          `${body.tiles.missing} not computed yet)`, true);
+      setTimeout(() => say(''), 4000);
+    }
+  });
+  $('fit-plane').addEventListener('click', () => {
+    form.elements.lo.value = form.elements.hi.value = '';
+    scaleSource = 'plane'; fitInfo = null;
+    applyParams();
+  });
 
   // ---- copy the dpwarp flipmap command of the view ----------------------------------------------
   // the server writes it: the square of full-resolution pixels of this zoom that covers the view,
   // the scale the tiles are drawn with, an --out named after the view
   $('copy').addEventListener('click', async () => {
-    const b = map.getBounds();
-    const q = layerQuery(false);
-    q.set('z', String(map.getZoom()));
-    q.set('c1', String((b.getWest() + b.getEast()) / 2)); q.set('s1', String((b.getEast() - b.getWest()) / 2));
-    q.set('c2', String((b.getSouth() + b.getNorth()) / 2)); q.set('s2', String((b.getNorth() - b.getSouth()) / 2));
+    if (!shown) return;
+    const q = viewQuery();
     if (legendInfo && legendInfo.scale !== 'categorical') {
       q.set('lo', String(legendInfo.lo)); q.set('hi', String(legendInfo.hi));
     }
@@ -309,24 +619,72 @@
   });
 
   // ---- click: animate a pendulum and its twin --------------------------------------------------
-  const pend = { data: null, i: 0, playing: true, raf: 0, last: 0, speed: 1 };
-  function closePendulum() { $('pendulum').hidden = true; cancelAnimationFrame(pend.raf); pend.data = null; }
+  // The panel: dragged by its header, resized by its corner grip; by default about a fifth of the map.
+  const panel = $('pendulum');
+  const pend = { data: null, i: 0, playing: true, raf: 0, last: 0, speed: 1, sized: false };
+  const CANVASES = ['pend-anim', 'plot-angles', 'plot-energy', 'plot-sep'];
+  function closePendulum() { panel.hidden = true; cancelAnimationFrame(pend.raf); pend.data = null; }
+  function defaultPanelSize() {
+    const m = $('map').getBoundingClientRect();
+    const w = Math.round(Math.max(150, Math.min(340, Math.sqrt(0.2 * m.width * m.height / 1.6))));
+    return [w, Math.round(Math.min(m.height - 40, 1.6 * w))];
+  }
+  function layoutPanel() {   // the canvases share the panel: the animation 34 %, each plot 22 %
+    const head = $('pend-head').offsetHeight + 2;
+    const w = panel.clientWidth - 8, h = Math.max(120, panel.clientHeight - 8 - head);
+    const heights = [0.34, 0.22, 0.22, 0.22].map((f) => Math.floor(f * h));
+    const dpr = window.devicePixelRatio || 1;
+    CANVASES.forEach((id, k) => {
+      const cv = $(id);
+      cv.style.width = w + 'px'; cv.style.height = heights[k] + 'px';
+      cv.width = Math.round(w * dpr); cv.height = Math.round(heights[k] * dpr);
+    });
+    if (pend.data) drawPendulum();
+  }
+  function dragger(el, onMove) {     // pointer drags on el call onMove(dx, dy, start)
+    el.addEventListener('pointerdown', (e) => {
+      if (e.target.closest('button')) return;
+      e.preventDefault();
+      const main = panel.parentElement.getBoundingClientRect(), r = panel.getBoundingClientRect();
+      const start = { x: e.clientX, y: e.clientY, left: r.left - main.left, top: r.top - main.top,
+        w: r.width, h: r.height, mw: main.width, mh: main.height };
+      el.setPointerCapture(e.pointerId);
+      const move = (ev) => onMove(ev.clientX - start.x, ev.clientY - start.y, start);
+      const up = () => { el.removeEventListener('pointermove', move); el.removeEventListener('pointerup', up); };
+      el.addEventListener('pointermove', move);
+      el.addEventListener('pointerup', up);
+    });
+  }
+  dragger($('pend-head'), (dx, dy, s) => {
+    panel.style.right = 'auto';
+    panel.style.left = Math.max(0, Math.min(s.mw - 60, s.left + dx)) + 'px';
+    panel.style.top = Math.max(0, Math.min(s.mh - 30, s.top + dy)) + 'px';
+  });
+  dragger($('pend-grip'), (dx, dy, s) => {
+    panel.style.right = 'auto'; panel.style.left = s.left + 'px';
+    panel.style.width = Math.max(150, Math.min(s.mw - s.left, s.w + dx)) + 'px';
+    panel.style.height = Math.max(200, Math.min(s.mh - s.top, s.h + dy)) + 'px';
+    layoutPanel();
+  });
   $('pend-close').addEventListener('click', closePendulum);
   $('pend-play').addEventListener('click', () => {
     pend.playing = !pend.playing;
     $('pend-play').textContent = pend.playing ? 'pause' : 'play';
     if (pend.playing && pend.i >= pend.data.t.length - 1) pend.i = 0;
   });
-  for (const id of ['plot-angles', 'plot-energy', 'plot-sep']) {
-    $(id).addEventListener('click', (e) => {
-      if (!pend.data) return;
-      const t = (e.offsetX - 34) / (340 - 40) * pend.data.t[pend.data.t.length - 1];
-      pend.i = Math.max(0, Math.min(pend.data.t.length - 1, Math.round(t / (pend.data.t[1] - pend.data.t[0]))));
+  for (const id of CANVASES.slice(1)) {
+    $(id).addEventListener('click', (e) => {        // seek: the plot's own time axis
+      const d = pend.data, ax = $(id)._axis;
+      if (!d || !ax) return;
+      const t = (e.offsetX - ax.left) / ax.width * ax.tmax;
+      pend.i = Math.max(0, Math.min(d.t.length - 1, Math.round(t / (d.t[1] - d.t[0]))));
       drawPendulum();
     });
   }
   map.on('click', async (e) => {
-    const q = layerQuery(false);
+    if (!shown) return;
+    const q = new URLSearchParams(shown);
+    q.delete('lo'); q.delete('hi');
     q.set('z', String(map.getZoom()));
     q.set('theta1', String(Math.max(-W, Math.min(W, e.latlng.lng))));
     q.set('theta2', String(Math.max(-W, Math.min(W, e.latlng.lat))));
@@ -360,7 +718,13 @@
     pend.speed = d.t[d.t.length - 1] / 20;   // the whole run in about 20 s
     $('pend-play').textContent = 'pause';
     $('pend-title').textContent = `θ1 ${d.theta1.toPrecision(8)}, θ2 ${d.theta2.toPrecision(8)}; twin +${d.delta0.toExponential(0)} rad`;
-    $('pendulum').hidden = false;
+    panel.hidden = false;
+    if (!pend.sized) {
+      const [w, h] = defaultPanelSize();
+      panel.style.width = w + 'px'; panel.style.height = h + 'px';
+      pend.sized = true;
+    }
+    layoutPanel();
     cancelAnimationFrame(pend.raf);
     pend.raf = requestAnimationFrame(tick);
   });
@@ -379,12 +743,18 @@
     pend.raf = requestAnimationFrame(tick);
   }
 
+  // a canvas drawn in CSS pixels (its backing store holds devicePixelRatio times more)
+  function context(cv) {
+    const ctx = cv.getContext('2d'), dpr = cv.width / (parseFloat(cv.style.width) || cv.width);
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    return [ctx, cv.width / dpr, cv.height / dpr];
+  }
   function drawPendulum() {
     const d = pend.data, i = pend.i;
-    const cv = $('pend-anim'), ctx = cv.getContext('2d');
-    ctx.fillStyle = '#0c0c10'; ctx.fillRect(0, 0, cv.width, cv.height);
+    const [ctx, cw, ch] = context($('pend-anim'));
+    ctx.fillStyle = '#0c0c10'; ctx.fillRect(0, 0, cw, ch);
     const l1 = d.lengths[0], l2 = d.lengths[1];
-    const s = (cv.height / 2 - 8) / (l1 + l2), ox = cv.width / 2, oy = cv.height / 2;
+    const s = (ch / 2 - 8) / (l1 + l2), ox = cw / 2, oy = ch / 2;
     const pos = (y) => {
       const x1 = ox + s * l1 * Math.sin(y[0]), y1 = oy + s * l1 * Math.cos(y[0]);
       return [x1, y1, x1 + s * l2 * Math.sin(y[1]), y1 + s * l2 * Math.cos(y[1])];
@@ -408,35 +778,38 @@
       for (const [x, y] of [[p[0], p[1]], [p[2], p[3]]]) { ctx.beginPath(); ctx.arc(x, y, 4, 0, 7); ctx.fill(); }
     }
     ctx.fillStyle = '#888'; ctx.beginPath(); ctx.arc(ox, oy, 3, 0, 7); ctx.fill();
-    ctx.fillStyle = '#ddd'; ctx.font = '11px sans-serif';
-    ctx.fillText(`t = ${d.t[i].toFixed(2)} ${d.time_unit}`, 6, 14);
+    ctx.fillStyle = '#ddd'; ctx.font = '11px sans-serif'; ctx.textAlign = 'left';
+    const unit = typeUnit(d.time_unit);
+    ctx.fillText(`t = ${d.t[i].toFixed(2)} ${unit}`, 6, 14);
     ctx.fillStyle = '#ffb347'; ctx.fillText('start', 6, 28);
     ctx.fillStyle = '#4fc3f7'; ctx.fillText('twin', 40, 28);
 
     const t = d.t, tc = t[i];
-    const flips = d.flip_time.map((f, k) => f === null ? null : { x: f, color: runs[k][1], label: `flip ${f.toFixed(2)}` });
+    const flips = d.flip_time.map((f, k) => f === null ? null
+      : { x: f, color: runs[k][1], label: `${k ? 'twin' : 'start'} flips ${f.toFixed(2)}` });
     plot($('plot-angles'), {
-      title: 'angles θ1, θ2 (rad); flip = first |θ| = π',
+      title: 'angles: solid θ1, dashed θ2; flip = first |θ| = π', ylabel: 'θ (rad)', unit,
       series: [[t, d.a.map((y) => y[0]), '#ffb347', []], [t, d.a.map((y) => y[1]), '#ffb347', [4, 3]],
         [t, d.b.map((y) => y[0]), '#4fc3f7', []], [t, d.b.map((y) => y[1]), '#4fc3f7', [4, 3]]],
       hlines: [Math.PI, -Math.PI], vlines: flips.filter(Boolean), cursor: tc,
     });
     plot($('plot-energy'), {
-      title: 'energy error |E − E0| / (max V − min V)', log: true,
+      title: 'energy error |E − E₀| / (max V − min V)', ylabel: 'ΔE', log: true, unit,
       series: [[t, d.energy_error[0], '#ffb347', []], [t, d.energy_error[1], '#4fc3f7', []]], cursor: tc,
     });
     plot($('plot-sep'), {
-      title: `twins' separation in (θ1, θ2), rad; tol ${d.tol}`, log: true,
+      title: `twins' separation in (θ1, θ2); tol ${d.tol} rad`, ylabel: 'Δθ (rad)', log: true, unit, xlabel: true,
       series: [[t, d.separation, '#e0e0e0', []]], hlines: [d.tol],
       vlines: d.horizon === null ? [] : [{ x: d.horizon, color: '#ff6e6e', label: `horizon ${d.horizon.toFixed(2)}` }],
       cursor: tc,
     });
   }
 
-  // A small line plot: x = time, y linear or log10 (non-positive and missing values skipped).
+  // A small line plot: x = time (ticks on nice numbers, in the run's time unit), y linear or log10
+  // (decade ticks; non-positive and missing values skipped), the quantity written along the y axis.
   function plot(cv, o) {
-    const ctx = cv.getContext('2d'), w = cv.width, h = cv.height;
-    const L0 = 34, R0 = 6, T0 = 14, B0 = 14;
+    const [ctx, w, h] = context(cv);
+    const L0 = 40, R0 = 6, T0 = 13, B0 = o.xlabel ? 24 : 13;
     ctx.fillStyle = '#0c0c10'; ctx.fillRect(0, 0, w, h);
     const f = (v) => (v === null || !Number.isFinite(v) || (o.log && v <= 0)) ? null : (o.log ? Math.log10(v) : v);
     let lo = Infinity, hi = -Infinity, tmax = 0;
@@ -446,19 +819,45 @@
     }
     for (const v of o.hlines || []) { const u = f(v); if (u !== null) { lo = Math.min(lo, u); hi = Math.max(hi, u); } }
     if (!(hi > lo)) { hi = lo + 1; if (!Number.isFinite(lo)) { lo = 0; hi = 1; } }
-    const X = (x) => L0 + (w - L0 - R0) * x / (tmax || 1);
-    const Y = (u) => h - B0 - (h - T0 - B0) * (u - lo) / (hi - lo);
-    ctx.strokeStyle = '#444'; ctx.lineWidth = 1; ctx.strokeRect(L0, T0, w - L0 - R0, h - T0 - B0);
-    ctx.fillStyle = '#aaa'; ctx.font = '10px sans-serif';
-    ctx.fillText(o.title, L0, 10);
-    const lab = (u) => o.log ? `1e${u.toFixed(0)}` : u.toFixed(1);
-    ctx.fillText(lab(hi), 2, T0 + 8); ctx.fillText(lab(lo), 2, h - B0);
-    ctx.fillText('0', L0 - 3, h - 3); ctx.fillText(tmax.toFixed(0), w - R0 - 18, h - 3);
+    const pw = w - L0 - R0, ph = h - T0 - B0;
+    const X = (x) => L0 + pw * x / (tmax || 1);
+    const Y = (u) => h - B0 - ph * (u - lo) / (hi - lo);
+    cv._axis = { left: L0, width: pw, tmax: tmax || 1 };
+    ctx.strokeStyle = '#444'; ctx.lineWidth = 1; ctx.strokeRect(L0, T0, pw, ph);
+    ctx.font = '9px sans-serif'; ctx.fillStyle = '#aaa'; ctx.textAlign = 'left';
+    ctx.fillText(o.title, L0, 9);
+    // time ticks
+    const tstep = niceStep((tmax || 1) / Math.max(2, pw / 42));
+    ctx.textAlign = 'center';
+    for (const v of ticksOf(0, tmax || 1, tstep)) {
+      ctx.strokeStyle = '#666'; ctx.beginPath(); ctx.moveTo(X(v), h - B0); ctx.lineTo(X(v), h - B0 + 3); ctx.stroke();
+      ctx.fillStyle = '#aaa'; ctx.fillText(tickText(v, tstep), X(v), h - B0 + 11);
+    }
+    if (o.xlabel) { ctx.textAlign = 'right'; ctx.fillText(`t (${o.unit})`, w - R0, h - 2); }
+    // y ticks
+    ctx.textAlign = 'right';
+    let yt;
+    if (o.log) {
+      const every = Math.max(1, Math.ceil((hi - lo) / Math.max(1, ph / 14)));
+      yt = [];
+      for (let e = Math.ceil(lo); e <= Math.floor(hi); e++) if (e % every === 0) yt.push([e, `1e${e}`]);
+    } else {
+      const st = niceStep((hi - lo) / Math.max(1, ph / 16));
+      yt = ticksOf(lo, hi, st).map((v) => [v, tickText(v, st)]);
+    }
+    cv._ticks = { t: ticksOf(0, tmax || 1, tstep), tstep, y: yt.map(([u, s]) => s) };
+    for (const [u, s] of yt) {
+      ctx.strokeStyle = '#666'; ctx.beginPath(); ctx.moveTo(L0 - 3, Y(u)); ctx.lineTo(L0, Y(u)); ctx.stroke();
+      ctx.fillStyle = '#aaa'; ctx.fillText(s, L0 - 4, Y(u) + 3);
+    }
+    ctx.save(); ctx.translate(9, T0 + ph / 2); ctx.rotate(-Math.PI / 2); ctx.textAlign = 'center';
+    ctx.fillText(o.ylabel, 0, 0); ctx.restore();
     for (const v of o.hlines || []) {
       const u = f(v); if (u === null) continue;
       ctx.strokeStyle = '#777'; ctx.setLineDash([2, 3]); ctx.beginPath(); ctx.moveTo(L0, Y(u)); ctx.lineTo(w - R0, Y(u)); ctx.stroke();
     }
     ctx.setLineDash([]);
+    ctx.save(); ctx.beginPath(); ctx.rect(L0, T0, pw, ph); ctx.clip();
     for (const [xs, ys, color, dash] of o.series) {
       ctx.strokeStyle = color; ctx.setLineDash(dash); ctx.beginPath();
       let pen = false;
@@ -469,17 +868,34 @@
       }
       ctx.stroke();
     }
+    ctx.restore();
     ctx.setLineDash([]);
+    // vertical marks (flips, horizon), each label on a row of its own where it would touch another
+    ctx.font = '9px sans-serif';
+    const placed = [];
     for (const v of o.vlines || []) {
       ctx.strokeStyle = v.color; ctx.beginPath(); ctx.moveTo(X(v.x), T0); ctx.lineTo(X(v.x), h - B0); ctx.stroke();
-      ctx.fillStyle = v.color; ctx.fillText(v.label, Math.min(X(v.x) + 2, w - 70), T0 + 20);
+      const tw = ctx.measureText(v.label).width;
+      const right = X(v.x) + 2 + tw <= w - R0;
+      const x0 = right ? X(v.x) + 2 : X(v.x) - 2 - tw;
+      let row = 0;
+      while (placed.some((p) => p.row === row && x0 < p.x1 + 3 && x0 + tw > p.x0 - 3)) row++;
+      placed.push({ row, x0, x1: x0 + tw });
+      ctx.fillStyle = v.color; ctx.textAlign = 'left';
+      ctx.fillText(v.label, x0, T0 + 10 + 10 * row);
+      v.box = { x0, x1: x0 + tw, row };
     }
+    cv._labels = (o.vlines || []).map((v) => ({ label: v.label, ...v.box }));
     ctx.strokeStyle = '#fff'; ctx.globalAlpha = 0.6; ctx.beginPath();
     ctx.moveTo(X(o.cursor), T0); ctx.lineTo(X(o.cursor), h - B0); ctx.stroke(); ctx.globalAlpha = 1;
   }
 
-  window.dpExplore = { map, config: cfg, layer: () => layer, legend: () => legendInfo, pendulum: () => pend.data };
+  window.addEventListener('resize', () => drawAxes());
+  window.dpExplore = { map, config: cfg, layer: () => layer, legend: () => legendInfo, pendulum: () => pend.data,
+    axes: () => axesNow, shown: () => (shown ? shown.toString() : null),
+    plotLabels: (id) => $(id)._labels || [], plotTicks: (id) => $(id)._ticks || null };
   await applyParams();
+  drawAxes();
 })().catch((e) => {
   document.getElementById('message').textContent = 'the explorer failed to start: ' + e.message;
   throw e;
