@@ -113,7 +113,8 @@ class Layer:
 
     def compute_key(self) -> tuple:
         """What the map values depend on (the colour map does not enter)."""
-        return (self.kind, tuple(sorted(self.params.to_dict().items())), tuple(sorted(self.options.to_dict().items())))
+        return (self.kind, tuple(sorted((k, _hashable(v)) for k, v in self.params.to_dict().items())),
+                tuple(sorted(self.options.to_dict().items())))
 
     def tile_params(self, z: int, x: int, y: int, res: int) -> RunParams:
         """The RunParams of tile ``(z, x, y)`` at ``res``² pixels (see the module docstring)."""
@@ -148,6 +149,12 @@ class Layer:
             v = getattr(own, name)
             args.append(f"{flag_of(name)}={_num(v) if isinstance(v, float) else v}")
         return args
+
+
+def _hashable(v):
+    """A value of ``RunParams.to_dict`` as a key part (its lists of masses, lengths, plane and fixed
+    angles as tuples)."""
+    return tuple(_hashable(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 
 def _num(v: float) -> str:
