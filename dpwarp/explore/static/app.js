@@ -274,12 +274,14 @@
     }
     return out.join(', ');
   }
+  let applying = 0;   // the latest call: an earlier one whose legend comes back later is dropped
   async function applyParams() {
     showKindFields();
     say('');
-    const q = formQuery();
+    const q = formQuery(), mine = ++applying;
     let r, body;
     try { r = await fetch('/api/scale?' + q); body = await r.json(); } catch (e) { body = { error: String(e.message) }; }
+    if (mine !== applying) return;
     if (!r || !r.ok) {
       markBad(String(body.error).split(':')[0]);
       if (shown) {
@@ -485,7 +487,7 @@
     axesNow = out;
     // the scale bar: the longest nice length up to 120 px
     const radPerPx = (b.getEast() - b.getWest()) / size.x;
-    const len = niceFloor(120 * radPerPx);
+    const len = niceFloor(Math.min(120 * radPerPx, 2 * W));   // never longer than the plane
     $('scalebar-bar').style.width = (len / radPerPx).toFixed(1) + 'px';
     $('scalebar-text').textContent = `${tickText(len, len)} rad`;
     $('scalebar').dataset.rad = String(len);
@@ -842,7 +844,8 @@
       yt = [];
       for (let e = Math.ceil(lo); e <= Math.floor(hi); e++) if (e % every === 0) yt.push([e, `1e${e}`]);
     } else {
-      const st = niceStep((hi - lo) / Math.max(1, ph / 16));
+      let st = niceStep((hi - lo) / Math.max(2, ph / 16));
+      while (ticksOf(lo, hi, st).length < 2) st = niceFloor(st * 0.45);   // two ticks at least
       yt = ticksOf(lo, hi, st).map((v) => [v, tickText(v, st)]);
     }
     cv._ticks = { t: ticksOf(0, tmax || 1, tstep), tstep, y: yt.map(([u, s]) => s) };
