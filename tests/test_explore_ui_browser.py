@@ -5,7 +5,8 @@ lo without a hi, nice legend ticks, the pendulum panel (time axis, flip labels a
 resized), the solver, velocity, rendering and map-option controls reaching the server, the error
 that says which parameters the map still shows, and a system of three links with its fixed angle.
 
-Kept to seconds of CPU: 64-pixel tiles, t_max = 4 √(l/g), kernel variants the suite builds anyway."""
+Kept to seconds of CPU: 64-pixel tiles, t_max = 2 or 4 √(l/g), small viewports, kernel variants
+the suite builds anyway."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from dpwarp.explore.view import WORLD_HALF, Limits, parse_layer  # noqa: E402
 from dpwarp.kernels.solvers import SOLVERS  # noqa: E402
 
 TILE = 64
-START = "?map=flip&t_max=4&c=2.1,0.8&z=3"
+START = "?map=flip&t_max=2&c=2.1,0.8&z=3"
 
 _SETTLED = f"""() => {{
   const m = window.dpExplore && window.dpExplore.map, lay = m && window.dpExplore.layer();
@@ -128,7 +129,7 @@ def test_axes_follow_a_wheel_zoom_and_the_readout_digits_match_it(st, browser_pa
     # and its value is the full pass's, asked again once it landed (no mouse move)
     page.wait_for_function("!/coarse|not computed/.test(document.getElementById('r-val').textContent)", timeout=60_000)
     # a deep zoom: tick labels with the digits of a window of 1e-8 rad, still at their values
-    page.goto(st.url + "?map=flip&t_max=4&c=2.0000000123,0.7000000456&z=28")
+    page.goto(st.url + "?map=flip&t_max=2&c=2.0000000123,0.7000000456&z=28")
     page.wait_for_function("dpExplore.axes().x.length >= 2 && dpExplore.map.getZoom() === 28", timeout=60_000)
     ax, v = _check_axes(page)
     assert ax["stepX"] < 1e-7 and len({t["label"] for t in ax["x"]}) == len(ax["x"])
@@ -157,7 +158,7 @@ def _visible_values(st, layer, z, v):
 
 def test_fit_to_view_sets_the_scale_to_the_visible_values_and_the_command_carries_it(st, browser_page):
     page = browser_page
-    _open(page, st, "?map=flip&t_max=4&c=1.9,1.1&z=5", size=(640, 420))
+    _open(page, st, "?map=flip&t_max=2&c=-1.5,2.6&z=5", size=(640, 420))
     plane = page.evaluate("dpExplore.legend()")
     assert plane["fitted"] is True
     page.click("#fit")
@@ -170,7 +171,7 @@ def test_fit_to_view_sets_the_scale_to_the_visible_values_and_the_command_carrie
     v = page.evaluate("""() => { const b = dpExplore.map.getBounds();
       return {w: b.getWest(), e: b.getEast(), s: b.getSouth(), n: b.getNorth()}; }""")
     z = page.evaluate("dpExplore.map.getZoom()")
-    layer = parse_layer({"map": "flip", "t_max": "4"}, Limits(tile_px=TILE))
+    layer = parse_layer({"map": "flip", "t_max": "2"}, Limits(tile_px=TILE))
     vals = _visible_values(st, layer, z, v)
     vals = vals[np.isfinite(vals)]
     assert vals.size > 1000
@@ -336,7 +337,7 @@ def test_controls_reach_the_server_and_an_error_says_what_is_still_shown(st, bro
     page.select_option("select[name=trust_ref]", "fp64")
     page.wait_for_function("document.getElementById('message').textContent.startsWith('trust_ref:')", timeout=30_000)
     msg = page.inner_text("#message")
-    assert "float32" in msg and "still shows the last parameters that worked: trust_ref halfdt." in msg
+    assert "float32" in msg and "still shows the last parameters that worked: trust_ref halfdt." in msg, msg
     assert "trust_ref=halfdt" in page.url  # the URL keeps what is shown
     page.select_option("select[name=map]", "ftle")
     page.wait_for_function("dpExplore.legend() && dpExplore.legend().map === 'ftle'", timeout=120_000)
@@ -370,8 +371,9 @@ def test_a_system_of_three_links_offers_its_plane_and_a_slider_for_the_fixed_ang
     page.click("#copy")
     page.wait_for_function("document.getElementById('cmd').value.includes('--system=triple')", timeout=60_000)
     assert "--plane=1,3" in page.input_value("#cmd")
-    # a kind built for two links says so in one line
-    page.select_option("select[name=map]", "ftle")
+    # a click: the animated pendulum is drawn for two links, and says so in one line
+    box = page.locator("#map").bounding_box()
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.wait_for_function("document.getElementById('message').textContent.startsWith('model:')", timeout=30_000)
-    assert "two-link systems" in page.inner_text("#message") and "still shows" in page.inner_text("#message")
+    assert "two-link systems" in page.inner_text("#message") and page.is_hidden("#pendulum")
     _clean(page, 1)

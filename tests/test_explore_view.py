@@ -97,7 +97,6 @@ def test_fit_view_of_one_value_and_of_a_linear_kind():
     (f"api/scale?{FAST}&render=bands&lo=0.5&hi=2", "lo", "band colours"),
     (f"api/scale?{FAST}&map=ftle&render=bands", "render", "drawn log"),
     (f"api/fit?{FAST}&map=trust&z=0&c1=0&c2=0&s1=1&s2=1", "lo", "categories"),
-    (f"api/scale?{FAST}&model=triple&map=ftle", "model", "two-link systems"),
     (f"api/scale?{FAST}&model=triple&plane=1,1", "plane", "two different angles"),
     (f"api/scale?{FAST}&model=triple&fixed=4", "fixed", "inside"),
     (f"api/scale?{FAST}&model=triple&fixed=0.1,0.2", "fixed", "give 1"),

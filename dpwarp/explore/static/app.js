@@ -12,6 +12,8 @@
 
   // one line over the map: an error (red) or, with info, a note (blue)
   function say(text, info) { const m = $('message'); m.textContent = text || ''; m.className = info ? 'info' : ''; }
+  // a note for ms milliseconds (cleared then only if no other line replaced it meanwhile)
+  function note(text, ms) { say(text, true); setTimeout(() => { if ($('message').textContent === text) say(''); }, ms); }
 
   // ---- numbers: nice steps (1, 2 or 5 × 10^k) and text with the digits a step needs ------------
   function niceStep(raw) {          // the smallest nice step ≥ raw
@@ -308,6 +310,7 @@
     layer.addTo(map);
     saveUrl();
     drawAxes();
+    showZoom();
     readout();
   }
   form.addEventListener('change', (e) => {
@@ -434,7 +437,11 @@
   }
 
   // ---- axes over the map: θ ticks on nice numbers that follow zoom and pan, and a scale bar ----
-  const axisNames = () => { const p = plane(); return [`θ${p[0]}`, `θ${p[1]}`]; };
+  // the names of the angles the shown map sweeps (its plane; the form's may be a refused one)
+  const axisNames = () => {
+    const p = (shown && shown.get('plane') ? shown.get('plane') : '1,2').split(',');
+    return [`θ${p[0]}`, `θ${p[1]}`];
+  };
   let axesNow = { x: [], y: [] };
   // the nice step whose labels (10 px monospace, about 6.1 px a character) do not touch
   function axisStep(lo, hi, px, vertical) {
@@ -590,9 +597,8 @@
     scaleSource = 'view'; fitInfo = body;
     await applyParams();
     if (body.tiles.coarse || body.tiles.missing) {
-      say(`scale fitted to the view's tiles so far (${body.tiles.full} full, ${body.tiles.coarse} coarse, ` +
-          `${body.tiles.missing} not computed yet)`, true);
-      setTimeout(() => say(''), 4000);
+      note(`scale fitted to the view's tiles so far (${body.tiles.full} full, ${body.tiles.coarse} coarse, ` +
+           `${body.tiles.missing} not computed yet)`, 4000);
     }
   });
   $('fit-plane').addEventListener('click', () => {
@@ -616,7 +622,7 @@
     $('cmd').value = body.text;
     $('cmd-note').textContent = 'Window: ' + body.note + '.';
     $('cmd').select();
-    try { await navigator.clipboard.writeText(body.text); say('command copied', true); setTimeout(() => say(''), 2000); }
+    try { await navigator.clipboard.writeText(body.text); note('command copied', 2000); }
     catch (e) { say('the clipboard is not available here: the command is selected in the panel, copy it from there', true); }
   });
 
@@ -710,9 +716,8 @@
     try { r = await fetch('/api/trajectory?' + q); d = await r.json(); } finally { clearInterval(ticker); }
     if (!r.ok) { say(d.error); return; }
     if (d.compile_seconds !== null && d.compile_seconds !== undefined) {
-      say(`pendulum kernels for ${q.get('model')} · ${q.get('integrator')} · ${q.get('precision')} built in ` +
-          `${d.compile_seconds.toFixed(1)} s`, true);
-      setTimeout(() => say(''), 4000);
+      note(`pendulum kernels for ${q.get('model')} · ${q.get('integrator')} · ${q.get('precision')} built in ` +
+           `${d.compile_seconds.toFixed(1)} s`, 4000);
     } else {
       say('');
     }
