@@ -41,7 +41,8 @@ from .tile_job import JobFactory, TileJob, TileResult
 
 @dataclasses.dataclass(repr=False)
 class RunResult:
-    """What a run computed: ``values`` float64 (res, res), ``status`` int32 (res, res).
+    """What a run computed: ``values`` float64 (res, res), or (res, res, C) for a map of C
+    values a pixel (the Lyapunov spectrum), ``status`` int32 (res, res).
 
     ``values``/``status`` are None when the run was asked not to keep the map in memory
     (``keep_map=False``: the tiles are in a :class:`~dpwarp.tilestore.TileStore`).
@@ -103,7 +104,8 @@ class TileSink:
     half is their reflection (filled in by :meth:`result`)."""
 
     def __init__(self, params: RunParams, all_tiles, pending, store, keep_map: bool, tile_size: int,
-                 on_tile: Callable[[Tile, TileResult, str], None] | None = None, mirror: bool = False):
+                 on_tile: Callable[[Tile, TileResult, str], None] | None = None, mirror: bool = False,
+                 channels: int = 1):
         self.params = params
         self.mirror = mirror
         self.covered = 0
@@ -112,7 +114,7 @@ class TileSink:
         self.tile_size = tile_size
         self.on_tile = on_tile
         self.n_reused = len(all_tiles) - len(pending)
-        self.values, self.status = prefilled_map(params.res, all_tiles, pending, store, keep_map)
+        self.values, self.status = prefilled_map(params.res, all_tiles, pending, store, keep_map, channels)
         self.steps = self.rejected = self.rhs_evaluations = self.done = 0
         self.where: list[str] = []
         self._lock = threading.Lock()
@@ -245,12 +247,13 @@ def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[]
     return ts, all_tiles, all_tiles
 
 
-def prefilled_map(res: int, all_tiles, pending, store, keep_map: bool):
-    """``(values, status)`` full-size arrays (NaN / 0) with the store's finished tiles filled in,
+def prefilled_map(res: int, all_tiles, pending, store, keep_map: bool, channels: int = 1):
+    """``(values, status)`` full-size arrays (NaN / 0; values (res, res), or (res, res,
+    ``channels``) for more than one value a pixel) with the store's finished tiles filled in,
     or ``(None, None)`` when ``keep_map`` is False."""
     if not keep_map:
         return None, None
-    values = np.full((res, res), np.nan, dtype=np.float64)
+    values = np.full((res, res) if channels == 1 else (res, res, channels), np.nan, dtype=np.float64)
     status = np.zeros((res, res), dtype=np.int32)
     if store is not None:
         todo_idx = {t.index for t in pending}
@@ -279,6 +282,7 @@ def run_map(
     options=None,
     log: Callable[[str], None] | None = None,
     mirror: bool = False,
+    channels: int = 1,
 ) -> RunResult:
     """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
 
@@ -303,6 +307,9 @@ def run_map(
     (pixel (i, j) = (res−1−i, res−1−j)).  Only for a map known to be point-symmetric bit for
     bit (:func:`dpwarp.kinds.mirror_refusal` says which are; :func:`dpwarp.maps.compute_map`
     asks it); with a ``store`` the store's own tiling decides.
+
+    ``channels``: values a pixel of the jobs' results (a map kind's
+    :attr:`~dpwarp.kinds.MapKind.channels`); the map is then (res, res, channels).
     """
     if not isinstance(params, RunParams):
         raise TypeError(f"params: expected a RunParams, got {type(params).__name__}")
@@ -317,7 +324,9 @@ def run_map(
     if store is not None:
         mirror = store.mirror
     ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: default_tile_size(devs[0], res), mirror)
-    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile, mirror)
+    if isinstance(channels, bool) or not isinstance(channels, numbers.Integral) or channels < 1:
+        raise ValueError(f"channels must be a whole number ≥ 1, got {channels!r}")
+    sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile, mirror, int(channels))
     n_total = params.n_steps
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
                                                                     enabled=bool(progress), tiles=len(pending))

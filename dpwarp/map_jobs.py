@@ -10,8 +10,8 @@ float64), compared per pixel.
 
 A map job's ``options`` are its kind's own (:mod:`dpwarp.kinds`): the fields it reads.
 
-Map values are float64 (rows, cols), NaN wherever the status says the value is not
-defined; statuses are :class:`~dpwarp.kernels.status.Status` /
+Map values are float64 (rows, cols), or (rows, cols, C) for a map of C values a pixel
+(the Lyapunov spectrum: C = 2n), NaN wherever the status says the value is not defined; statuses are :class:`~dpwarp.kernels.status.Status` /
 :class:`~dpwarp.kernels.status.MapStatus` codes.
 """
 
@@ -29,6 +29,7 @@ from .kernels.driver import make_map_kernels, start_plane
 from .kernels.layout import active_flags, active_order
 from .kernels.options import KernelOptions, device_kind
 from .kernels.flip import FLIP, FlipParams
+from .kernels.lyapunov import LyapunovParams, spectrum_observer
 from .kernels.models import MODELS, PendulumParams
 from .kernels.sensitivity import FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams, energy_observer
 from .kernels.status import MapStatus, Status
@@ -309,6 +310,25 @@ class FTLETile(_MapTile):
         if self.adaptive:
             return ov[..., 0] / self.params.t_max
         return ov[..., 0] / (self.n_total * self.params.h)
+
+
+class LyapunovTile(ObserverTile):
+    """The Lyapunov spectrum: values (rows, cols, 2n) float64, λ_j = (sum of ln r_jj) / T
+    (1/time unit, T = n_total·h, or t_max for adaptive steps) where ``DONE``, NaN elsewhere;
+    the QR every ``options.renorm`` steps (:mod:`~dpwarp.kernels.lyapunov`)."""
+
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
+        self.options = options
+        op = LyapunovParams()
+        op.renorm = options.renorm
+        super().__init__(params, tile, device, spectrum_observer(device_model(params).dim), op, kernel)
+
+    def result(self) -> TileResult:
+        status, ov, steps = self.arrays()
+        rejected, rhs = self.costs()
+        span = self.params.t_max if self.adaptive else self.n_total * self.params.h
+        done = (status == int(MapStatus.DONE))[..., None]
+        return TileResult(np.where(done, ov / span, np.nan), status, steps, rejected=rejected, rhs_evaluations=rhs)
 
 
 class TwinFTLETile(FTLETile):

@@ -1,5 +1,5 @@
 """Every map kind dpwarp draws — flip time, FTLE, predictability horizon, energy drift,
-numerical trust — computed on the (θ1, θ2) grid: :func:`compute_map` and the names around it.
+numerical trust, Lyapunov spectrum — computed on the (θ1, θ2) grid: :func:`compute_map` and the names around it.
 
 The pieces live in their own modules and are re-exported here: the tile jobs
 (:mod:`dpwarp.map_jobs`, one advance-driver job per map), the kinds (:mod:`dpwarp.kinds`:
@@ -16,6 +16,9 @@ Map values (NaN wherever the status says the value is not defined):
              rad away in (θ1, θ2) (time units); NaN = still within tol at t_max.
 ``energy``   max over the run of |E(t) − E(0)| / scale: ``range`` scale = max V − min V
              = 2(d + e) (dimensionless), ``absolute`` = 1 (the model's energy unit).
+``lyapunov`` all 2n Lyapunov exponents λ1 … λ2n of each start (values (res, res, 2n),
+             1/(time unit)) by a tangent basis re-orthonormalised by QR every ``renorm``
+             steps; drawn by λ1; the pairing residual max_j |λ_j + λ_{2n+1−j}| beside it.
 ``trust``    |Δ| between the run at dt and at dt/2 (or fp32 vs fp64): flip times (time
              units, where both flipped) or final angles (rad, torus distance); the status
              is the mask (TRUSTED… / UNTRUSTED…).
@@ -30,6 +33,7 @@ from .map_jobs import (  # noqa: F401
     FlipTile,
     FTLETile,
     HorizonTile,
+    LyapunovTile,
     ObserverTile,
     TrustTile,
     TwinFTLETile,
@@ -78,4 +82,5 @@ def compute_map(kind: str, params: RunParams, options: MapOptions = MapOptions()
     check_options(kind, params, options)
     mirror = symmetry and mirror_refusal(kind, params, options) is None
     return MapResult.of(run_map(params, job_factory(kind, options, kernel), device, description=f"{kind} map",
-                                kind=kind, options=options, mirror=mirror, **kw))
+                                kind=kind, options=options, mirror=mirror,
+                                channels=MAP_KINDS[kind].channels(params), **kw))

@@ -1,6 +1,6 @@
 """Large outputs, built slab by slab from a tile store in bounded memory.
 
-* ``NAME.npy``: the map's values, float64 (res, res), written as a standard ``.npy``
+* ``NAME.npy``: the map's values, float64 (res, res) (or (res, res, C)), written as a standard ``.npy``
   header (:func:`numpy.lib.format.write_array_header_1_0`, the same bytes
   :func:`numpy.save` writes) followed by the rows streamed from the tiles.
 * ``NAME.png``: 8-bit RGB PNG, streamed: rows are fed to zlib (level 6) as they come,
@@ -403,7 +403,8 @@ def assemble(
     """Write ``prefix``.npy / .status.npy / .png / .dzi + _files/ + .html from the finished
     tiles of ``store`` in one streaming pass.
 
-    ``render(values (n, res) float64, status (n, res) int32) -> (n, res, 3) uint8 BGR``
+    ``render(values (n, res) float64 (or (n, res, C) for C values a pixel), status (n, res)
+    int32) -> (n, res, 3) uint8 BGR``
     colours one slab; it must be pixelwise (a pixel's colour may depend only on that
     pixel and on constants fixed before the pass) so slabs join seamlessly.
     ``status_npy``: also ``NAME.status.npy``, the status codes as int8 (res, res).
@@ -432,7 +433,9 @@ def assemble(
         npy_f = status_f = png_w = dzi_w = None
         if npy:
             npy_f = temp(".npy")
-            np.lib.format.write_array_header_1_0(npy_f, {"descr": "<f8", "fortran_order": False, "shape": (res, res)})
+            ch = store.channels  # a map of several values a pixel is (res, res, C)
+            np.lib.format.write_array_header_1_0(npy_f, {"descr": "<f8", "fortran_order": False,
+                                                         "shape": (res, res) if ch == 1 else (res, res, ch)})
         if status_npy:
             status_f = temp(".status.npy")
             np.lib.format.write_array_header_1_0(status_f, {"descr": "|i1", "fortran_order": False, "shape": (res, res)})

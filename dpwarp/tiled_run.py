@@ -183,7 +183,8 @@ class TiledRun:
         res = self.store.res
         k = max(1, -(-res // max(1, max_edge)))
         n = len(range(0, res, k))
-        values = np.empty((n, n), dtype=np.float64)
+        ch = self.store.channels
+        values = np.empty((n, n) if ch == 1 else (n, n, ch), dtype=np.float64)
         status = np.empty((n, n), dtype=np.int32)
         for row0, v, s in self.store.iter_slabs():
             first = -(-row0 // k) * k

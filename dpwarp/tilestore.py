@@ -17,11 +17,13 @@ A tile file is self-describing and checksummed::
     b"DPWTILE1" | uint32 LE header length | 32-byte SHA-256 of the header | header (JSON)
     | zero padding to a multiple of 64 bytes | values | status
 
-``values`` are the tile's map values, float64 little-endian (rows, cols) row-major;
+``values`` are the tile's map values, float64 little-endian (rows, cols) row-major, or
+(rows, cols, C) for a map of C values a pixel (the header's ``channels``, absent for 1);
 ``status`` the per-pixel status codes (rows, cols), int8 when they fit, else int32.
 The header holds the store key's hash, the tile geometry, SHA-256 of ``values`` and
 of ``status``, the pendulum-steps taken and summary statistics (finite min/max/count,
-status counts) that let an image be coloured before any pixel is read.
+status counts; of channel 0 where there are several, the channel the map is drawn by)
+that let an image be coloured before any pixel is read.
 
 Every file is written to a temporary name in ``tiles/`` and renamed into place, so a
 file under its final name is complete unless the disk lost it afterwards; that, a
@@ -126,10 +128,15 @@ class TileRecord:
     status_counts: dict  # {code (int): pixels}
     rejected: int = 0  # rejected steps (adaptive runs)
     rhs_evaluations: int = 0  # right-hand-side evaluations (adaptive runs; 0: steps × the integrator's)
+    channels: int = 1  # values a pixel
 
     @property
     def values_bytes(self) -> int:
-        return self.rows * self.cols * np.dtype(self.values_dtype).itemsize
+        return self.rows * self.cols * self.channels * np.dtype(self.values_dtype).itemsize
+
+    @property
+    def values_shape(self) -> tuple:
+        return (self.rows, self.cols) if self.channels == 1 else (self.rows, self.cols, self.channels)
 
     @property
     def status_bytes(self) -> int:
@@ -416,6 +423,8 @@ class TileStore:
             raise ValueError("tile geometry does not match the manifest")
         if rec.values_dtype != "<f8" or rec.status_dtype not in ("|i1", "<i4"):
             raise ValueError("unexpected dtypes")
+        if not 1 <= rec.channels <= 64:
+            raise ValueError(f"implausible channel count {rec.channels}")
         if size != rec.file_size:
             raise ValueError(f"size {size} bytes, expected {rec.file_size} (truncated?)")
         return rec
@@ -430,6 +439,7 @@ class TileStore:
             finite_min=h["finite_min"], finite_max=h["finite_max"], finite_count=int(h["finite_count"]),
             status_counts={int(k): int(v) for k, v in h["status_counts"].items()},
             rejected=int(h.get("rejected", 0)), rhs_evaluations=int(h.get("rhs_evaluations", 0)),
+            channels=int(h.get("channels", 1)),
         )
 
     # state ---------------------------------------------------------------------------
@@ -474,6 +484,13 @@ class TileStore:
     def complete(self) -> bool:
         return not self.missing()
 
+    @property
+    def channels(self) -> int:
+        """Values a pixel of the finished tiles (1 when none is finished)."""
+        with self._mutex:
+            done = [i for i, d in enumerate(self._done) if d]
+        return self.record(done[0]).channels if done else 1
+
     def path(self, index: int) -> Path:
         return self.tile_dir / f"{index:06d}.tile"
 
@@ -508,17 +525,19 @@ class TileStore:
 
     def save(self, tile: Tile, values: np.ndarray, status: np.ndarray, steps: int, device: str = "", *,
              rejected: int = 0, rhs_evaluations: int = 0) -> TileRecord:
-        """Write one finished tile: ``values`` float64 (rows, cols), ``status`` integer codes
-        (rows, cols), ``steps`` pendulum-steps taken (``rejected`` steps and
-        ``rhs_evaluations`` of adaptive runs); atomically (temporary file + rename)."""
+        """Write one finished tile: ``values`` float64 (rows, cols) or (rows, cols, C),
+        ``status`` integer codes (rows, cols), ``steps`` pendulum-steps taken (``rejected``
+        steps and ``rhs_evaluations`` of adaptive runs); atomically (temporary file + rename)."""
         shape = (tile.rows, tile.cols)
         v = np.ascontiguousarray(values, dtype="<f8")
         s = np.asarray(status)
-        if v.shape != shape or s.shape != shape:
+        if v.shape[:2] != shape or v.ndim not in (2, 3) or s.shape != shape:
             raise ValueError(f"tile {tile.index}: arrays {v.shape}/{s.shape}, expected {shape}")
+        channels = 1 if v.ndim == 2 else v.shape[2]
         small = s.size == 0 or (int(s.min()) >= -128 and int(s.max()) <= 127)
         s = np.ascontiguousarray(s, dtype="|i1" if small else "<i4")
-        finite = np.isfinite(v)
+        v0 = v if channels == 1 else v[..., 0]  # the statistics of the channel the map is drawn by
+        finite = np.isfinite(v0)
         n_fin = int(finite.sum())
         codes, counts = np.unique(s, return_counts=True)
         vb, sb = v.tobytes(), s.tobytes()
@@ -528,11 +547,13 @@ class TileStore:
             "steps": int(steps), "device": str(device),
             "values_dtype": "<f8", "status_dtype": s.dtype.str,
             "values_sha256": hashlib.sha256(vb).hexdigest(), "status_sha256": hashlib.sha256(sb).hexdigest(),
-            "finite_min": float(v[finite].min()) if n_fin else None,
-            "finite_max": float(v[finite].max()) if n_fin else None,
+            "finite_min": float(v0[finite].min()) if n_fin else None,
+            "finite_max": float(v0[finite].max()) if n_fin else None,
             "finite_count": n_fin,
             "status_counts": {str(int(c)): int(n) for c, n in zip(codes, counts)},
         }
+        if channels > 1:
+            header["channels"] = channels
         if rejected or rhs_evaluations:
             header["rejected"] = int(rejected)
             header["rhs_evaluations"] = int(rhs_evaluations)
@@ -597,13 +618,13 @@ class TileStore:
             self.discard(index)
             raise CorruptTile(index, path, why)
         shape = (rec.rows, rec.cols)
-        return (np.frombuffer(vb, "<f8").reshape(shape).copy(),
+        return (np.frombuffer(vb, "<f8").reshape(rec.values_shape).copy(),
                 np.frombuffer(sb, rec.status_dtype).reshape(shape).astype(np.int32), rec.steps)
 
     def iter_slabs(self, max_bytes: int = 32 << 20) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Stream the finished map top to bottom in slabs of whole image rows.
 
-        Yields ``(row0, values float64 (n, res), status int32 (n, res))`` with about
+        Yields ``(row0, values float64 (n, res) or (n, res, C), status int32 (n, res))`` with about
         ``max_bytes`` of values per slab (at least one row), so memory stays bounded
         whatever the resolution.  Every tile's checksums are verified before the last
         slab holding its rows is yielded; a damaged tile raises :class:`CorruptTile`
@@ -615,7 +636,7 @@ class TileStore:
         if not self.complete:
             raise RuntimeError(f"{len(self.missing())} tiles are not finished")
         res = self.res
-        slab_rows = max(1, int(max_bytes) // (res * 8))
+        slab_rows = max(1, int(max_bytes) // (res * 8 * self.channels))
         by_row: dict[int, list[Tile]] = {}
         for t in self.tiles:
             by_row.setdefault(t.row0, []).append(t)
@@ -653,11 +674,15 @@ class TileStore:
             starts = list(range(0, band_rows, slab_rows))
             for s0 in (reversed(starts) if reverse else starts):
                 n = min(slab_rows, band_rows - s0)
-                values = np.empty((n, res), dtype=np.float64)
+                ch = recs[0].channels
+                values = np.empty((n, res) if ch == 1 else (n, res, ch), dtype=np.float64)
                 status = np.empty((n, res), dtype=np.int32)
                 for k, (t, rec, f) in enumerate(zip(band, recs, files)):
+                    if rec.channels != ch:
+                        self.discard(t.index)
+                        raise CorruptTile(t.index, self.path(t.index), "channel count differs from the other tiles'")
                     cs = slice(t.col0, t.col0 + t.cols)
-                    vsz = np.dtype(rec.values_dtype).itemsize
+                    vsz = np.dtype(rec.values_dtype).itemsize * ch  # bytes of one pixel's values
                     ssz = np.dtype(rec.status_dtype).itemsize
                     f.seek(rec.payload_offset + s0 * t.cols * vsz)
                     vb = f.read(n * t.cols * vsz)
@@ -668,7 +693,7 @@ class TileStore:
                         raise CorruptTile(t.index, self.path(t.index), "file shorter than its header says")
                     hv[k].update(vb)
                     hs[k].update(sb)
-                    values[:, cs] = np.frombuffer(vb, "<f8").reshape(n, t.cols)
+                    values[:, cs] = np.frombuffer(vb, "<f8").reshape(values[:, cs].shape)
                     status[:, cs] = np.frombuffer(sb, rec.status_dtype).reshape(n, t.cols)
                 if not reverse and s0 + n >= band_rows:
                     for k, (t, rec) in enumerate(zip(band, recs)):

@@ -325,14 +325,22 @@ def two_link_jacobian(y: Any, a: Any, b: Any, c: Any, d: Any, e: Any):
 
 
 @functools.lru_cache(maxsize=None)
-def coefficient_rhs_tangent(trig: str = "native"):
-    """``@wp.func rhs(z, k)`` of the 8-vector ``z = (y, v)``: ``(f(y), J(y) v)`` with one
-    sin/cos pair per angle for both; ``k = vector(a, b, c, d, e)``.
+def coefficient_rhs_tangent(trig: str = "native", m: int = 1):
+    """``@wp.func rhs(z, k)`` of the state and ``m`` tangent vectors, ``z = (y, v_1, …, v_m)``
+    (4 + 4m components): ``(f(y), J(y) v_1, …, J(y) v_m)`` with one sin/cos pair per angle
+    and one evaluation of the accelerations for all of them; ``k = vector(a, b, c, d, e)``.
 
-    ``f`` is computed with the expressions of :func:`two_link_rhs`, in the same order, so
-    the state part of a tangent step is bitwise the plain step.
+    ``m = 1`` is the FTLE map's 8-vector ``(y, v)``; ``m = 4`` the Lyapunov spectrum's
+    20-vector (a full tangent basis, :mod:`~dpwarp.kernels.lyapunov`).  ``f`` is computed with
+    the expressions of :func:`two_link_rhs`, in the same order, and each ``J(y) v_j`` with
+    those of the ``m = 1`` form, so the state part of a step is bitwise the plain step and
+    each tangent vector's part bitwise the FTLE map's step of that vector.
     """
+    if not isinstance(m, int) or isinstance(m, bool) or not 1 <= m <= 4:
+        raise ValueError(f"a two-link model has 1 to 4 tangent vectors, got m = {m!r}")
     sincos = SINCOS[trig]
+    if m > 1:
+        return _rhs_tangents(sincos, m)
 
     @wp.func(inline=True)
     def rhs_tangent(z: Any, k: Any):
@@ -350,6 +358,38 @@ def coefficient_rhs_tangent(trig: str = "native"):
         return type(z)(z[2], z[3], alpha1, alpha2, jv[0], jv[1], jv[2], jv[3])
 
     return rhs_tangent
+
+
+def _rhs_tangents(sincos, m: int):
+    """:func:`coefficient_rhs_tangent` for ``m`` > 1 tangent vectors (one ``_jvp_from_trig`` each)."""
+
+    @wp.func(inline=True)
+    def rhs_tangents(z: Any, k: Any):
+        a = k[0]
+        b = k[1]
+        c = k[2]
+        d = k[3]
+        e = k[4]
+        y = wp.vector(z[0], z[1], z[2], z[3])
+        sc1 = sincos(y[0])
+        sc2 = sincos(y[1])
+        alpha1, alpha2 = two_link_accelerations(y, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+        out = type(z)()
+        out[0] = z[2]
+        out[1] = z[3]
+        out[2] = alpha1
+        out[3] = alpha2
+        for j in range(wp.static(m)):
+            o = 4 + 4 * j
+            v = wp.vector(z[o], z[o + 1], z[o + 2], z[o + 3])
+            jv = _jvp_from_trig(y, v, alpha1, alpha2, sc1[0], sc1[1], sc2[0], sc2[1], a, b, c, d, e)
+            out[o] = jv[0]
+            out[o + 1] = jv[1]
+            out[o + 2] = jv[2]
+            out[o + 3] = jv[3]
+        return out
+
+    return rhs_tangents
 
 
 @wp.func(inline=True)
@@ -439,6 +479,11 @@ class Model:
     def coefficient_energy(self, trig: str = "native"):
         """``@wp.func energy(y, k)`` on :attr:`coefficient_vector`'s ``k``."""
         return coefficient_energy(trig)
+
+    def coefficient_rhs_tangent(self, trig: str = "native", m: int = 1):
+        """``@wp.func rhs(z, k)`` of the state and ``m`` tangent vectors on
+        :attr:`coefficient_vector`'s ``k`` (:func:`coefficient_rhs_tangent`, the two-link form)."""
+        return coefficient_rhs_tangent(trig, m)
 
     def host_coefficients(self, m1: float, m2: float, l1: float, l2: float, g: float) -> tuple:
         """``(a, b, c, d, e)`` in Python float64: the device function itself, run on the host."""

@@ -1,10 +1,11 @@
 """What a pixel carries and how a solver steps it: ``plain`` (the state ``y = (θ, ω)`` of the
-model, 2n components), ``tangent`` (the state and a tangent vector, for the FTLE map) and
-``twin`` (the state and a twin start).
+model, 2n components), ``tangent`` (the state and a tangent vector, for the FTLE map),
+``twin`` (the state and a twin start) and ``spectrum`` (the state and a full basis of 2n
+tangent vectors, for the Lyapunov spectrum: 2n(1 + 2n) components, 20 for n = 2).
 
 The two-link models (:mod:`~dpwarp.kernels.models`) have n = 2 and hand-written tangent
 equations; the generated chains (:class:`~dpwarp.kernels.models.ChainModel`) any n, with the
-tangent equations generated from their Lagrangian.
+tangent equations generated from their Lagrangian (``coefficient_rhs_tangent(trig, m)``).
 """
 
 import functools
@@ -12,15 +13,23 @@ from typing import Any
 
 import warp as wp
 
-from .models import coefficient_rhs_tangent
+from .models import Model, coefficient_rhs_tangent
 
-SYSTEMS = {"plain": (1, 1), "tangent": (2, 1), "twin": (2, 2)}
+SYSTEMS = {"plain": (1, 1), "tangent": (2, 1), "twin": (2, 2), "spectrum": (None, 1)}
 """``name: (state length in units of the model's 2n, pendulum-steps per step)``: ``plain``
-the state; ``tangent`` the state and its tangent vector; ``twin`` the state and a twin start."""
+the state; ``tangent`` the state and its tangent vector; ``twin`` the state and a twin start;
+``spectrum`` the state and 2n tangent vectors (1 + 2n units, ``None`` here).  A tangent
+system's step counts as one pendulum-step: its cost is in the rate, not in the count."""
 
 #: Pendulums an adaptive step's error norm controls (docs/adaptive.md): both of a twin; of the
-#: tangent system the state only (the tangent vector follows the state's steps).
-CONTROLLED = {"plain": 1, "tangent": 1, "twin": 2}
+#: tangent systems the state only (the tangent vectors follow the state's steps).
+CONTROLLED = {"plain": 1, "tangent": 1, "twin": 2, "spectrum": 1}
+
+
+def has_tangent_equations(model) -> bool:
+    """Whether ``model`` (None: a two-link model) can carry the ``spectrum`` state: the
+    hand-written two-link models, and any model with a ``coefficient_rhs_tangent(trig, m)``."""
+    return model is None or isinstance(model, Model) or callable(getattr(model, "coefficient_rhs_tangent", None))
 
 
 def system_dims(system: str, model) -> tuple[int, int]:
@@ -28,7 +37,20 @@ def system_dims(system: str, model) -> tuple[int, int]:
     if system not in SYSTEMS:
         raise ValueError(f"unknown system {system!r}")
     per, pend = SYSTEMS[system]
+    if system == "spectrum":
+        if not has_tangent_equations(model):
+            raise ValueError(f"the spectrum state needs the tangent equations of {model.name} (n = {model.n}), "
+                             "which it does not have")
+        return model.dim * (1 + model.dim), pend
     return per * model.dim, pend
+
+
+def _spectrum_rhs(model, trig):
+    """``rhs(z, kv)`` of the state and a full tangent basis (m = 2n vectors) of ``model``
+    (None or a hand-written model: the two-link form)."""
+    if model is None or isinstance(model, Model):
+        return coefficient_rhs_tangent(trig, 4)
+    return model.coefficient_rhs_tangent(trig, model.dim)
 
 
 @functools.lru_cache(maxsize=None)
@@ -43,6 +65,8 @@ def system_step(system: str, integrator, trig: str, model=None):
         if model is None:
             return integrator.build_tangent(coefficient_rhs_tangent(trig))
         return integrator.build(model.coefficient_rhs_tangent(trig, 1), 2 * dim)
+    if system == "spectrum":
+        return integrator.build(_spectrum_rhs(model, trig), dim * (1 + dim))
     if system != "twin":
         raise ValueError(f"unknown system {system!r}")
     return _pair_of(integrator.build(rhs, dim), dim, with_h=True)
@@ -126,6 +150,8 @@ def system_rhs(system: str, trig: str, model=None):
     """``@wp.func rhs(z, kv)`` of ``system``'s whole state (the adaptive pairs step it as one vector)."""
     if system == "tangent":
         return coefficient_rhs_tangent(trig) if model is None else model.coefficient_rhs_tangent(trig, 1)
+    if system == "spectrum":
+        return _spectrum_rhs(model, trig)
     rhs = _model_rhs(model, trig)
     if system == "plain":
         return rhs

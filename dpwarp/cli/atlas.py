@@ -166,7 +166,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
         raise ParamError("--never-color", str(e)) from None
     prefix = check_writable(a.out)
     status_npy = params.res <= STATUS_NPY_MAX_RES
-    check_map_outputs(a, prefix, params, status_npy=status_npy)
+    check_map_outputs(a, prefix, params, status_npy=status_npy, extra=mk.extra_files)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{prog}: {msg}", file=sys.stderr))
     key = store_key(kind, params, options)  # the kind's own options only: others' options change no tile
     run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log,
@@ -181,7 +181,11 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
         def render(v, s):
             return map_image(kind, v, s, scale, missing)
 
-        extra = {}
+        extra, more = {}, {}
+        if mk.extra_files:  # what the kind writes beside the map, from the whole map
+            values, status = _whole_map(run.store)
+            extra, more = mk.extras(values, status, params, mk.options_of(options), scale, prefix.name)
+            del values, status
         counts = {s.name.lower(): int(st.status_counts.get(int(s), 0)) for s in mk.status_codes}
         meta = {
             **run_metadata(prog, argv, params, run, r, st, counts),
@@ -190,6 +194,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
             "status_file": (prefix.name + ".status.npy") if status_npy else None,
             "status_dtype": "int8",
             "render": {**scale.to_dict(), "missing_color_bgr": list(missing), "fixed": fixed is not None},
+            **more,
         }
         extra[".json"] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         if a.figure:
@@ -200,6 +205,22 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
     log(f"{kind}: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v) + f"; {run.summary()}")
     log("wrote " + ", ".join(str(w) for w in written))
     return 0
+
+
+def _whole_map(store):
+    """``(values, status)`` of a finished store's whole map, read slab by slab (values (res,
+    res) or (res, res, C) float64, status (res, res) int32): what a kind's ``extras`` draws
+    from (res² · (C + 1) · 8 bytes in memory)."""
+    import numpy as np
+
+    res = store.res
+    ch = store.channels
+    values = np.empty((res, res) if ch == 1 else (res, res, ch), dtype=np.float64)
+    status = np.empty((res, res), dtype=np.int32)
+    for row0, v, s in store.iter_slabs():
+        values[row0:row0 + v.shape[0]] = v
+        status[row0:row0 + v.shape[0]] = s
+    return values, status
 
 
 def entry(argv: list[str] | None = None) -> int:

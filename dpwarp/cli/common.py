@@ -240,13 +240,15 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
     return write
 
 
-def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False) -> None:
+def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_npy: bool = False,
+                      extra: tuple = ()) -> None:
     """Before any work, the figure's font (with ``--figure``: :class:`~dpwarp.typeset.FontError`
     if it is missing or damaged) and the map command's :func:`~dpwarp.pyramid.output_plan`: every file it
     will write (``prefix``.npy/.png/.json, .status.npy, the figure, the pyramid) must be
     replaceable and its tile folder a folder if it exists (else
     :class:`~dpwarp.output.OutputError`), and the temporaries of those outputs that a killed
-    run left are deleted (only those whose process is gone)."""
+    run left are deleted (only those whose process is gone).  ``extra``: the suffixes of more
+    files the map kind writes (its ``extra_files``)."""
     from ..pyramid import output_plan, want_png, want_pyramid
     from ..tilestore import tiles_folder
     from ..typeset import check_font
@@ -255,7 +257,7 @@ def check_map_outputs(a: argparse.Namespace, prefix, params: RunParams, status_n
         check_font()  # a missing or damaged figure font is one line before any work, not after the map
     output_plan(prefix, checked=(tiles_folder(prefix).name,), stale=(prefix.name + FIGURE_SUFFIX,),
                 png=want_png(params.res), status_npy=status_npy, pyramid=want_pyramid(params.res, a.pyramid),
-                extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []))
+                extra=[".json"] + ([FIGURE_SUFFIX] if a.figure else []) + list(extra))
 
 
 def check_tile(a: argparse.Namespace) -> None:

@@ -1,7 +1,8 @@
 """The registry of map kinds, :data:`MAP_KINDS`, and what is asked of a kind by name.
 
 Each kind is one :class:`~dpwarp.kinds.base.MapKind` value in a module of its own
-(:mod:`.flip`, :mod:`.ftle`, :mod:`.horizon`, :mod:`.energy`, :mod:`.trust`) that holds
+(:mod:`.flip`, :mod:`.ftle`, :mod:`.horizon`, :mod:`.energy`, :mod:`.trust`,
+:mod:`.lyapunov`) that holds
 everything about it — its options (a frozen, validated dataclass: they alone enter its
 tile-store key), status codes, colour scale, image, legend, title, command-line arguments
 (declared by its option fields), the fields the explorer offers, its JSON details and its
@@ -29,15 +30,16 @@ import numpy as np
 from ..grid import mirror_refusal as mirror_refusal_of_grid
 from ..params import ParamError, RunParams
 from . import base
-from .base import TWIN_OFFSETS, ColorScale, KindOptions, MapKind, NoOptions, flag_of, spec_of, time_label  # noqa: F401
+from .base import TWIN_OFFSETS, ColorScale, KindOptions, MapKind, NoOptions, flag_of, headline, spec_of, time_label  # noqa: F401
 from .energy import ENERGY, ENERGY_SCALES, EnergyOptions  # noqa: F401
 from .flip import FLIP
 from .ftle import FTLE, FTLE_METHODS, FTLEOptions  # noqa: F401
 from .horizon import HORIZON, HorizonOptions  # noqa: F401
+from .lyapunov import LYAPUNOV, LyapunovOptions, pairing_residual  # noqa: F401
 from .trust import TRUST, TRUST_ON, TRUST_PALETTE, TRUST_REFS, TRUST_STATE_CODES, TRUSTED_CODES, TrustOptions  # noqa: F401
 
 #: Every map kind dpwarp draws, by name, in the order the commands list them.
-MAP_KINDS: dict[str, MapKind] = {k.name: k for k in (FLIP, FTLE, HORIZON, ENERGY, TRUST)}
+MAP_KINDS: dict[str, MapKind] = {k.name: k for k in (FLIP, FTLE, HORIZON, ENERGY, TRUST, LYAPUNOV)}
 
 KIND_NAMES = tuple(MAP_KINDS)
 
@@ -172,6 +174,7 @@ def color_scale(kind: str, maps: list[np.ndarray], params: RunParams, colormap: 
     [max(0.5th percentile of positive values, 1e-18), largest]; trust: categorical.
     """
     mk = MAP_KINDS[kind]
+    maps = [headline(m) for m in maps]  # a map of several values a pixel is scaled by its first
     finite = np.concatenate([m[np.isfinite(m)].ravel() for m in maps]) if maps else np.empty(0)
     return mk.fit(finite, params, colormap or mk.colormap)
 
@@ -187,9 +190,10 @@ def color_scale_from_range(kind: str, lo: float | None, hi: float | None, params
 
 def map_image(kind: str, values: np.ndarray, status: np.ndarray, scale: ColorScale,
               missing_color: tuple[int, int, int] | None = None) -> np.ndarray:
-    """The plain map image of ``kind`` (one image pixel per map pixel, BGR uint8)."""
+    """The plain map image of ``kind`` (one image pixel per map pixel, BGR uint8); a map of
+    several values a pixel (rows, cols, C) is drawn by its first (:func:`headline`)."""
     mk = MAP_KINDS[kind]
-    return mk.image(values, status, scale, mk.missing_color if missing_color is None else missing_color)
+    return mk.image(headline(values), status, scale, mk.missing_color if missing_color is None else missing_color)
 
 
 def status_counts(kind: str, status: np.ndarray) -> dict[str, int]:
@@ -206,6 +210,7 @@ def describe(kind: str, params: RunParams, options=None) -> dict:
         "title": mk.title,
         "map_units": mk.units(params, own),
         "map_dtype": "float64",
+        "map_channels": mk.channels(params),
         "map_nan_means": mk.nan_means,
         "status_codes": {s.name.lower(): int(s) for s in mk.status_codes},
     }

@@ -174,6 +174,20 @@ def _no_check(params, options) -> None:
     return None
 
 
+def _one_channel(params) -> int:
+    return 1
+
+
+def _no_extras(values, status, params, options, scale, name) -> tuple[dict, dict]:
+    return {}, {}
+
+
+def headline(values: np.ndarray) -> np.ndarray:
+    """The channel a map is scaled and drawn by: ``values`` itself for a map of one value a
+    pixel (rows, cols), channel 0 of a map of several (rows, cols, C)."""
+    return values[..., 0] if values.ndim == 3 else values
+
+
 def _no_mirror(options) -> str:
     return "the kind declares no symmetry"
 
@@ -242,6 +256,14 @@ class MapKind:
     cross-checks against a run (raises ParamError); ``explore_fields``: the options the
     explorer offers for it (query keys).
 
+    Values a pixel: ``channels(params)`` (default 1): a map of C > 1 values a pixel is
+    (res, res, C) float64 (NAME.npy too); it is scaled and drawn by its channel 0 (the
+    headline, :func:`headline`: ``fit``, ``image`` and the tile store's finite range see that
+    channel), and ``extras(values, status, params, options, scale, name)`` gives what else
+    the commands write beside ``name`` (the output prefix's file name): ``({suffix: bytes},
+    {JSON key: value})`` (e.g. images of the other channels, a derived map and its
+    statistics; default none).
+
     Symmetry: ``mirror(options)`` is None when the map with these options is point-symmetric
     bit for bit under (θ1, θ2) → (−θ1, −θ2) at rest (pixel (i, j) holds exactly the value
     and status of (res−1−i, res−1−j) on a centred grid), else why not (a phrase); a run may
@@ -280,6 +302,10 @@ class MapKind:
     #: ``scale_limits(lo, hi)``: what keeps a fixed scale [lo, hi] from being drawn as given
     #: (a sentence), or "" (any lo < hi, lo > 0 on a log scale, is drawn as given)
     scale_limits: Callable = _any_range
+    channels: Callable = _one_channel
+    extras: Callable = _no_extras
+    #: the suffixes of the files ``extras`` gives (checked before any work, like the others)
+    extra_files: tuple = ()
 
     def __post_init__(self):
         if self.scale not in ("linear", "log", "categorical"):
@@ -331,6 +357,31 @@ class MapKind:
 
 
 # --- helpers the kinds share --------------------------------------------------------------
+
+
+#: Largest growth exponent assumed between renormalisations (λ · renorm · dt must keep ‖v‖ finite).
+_LAMBDA_BOUND = 10.0
+_MAX_RENORM_TIME = {"float64": 700.0 / _LAMBDA_BOUND / 2.0, "float32": 88.0 / _LAMBDA_BOUND / 2.0}
+
+
+def renorm_option():
+    """The renormalisation period shared by the tangent maps (ftle, lyapunov): one ``--renorm``."""
+    return option(10, "FTLE renormalisation period in steps (default %(default)s); the lyapunov map's QR period",
+                  number="int", unit="steps")
+
+
+def check_renorm(params: RunParams, renorm: int) -> None:
+    """``renorm`` fixed steps between renormalisations must not let a tangent vector overflow
+    the state's precision (ParamError naming --renorm).  Adaptive steps are not checked:
+    renorm counts accepted steps, whose length the tolerance sets, and a tangent that
+    overflows ends its pixel with NONFINITE."""
+    if params.solver.adaptive:
+        return
+    span = renorm * params.h
+    limit = _MAX_RENORM_TIME[params.precision]
+    if span > limit:
+        raise ParamError("--renorm", f"{renorm} steps of {params.h:g} = {span:g} time units between "
+                         f"renormalisations may overflow {params.precision}; keep it ≤ {limit:g}")
 
 
 def delta0_option():

@@ -9,17 +9,12 @@ import functools
 import numpy as np
 
 from ..kernels.status import MapStatus, Status
-from ..map_jobs import FTLETile, TwinFTLETile, is_adaptive
-from ..params import ParamError
+from ..map_jobs import FTLETile, TwinFTLETile
 from ..typeset import number
-from .base import (ColorScale, KindOptions, MapKind, check_twin_offset, delta0_option, option, time_label, twin_mirror,
-                   twin_offset_option)
+from .base import (ColorScale, KindOptions, MapKind, check_renorm, check_twin_offset, delta0_option, option,
+                   renorm_option, time_label, twin_mirror, twin_offset_option)
 
 FTLE_METHODS = ("tangent", "twin")
-
-#: Largest growth exponent assumed between renormalisations (λ · renorm · dt must keep ‖v‖ finite).
-_LAMBDA_BOUND = 10.0
-_MAX_RENORM_TIME = {"float64": 700.0 / _LAMBDA_BOUND / 2.0, "float32": 88.0 / _LAMBDA_BOUND / 2.0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,7 +23,7 @@ class FTLEOptions(KindOptions):
     (variational equations) or ``twin``; ``delta0`` (rad) and ``twin_offset`` place the twin
     of the twin method (the tangent method reads neither)."""
 
-    renorm: int = option(10, "FTLE renormalisation period in steps (default %(default)s)", number="int", unit="steps")
+    renorm: int = renorm_option()
     ftle_method: str = option("tangent", "tangent: variational equations (exact Jacobian); twin: renormalised twin "
                               "(default %(default)s)", choices=FTLE_METHODS)
     delta0: float = delta0_option()
@@ -48,14 +43,7 @@ def _job(options: FTLEOptions):
 def _check(params, options: FTLEOptions) -> None:
     if options.ftle_method == "twin":
         check_twin_offset(params, options.delta0)
-    if not is_adaptive(params):
-        # (adaptive: renorm counts accepted steps, whose length the tolerance sets; a
-        # tangent that overflows between renormalisations ends its pixel with NONFINITE)
-        span = options.renorm * params.h
-        limit = _MAX_RENORM_TIME[params.precision]
-        if span > limit:
-            raise ParamError("--renorm", f"{options.renorm} steps of {params.h:g} = {span:g} time units between "
-                             f"renormalisations may overflow {params.precision}; keep it ≤ {limit:g}")
+    check_renorm(params, options.renorm)
 
 
 def _fit(finite, params, cmap):

@@ -1,0 +1,141 @@
+"""The Lyapunov-spectrum observer of the advance driver: all 2n exponents of each start.
+
+One pixel = one start (θ1, θ2) of the tile grid (angles in radians, times in the run's time
+unit).  The pixel carries the ``spectrum`` system (:mod:`~dpwarp.kernels.systems`): the
+state ``y`` (2n components) and a basis of m = 2n tangent vectors ``v_1 … v_m`` (each 2n),
+stepped together by the solver with the right-hand side ``(f(y), J(y) v_1, …, J(y) v_m)``.
+They start as the unit vectors ``v_j(0) = e_j``.
+
+Benettin's method (Benettin, Galgani, Giorgilli and Strelcyn 1980; Shimada and Nagashima
+1979).  After every global accepted step that is a multiple of ``renorm``, and after the
+last, the basis is re-orthonormalised by modified Gram–Schmidt, the QR factorisation
+``V = Q R`` (``V`` the 2n × m matrix of the vectors as columns), in float64 whatever the
+state's precision::
+
+    for j = 1 … m:   r_jj = ‖v_j‖,  q_j = v_j / r_jj,  sum_j += ln r_jj
+                     v_k -= (q_j · v_k) q_j   for k = j+1 … m
+
+and the ``v_j`` are replaced by the ``q_j``.  The per-pixel values (float64) are the m sums;
+the exponents are ``λ_j = sum_j / T`` (1/time unit), T the integrated time (the host divides:
+:class:`dpwarp.map_jobs.LyapunovTile`).  The norm is the Euclidean norm of
+(δθ1, …, δω_n) in integration units, that of the FTLE map: ``v_1`` is renormalised exactly
+as the FTLE map's tangent vector (the same start e_1, the same arithmetic in float64), so
+λ1 is the FTLE map's λ for the same T and ``renorm``.
+
+For a Hamiltonian flow the exponents pair, λ_j + λ_{2n+1−j} → 0, two of them vanish (the
+flow's direction and the energy's gradient), and Σ λ_j = 0 (phase-space volume: the flow in
+(θ, ω) is that of (θ, p) times the bounded Jacobian of p = M(θ) ω).  Finite T leaves a
+residual of order 1/T.
+
+Status: ``DONE`` at t_max; ``NONFINITE`` where the state, a tangent vector or an ``r_jj`` is
+not finite or an ``r_jj`` is 0 (a basis that lost its rank), as the FTLE map.
+
+Mirror symmetry.  ``f`` is odd, so ``J(−y) = J(y)``: the mirrored start's trajectory is the
+bitwise negative of the original and its tangent basis, started from the same e_j, bitwise
+the same; the map is exactly symmetric under (θ1, θ2) → (−θ1, −θ2).
+"""
+
+import dataclasses
+from typing import Any
+
+import warp as wp
+
+from .flip import finite_flag_of
+from .observer import Observer, ObserverHooks
+from .status import ACTIVE, DONE, NONFINITE
+
+
+@wp.struct
+class LyapunovParams:
+    """Parameters of the spectrum observer: ``renorm`` the QR period (global accepted steps ≥ 1)."""
+
+    renorm: wp.int32
+
+
+@wp.func
+def _period(op: LyapunovParams):
+    return int(op.renorm)
+
+
+@wp.func
+def _finish(op: LyapunovParams, ov: Any, z: Any):
+    return ov, DONE
+
+
+@dataclasses.dataclass(frozen=True)
+class LyapunovSpectrum(Observer):
+    """All ``dim`` = 2n Lyapunov exponents by the tangent basis and its QR every ``renorm``
+    steps; values (dim,) float64: the sums of ln r_jj (see the module docstring)."""
+
+    dim: int = 4
+
+    system = "spectrum"
+    Params = LyapunovParams
+
+    @property
+    def nv(self) -> int:
+        return self.dim
+
+    def build(self, model, scalar, trig, clock):
+        d = model.dim
+        if d != self.dim:
+            raise ValueError(f"the {self.name} observer is built for 2n = {self.dim}, the model has 2n = {d}")
+        m = d
+        D = d * (1 + m)
+        vec = wp.types.vector(D, scalar)
+        ovec = wp.types.vector(m, wp.float64)
+        basis = wp.types.matrix((m, d), wp.float64)
+        finite = finite_flag_of(D)
+
+        @wp.func
+        def start(op: LyapunovParams, p: Any, y0: Any):
+            z = vec()
+            for i in range(wp.static(d)):
+                z[i] = scalar(y0[i])
+            for j in range(wp.static(m)):
+                z[wp.static(d) + j * wp.static(d) + j] = scalar(1.0)
+            return z, ovec(), ACTIVE
+
+        @wp.func
+        def checkpoint(op: LyapunovParams, ov: Any, z: Any, index: wp.int64, last: bool):
+            if finite(z) == 0:
+                return ov, z, NONFINITE
+            w = basis()
+            for j in range(wp.static(m)):
+                for i in range(wp.static(d)):
+                    w[j, i] = wp.float64(z[wp.static(d) + j * wp.static(d) + i])
+            o = ov
+            ok = bool(True)
+            for j in range(wp.static(m)):
+                r2 = wp.float64(0.0)
+                for i in range(wp.static(d)):
+                    r2 = r2 + w[j, i] * w[j, i]
+                r = wp.sqrt(r2)
+                if not (wp.isfinite(r) and r > wp.float64(0.0)):
+                    ok = False
+                o[j] = o[j] + wp.log(r)
+                inv = wp.float64(1.0) / r  # (a product with 1/r, as the FTLE map's renormalisation)
+                for i in range(wp.static(d)):
+                    w[j, i] = w[j, i] * inv
+                for k in range(j + 1, wp.static(m)):
+                    dot = wp.float64(0.0)
+                    for i in range(wp.static(d)):
+                        dot = dot + w[j, i] * w[k, i]
+                    for i in range(wp.static(d)):
+                        w[k, i] = w[k, i] - dot * w[j, i]
+            if not ok:
+                return ov, z, NONFINITE
+            zn = vec()
+            for i in range(wp.static(d)):
+                zn[i] = z[i]
+            for j in range(wp.static(m)):
+                for i in range(wp.static(d)):
+                    zn[wp.static(d) + j * wp.static(d) + i] = scalar(w[j, i])
+            return o, zn, ACTIVE
+
+        return ObserverHooks.of(start, _finish, period=_period, checkpoint=checkpoint)
+
+
+def spectrum_observer(dim: int) -> LyapunovSpectrum:
+    """The spectrum observer of a model whose state has ``dim`` = 2n components."""
+    return LyapunovSpectrum("lyapunov", dim)
