@@ -9,7 +9,16 @@ import sympy as sp
 
 @functools.lru_cache(maxsize=None)
 def symbolic(model):
-    """Accelerations and energy of ``model`` from L = T − V built from body positions (sympy)."""
+    """Accelerations and energy of ``model`` from L = T − V built from body positions (sympy),
+    as NumPy functions of ``(q1, q2, w1, w2, m1, m2, l1, l2, g)``."""
+    args, (a1, a2), energy = equations(model)
+    return sp.lambdify(args, [a1, a2], "numpy"), sp.lambdify(args, energy, "numpy")
+
+
+@functools.lru_cache(maxsize=None)
+def equations(model):
+    """``(args, (α1, α2), energy)``: the symbols ``(q1, q2, w1, w2, m1, m2, l1, l2, g)`` and the
+    sympy expressions of the accelerations and the energy of ``model``."""
     t = sp.Symbol("t")
     m1, m2, l1, l2, g = sp.symbols("m1 m2 l1 l2 g", positive=True)
     th1, th2 = sp.Function("th1")(t), sp.Function("th2")(t)
@@ -35,17 +44,37 @@ def symbolic(model):
     sol = sp.solve(eqs, [a1, a2], dict=True)[0]
     energy = (T + V).subs(subs).subs({th1: q1, th2: q2})
     args = (q1, q2, w1, w2, m1, m2, l1, l2, g)
-    return sp.lambdify(args, [sol[a1], sol[a2]], "numpy"), sp.lambdify(args, energy, "numpy")
+    return args, (sol[a1], sol[a2]), energy
 
 
+@functools.lru_cache(maxsize=None)
+def scalar_accelerations(model):
+    """:func:`equations`' accelerations as one fast function of Python floats (``math``,
+    common subexpressions once): ``(q1, q2, w1, w2, m1, m2, l1, l2, g) -> [α1, α2]``."""
+    args, (a1, a2), _ = equations(model)
+    return sp.lambdify(args, [a1, a2], "math", cse=True)
 
-def reference_rhs(model, constants):
-    """``f(t, y)`` for SciPy's solve_ivp from the symbolic accelerations of ``model``."""
-    accel, _ = symbolic(model)
 
-    def f(_t, y):
+def reference_variational_rhs(model, constants, eps: float = 1e-6):
+    """``f(t, z)`` for SciPy's solve_ivp of the state and a 4×4 tangent matrix ``V`` (its columns
+    the tangent vectors; z = (y, V row-major), 20 components): ``(f(y), J(y) V)``, the
+    Jacobian ``J`` by central differences of the symbolic accelerations (step ``eps`` times
+    max(1, |y_j|); error ~1e-10 relative, far below what the tests compare)."""
+    accel = scalar_accelerations(model)
+
+    def f4(y):
         a1, a2 = accel(y[0], y[1], y[2], y[3], *constants)
         return np.array([y[2], y[3], a1, a2], dtype=np.float64)
+
+    def f(_t, z):
+        y = z[:4]
+        J = np.empty((4, 4))
+        for j in range(4):
+            h = eps * max(1.0, abs(y[j]))
+            d = np.zeros(4)
+            d[j] = h
+            J[:, j] = (f4(y + d) - f4(y - d)) / (2.0 * h)
+        return np.concatenate([f4(y), (J @ z[4:].reshape(4, 4)).ravel()])
 
     return f
 

@@ -58,6 +58,20 @@ def test_quick_run_writes_json_and_png(tmp_path):
                and not line.startswith(("Module ", "Warp ")))  # the log names the command
 
 
+def test_quick_kinds_suite_times_every_map_kind_against_the_flip_map(tmp_path):
+    from dpwarp.kinds import MAP_KINDS
+
+    r = bench(["--suite", "kinds", "--quick", "--device", "cpu", "--out", str(tmp_path / "k")], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = json.loads((tmp_path / "k.json").read_text())["kinds"]
+    assert [k["kind"] for k in rows] == list(MAP_KINDS)
+    assert rows[0]["over_flip"] == 1.0
+    for k in rows:
+        assert math.isfinite(k["steps_per_s"]) and k["steps_per_s"] > 0 and k["over_flip"] > 0
+        assert k["pendulum_steps"] > 0 and k["first_run_s"] > 0
+    assert any(line.startswith("kind cpu") and "lyapunov" in line for line in r.stdout.splitlines())
+
+
 def test_quick_adaptive_suite_finds_each_method_its_setting(tmp_path):
     """``--suite adaptive``: one row per method, each the cheapest setting that reached the
     target on the trusted pixels, with its rhs evaluations; JSON only (no chart to draw)."""

@@ -9,7 +9,8 @@ options one at a time, launch sizes, lane efficiency of patch shapes.  ``--suite
 adaptive``: the cost of a reference-grade flip map, RK4 against the adaptive pairs at
 equal flip-time accuracy.  ``--suite systems``: the flip map of every built-in system, the
 two-link ones hand-written and generated.  ``--suite symmetry``: the main job's flip map
-integrated whole and on its top half, mirrored, timed in alternation.  See docs/performance.md.
+integrated whole and on its top half, mirrored, timed in alternation.  ``--suite kinds``:
+every registered map kind on the same job, each against the flip map.  See docs/performance.md.
 """
 
 from __future__ import annotations
@@ -27,8 +28,8 @@ from ..cli.common import CleanParser, EXIT_FAULT, run_cli
 SUITE_HELP = ("main: dpwarp against the baselines, every precision, integrator and model, a resolution sweep; "
               "variants: the kernel's options one at a time; adaptive: RK4 against the adaptive pairs at equal "
               "accuracy; systems: the flip map of every system, hand-written against generated equations; "
-              "symmetry: the main job's flip map integrated whole and on its top half, mirrored "
-              "(default %(default)s)")
+              "symmetry: the main job's flip map integrated whole and on its top half, mirrored; "
+              "kinds: every map kind on the same job, each against the flip map (default %(default)s)")
 
 
 def build_parser() -> CleanParser:
@@ -38,7 +39,7 @@ def build_parser() -> CleanParser:
     p.add_argument("--device", default="all", help="all (cpu where Warp can compile for it, and every CUDA device), cpu, cuda:N or a comma list (default all)")
     p.add_argument("--res", type=int, default=None,
                    help="pixels per side of the main runs (default 256 on the CPU, 2048 on CUDA; adaptive 64 and 512; "
-                   "symmetry 512 and 1024; quick: 32/256, adaptive 16/64, symmetry 24/64)")
+                   "symmetry 512 and 1024; kinds 64 and 1024; quick: 32/256, adaptive 16/64, symmetry 24/64, kinds 16/64)")
     p.add_argument("--repeats", type=int, default=None, help="main and variants: timed repeats per measurement (default 5; quick 2)")
     p.add_argument("--baselines", default=None, help="main suite: comma list of baselines to run (default: all that import)")
     p.add_argument("--target", type=float, default=None, metavar="TIME",
@@ -57,7 +58,7 @@ def settings_from_args(a) -> Settings:
         if not 8 <= a.res <= 16384:
             raise ParamError("--res", f"must be between 8 and 16384, got {a.res}")
         kw.update(res_cpu=a.res, res_cuda=a.res, adaptive_res_cpu=a.res, adaptive_res_cuda=a.res, symmetry_res_cpu=a.res,
-                  symmetry_res_cuda=a.res)
+                  symmetry_res_cuda=a.res, kinds_res_cpu=a.res, kinds_res_cuda=a.res)
     if a.repeats is not None:
         if a.suite == "adaptive":
             raise ParamError("--repeats", "does not apply to --suite adaptive (it runs each setting once)")

@@ -36,7 +36,7 @@ from . import adaptive, baselines, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
 PROG = "dpwarp bench"
-SUITES = ("main", "variants", "adaptive", "systems", "symmetry")
+SUITES = ("main", "variants", "adaptive", "systems", "symmetry", "kinds")
 
 
 @dataclasses.dataclass
@@ -78,11 +78,17 @@ class Settings:
     symmetry_res_cpu: int = 512
     symmetry_res_cuda: int = 1024
     symmetry_t_max: float = 100.0
+    # kinds suite: every registered map kind (dpwarp.kinds.MAP_KINDS) with its default options on one
+    # job (flipmap's defaults: rod, rk4, float64, [-3, 3]², at rest), each against the flip map
+    kinds_res_cpu: int = 64
+    kinds_res_cuda: int = 1024
+    kinds_t_max: float = 20.0
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
                     adaptive_res_cpu=16, adaptive_res_cuda=64, adaptive_t_max=5.0, symmetry_res_cpu=24, symmetry_res_cuda=64,
+                    kinds_res_cpu=16, kinds_res_cuda=64, kinds_t_max=2.0,
                     symmetry_t_max=5.0, repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
@@ -160,6 +166,7 @@ class Bench:
         self.adaptive: list[dict] = []
         self.systems: list[dict] = []
         self.symmetry: list[dict] = []
+        self.kinds: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -495,6 +502,8 @@ class Bench:
                 self.section("systems", self.system_rows, d)
             elif self.s.suite == "symmetry":
                 self.section("symmetry", self.symmetry_rows, d)
+            elif self.s.suite == "kinds":
+                self.section("kinds", self.kind_rows, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
@@ -594,6 +603,41 @@ class Bench:
             f"{rec['mirrored']['steps_per_s']:.3e} covered steps/s ({rec['mirrored']['integrated_steps_per_s']:.3e} "
             f"integrated), speed-up {rec['speedup']:.2f} (fastest runs {rec['speedup_of_fastest']:.2f}), same map: {same}")
 
+    # ------------------------------------------------------------------ kinds
+
+    def kind_rows(self, device: str) -> None:
+        """Every registered map kind with its default options on the same job, one after the
+        other in one run: the median rate of ``repeats`` runs (pendulum-steps per second: the
+        steps its pixels integrated, a twin's or the trust map's two runs counted twice, a
+        tangent system's step once), its ratio to the flip map's rate, and the first run's
+        time (with the kernels' build where they were not cached).  Every pixel is integrated
+        (no mirror), so the rates compare the kernels."""
+        from ..maps import MAP_KINDS, MapOptions, compute_map
+
+        res = self.s.kinds_res_cuda if device.startswith("cuda") else self.s.kinds_res_cpu
+        p = RunParams(model="rod", res=res, t_max=self.s.kinds_t_max, dt=self.s.dt)
+        flip_rate = None
+        for kind in MAP_KINDS:  # flip first: the others are measured against it
+            if self.out_of_time("kinds"):
+                return
+            t0 = time.perf_counter()
+            compute_map(kind, p, MapOptions(), device)  # warm-up: kernels built or loaded
+            first_s = time.perf_counter() - t0
+            runs = [compute_map(kind, p, MapOptions(), device) for _ in range(self.s.repeats)]
+            st = timing.stats([r.elapsed_s for r in runs])
+            steps = runs[-1].pendulum_steps
+            rate = steps / st["median_s"]
+            if kind == "flip":
+                flip_rate = rate
+            row = dict(device=device, device_name=devices.describe(device), kind=kind, res=res, t_max=p.t_max, dt=p.dt,
+                       model=p.model, integrator=p.integrator, precision=p.precision, pendulum_steps=int(steps),
+                       first_run_s=first_s, steps_per_s=rate,
+                       over_flip=rate / flip_rate if flip_rate else None, **st)
+            self.kinds.append(row)
+            ratio = f", {row['over_flip']:.2f}× the flip map" if row["over_flip"] is not None else ""
+            log(f"kind {device} {kind:9s} {res}² t_max {p.t_max:g}: {rate:.3e} steps/s{ratio} "
+                f"(first run {first_s:.1f} s)")
+
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
         for mod in ("torch", "cupy", "jax", "cv2"):
@@ -618,6 +662,7 @@ class Bench:
             "adaptive": self.adaptive,
             "systems": self.systems,
             "symmetry": self.symmetry,
+            "kinds": self.kinds,
             "skipped": self.skipped,
         }
 
@@ -667,6 +712,10 @@ def table(rep: dict) -> str:
                      f"full {s['full']['steps_per_s'] / 1e6:.1f}, mirrored {s['mirrored']['steps_per_s'] / 1e6:.1f} "
                      f"Msteps/s of covered pixels ({s['mirrored']['integrated_steps_per_s'] / 1e6:.1f} integrated), "
                      f"speed-up {s['speedup']:.2f} (fastest runs {s['speedup_of_fastest']:.2f}), same map {s['same_map']}")
+    for k in rep.get("kinds", []):
+        ratio = f"{k['over_flip']:6.2f}× flip" if k.get("over_flip") is not None else ""
+        lines.append(f"kind {k['device']:7s} {k['kind']:9s} {k['model']} {k['integrator']} {k['precision']} res {k['res']:5d} "
+                     f"t_max {k['t_max']:g}: {k['steps_per_s'] / 1e6:10.2f} Msteps/s {ratio}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

@@ -1,0 +1,223 @@
+"""The Lyapunov spectrum map (``--map lyapunov``): all four exponents of each start.
+
+One kernel variant in the default suite (point model, rk4, float64, the tangent basis of
+20 components); small grids, and the long runs (T = 10³) on few pixels.  Stated tolerances
+(measured values in brackets, CPU float64, dt = 0.01):
+
+* λ1 equals the FTLE map's λ for the same T and renorm: bit for bit [bit for bit];
+* against an independent SciPy run (DOP853, rtol 1e-12, the variational equations of the
+  symbolic accelerations, Jacobian by central differences, its own QR every 0.5): |Δλ| <
+  5e-6 on a chaotic start, 1e-8 on a regular one, T = 20 [4.5e-7, 4e-10];
+* pairing residual max_j |λ_j + λ_{5−j}| at T = 10³ on the chaotic starts of a 4×4 grid
+  (λ1 > 0.1): < 5e-3 each, median < 2e-3 [point: max 2.3e-3, median 0.9e-3; rod: 1.9e-3,
+  1.0e-3]; T × residual stays bounded (the finite-time fluctuation of the exponents, O(1/T):
+  the same with a canonical (θ, p) norm, checked with SciPy), so the median falls ≥ 4× from
+  T = 100 to 10³ [15×]; |Σ λ_j| < 1e-3 [4e-4] (phase volume);
+* a small oscillation (0.05, 0.05) rad: max_j |λ_j| < 1e-3 at T = 800 [6.9e-4] and T ×
+  max_j |λ_j| constant within 1.5× over T = 50, 200, 800 [0.63, 0.63, 0.55]: → 0 like 1/T;
+* renorm 1, 10 and 50 steps: the same spectrum to 1e-9 relative (QR every step or every 50
+  gives the same R diagonal in exact arithmetic).
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from dpwarp.grid import Tile
+from dpwarp.kernels.status import MapStatus
+from dpwarp.kinds import MAP_KINDS, pairing_residual
+from dpwarp.maps import MapOptions, compute_map
+from dpwarp.params import ParamError, RunParams
+from dpwarp.tilestore import TileStore
+from physics_reference import reference_variational_rhs
+
+
+def one_pixel(theta1, theta2, **kw):
+    """A 1×1 map whose only pixel centre is exactly (theta1, theta2)."""
+    return RunParams(res=1, center1=theta1, center2=theta2, span1=0.01, span2=0.01, **kw)
+
+
+def spectrum(params, device, **opts):
+    r = compute_map("lyapunov", params, MapOptions(**opts), device)
+    assert r.values.shape == (params.res, params.res, 4)
+    assert (r.status == MapStatus.DONE).all()
+    return r.values
+
+
+def scipy_spectrum(model, constants, y0, t_max, every):
+    """The spectrum by SciPy alone: DOP853 on the 4 + 16 variational equations, QR every ``every``
+    (time units of the integration: the run's ``constants`` (m1, m2, l1, l2, g))."""
+    rhs = reference_variational_rhs(model, constants)
+    z = np.concatenate([y0, np.eye(4).ravel()])
+    sums = np.zeros(4)
+    n = int(round(t_max / every))
+    for k in range(n):
+        sol = solve_ivp(rhs, (k * every, (k + 1) * every), z, method="DOP853", rtol=1e-12, atol=1e-12)
+        z = sol.y[:, -1]
+        q, r = np.linalg.qr(z[4:].reshape(4, 4))
+        sums += np.log(np.abs(np.diag(r)))
+        z = np.concatenate([z[:4], (q * np.sign(np.diag(r))).ravel()])
+    return sums / t_max
+
+
+# ------------------------------------------------------------------------- the numbers
+
+
+@pytest.mark.parametrize("start, tol", [((2.0, 2.0), 5e-6), ((0.4, -0.3), 1e-8)])
+def test_spectrum_matches_an_independent_scipy_run(device, start, tol):
+    p = one_pixel(*start, model="point", t_max=20, dt=0.01)
+    ours = spectrum(p, device, renorm=50)[0, 0]
+    ref = scipy_spectrum("point", p.physical_constants(), np.array([start[0], start[1], 0.0, 0.0]), 20.0, 0.5)
+    assert np.abs(ours - ref).max() < tol
+
+
+def test_largest_exponent_is_the_ftle_map_bit_for_bit(device):
+    p = RunParams(model="point", res=8, t_max=30, dt=0.01)
+    for renorm in (10, 3):
+        lam = spectrum(p, device, renorm=renorm)
+        ftle = compute_map("ftle", p, MapOptions(renorm=renorm), device).values
+        assert np.array_equal(lam[..., 0], ftle)
+
+
+def test_spectrum_does_not_depend_on_the_qr_period(device):
+    p = one_pixel(2.0, 2.0, model="point", t_max=100, dt=0.01)
+    ref = spectrum(p, device, renorm=1)[0, 0]
+    for k in (10, 50):
+        assert spectrum(p, device, renorm=k)[0, 0] == pytest.approx(ref, rel=1e-9, abs=1e-12)
+
+
+def test_exponents_pair_on_chaotic_starts_at_T_1000(device):
+    res = {}
+    for t in (100, 1000):
+        lam = spectrum(RunParams(model="point", res=4, t_max=t, dt=0.01), device)
+        chaotic = lam[..., 0] > 0.1
+        assert chaotic.sum() >= 6
+        res[t] = pairing_residual(lam)[chaotic]
+        assert np.abs(lam.sum(axis=-1)).max() < (1e-3 if t == 1000 else 1e-2)
+    assert res[1000].max() < 5e-3
+    assert np.median(res[1000]) < 2e-3
+    assert np.median(res[1000]) < np.median(res[100]) / 4
+
+
+def test_a_small_oscillation_has_every_exponent_going_to_zero(device):
+    ts = np.array([50.0, 200.0, 800.0])
+    lams = np.array([np.abs(spectrum(one_pixel(0.05, 0.05, model="point", t_max=t, dt=0.01), device)[0, 0]).max()
+                     for t in ts])
+    assert lams[0] < 0.05 and lams[2] < 1e-3
+    assert (np.diff(lams) < 0).all()
+    growth = ts * lams  # ~ constant: every exponent goes to zero like 1/T
+    assert growth.max() < 1.5 * growth.min()
+
+
+def test_the_spectrum_map_is_mirror_symmetric_bit_for_bit(device):
+    p = RunParams(model="point", res=6, t_max=20, dt=0.01)
+    full = compute_map("lyapunov", p, MapOptions(), device)
+    half = compute_map("lyapunov", p, MapOptions(), device, symmetry=True)
+    assert half.mirrored and not full.mirrored
+    assert np.array_equal(full.values, full.values[::-1, ::-1])
+    assert full.values.tobytes() == half.values.tobytes()
+    assert full.status.tobytes() == half.status.tobytes()
+
+
+def test_pairing_residual_definition():
+    lam = np.array([[[0.5, 0.01, -0.02, -0.49], [np.nan, 0.0, 0.0, 0.0]]])
+    r = pairing_residual(lam)
+    assert r[0, 0] == pytest.approx(0.01)
+    assert np.isnan(r[0, 1])
+
+
+# ------------------------------------------------------------------------- the kind
+
+
+def test_the_kind_declares_four_channels_and_checks_its_options():
+    mk = MAP_KINDS["lyapunov"]
+    assert mk.channels(RunParams()) == 4
+    assert mk.mirror(mk.options_of(None)) is None
+    with pytest.raises(ParamError, match="--renorm"):
+        MapOptions(renorm=0)
+    from dpwarp.kinds import check_options
+
+    with pytest.raises(ParamError, match="--renorm"):
+        check_options("lyapunov", RunParams(dt=1.0, t_max=100), MapOptions(renorm=1000))
+
+
+def test_a_system_without_tangent_equations_is_one_clear_error():
+    from dpwarp.kinds import check_options
+    from dpwarp.map_jobs import device_model
+    from dpwarp.kernels.systems import has_tangent_equations
+
+    p = RunParams(model="triple", res=4)
+    if has_tangent_equations(device_model(p)):
+        check_options("lyapunov", p, MapOptions())  # the generated model has them: accepted
+        assert MAP_KINDS["lyapunov"].channels(p) == 6
+    else:
+        with pytest.raises(ParamError, match="tangent equations"):
+            check_options("lyapunov", p, MapOptions())
+
+
+def test_tile_store_keeps_several_values_a_pixel(tmp_path):
+    key = {"map": "test", "channels": 3}
+    rng = np.random.default_rng(1)
+    with TileStore.open(tmp_path / "t.tiles", key, 6, tile_size=4) as st:
+        full = rng.normal(size=(6, 6, 3))
+        full[1, 2, 0] = np.nan
+        for t in st.tiles:
+            rs, cs = t.slices
+            st.save(t, full[rs, cs], np.full((t.rows, t.cols), 5, dtype=np.int32), t.pixels)
+        assert st.channels == 3
+        v, s, _ = st.load(0)
+        assert v.shape == (4, 4, 3) and np.array_equal(v, full[:4, :4], equal_nan=True)
+        got = np.concatenate([v for _, v, _ in st.iter_slabs(max_bytes=6 * 8 * 3)])
+        assert np.array_equal(got, full, equal_nan=True)
+        stats = st.stats()  # the statistics are those of channel 0, the one the map is drawn by
+        assert stats.finite_count == 35
+        assert stats.finite_min == np.nanmin(full[..., 0]) and stats.finite_max == np.nanmax(full[..., 0])
+
+
+# ------------------------------------------------------------------------- the command
+
+
+def _flipmap(args, cwd):
+    return subprocess.run([sys.executable, "-m", "dpwarp", "flipmap", *args], cwd=cwd, capture_output=True, text=True)
+
+
+def test_flipmap_writes_the_spectrum_its_images_and_the_pairing_residual(tmp_path):
+    out = tmp_path / "ly"
+    args = ["--map", "lyapunov", "--model", "point", "--res", "8", "--t-max", "30", "--dt", "0.01",
+            "--device", "cpu", "--out", str(out), "--quiet", "--figure"]
+    r = _flipmap(args, tmp_path)
+    assert r.returncode == 0, r.stderr
+    lam = np.load(f"{out}.npy")
+    assert lam.shape == (8, 8, 4) and lam.dtype == np.float64
+    ref = compute_map("lyapunov", RunParams(model="point", res=8, t_max=30, dt=0.01), MapOptions(), "cpu")
+    assert np.array_equal(lam, ref.values)
+    assert (np.load(f"{out}.status.npy") == MapStatus.DONE).all()
+    residual = np.load(f"{out}.pairing.npy")
+    assert np.array_equal(residual, pairing_residual(lam))
+    meta = json.loads((tmp_path / "ly.json").read_text())
+    assert meta["map"] == "lyapunov" and meta["map_channels"] == 4
+    assert meta["pairing_residual"]["max"] == pytest.approx(residual.max())
+    assert meta["pairing_residual"]["median"] == pytest.approx(np.median(residual))
+    assert meta["exponents"]["lambda2"]["max"] == pytest.approx(lam[..., 1].max())
+    assert meta["symmetry"]["mirrored"] is True
+    import cv2
+
+    for suffix in (".png", ".lambda2.png", ".pairing.png"):
+        img = cv2.imread(f"{out}{suffix}")
+        assert img is not None and img.shape == (8, 8, 3)
+    assert not np.array_equal(cv2.imread(f"{out}.png"), cv2.imread(f"{out}.lambda2.png"))
+    assert cv2.imread(f"{out}.figure.png") is not None
+    again = _flipmap(args, tmp_path)  # resumed from the tiles: nothing computed, the same map
+    assert again.returncode == 0 and np.array_equal(np.load(f"{out}.npy"), lam)
+
+
+def test_flipmap_refuses_a_bad_renorm_in_one_line(tmp_path):
+    r = _flipmap(["--map", "lyapunov", "--renorm", "0", "--out", str(tmp_path / "x")], tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [r.stderr.strip().splitlines()[-1]]
+    assert "--renorm" in r.stderr and "Traceback" not in r.stderr
+    assert not list(tmp_path.iterdir())
