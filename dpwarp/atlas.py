@@ -518,8 +518,9 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
                                                                  and math.isfinite(x) for x in r) and r[0] < r[1]):
                 raise ParamError("--from-data", f"{folder}: {name}.json: {axis} is {r!r}, expected [low, high]")
         res = params.res
-        if values.shape != (res, res) or status.shape != (res, res) or values.dtype != np.float64 or \
-                not np.issubdtype(status.dtype, np.integer):
+        ch = MAP_KINDS[meta["map"]].channels(params)  # a map of several values a pixel is (res, res, C)
+        if values.shape != ((res, res) if ch == 1 else (res, res, ch)) or status.shape != (res, res) or \
+                values.dtype != np.float64 or not np.issubdtype(status.dtype, np.integer):
             raise ParamError("--from-data", f"{folder}: panel {name} arrays do not match res {res}")
         panels.append(PanelData(pm, values, status))
     return AtlasData(meta, panels)

@@ -59,7 +59,9 @@ def test_flip_map_is_unchanged_by_the_map_options(tmp_path):
 
 
 FLIPMAP_BAD = [
-    (["--map", "lyapunov"], "--map"),
+    (["--map", "spectrum"], "--map"),
+    (["--map", "lyapunov", "--renorm", "0"], "--renorm"),
+    (["--map", "lyapunov", "--renorm", "100000"], "--renorm"),  # would overflow between QRs
     (["--map", "horizon", "--delta0", "-1e-9"], "--delta0"),
     (["--map", "horizon", "--delta0", "0"], "--delta0"),
     (["--map", "horizon", "--delta0", "abc"], "--delta0"),

@@ -103,7 +103,7 @@ def test_compute_tile_is_compute_map_on_each_device(device):
         compute.compute_tile("ftle", _slow_tile(), MapOptions(), device, cancel, limit_s=600)
 
 
-@pytest.mark.parametrize("kind", ["ftle", "horizon", "energy", "trust"])
+@pytest.mark.parametrize("kind", ["ftle", "horizon", "energy", "trust", "lyapunov"])
 def test_every_map_kind_serves_a_legend_and_tiles(server, kind):
     status, body, _ = get(server, f"api/scale?map={kind}&{FAST}")
     assert status == 200, body

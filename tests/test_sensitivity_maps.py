@@ -258,7 +258,8 @@ def test_every_map_kind_runs_through_the_engine(device):
     p = RunParams(model="point", res=5, t_max=2, dt=0.05)
     for kind in MAP_KINDS:
         r = compute_map(kind, p, MapOptions(), device)
-        assert r.values.shape == r.status.shape == (5, 5)
+        channels = MAP_KINDS[kind].channels(p)
+        assert r.values.shape == ((5, 5) if channels == 1 else (5, 5, channels)) and r.status.shape == (5, 5)
         assert r.values.dtype == np.float64 and r.status.dtype == np.int32
         codes = {int(s) for s in MAP_KINDS[kind].status_codes}
         assert set(np.unique(r.status).tolist()) <= codes

@@ -606,37 +606,46 @@ class Bench:
     # ------------------------------------------------------------------ kinds
 
     def kind_rows(self, device: str) -> None:
-        """Every registered map kind with its default options on the same job, one after the
-        other in one run: the median rate of ``repeats`` runs (pendulum-steps per second: the
+        """Every registered map kind with its default options on the same job, in one run: each
+        kind's first run (with the kernels' build where they were not cached), then ``repeats``
+        rounds of one run of every kind in turn, so that a load that drifts on a shared machine
+        falls on all kinds alike.  Per kind: the median rate (pendulum-steps per second: the
         steps its pixels integrated, a twin's or the trust map's two runs counted twice, a
-        tangent system's step once), its ratio to the flip map's rate, and the first run's
-        time (with the kernels' build where they were not cached).  Every pixel is integrated
-        (no mirror), so the rates compare the kernels."""
+        tangent system's step once), its ratio to the flip map's median rate, and the ratio of
+        the fastest runs (what other jobs disturb least).  Every pixel is integrated (no
+        mirror), so the rates compare the kernels."""
         from ..maps import MAP_KINDS, MapOptions, compute_map
 
         res = self.s.kinds_res_cuda if device.startswith("cuda") else self.s.kinds_res_cpu
         p = RunParams(model="rod", res=res, t_max=self.s.kinds_t_max, dt=self.s.dt)
-        flip_rate = None
-        for kind in MAP_KINDS:  # flip first: the others are measured against it
+        kinds = list(MAP_KINDS)  # flip first: the others are measured against it
+        first, runs = {}, {k: [] for k in kinds}
+        for kind in kinds:
             if self.out_of_time("kinds"):
                 return
             t0 = time.perf_counter()
             compute_map(kind, p, MapOptions(), device)  # warm-up: kernels built or loaded
-            first_s = time.perf_counter() - t0
-            runs = [compute_map(kind, p, MapOptions(), device) for _ in range(self.s.repeats)]
-            st = timing.stats([r.elapsed_s for r in runs])
-            steps = runs[-1].pendulum_steps
-            rate = steps / st["median_s"]
-            if kind == "flip":
-                flip_rate = rate
+            first[kind] = time.perf_counter() - t0
+            log(f"kind {device} {kind}: first run {first[kind]:.1f} s")
+        for _ in range(self.s.repeats):
+            if self.out_of_time("kinds"):
+                break
+            for kind in kinds:
+                runs[kind].append(compute_map(kind, p, MapOptions(), device))
+        if not runs["flip"]:
+            return
+        stats = {k: timing.stats([r.elapsed_s for r in runs[k]]) for k in kinds}
+        rate = {k: runs[k][-1].pendulum_steps / stats[k]["median_s"] for k in kinds}
+        fastest = {k: runs[k][-1].pendulum_steps / stats[k]["min_s"] for k in kinds}
+        for kind in kinds:
             row = dict(device=device, device_name=devices.describe(device), kind=kind, res=res, t_max=p.t_max, dt=p.dt,
-                       model=p.model, integrator=p.integrator, precision=p.precision, pendulum_steps=int(steps),
-                       first_run_s=first_s, steps_per_s=rate,
-                       over_flip=rate / flip_rate if flip_rate else None, **st)
+                       model=p.model, integrator=p.integrator, precision=p.precision,
+                       pendulum_steps=int(runs[kind][-1].pendulum_steps), first_run_s=first[kind],
+                       steps_per_s=rate[kind], over_flip=rate[kind] / rate["flip"],
+                       fastest_over_flip=fastest[kind] / fastest["flip"], **stats[kind])
             self.kinds.append(row)
-            ratio = f", {row['over_flip']:.2f}× the flip map" if row["over_flip"] is not None else ""
-            log(f"kind {device} {kind:9s} {res}² t_max {p.t_max:g}: {rate:.3e} steps/s{ratio} "
-                f"(first run {first_s:.1f} s)")
+            log(f"kind {device} {kind:9s} {res}² t_max {p.t_max:g}: {rate[kind]:.3e} steps/s, "
+                f"{row['over_flip']:.2f}× the flip map (fastest runs {row['fastest_over_flip']:.2f}×)")
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -713,9 +722,9 @@ def table(rep: dict) -> str:
                      f"Msteps/s of covered pixels ({s['mirrored']['integrated_steps_per_s'] / 1e6:.1f} integrated), "
                      f"speed-up {s['speedup']:.2f} (fastest runs {s['speedup_of_fastest']:.2f}), same map {s['same_map']}")
     for k in rep.get("kinds", []):
-        ratio = f"{k['over_flip']:6.2f}× flip" if k.get("over_flip") is not None else ""
         lines.append(f"kind {k['device']:7s} {k['kind']:9s} {k['model']} {k['integrator']} {k['precision']} res {k['res']:5d} "
-                     f"t_max {k['t_max']:g}: {k['steps_per_s'] / 1e6:10.2f} Msteps/s {ratio}")
+                     f"t_max {k['t_max']:g}: {k['steps_per_s'] / 1e6:10.2f} Msteps/s {k['over_flip']:6.2f}× flip "
+                     f"(fastest runs {k['fastest_over_flip']:.2f}×)")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

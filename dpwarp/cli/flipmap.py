@@ -1,4 +1,4 @@
-"""``flipmap``: a flip-time map of the double pendulum (or --map ftle|horizon|energy|trust), written as PNG + NPY + JSON."""
+"""``flipmap``: a flip-time map of the double pendulum (or --map ftle|horizon|energy|trust|lyapunov), written as PNG + NPY + JSON."""
 
 from __future__ import annotations
 

@@ -34,6 +34,7 @@ from ..kernels.models import MODELS
 from ..kernels.solvers import SOLVERS
 from ..maps import (MAP_KINDS, ColorScale, MapOptions, check_options, color_scale_from_range, compute_map,
                     energy_scale, map_image)
+from ..kinds import headline
 from ..params import PRECISIONS, ParamError, RunParams
 from ..progress import Progress
 from ..render import COLORMAPS, colormap_lut, flip_bands_image
@@ -164,7 +165,8 @@ def compute_tile(kind: str, params: RunParams, options: MapOptions, device: str,
     finally:
         if store is not None:
             store.close()
-    return TileData(r.values, r.status, r.pendulum_steps, seconds, device, from_store=r.tiles_reused > 0)
+    # a map of several values a pixel is shown (and probed) by the one it is drawn by
+    return TileData(headline(r.values), r.status, r.pendulum_steps, seconds, device, from_store=r.tiles_reused > 0)
 
 
 def scale_from_overview(kind: str, overview: TileData, params: RunParams, colormap: str | None) -> ColorScale:
@@ -232,7 +234,7 @@ def _point_value(kind: str, params: RunParams, options: MapOptions, th1: float, 
     """Map ``kind`` at the single start (θ1, θ2): the same kernels as a tile's pixel."""
     one = params.replace(center1=th1, center2=th2, span1=1e-12, span2=1e-12, res=1)
     r = compute_map(kind, one, options, device=device, workers=1)
-    v = float(r.values[0, 0])
+    v = float(headline(r.values)[0, 0])
     return v if math.isfinite(v) else None
 
 
