@@ -16,7 +16,9 @@ One kernel variant in the default suite (point model, rk4, float64, the tangent 
 * a small oscillation (0.05, 0.05) rad: max_j |λ_j| < 1e-3 at T = 800 [6.9e-4] and T ×
   max_j |λ_j| constant within 1.5× over T = 50, 200, 800 [0.63, 0.63, 0.55]: → 0 like 1/T;
 * renorm 1, 10 and 50 steps: the same spectrum to 1e-9 relative (QR every step or every 50
-  gives the same R diagonal in exact arithmetic).
+  gives the same R diagonal in exact arithmetic);
+* dt = 0.02 against 0.01 on a 4×4 grid, T = 20: |Δλ| < 1e-4, median < 1e-5 [2.7e-5, 9e-7]:
+  the integration error, far below the pairing residual at any T the map is drawn for.
 """
 
 import json
@@ -88,6 +90,16 @@ def test_spectrum_does_not_depend_on_the_qr_period(device):
     ref = spectrum(p, device, renorm=1)[0, 0]
     for k in (10, 50):
         assert spectrum(p, device, renorm=k)[0, 0] == pytest.approx(ref, rel=1e-9, abs=1e-12)
+
+
+def test_halving_dt_moves_the_spectrum_by_the_integration_error_only(device):
+    """How far the spectrum can be trusted: the same map at dt and dt/2 (rk4, 4th order) agree to
+    far below the pairing residual, on chaotic starts too (T = 20)."""
+    p = RunParams(model="point", res=4, t_max=20, dt=0.02)
+    a = spectrum(p, device)
+    b = spectrum(p.replace(dt=0.01), device, renorm=20)  # QR at the same times
+    assert np.abs(a - b).max() < 1e-4
+    assert np.median(np.abs(a - b)) < 1e-5
 
 
 def test_exponents_pair_on_chaotic_starts_at_T_1000(device):
