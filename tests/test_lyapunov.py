@@ -157,18 +157,18 @@ def test_the_kind_declares_four_channels_and_checks_its_options():
         check_options("lyapunov", RunParams(dt=1.0, t_max=100), MapOptions(renorm=1000))
 
 
-def test_a_system_without_tangent_equations_is_one_clear_error():
-    from dpwarp.kinds import check_options
-    from dpwarp.map_jobs import device_model
-    from dpwarp.kernels.systems import has_tangent_equations
-
-    p = RunParams(model="triple", res=4)
-    if has_tangent_equations(device_model(p)):
-        check_options("lyapunov", p, MapOptions())  # the generated model has them: accepted
-        assert MAP_KINDS["lyapunov"].channels(p) == 6
-    else:
-        with pytest.raises(ParamError, match="tangent equations"):
-            check_options("lyapunov", p, MapOptions())
+def test_a_triple_pendulum_has_six_exponents(device):
+    """The generated chains carry their own tangent equations: the triple pendulum's map has six
+    exponents a pixel, λ1 is its FTLE map's bit for bit, and the exponents pair (T = 200:
+    residual < 2e-2 [1.0e-2], |Σ λ_j| < 3e-3 [1.1e-3])."""
+    p = RunParams(model="triple", res=2, t_max=200, dt=0.01)
+    assert MAP_KINDS["lyapunov"].channels(p) == 6
+    r = compute_map("lyapunov", p, MapOptions(), device)
+    assert r.values.shape == (2, 2, 6) and (r.status == MapStatus.DONE).all()
+    assert np.array_equal(r.values[..., 0], compute_map("ftle", p, MapOptions(), device).values)
+    assert (r.values[..., 0] > 0.2).all()
+    assert pairing_residual(r.values).max() < 2e-2
+    assert np.abs(r.values.sum(axis=-1)).max() < 3e-3
 
 
 def test_tile_store_keeps_several_values_a_pixel(tmp_path):
