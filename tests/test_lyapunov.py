@@ -233,3 +233,17 @@ def test_flipmap_refuses_a_bad_renorm_in_one_line(tmp_path):
     assert r.stderr.strip().splitlines() == [r.stderr.strip().splitlines()[-1]]
     assert "--renorm" in r.stderr and "Traceback" not in r.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_an_atlas_of_spectra_is_saved_and_redrawn_bit_for_bit(tmp_path):
+    out = tmp_path / "atl"
+    cmd = [sys.executable, "-m", "dpwarp", "atlas", "--map", "lyapunov", "--model", "point", "--res", "6",
+           "--t-max", "5", "--sweep", "m2/m1=0.5,1", "--device", "cpu", "--quiet", "--out", str(out)]
+    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    panel = np.load(tmp_path / "atl.atlas" / "panel_000.npy")
+    assert panel.shape == (6, 6, 4)
+    again = subprocess.run([sys.executable, "-m", "dpwarp", "atlas", "--from-data", str(tmp_path / "atl.atlas"),
+                            "--out", str(tmp_path / "re")], cwd=tmp_path, capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "re.png").read_bytes() == (tmp_path / "atl.png").read_bytes()

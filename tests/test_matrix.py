@@ -26,6 +26,7 @@ CASES = {  # name: (map kind, MapOptions fields)
     "energy": ("energy", {}),
     "trust_flip": ("trust", dict(trust_tol=1e-6)),
     "trust_state": ("trust", dict(trust_on="state", trust_tol=1e-6)),
+    "lyapunov": ("lyapunov", {}),
 }
 
 
