@@ -135,6 +135,6 @@ LYAPUNOV = MapKind(
     missing_color=(255, 255, 255),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, details=_details, check=_check, symbol="λ₁", subtitle=_subtitle,
-    any_system=True, mirror=always_mirrored, channels=_channels, extras=_extras,
+    mirror=always_mirrored, channels=_channels, extras=_extras,
     extra_files=(".lambda2.png", ".pairing.npy", ".pairing.png"), explore_fields=("renorm",),
 )
