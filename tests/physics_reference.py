@@ -47,6 +47,17 @@ def equations(model):
     return args, (sol[a1], sol[a2]), energy
 
 
+def reference_rhs(model, constants):
+    """``f(t, y)`` for SciPy's solve_ivp from the symbolic accelerations of ``model``."""
+    accel, _ = symbolic(model)
+
+    def f(_t, y):
+        a1, a2 = accel(y[0], y[1], y[2], y[3], *constants)
+        return np.array([y[2], y[3], a1, a2], dtype=np.float64)
+
+    return f
+
+
 @functools.lru_cache(maxsize=None)
 def scalar_accelerations(model):
     """:func:`equations`' accelerations as one fast function of Python floats (``math``,
