@@ -1,5 +1,5 @@
 """Every map kind dpwarp draws — flip time, FTLE, predictability horizon, energy drift,
-numerical trust — computed on the (θ1, θ2) grid: :func:`compute_map` and the names around it.
+numerical trust, MEGNO — computed on the (θ1, θ2) grid: :func:`compute_map` and the names around it.
 
 The pieces live in their own modules and are re-exported here: the tile jobs
 (:mod:`dpwarp.map_jobs`, one advance-driver job per map), the kinds (:mod:`dpwarp.kinds`:
@@ -19,6 +19,9 @@ Map values (NaN wherever the status says the value is not defined):
 ``trust``    |Δ| between the run at dt and at dt/2 (or fp32 vs fp64): flip times (time
              units, where both flipped) or final angles (rad, torus distance); the status
              is the mask (TRUSTED… / UNTRUSTED…).
+``megno``    the time-averaged MEGNO ⟨Y⟩(t_max) (dimensionless): 2 on quasi-periodic
+             orbits, 0 on stable periodic ones, about λ t_max / 2 on chaotic ones;
+             ``megno_value="last"``: Y(t_max).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from .kinds import (  # noqa: F401
     FTLE_METHODS,
     KIND_NAMES,
     MAP_KINDS,
+    MEGNO_VALUES,
     TRUST_ON,
     TRUST_PALETTE,
     TRUST_REFS,
@@ -49,6 +53,7 @@ from .kinds import (  # noqa: F401
     KindOptions,
     MapKind,
     MapOptions,
+    MEGNOTile,
     categorical_image,
     check_options,
     color_scale,
@@ -60,6 +65,7 @@ from .kinds import (  # noqa: F401
     mirror_refusal,
     status_counts,
     store_key,
+    summary,
     time_label,
     trusted_mask,
 )

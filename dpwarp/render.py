@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 import cv2
 
-#: Perceptual colormaps OpenCV ships (name → cv2 constant).
+#: Colour maps by name: the perceptual ones OpenCV ships (name → cv2 constant) and dpwarp's
+#: own (:data:`CUSTOM_LUTS`, name → None).
 COLORMAPS = {
     "viridis": cv2.COLORMAP_VIRIDIS,
     "inferno": cv2.COLORMAP_INFERNO,
@@ -24,6 +25,31 @@ COLORMAPS = {
     "twilight": cv2.COLORMAP_TWILIGHT,
     "turbo": cv2.COLORMAP_TURBO,
 }
+
+def _ramp(stops: list[tuple[int, tuple[int, int, int]]]) -> np.ndarray:
+    """(n, 3) uint8 BGR: linear in RGB between ``(index, (r, g, b))`` stops (first index 0)."""
+    out = []
+    for (i0, c0), (i1, c1) in zip(stops, stops[1:]):
+        u = np.arange(i1 - i0)[:, None] / max(i1 - i0, 1)
+        out.append((1 - u) * np.array(c0, float) + u * np.array(c1, float))
+    out.append(np.array([stops[-1][1]], float))
+    return np.rint(np.concatenate(out))[:, ::-1].astype(np.uint8)
+
+
+#: Colour maps of dpwarp's own, 256 BGR entries each.  ``megno``: diverging about a quarter
+#: of the way up, so that on the MEGNO map's scale 0…8 the divide is 2, the value of
+#: quasi-periodic orbits: blues below (indices 0-63: stable periodic, 0, in dark blue), near
+#: white at 2 on both sides (a regular start's ⟨Y⟩ scatters a little about 2 at a finite
+#: t_max: it stays pale either way), then yellow, orange and dark red (64-255): chaotic
+#: starts, the hotter the faster ⟨Y⟩ grows.
+CUSTOM_LUTS = {
+    "megno": np.concatenate([
+        _ramp([(0, (20, 40, 120)), (40, (100, 160, 230)), (63, (236, 242, 250))]),
+        _ramp([(0, (255, 248, 215)), (46, (255, 200, 60)), (106, (235, 100, 30)), (191, (120, 0, 20))]),
+    ]),
+}
+assert all(lut.shape == (256, 3) for lut in CUSTOM_LUTS.values())
+COLORMAPS.update({name: None for name in CUSTOM_LUTS})
 
 #: Wikipedia's flip-time bands: upper bound of the band (time units) → BGR colour.
 WIKIPEDIA_BANDS = (
@@ -78,6 +104,8 @@ def colormap_lut(name: str) -> np.ndarray:
     """(256, 3) uint8 BGR lookup table of an OpenCV colormap."""
     if name not in COLORMAPS:
         raise ValueError(f"unknown colormap {name!r}; choose from {', '.join(COLORMAPS)}")
+    if name in CUSTOM_LUTS:
+        return CUSTOM_LUTS[name].copy()
     return cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], COLORMAPS[name])[:, 0, :]
 
 

@@ -249,18 +249,12 @@ def _twin_start(scalar, nv, dim=4):
     return start_n
 
 
-class TangentFTLE(Observer):
-    """Largest FTLE by the tangent equations; value 0 = accumulated ln‖v‖, v(0) = (1, 0, 0, 0)."""
-
-    system = "tangent"
-    nv = 1
-    Params = SensitivityParams
-
-    def build(self, model, scalar, trig, clock):
+def tangent_start(scalar, dim: int, nv: int):
+    """``start`` of a tangent-system observer (FTLE, MEGNO) of a model with ``dim`` = 2n state
+    components: the state and the unit tangent δ(0) = δθ1, ``nv`` values zero."""
+    ovec = wp.types.vector(nv, wp.float64)
+    if dim == 4:
         vec8 = wp.types.vector(8, scalar)
-        ovec = wp.types.vector(1, wp.float64)
-        P = parts_of(model.dim)
-        first, second, join, finite = P.first, P.second, P.join, P.finite
 
         @wp.func
         def start(op: SensitivityParams, p: Any, y0: Any):
@@ -269,24 +263,46 @@ class TangentFTLE(Observer):
             z = vec8(scalar(y0[0]), scalar(y0[1]), scalar(y0[2]), scalar(y0[3]), one, zero, zero, zero)
             return z, ovec(), ACTIVE
 
-        start_state = _start_with(scalar, model.dim, 1)
+        return start
+    start_state = _start_with(scalar, dim, 1)
 
-        @wp.func
-        def start_n(op: SensitivityParams, p: Any, y0: Any):
-            return start_state(y0), ovec(), ACTIVE
+    @wp.func
+    def start_n(op: SensitivityParams, p: Any, y0: Any):
+        return start_state(y0), ovec(), ACTIVE
 
-        @wp.func
-        def checkpoint(op: SensitivityParams, ov: Any, z: Any, index: wp.int64, last: bool):
-            v = second(z)
-            nv = wp.length(v)
-            if not (wp.isfinite(nv) and nv > scalar(0.0) and finite(first(z)) != 0):
-                return ov, z, NONFINITE
-            o = ov
-            o[0] = ov[0] + wp.log(wp.float64(nv))
-            v = v * (scalar(1.0) / nv)
-            return o, join(z, first(z), v), ACTIVE
+    return start_n
 
-        return _funcs(start=start if model.dim == 4 else start_n, period=renorm_period, checkpoint=checkpoint)
+
+def tangent_renormalise(scalar, dim: int):
+    """``checkpoint`` of a tangent-system observer (FTLE, MEGNO): ``ov[0] += ln‖v‖`` (float64)
+    and ``v /= ‖v‖``; ``NONFINITE`` where ‖v‖ or the state is not finite or ‖v‖ = 0."""
+    P = parts_of(dim)
+    first, second, join, finite = P.first, P.second, P.join, P.finite
+
+    @wp.func
+    def checkpoint(op: SensitivityParams, ov: Any, z: Any, index: wp.int64, last: bool):
+        v = second(z)
+        nv = wp.length(v)
+        if not (wp.isfinite(nv) and nv > scalar(0.0) and finite(first(z)) != 0):
+            return ov, z, NONFINITE
+        o = ov
+        o[0] = ov[0] + wp.log(wp.float64(nv))
+        v = v * (scalar(1.0) / nv)
+        return o, join(z, first(z), v), ACTIVE
+
+    return checkpoint
+
+
+class TangentFTLE(Observer):
+    """Largest FTLE by the tangent equations; value 0 = accumulated ln‖v‖, v(0) = (1, 0, 0, 0)."""
+
+    system = "tangent"
+    nv = 1
+    Params = SensitivityParams
+
+    def build(self, model, scalar, trig, clock):
+        return _funcs(start=tangent_start(scalar, model.dim, 1), period=renorm_period,
+                      checkpoint=tangent_renormalise(scalar, model.dim))
 
 
 class TwinFTLE(Observer):

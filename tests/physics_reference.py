@@ -10,6 +10,23 @@ import sympy as sp
 @functools.lru_cache(maxsize=None)
 def symbolic(model):
     """Accelerations and energy of ``model`` from L = T − V built from body positions (sympy)."""
+    accel, energy, args = _expressions(model)
+    return sp.lambdify(args, accel, "numpy"), sp.lambdify(args, energy, "numpy")
+
+
+@functools.lru_cache(maxsize=None)
+def symbolic_variational(model):
+    """``F(q1, q2, w1, w2, m1, m2, l1, l2, g) -> (f, J)``: the first-order field f = (ω1, ω2,
+    α1, α2) of ``model`` and its (4, 4) Jacobian with respect to (θ1, θ2, ω1, ω2),
+    differentiated by sympy (common subexpressions shared: fast enough for tight solve_ivp runs)."""
+    accel, _, args = _expressions(model)
+    field = sp.Matrix([args[2], args[3], *accel])
+    return sp.lambdify(args, [field, field.jacobian(sp.Matrix(args[:4]))], "numpy", cse=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _expressions(model):
+    """``([α1, α2], E, symbols)`` of ``model``: sympy expressions in (q1, q2, w1, w2, m1, m2, l1, l2, g)."""
     t = sp.Symbol("t")
     m1, m2, l1, l2, g = sp.symbols("m1 m2 l1 l2 g", positive=True)
     th1, th2 = sp.Function("th1")(t), sp.Function("th2")(t)
@@ -35,7 +52,7 @@ def symbolic(model):
     sol = sp.solve(eqs, [a1, a2], dict=True)[0]
     energy = (T + V).subs(subs).subs({th1: q1, th2: q2})
     args = (q1, q2, w1, w2, m1, m2, l1, l2, g)
-    return sp.lambdify(args, [sol[a1], sol[a2]], "numpy"), sp.lambdify(args, energy, "numpy")
+    return (sol[a1], sol[a2]), energy, args
 
 
 

@@ -151,7 +151,8 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
     import json
 
     from ..tiled_run import TiledRun
-    from ..maps import MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image, store_key
+    from ..maps import (MAP_KINDS, check_options, color_scale_from_range, describe, job_factory, map_image, store_key,
+                        summary)
     from ..render import parse_color
 
     kind = a.map
@@ -187,6 +188,7 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
             **run_metadata(prog, argv, params, run, r, st, counts),
             "options": options.to_dict(),
             **describe(kind, params, options),
+            **summary(kind, ((v, s) for _, v, s in run.store.iter_slabs()), params, options),
             "status_file": (prefix.name + ".status.npy") if status_npy else None,
             "status_dtype": "int8",
             "render": {**scale.to_dict(), "missing_color_bgr": list(missing), "fixed": fixed is not None},

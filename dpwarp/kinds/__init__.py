@@ -1,7 +1,7 @@
 """The registry of map kinds, :data:`MAP_KINDS`, and what is asked of a kind by name.
 
 Each kind is one :class:`~dpwarp.kinds.base.MapKind` value in a module of its own
-(:mod:`.flip`, :mod:`.ftle`, :mod:`.horizon`, :mod:`.energy`, :mod:`.trust`) that holds
+(:mod:`.flip`, :mod:`.ftle`, :mod:`.horizon`, :mod:`.energy`, :mod:`.trust`, :mod:`.megno`) that holds
 everything about it — its options (a frozen, validated dataclass: they alone enter its
 tile-store key), status codes, colour scale, image, legend, title, command-line arguments
 (declared by its option fields), the fields the explorer offers, its JSON details and its
@@ -34,10 +34,11 @@ from .energy import ENERGY, ENERGY_SCALES, EnergyOptions  # noqa: F401
 from .flip import FLIP
 from .ftle import FTLE, FTLE_METHODS, FTLEOptions  # noqa: F401
 from .horizon import HORIZON, HorizonOptions  # noqa: F401
+from .megno import MEGNO, MEGNO_VALUES, MEGNOOptions, MEGNOTile  # noqa: F401
 from .trust import TRUST, TRUST_ON, TRUST_PALETTE, TRUST_REFS, TRUST_STATE_CODES, TRUSTED_CODES, TrustOptions  # noqa: F401
 
 #: Every map kind dpwarp draws, by name, in the order the commands list them.
-MAP_KINDS: dict[str, MapKind] = {k.name: k for k in (FLIP, FTLE, HORIZON, ENERGY, TRUST)}
+MAP_KINDS: dict[str, MapKind] = {k.name: k for k in (FLIP, FTLE, HORIZON, ENERGY, TRUST, MEGNO)}
 
 KIND_NAMES = tuple(MAP_KINDS)
 
@@ -211,6 +212,13 @@ def describe(kind: str, params: RunParams, options=None) -> dict:
     }
     d.update(mk.details(params, own))
     return d
+
+
+def summary(kind: str, slabs, params: RunParams, options=None) -> dict:
+    """The JSON fields ``kind`` computes from a finished map (:attr:`MapKind.summary`);
+    ``slabs``: ``(values, status)`` pairs covering the map once."""
+    mk = MAP_KINDS[kind]
+    return mk.summary(slabs, params, mk.options_of(options))
 
 
 def add_map_arguments(group) -> None:

@@ -174,6 +174,10 @@ def _no_check(params, options) -> None:
     return None
 
 
+def _no_summary(slabs, params, options) -> dict:
+    return {}
+
+
 def _no_mirror(options) -> str:
     return "the kind declares no symmetry"
 
@@ -242,6 +246,10 @@ class MapKind:
     cross-checks against a run (raises ParamError); ``explore_fields``: the options the
     explorer offers for it (query keys).
 
+    ``summary(slabs, params, options)``: JSON fields computed from the finished map, read
+    as ``(values, status)`` slabs that together cover it once (bounded memory at any
+    size), e.g. the fraction of starts a threshold classifies; default none.
+
     Symmetry: ``mirror(options)`` is None when the map with these options is point-symmetric
     bit for bit under (θ1, θ2) → (−θ1, −θ2) at rest (pixel (i, j) holds exactly the value
     and status of (res−1−i, res−1−j) on a centred grid), else why not (a phrase); a run may
@@ -270,6 +278,7 @@ class MapKind:
     legend: Callable | None = None
     renders: tuple = ("log",)
     details: Callable = _no_details
+    summary: Callable = _no_summary
     subtitle: Callable = _no_subtitle
     check: Callable = _no_check
     explore_fields: tuple = ()

@@ -22,13 +22,31 @@ _LAMBDA_BOUND = 10.0
 _MAX_RENORM_TIME = {"float64": 700.0 / _LAMBDA_BOUND / 2.0, "float32": 88.0 / _LAMBDA_BOUND / 2.0}
 
 
+def renorm_option():
+    """The tangent vector's renormalisation period (steps), shared by the kinds that carry one (ftle, megno)."""
+    return option(10, "renormalisation period of the tangent vector in steps (ftle, megno; default %(default)s)", number="int", unit="steps")
+
+
+def check_renorm(params, renorm: int) -> None:
+    """ParamError naming --renorm where ``renorm`` fixed steps between renormalisations may
+    overflow the tangent vector in the run's precision (adaptive runs: unchecked, a tangent
+    that overflows ends its pixel with NONFINITE)."""
+    if is_adaptive(params):
+        return
+    span = renorm * params.h
+    limit = _MAX_RENORM_TIME[params.precision]
+    if span > limit:
+        raise ParamError("--renorm", f"{renorm} steps of {params.h:g} = {span:g} time units between "
+                         f"renormalisations may overflow {params.precision}; keep it ≤ {limit:g}")
+
+
 @dataclasses.dataclass(frozen=True)
 class FTLEOptions(KindOptions):
     """``renorm`` renormalisation period, steps (≥ 1); ``ftle_method`` ``tangent``
     (variational equations) or ``twin``; ``delta0`` (rad) and ``twin_offset`` place the twin
     of the twin method (the tangent method reads neither)."""
 
-    renorm: int = option(10, "FTLE renormalisation period in steps (default %(default)s)", number="int", unit="steps")
+    renorm: int = renorm_option()
     ftle_method: str = option("tangent", "tangent: variational equations (exact Jacobian); twin: renormalised twin "
                               "(default %(default)s)", choices=FTLE_METHODS)
     delta0: float = delta0_option()
@@ -48,14 +66,8 @@ def _job(options: FTLEOptions):
 def _check(params, options: FTLEOptions) -> None:
     if options.ftle_method == "twin":
         check_twin_offset(params, options.delta0)
-    if not is_adaptive(params):
-        # (adaptive: renorm counts accepted steps, whose length the tolerance sets; a
-        # tangent that overflows between renormalisations ends its pixel with NONFINITE)
-        span = options.renorm * params.h
-        limit = _MAX_RENORM_TIME[params.precision]
-        if span > limit:
-            raise ParamError("--renorm", f"{options.renorm} steps of {params.h:g} = {span:g} time units between "
-                             f"renormalisations may overflow {params.precision}; keep it ≤ {limit:g}")
+    # (adaptive: renorm counts accepted steps, whose length the tolerance sets)
+    check_renorm(params, options.renorm)
 
 
 def _fit(finite, params, cmap):

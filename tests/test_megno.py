@@ -1,0 +1,167 @@
+"""The MEGNO map: ⟨Y⟩ → 2 on a regular start, linear growth at λ/2 on a chaotic one, an
+independent SciPy integration of the MEGNO equations, the mirror, launches, the command.
+
+One kernel variant (rk4, float64, one CPU lane in the default suite), one-pixel maps and
+small grids.  Stated tolerances (measured values in brackets, CPU float64):
+
+* regular start (0.5, −0.5) rad, point model, dt = 0.02: |⟨Y⟩ − 2| < 0.05 at T = 10³
+  [0.032] and shrinking with T (at T = 300 [0.087]): for ‖δ‖ ≈ a + b t (shear along the
+  torus) ⟨Y⟩ = 2 − O(ln T / T), not faster;
+* chaotic start (2, 2) rad, point model, dt = 0.01: the least-squares slope of ⟨Y⟩(T) over
+  T = 200, 400, 800 within 15 % of λ(800)/2 [4 %], λ from the FTLE map of the same run
+  (15 %: the FTLE's own scatter over T, tests/test_sensitivity_maps.py); the MEGNO's λ is
+  the FTLE map's value bit for bit;
+* against solve_ivp (DOP853, rtol 1e-12) on the 4 + 4 variational equations with the two
+  MEGNO integrals as extra components, the field and its Jacobian differentiated by sympy
+  from an independent Lagrangian (tests/physics_reference.py), T = 30, dt = 0.005: on the
+  chaotic start (2, 2) Y within 1e-4 and ⟨Y⟩ within 1e-5 relative [2.3e-5, 2.7e-7: RK4's
+  own error, amplified by the chaos; it falls 16× a halving of dt], on the regular start
+  (0.8, −0.8) within 1e-6 and 1e-7 [1e-7, 5e-9: the quadrature's h² term, 4× a halving].
+"""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from dpwarp.cli.flipmap import entry as flipmap_entry
+from dpwarp.grid import Tile
+from dpwarp.kernels.status import MapStatus
+from dpwarp.maps import MapOptions, MEGNOTile, compute_map
+from dpwarp.kinds import MEGNOOptions
+from dpwarp.params import RunParams
+from physics_reference import symbolic_variational
+
+
+def one_pixel(theta1, theta2, **kw):
+    """A 1×1 map whose only pixel centre is exactly (theta1, theta2)."""
+    return RunParams(res=1, center1=theta1, center2=theta2, span1=0.01, span2=0.01, **kw)
+
+
+def run(params, device, options=MEGNOOptions(), chunks=None):
+    """The MEGNO tile job run to t_max (in launches of ``chunks`` steps, cycled); its :meth:`megno`."""
+    job = MEGNOTile(params, Tile(0, 0, 0, params.res, params.res), device, options)
+    job.start()
+    i = 0
+    while job.steps_done < job.n_total:
+        job.step(chunks[i % len(chunks)] if chunks else job.n_total)
+        i += 1
+    return job.megno()
+
+
+def at(params, device, **kw):
+    m = run(params, device, **kw)
+    assert m["status"][0, 0] == MapStatus.DONE
+    return {k: float(v[0, 0]) for k, v in m.items() if k != "status"}
+
+
+def test_megno_goes_to_two_on_a_regular_start(device):
+    short, long = (at(one_pixel(0.5, -0.5, model="point", t_max=t, dt=0.02), device) for t in (300.0, 1000.0))
+    assert abs(long["mean"] - 2.0) < 0.05
+    assert abs(long["mean"] - 2.0) < abs(short["mean"] - 2.0)  # converging, not passing by
+    assert abs(long["lambda"]) < 0.02  # and the FTLE is still far from its limit 0
+
+
+def test_megno_grows_linearly_at_half_the_lyapunov_exponent_on_a_chaotic_start(device):
+    ts = np.array([200.0, 400.0, 800.0])
+    ms = [at(one_pixel(2.0, 2.0, model="point", t_max=t, dt=0.01), device) for t in ts]
+    mean = np.array([m["mean"] for m in ms])
+    slope = np.polyfit(ts, mean, 1)[0]
+    p = one_pixel(2.0, 2.0, model="point", t_max=800.0, dt=0.01)
+    lam = compute_map("ftle", p, MapOptions(), device).values[0, 0]
+    assert lam > 0.2
+    assert slope == pytest.approx(lam / 2, rel=0.15)
+    assert ms[-1]["lambda"] == lam  # the by-product is the FTLE map's λ, bit for bit
+    assert (mean > 2 * 2.0).all() and mean[-1] > 20.0
+
+
+# ------------------------------------------------------------------------------ SciPy
+
+
+def scipy_megno(params, y0, t_max):
+    """(Y, ⟨Y⟩) at t_max by solve_ivp: state, tangent δ (δ(0) = (1, 0, 0, 0)) and the MEGNO
+    integrals y' = t (δ̇·δ)/(δ·δ), w' = 2y/t (= 0 at t = 0), Y = 2y/t, ⟨Y⟩ = w/t; the
+    field and its Jacobian from sympy (an error estimate at rtol 1e-12 needs a smooth
+    Jacobian: finite differences are noisy at that level and stall the step control)."""
+    c = params.physical_constants()
+    field = symbolic_variational(params.model)
+
+    def rhs(t, s):
+        y, d = s[:4], s[4:8]
+        f, jac = field(*y, *c)
+        dd = np.asarray(jac, dtype=np.float64) @ d
+        return np.concatenate([np.asarray(f, dtype=np.float64).ravel(), dd, [t * np.dot(dd, d) / np.dot(d, d), 2 * s[8] / t if t > 0 else 0.0]])
+
+    s0 = np.concatenate([y0, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0]])
+    sol = solve_ivp(rhs, (0.0, t_max), s0, method="DOP853", rtol=1e-12, atol=1e-12)
+    assert sol.success
+    s = sol.y[:, -1]
+    return 2 * s[8] / t_max, s[9] / t_max
+
+
+@pytest.mark.parametrize("start, tol_y, tol_mean", [((2.0, 2.0), 1e-4, 1e-5), ((0.8, -0.8), 1e-6, 1e-7)])
+def test_megno_matches_an_independent_scipy_integration(device, start, tol_y, tol_mean):
+    p = one_pixel(*start, model="point", t_max=30.0, dt=0.005)
+    m = at(p, device)
+    y_ref, mean_ref = scipy_megno(p, np.array([*start, 0.0, 0.0]), p.t_max)
+    assert m["last"] == pytest.approx(y_ref, rel=tol_y)
+    assert m["mean"] == pytest.approx(mean_ref, rel=tol_mean)
+    assert m["t"] == p.t_max
+
+
+# ------------------------------------------------------------------------------ the map
+
+
+def test_megno_map_is_point_symmetric_bit_for_bit(device):
+    p = RunParams(model="point", res=10, t_max=20, dt=0.02)
+    v = compute_map("megno", p, MapOptions(), device).values
+    np.testing.assert_array_equal(v, v[::-1, ::-1])
+    assert np.isfinite(v).all() and np.ptp(v) > 1.0
+    last = compute_map("megno", p, MapOptions(megno_value="last"), device).values
+    np.testing.assert_array_equal(last, last[::-1, ::-1])
+    assert not np.array_equal(last, v)
+
+
+def test_megno_does_not_depend_on_how_the_run_is_cut_into_launches(device):
+    p = RunParams(model="point", res=6, t_max=5, dt=0.01)
+    a = run(p, device, MEGNOOptions(renorm=7))
+    b = run(p, device, MEGNOOptions(renorm=7), chunks=[1, 13, 3, 64])
+    for k in ("mean", "last", "lambda"):
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_megno_command_writes_the_map_and_the_fraction_classified_chaotic(tmp_path, capsys):
+    out = tmp_path / "m"
+    argv = ["--res", "12", "--model", "point", "--t-max", "20", "--dt", "0.02", "--quiet", "--device", "cpu", "--map", "megno",
+            "--megno-threshold", "3", "--out", str(out)]
+    assert flipmap_entry(argv) == 0
+    values, status = np.load(f"{out}.npy"), np.load(f"{out}.status.npy")
+    meta = json.loads((tmp_path / "m.json").read_text())
+    c = meta["classification"]
+    done = status == MapStatus.DONE
+    assert c["threshold"] == 3.0 and c["done_pixels"] == int(done.sum()) == 144
+    assert c["chaotic_pixels"] == int((values[done] > 3.0).sum())
+    assert 0 < c["fraction_chaotic"] < 1 and c["fraction_chaotic"] == c["chaotic_pixels"] / 144
+    assert meta["render"]["lo"] == 0.0 and meta["render"]["hi"] == 8.0 and meta["render"]["colormap"] == "megno"
+    # the threshold classifies the tiles, it changes none: a rerun with another one reuses them
+    assert flipmap_entry(argv[:-4] + ["--megno-threshold", "5", "--out", str(out)]) == 0
+    meta = json.loads((tmp_path / "m.json").read_text())
+    assert meta["classification"]["chaotic_pixels"] == int((values[done] > 5.0).sum())
+    assert np.array_equal(np.load(f"{out}.npy"), values)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--megno-threshold", "0"], "--megno-threshold"),
+    (["--megno-threshold", "nan"], "--megno-threshold"),
+    (["--megno-value", "max"], "--megno-value"),
+    (["--renorm", "100000"], "--renorm"),
+])
+def test_bad_megno_options_are_one_line_and_exit_2(tmp_path, capsys, argv, flag):
+    with pytest.raises(SystemExit) as e:  # (argparse's own errors exit from inside the parser)
+        sys.exit(flipmap_entry(["--res", "8", "--quiet", "--device", "cpu", "--map", "megno", *argv,
+                                "--out", str(tmp_path / "bad")]))
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and flag in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())
