@@ -64,6 +64,49 @@ from .status import ACTIVE, NONFINITE
 #: the components of the values, as the host reads them (see the module docstring)
 GROWTH, CLOCK, Y_INTEGRAL, Y_MEAN_INTEGRAL, Y_LAST = range(5)
 
+# ln x without a library call, for the CPU's SIMD lanes: the driver's vectorised inner loop
+# must hold no call (a call to libm's log there keeps clang from packing the lanes: the MEGNO
+# map ran at about half the FTLE map's speed with it on the 2-core CPU).  fdlibm's e_log.c
+# kernel: x = 2^k · m with m ∈ [√2/2, √2) read from the bits, f = m − 1, s = f / (2 + f),
+# ln(1 + f) = f − f²/2 + s (f²/2 + R(s²)) with fdlibm's degree-14 minimax R (error < 2^-58.45),
+# ln 2 in two parts; < 1 ulp.  Selects only, no branch.  x outside [DBL_MIN, DBL_MAX] (0, a
+# subnormal, negative, inf, NaN) gives NaN (the observer's non-finite test then ends the pixel).
+# CUDA: the device's own log (a device function, not a library call).
+_LOG_FREE = """
+#if defined(__CUDA_ARCH__)
+    return ::log(x);
+#else
+    unsigned long long b;
+    __builtin_memcpy(&b, &x, 8);
+    long long k = (long long)((b >> 52) & 0x7ffULL) - 1023;
+    unsigned long long mb = (b & 0x000fffffffffffffULL) | 0x3ff0000000000000ULL;
+    double m;
+    __builtin_memcpy(&m, &mb, 8);
+    const bool up = m > 1.41421356237309504880;
+    m = up ? 0.5 * m : m;
+    const double dk = (double)(up ? k + 1 : k);
+    const double f = m - 1.0;
+    const double s = f / (2.0 + f);
+    const double z = s * s;
+    const double w = z * z;
+    const double t1 = w * (3.999999999940941908e-01 + w * (2.222219843214978396e-01 + w * 1.531383769920937332e-01));
+    const double t2 = z * (6.666666666666735130e-01 + w * (2.857142874366239149e-01
+                      + w * (1.818357216161805012e-01 + w * 1.479819860511658591e-01)));
+    const double r = t2 + t1;
+    const double hfsq = 0.5 * f * f;
+    const double v = dk * 6.93147180369123816490e-01 - ((hfsq - (s * (hfsq + r) + dk * 1.90821492927058770002e-10)) - f);
+    const bool ok = x >= 2.2250738585072014e-308 && x <= 1.7976931348623157e308;
+    return ok ? v : __builtin_nan("");
+#endif
+"""
+
+
+@wp.func_native(_LOG_FREE)
+def log_free(x: wp.float64) -> wp.float64:
+    """ln x (float64) without a library call or a branch on the CPU (see above); NaN outside
+    [DBL_MIN, DBL_MAX]."""
+    ...
+
 
 class MEGNO(Observer):
     """MEGNO by the tangent equations; values in the module docstring, δ(0) = δθ1 (unit)."""
@@ -85,7 +128,7 @@ class MEGNO(Observer):
             n0 = wp.float64(wp.dot(v0, v0))
             n1 = wp.float64(wp.dot(v1, v1))
             half = wp.float64(0.5)
-            dl = half * wp.log(n1 / n0)
+            dl = half * log_free(n1 / n0)
             hd = wp.float64(h)
             t0 = ov[1]
             t1 = t0 + hd

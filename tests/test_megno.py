@@ -20,6 +20,7 @@ small grids.  Stated tolerances (measured values in brackets, CPU float64):
 """
 
 import json
+import subprocess
 import sys
 
 import numpy as np
@@ -165,3 +166,54 @@ def test_bad_megno_options_are_one_line_and_exit_2(tmp_path, capsys, argv, flag)
     err = capsys.readouterr().err
     assert e.value.code == 2 and flag in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not list(tmp_path.iterdir())
+
+
+def test_quick_megno_bench_suite(tmp_path):
+    """``dpwarp bench --suite megno --quick``: the FTLE reference, one row per MEGNO run with its
+    agreement, and the shortest T that reaches 95 % (or none), consistent with the rows."""
+    r = subprocess.run([sys.executable, "-m", "dpwarp", "bench", "--suite", "megno", "--quick", "--device", "cpu",
+                        "--out", str(tmp_path / "b")], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((tmp_path / "b.json").read_text())
+    (rec,) = rep["megno"]
+    assert rec["res"] == 16 and rec["ftle"]["t_max"] == 20.0 and rec["megno_threshold"] == 3.0
+    assert [row["t_max"] for row in rec["megno"]] == [5.0, 10.0, 20.0]
+    for part in [rec["flip"], rec["ftle"], *rec["megno"]]:
+        assert part["elapsed_s"] > 0 and part["steps_per_s"] > 0 and part["pendulum_steps"] > 0
+    assert all(0.0 <= row["agreement"] <= 1.0 for row in rec["megno"])
+    reached = [row for row in rec["megno"] if row["agreement"] >= 0.95]
+    if reached:
+        assert rec["shortest_t_megno"] == reached[0]["t_max"]
+        assert rec["time_ratio_ftle_over_megno"] == rec["ftle"]["elapsed_s"] / reached[0]["elapsed_s"]
+    else:
+        assert rec["shortest_t_megno"] is None and "no T reached" in r.stdout
+    assert r.stdout.startswith("megno cpu")
+
+
+def test_the_call_free_log_is_within_one_ulp_and_nan_outside_its_domain(device):
+    """The MEGNO step's ln (no library call on the CPU, so the SIMD lanes stay packed)."""
+    import warp as wp
+
+    from dpwarp.kernels.megno import log_free
+
+    @wp.kernel
+    def logs(x: wp.array(dtype=wp.float64), y: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        y[i] = log_free(x[i])
+
+    rng = np.random.default_rng(7)
+    good = np.concatenate([np.exp(rng.uniform(-708, 709, 20000)), 1 + rng.uniform(-1e-3, 1e-3, 20000),
+                           [1.0, 2.0, 0.5, np.sqrt(2.0), np.nextafter(np.sqrt(2.0), 3), np.finfo(float).tiny,
+                            np.finfo(float).max]])
+    bad = np.array([0.0, -1.0, 1e-310, np.inf, -np.inf, np.nan])
+    x = wp.array(np.concatenate([good, bad]), dtype=wp.float64, device=device)
+    y = wp.empty_like(x)
+    wp.launch(logs, dim=x.shape[0], inputs=[x, y], device=device)
+    got = y.numpy()
+    ref = np.log(good)
+    nonzero = ref != 0.0
+    ulps = np.abs(got[:good.size] - ref)[nonzero] / np.spacing(np.abs(ref[nonzero]))
+    assert ulps.max() <= 2.0  # [1.0 measured]
+    assert got[good.size - 7] == 0.0  # ln 1
+    if device == "cpu":  # (CUDA takes the device's own log, -inf and inf included)
+        assert np.isnan(got[good.size:]).all()

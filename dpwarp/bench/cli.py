@@ -9,7 +9,9 @@ options one at a time, launch sizes, lane efficiency of patch shapes.  ``--suite
 adaptive``: the cost of a reference-grade flip map, RK4 against the adaptive pairs at
 equal flip-time accuracy.  ``--suite systems``: the flip map of every built-in system, the
 two-link ones hand-written and generated.  ``--suite symmetry``: the main job's flip map
-integrated whole and on its top half, mirrored, timed in alternation.  See docs/performance.md.
+integrated whole and on its top half, mirrored, timed in alternation.  ``--suite megno``: the
+shortest T at which the MEGNO map classifies regular/chaotic starts as the FTLE map does at
+T = 10³, and the time ratio, beside the flip map's rate.  See docs/performance.md.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from ..cli.common import CleanParser, EXIT_FAULT, run_cli
 SUITE_HELP = ("main: dpwarp against the baselines, every precision, integrator and model, a resolution sweep; "
               "variants: the kernel's options one at a time; adaptive: RK4 against the adaptive pairs at equal "
               "accuracy; systems: the flip map of every system, hand-written against generated equations; "
-              "symmetry: the main job's flip map integrated whole and on its top half, mirrored "
+              "symmetry: the main job's flip map integrated whole and on its top half, mirrored; "
+              "megno: the MEGNO map's time to the FTLE map's regular/chaotic classification at T = 1000 "
               "(default %(default)s)")
 
 
@@ -38,7 +41,7 @@ def build_parser() -> CleanParser:
     p.add_argument("--device", default="all", help="all (cpu where Warp can compile for it, and every CUDA device), cpu, cuda:N or a comma list (default all)")
     p.add_argument("--res", type=int, default=None,
                    help="pixels per side of the main runs (default 256 on the CPU, 2048 on CUDA; adaptive 64 and 512; "
-                   "symmetry 512 and 1024; quick: 32/256, adaptive 16/64, symmetry 24/64)")
+                   "symmetry 512 and 1024; megno 64 and 512; quick: 32/256, adaptive 16/64, symmetry 24/64, megno 16/64)")
     p.add_argument("--repeats", type=int, default=None, help="main and variants: timed repeats per measurement (default 5; quick 2)")
     p.add_argument("--baselines", default=None, help="main suite: comma list of baselines to run (default: all that import)")
     p.add_argument("--target", type=float, default=None, metavar="TIME",
@@ -57,7 +60,7 @@ def settings_from_args(a) -> Settings:
         if not 8 <= a.res <= 16384:
             raise ParamError("--res", f"must be between 8 and 16384, got {a.res}")
         kw.update(res_cpu=a.res, res_cuda=a.res, adaptive_res_cpu=a.res, adaptive_res_cuda=a.res, symmetry_res_cpu=a.res,
-                  symmetry_res_cuda=a.res)
+                  symmetry_res_cuda=a.res, megno_res_cpu=a.res, megno_res_cuda=a.res)
     if a.repeats is not None:
         if a.suite == "adaptive":
             raise ParamError("--repeats", "does not apply to --suite adaptive (it runs each setting once)")

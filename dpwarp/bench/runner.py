@@ -32,11 +32,11 @@ from ..kernels.solvers import SOLVERS
 from ..kernels.models import MODELS
 from ..kinds import mirror_refusal
 from ..params import RunParams
-from . import adaptive, baselines, timing
+from . import adaptive, baselines, megno, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
 PROG = "dpwarp bench"
-SUITES = ("main", "variants", "adaptive", "systems", "symmetry")
+SUITES = ("main", "variants", "adaptive", "systems", "symmetry", "megno")
 
 
 @dataclasses.dataclass
@@ -78,12 +78,20 @@ class Settings:
     symmetry_res_cpu: int = 512
     symmetry_res_cuda: int = 1024
     symmetry_t_max: float = 100.0
+    # megno suite: the MEGNO map's shortest T that classifies regular/chaotic as the FTLE map at
+    # T = 10³ does (dpwarp.bench.megno), rod model, rk4, float64, mirrored
+    megno_res_cpu: int = 64
+    megno_res_cuda: int = 512
+    megno_t_ref: float = 1000.0
+    megno_t_list: tuple = (10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0)
+    megno_lambda_threshold: float = 0.02
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
                     adaptive_res_cpu=16, adaptive_res_cuda=64, adaptive_t_max=5.0, symmetry_res_cpu=24, symmetry_res_cuda=64,
-                    symmetry_t_max=5.0, repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
+                    symmetry_t_max=5.0, megno_res_cpu=16, megno_res_cuda=64, megno_t_ref=20.0,
+                    megno_t_list=(5.0, 10.0, 20.0), repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
         return cls(**base)
@@ -102,6 +110,9 @@ class Settings:
 
     def symmetry_res(self, device):
         return self.symmetry_res_cuda if device.startswith("cuda") else self.symmetry_res_cpu
+
+    def megno_res(self, device):
+        return self.megno_res_cuda if device.startswith("cuda") else self.megno_res_cpu
 
 
 def log(msg: str) -> None:
@@ -160,6 +171,7 @@ class Bench:
         self.adaptive: list[dict] = []
         self.systems: list[dict] = []
         self.symmetry: list[dict] = []
+        self.megno: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -495,6 +507,8 @@ class Bench:
                 self.section("systems", self.system_rows, d)
             elif self.s.suite == "symmetry":
                 self.section("symmetry", self.symmetry_rows, d)
+            elif self.s.suite == "megno":
+                self.section("megno", self.megno_rows, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
@@ -594,6 +608,20 @@ class Bench:
             f"{rec['mirrored']['steps_per_s']:.3e} covered steps/s ({rec['mirrored']['integrated_steps_per_s']:.3e} "
             f"integrated), speed-up {rec['speedup']:.2f} (fastest runs {rec['speedup_of_fastest']:.2f}), same map: {same}")
 
+    # ------------------------------------------------------------------ megno
+
+    def megno_rows(self, device: str) -> None:
+        """The MEGNO map's shortest T agreeing with the FTLE map's classification at
+        ``megno_t_ref`` on 95 % of the pixels, and the time ratio (:func:`dpwarp.bench.megno.measure`)."""
+        if self.out_of_time("megno"):
+            return
+        base = RunParams(model="rod", res=self.s.megno_res(device), dt=self.s.dt, precision="float64")
+        log(f"megno {device}: {base.res}² {base.model} map, ftle at T = {self.s.megno_t_ref:g} against megno at "
+            f"T = {', '.join(f'{t:g}' for t in self.s.megno_t_list)}")
+        rec = megno.measure(base, device, self.s.megno_t_ref, self.s.megno_t_list, self.s.megno_lambda_threshold,
+                            log=log, out_of_time=lambda: self.out_of_time("megno"))
+        self.megno.append(dict(device=device, device_name=devices.describe(device), **rec))
+
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
         for mod in ("torch", "cupy", "jax", "cv2"):
@@ -618,6 +646,7 @@ class Bench:
             "adaptive": self.adaptive,
             "systems": self.systems,
             "symmetry": self.symmetry,
+            "megno": self.megno,
             "skipped": self.skipped,
         }
 
@@ -667,6 +696,8 @@ def table(rep: dict) -> str:
                      f"full {s['full']['steps_per_s'] / 1e6:.1f}, mirrored {s['mirrored']['steps_per_s'] / 1e6:.1f} "
                      f"Msteps/s of covered pixels ({s['mirrored']['integrated_steps_per_s'] / 1e6:.1f} integrated), "
                      f"speed-up {s['speedup']:.2f} (fastest runs {s['speedup_of_fastest']:.2f}), same map {s['same_map']}")
+    for m in rep.get("megno", []):
+        lines.append(megno.table(m))
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

@@ -32,8 +32,11 @@ MEGNO_VALUES = ("mean", "last")
 #: divide between regular and chaotic starts
 SCALE = (0.0, 8.0)
 
-#: the classification's default threshold: chaotic where the map's value exceeds it
-DEFAULT_THRESHOLD = 4.0
+#: the classification's default threshold: chaotic where the map's value exceeds it.  A
+#: regular start's ⟨Y⟩ approaches 2 from below and stays below 3 (the 1004 starts with
+#: λ1(10³) < 0.01 of ``dpwarp bench --suite megno``'s 64² map, at T = 50, 100, 200: at most
+#: 2.86, 99 % below 2.3), while a chaotic one passes 3 once λT/2 does: docs/megno.md
+DEFAULT_THRESHOLD = 3.0
 
 
 @dataclasses.dataclass(frozen=True)
