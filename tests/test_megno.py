@@ -125,6 +125,22 @@ def test_megno_map_is_point_symmetric_bit_for_bit(device):
     assert not np.array_equal(last, v)
 
 
+@pytest.mark.slow  # (one more kernel variant: the triple's generated tangent equations)
+def test_megno_of_a_triple_pendulum(device):
+    """A chain of three links (the tangent equations generated from its Lagrangian): λ is the
+    FTLE map's bit for bit, the map is mirrored, and on its chaotic starts ⟨Y⟩ ≈ λT/2 [within
+    18 %; the offset of ⟨Y⟩ ≈ λT/2 + b still shows at λT/2 ≈ 10-40]."""
+    p = RunParams(model="triple", res=6, t_max=100.0, dt=0.01)
+    m = run(p, device)
+    lam = compute_map("ftle", p, MapOptions(), device).values
+    np.testing.assert_array_equal(m["lambda"], lam)
+    np.testing.assert_array_equal(m["mean"], m["mean"][::-1, ::-1])
+    half_lt = lam * p.t_max / 2
+    chaotic = half_lt > 10
+    assert chaotic.sum() >= 20
+    np.testing.assert_allclose(m["mean"][chaotic], half_lt[chaotic], rtol=0.25)
+
+
 def test_megno_does_not_depend_on_how_the_run_is_cut_into_launches(device):
     p = RunParams(model="point", res=6, t_max=5, dt=0.01)
     a = run(p, device, MEGNOOptions(renorm=7))

@@ -20,7 +20,7 @@ from ..kernels.megno import CLOCK, GROWTH, MEGNO_OBSERVER, Y_LAST, Y_MEAN_INTEGR
 from ..kernels.options import KernelOptions
 from ..kernels.sensitivity import SensitivityParams
 from ..kernels.status import MapStatus, Status
-from ..map_jobs import ObserverTile, pendulum_params
+from ..map_jobs import ObserverTile
 from ..tile_job import TileResult
 from .base import ColorScale, KindOptions, MapKind, always_mirrored, option
 from .ftle import check_renorm, renorm_option
@@ -66,8 +66,7 @@ class MEGNOTile(ObserverTile):
     def __init__(self, params, tile, device, options: MEGNOOptions, kernel: KernelOptions = KernelOptions()):
         self.options = options
         op = SensitivityParams()
-        op.renorm = options.renorm
-        op.params = pendulum_params(params)
+        op.renorm = options.renorm  # (the observer reads nothing else of it)
         super().__init__(params, tile, device, MEGNO_OBSERVER, op, kernel)
 
     def megno(self) -> dict:
