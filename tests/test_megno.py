@@ -125,6 +125,15 @@ def test_megno_map_is_point_symmetric_bit_for_bit(device):
     assert not np.array_equal(last, v)
 
 
+@pytest.mark.slow  # (one more kernel variant: float32)
+def test_megno_float32_follows_float64_on_a_regular_start(device):
+    """The float32 state's clock is k · float32(h), as the kernel steps [⟨Y⟩ within 2e-5]."""
+    p = one_pixel(0.8, -0.8, model="point", t_max=100.0, dt=0.01)
+    m64, m32 = at(p, device), at(p.replace(precision="float32"), device)
+    assert m32["t"] == 10000 * float(np.float32(0.01))
+    assert m32["mean"] == pytest.approx(m64["mean"], rel=1e-4)
+
+
 @pytest.mark.slow  # (one more kernel variant: the triple's generated tangent equations)
 def test_megno_of_a_triple_pendulum(device):
     """A chain of three links (the tangent equations generated from its Lagrangian): λ is the

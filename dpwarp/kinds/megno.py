@@ -15,6 +15,7 @@ import dataclasses
 import functools
 
 import numpy as np
+import warp as wp
 
 from ..kernels.megno import CLOCK, GROWTH, MEGNO_OBSERVER, Y_LAST, Y_MEAN_INTEGRAL
 from ..kernels.options import KernelOptions
@@ -69,16 +70,18 @@ class MEGNOTile(ObserverTile):
         op.renorm = options.renorm  # (the observer reads nothing else of it)
         super().__init__(params, tile, device, MEGNO_OBSERVER, op, kernel)
 
-    def megno(self) -> dict:
+    def megno(self, arrays=None) -> dict:
         """Per pixel (rows, cols) float64, NaN where the status is not ``DONE``: ``mean``
         ⟨Y⟩, ``last`` Y, ``lambda`` λ (1/time unit: the FTLE map's value, the same
-        arithmetic), ``t`` the time reached (time units); and ``status`` int32."""
-        status, ov, _ = self.arrays()
+        arithmetic), ``t`` the time reached (time units); and ``status`` int32.  ``arrays``:
+        :meth:`arrays` if already read."""
+        status, ov, _ = arrays or self.arrays()
         if self.adaptive:
             t = ov[..., CLOCK]
             lam = ov[..., GROWTH] / self.params.t_max
         else:
-            t = ov[..., CLOCK] * float(self.scalar(self.h))  # the device's own clock: k · h
+            # the device's own clock: k · h, h rounded to the state's precision as the kernel has it
+            t = ov[..., CLOCK] * float(np.float32(self.h) if self.scalar is wp.float32 else self.h)
             lam = ov[..., GROWTH] / (self.n_total * self.params.h)
         ok = status == int(MapStatus.DONE)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -88,9 +91,10 @@ class MEGNOTile(ObserverTile):
         return out
 
     def result(self) -> TileResult:
-        m = self.megno()
+        arrays = self.arrays()
+        m = self.megno(arrays)
         rejected, rhs = self.costs()
-        _, _, steps = self.arrays()
+        steps = arrays[2]
         return TileResult(m[self.options.megno_value], m["status"], steps, rejected=rejected, rhs_evaluations=rhs)
 
 
