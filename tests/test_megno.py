@@ -7,6 +7,8 @@ small grids.  Stated tolerances (measured values in brackets, CPU float64):
 * regular start (0.5, −0.5) rad, point model, dt = 0.02: |⟨Y⟩ − 2| < 0.05 at T = 10³
   [0.032] and shrinking with T (at T = 300 [0.087]): for ‖δ‖ ≈ a + b t (shear along the
   torus) ⟨Y⟩ = 2 − O(ln T / T), not faster;
+* ⟨Y⟩ and Y with renormalisation every 1, 7, 50 steps: the same to 1e-9 relative [2e-15];
+  the classification ⟨Y⟩ > 3 of a 16² map at dt = 0.02 and 0.01: the same on ≥ 97 % [100 %];
 * chaotic start (2, 2) rad, point model, dt = 0.01: the least-squares slope of ⟨Y⟩(T) over
   T = 200, 400, 800 within 15 % of λ(800)/2 [4 %], λ from the FTLE map of the same run
   (15 %: the FTLE's own scatter over T, tests/test_sensitivity_maps.py); the MEGNO's λ is
@@ -76,6 +78,26 @@ def test_megno_grows_linearly_at_half_the_lyapunov_exponent_on_a_chaotic_start(d
     assert slope == pytest.approx(lam / 2, rel=0.15)
     assert ms[-1]["lambda"] == lam  # the by-product is the FTLE map's λ, bit for bit
     assert (mean > 2 * 2.0).all() and mean[-1] > 20.0
+
+
+def test_megno_does_not_depend_on_the_renormalisation_period(device):
+    p = one_pixel(2.0, 2.0, model="point", t_max=200.0, dt=0.02)
+    ref = at(p, device, options=MEGNOOptions(renorm=1))
+    for k in (7, 50):
+        m = at(p, device, options=MEGNOOptions(renorm=k))
+        assert m["mean"] == pytest.approx(ref["mean"], rel=1e-9)  # [2e-15 measured]
+        assert m["last"] == pytest.approx(ref["last"], rel=1e-9)
+    assert ref["mean"] > 20.0
+
+
+def test_megno_classification_is_the_same_at_dt_and_dt_over_2(device):
+    """The trust check of the indicator: the classification ⟨Y⟩ > 3 of a 16² map at dt and
+    dt/2 [the same on every pixel at T = 100]."""
+    p = RunParams(model="point", res=16, t_max=100.0, dt=0.02)
+    a = compute_map("megno", p, MapOptions(), device, symmetry=True).values
+    b = compute_map("megno", p.replace(dt=0.01), MapOptions(), device, symmetry=True).values
+    assert ((a > 3.0) == (b > 3.0)).mean() >= 0.97
+    assert 0.2 < (a > 3.0).mean() < 0.9
 
 
 # ------------------------------------------------------------------------------ SciPy
