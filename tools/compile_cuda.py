@@ -19,6 +19,7 @@ from dpwarp.kernels.fixed import make_fixed_kernel
 from dpwarp.kernels.options import KernelOptions
 from dpwarp.kernels.flip import FLIP
 from dpwarp.kernels.models import MODELS
+from dpwarp.kernels.megno import MEGNO_OBSERVER
 from dpwarp.kernels.sensitivity import ENERGY, FINAL, FTLE, HORIZON, TWIN_FTLE
 from dpwarp.kernels.solvers import SOLVERS
 
@@ -38,7 +39,7 @@ def main(argv=None):
     for name in a.integrators.split(","):
         integ = SOLVERS[name]
         for scalar in (wp.float32, wp.float64):
-            for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
+            for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL, MEGNO_OBSERVER):
                 for refill in ((True,) if a.quick else (True, False)):
                     for fast in ((False,) if a.quick else (False, True)):
                         k = make_map_kernels(model, integ, scalar, obs, "cuda", KernelOptions(fast_math=fast, refill=refill))
@@ -52,7 +53,7 @@ def main(argv=None):
 
     for name in filter(None, a.pairs.split(",")):  # adaptive pairs: the same driver, every observer
         for scalar in (wp.float32, wp.float64):
-            for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL):
+            for obs in (FLIP, FTLE, TWIN_FTLE, HORIZON, ENERGY, FINAL, MEGNO_OBSERVER):
                 k = make_map_kernels(model, SOLVERS[name], scalar, obs, "cuda", KernelOptions())
                 tag = f"adaptive {obs.name} {name} {scalar.__name__}"
                 jobs += [(tag + " advance", k.advance), (tag + " start", k.start), (tag + " clock_start", k.clock_start)]
