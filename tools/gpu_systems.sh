@@ -18,9 +18,8 @@ run() {  # name, limit in seconds, command...
 }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
-run tests 240 env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovider -o addopts= -m "not slow" -k cuda -rfE \
+run tests ${LIM_TESTS:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovider -o addopts= -m "not slow" -k cuda -rfE \
     tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py
-run bench_systems 200 python -m dpwarp bench --suite systems --device $D --budget 150 --out "$O/bench_systems"
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
 [ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
@@ -35,4 +34,5 @@ for prec in ('float32', 'float64'):
         r = compute_flip_map(p, sys.argv[1], progress=False)
         print(f'Wikipedia rod 1024² t_max 1e4 {prec}: {r.elapsed_s:.3f} s, {r.steps_per_second:.3e} needed pixel-steps/s', flush=True)
 " $D
+run bench_systems 200 python -m dpwarp bench --suite systems --device $D --budget 150 --out "$O/bench_systems"
 run bench_main 200 python -m dpwarp bench --suite main --device $D --budget 150 --out "$O/bench_main"
