@@ -16,6 +16,16 @@ def symbolic(model):
 
 
 @functools.lru_cache(maxsize=None)
+def symbolic_variational(model):
+    """``F(q1, q2, w1, w2, m1, m2, l1, l2, g) -> (f, J)``: the first-order field f = (ω1, ω2,
+    α1, α2) of ``model`` and its (4, 4) Jacobian with respect to (θ1, θ2, ω1, ω2),
+    differentiated by sympy (common subexpressions shared: fast enough for tight solve_ivp runs)."""
+    args, accel, _ = equations(model)
+    field = sp.Matrix([args[2], args[3], *accel])
+    return sp.lambdify(args, [field, field.jacobian(sp.Matrix(args[:4]))], "numpy", cse=True)
+
+
+@functools.lru_cache(maxsize=None)
 def equations(model):
     """``(args, (α1, α2), energy)``: the symbols ``(q1, q2, w1, w2, m1, m2, l1, l2, g)`` and the
     sympy expressions of the accelerations and the energy of ``model``."""

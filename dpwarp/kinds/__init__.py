@@ -2,7 +2,7 @@
 
 Each kind is one :class:`~dpwarp.kinds.base.MapKind` value in a module of its own
 (:mod:`.flip`, :mod:`.ftle`, :mod:`.horizon`, :mod:`.energy`, :mod:`.trust`,
-:mod:`.lyapunov`) that holds
+:mod:`.lyapunov`, :mod:`.megno`) that holds
 everything about it — its options (a frozen, validated dataclass: they alone enter its
 tile-store key), status codes, colour scale, image, legend, title, command-line arguments
 (declared by its option fields), the fields the explorer offers, its JSON details and its
@@ -36,10 +36,11 @@ from .flip import FLIP
 from .ftle import FTLE, FTLE_METHODS, FTLEOptions  # noqa: F401
 from .horizon import HORIZON, HorizonOptions  # noqa: F401
 from .lyapunov import LYAPUNOV, LyapunovOptions, pairing_residual  # noqa: F401
+from .megno import MEGNO, MEGNO_VALUES, MEGNOOptions, MEGNOTile  # noqa: F401
 from .trust import TRUST, TRUST_ON, TRUST_PALETTE, TRUST_REFS, TRUST_STATE_CODES, TRUSTED_CODES, TrustOptions  # noqa: F401
 
 #: Every map kind dpwarp draws, by name, in the order the commands list them.
-MAP_KINDS: dict[str, MapKind] = {k.name: k for k in (FLIP, FTLE, HORIZON, ENERGY, TRUST, LYAPUNOV)}
+MAP_KINDS: dict[str, MapKind] = {k.name: k for k in (FLIP, FTLE, HORIZON, ENERGY, TRUST, LYAPUNOV, MEGNO)}
 
 KIND_NAMES = tuple(MAP_KINDS)
 
@@ -216,6 +217,13 @@ def describe(kind: str, params: RunParams, options=None) -> dict:
     }
     d.update(mk.details(params, own))
     return d
+
+
+def summary(kind: str, slabs, params: RunParams, options=None) -> dict:
+    """The JSON fields ``kind`` computes from a finished map (:attr:`MapKind.summary`);
+    ``slabs``: ``(values, status)`` pairs covering the map once."""
+    mk = MAP_KINDS[kind]
+    return mk.summary(slabs, params, mk.options_of(options))
 
 
 def add_map_arguments(group) -> None:

@@ -188,6 +188,10 @@ def headline(values: np.ndarray) -> np.ndarray:
     return values[..., 0] if values.ndim == 3 else values
 
 
+def _no_summary(slabs, params, options) -> dict:
+    return {}
+
+
 def _no_mirror(options) -> str:
     return "the kind declares no symmetry"
 
@@ -263,6 +267,9 @@ class MapKind:
     the commands write beside ``name`` (the output prefix's file name): ``({suffix: bytes},
     {JSON key: value})`` (e.g. images of the other channels, a derived map and its
     statistics; default none).
+    ``summary(slabs, params, options)``: JSON fields computed from the finished map, read
+    as ``(values, status)`` slabs that together cover it once (bounded memory at any
+    size), e.g. the fraction of starts a threshold classifies; default none.
 
     Symmetry: ``mirror(options)`` is None when the map with these options is point-symmetric
     bit for bit under (θ1, θ2) → (−θ1, −θ2) at rest (pixel (i, j) holds exactly the value
@@ -292,6 +299,7 @@ class MapKind:
     legend: Callable | None = None
     renders: tuple = ("log",)
     details: Callable = _no_details
+    summary: Callable = _no_summary
     subtitle: Callable = _no_subtitle
     check: Callable = _no_check
     explore_fields: tuple = ()
@@ -365,9 +373,9 @@ _MAX_RENORM_TIME = {"float64": 700.0 / _LAMBDA_BOUND / 2.0, "float32": 88.0 / _L
 
 
 def renorm_option():
-    """The renormalisation period shared by the tangent maps (ftle, lyapunov): one ``--renorm``."""
-    return option(10, "FTLE renormalisation period in steps (default %(default)s); the lyapunov map's QR period",
-                  number="int", unit="steps")
+    """The renormalisation period shared by the tangent maps (ftle, lyapunov, megno): one ``--renorm``."""
+    return option(10, "renormalisation period of the tangent vectors in steps (ftle, megno; the lyapunov map's QR "
+                  "period; default %(default)s)", number="int", unit="steps")
 
 
 def check_renorm(params: RunParams, renorm: int) -> None:

@@ -43,6 +43,7 @@ def _job(options: FTLEOptions):
 def _check(params, options: FTLEOptions) -> None:
     if options.ftle_method == "twin":
         check_twin_offset(params, options.delta0)
+    # (adaptive: renorm counts accepted steps, whose length the tolerance sets)
     check_renorm(params, options.renorm)
 
 
