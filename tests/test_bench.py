@@ -72,6 +72,19 @@ def test_quick_kinds_suite_times_every_map_kind_against_the_flip_map(tmp_path):
     assert any(line.startswith("kind cpu") and "lyapunov" in line for line in r.stdout.splitlines())
 
 
+def test_quick_explore_suite_times_the_page_and_flipmap_on_the_same_pixels(tmp_path):
+    """``--suite explore``: the explorer's whole plane, asked for as the page asks, until every tile
+    is final, beside compute_map with flipmap's defaults; the same pixels, both times there."""
+    r = bench(["--suite", "explore", "--quick", "--device", "cpu", "--out", str(tmp_path / "e")], tmp_path)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((tmp_path / "e.json").read_text())
+    (row,) = rep["explore"]
+    assert row["same_pixels"] is True and row["view_px"] == 64 and row["tile_px"] == 32
+    assert row["explorer_median_s"] > 0 and row["flipmap_median_s"] > 0 and math.isfinite(row["explorer_over_flipmap"])
+    assert row["repeats"][0]["requests"] >= 8  # every tile's coarse and full pass at least
+    assert "explore cpu" in r.stdout
+
+
 def test_quick_adaptive_suite_finds_each_method_its_setting(tmp_path):
     """``--suite adaptive``: one row per method, each the cheapest setting that reached the
     target on the trusted pixels, with its rhs evaluations; JSON only (no chart to draw)."""
@@ -102,7 +115,7 @@ def test_bad_option_is_one_error_line_and_no_output(tmp_path, capsys, monkeypatc
                          (["--device", "cuda:7"], "--device"), (["--suite", "adaptive", "--baselines", "numpy"], "--baselines"),
                          (["--target", "1e-6"], "--target"), (["--suite", "adaptive", "--methods", "euler"], "--methods"),
                          (["--suite", "adaptive", "--target", "nan"], "--target"), (["--suite", "adaptive", "--repeats", "3"], "--repeats"),
-                         (["--suite", "driver"], "--suite"),
+                         (["--suite", "driver"], "--suite"), (["--suite", "explore", "--res", "300"], "--res"),
                          (["--old-src", "."], "--old-src")):
         capsys.readouterr()
         try:

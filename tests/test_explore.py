@@ -340,10 +340,10 @@ def test_a_request_that_goes_away_stops_its_tile(server):
     # 64² pixels × 2e5 steps: minutes of work on a CPU, so the tile is still running when the client leaves
     s.sendall("GET /tile/4/11/3.png?map=ftle&t_max=2000&res=64&lo=0&hi=1 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
     for _ in range(100):
-        if server.explorer.scheduler.running == 1:
+        if server.explorer.scheduler.running >= 1:  # (its bands: one per worker at a time)
             break
         time.sleep(0.1)
-    assert server.explorer.scheduler.running == 1
+    assert server.explorer.scheduler.running >= 1
     s.close()
     for _ in range(100):
         if server.explorer.scheduler.pending() == 0 and server.explorer.scheduler.running == 0:
@@ -352,6 +352,164 @@ def test_a_request_that_goes_away_stops_its_tile(server):
     counts = server.explorer.scheduler.counts
     assert counts["cancelled"] + counts["dropped"] > before.get("cancelled", 0) + before.get("dropped", 0)
     assert server.explorer.scheduler.pending() == 0
+
+
+def _advance_in_slices(store, key, kind, p, options, band, t, limit_s):
+    """Advance the band's state in ``store`` (a StateStore) to time ``t``, each call stopped after
+    ``limit_s`` and made through a lease (between calls the store may spill the state to disk and
+    read it back).  Returns the last snapshot."""
+    def create():
+        return compute.TileRun(kind, p, options, band, "cpu")
+
+    def restore(path, text):
+        return compute.TileRun.restore(path, text, kind, p, options, band, "cpu")
+
+    while True:
+        with store.lease(key, create, restore) as lease:
+            run = lease.state
+            target = run.target_step(t)
+            run.advance(target, threading.Event(), limit_s)
+            snap = run.snapshot()
+            lease.finished = run.finished
+        if snap.finished or snap.steps_done >= target:
+            return snap
+
+
+@pytest.mark.parametrize("kind", ["flip", "ftle", "trust"])
+def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile(kind, tmp_path):
+    """A tile's bands advanced in time slices of a few milliseconds each, every state but the
+    one in use written to disk and read back between them (a store of 1 byte), end bit for bit
+    as the one-shot map of the same window."""
+    from dpwarp.explore.scheduler import StateStore
+
+    layer = parse_layer({"map": kind, "t_max": "6" if kind == "flip" else "3"}, Limits(tile_px=16))
+    p = layer.tile_params(2, 3, 0, 16)  # flips and no flips by t_max
+    ref = compute_map(kind, p, layer.options, device="cpu")
+    store = StateStore(1, tmp_path / "states", max_disk_bytes=1 << 30)
+    bands = compute.bands(16, 2, min_pixels=64)
+    assert len(bands) == 2
+    snaps = [None] * len(bands)
+    for f in (0.25, 0.5, 1.0):  # the bands in turn, slice by slice, as the bands of two tiles share the workers
+        for i, band in enumerate(bands):
+            snaps[i] = _advance_in_slices(store, ("state", i), kind, p, layer.options, band, f * p.t_max, 0.002)
+    assert store.counts["spilled"] > 0 and store.counts["restored"] > 0
+    d = compute.assemble(snaps, p, "cpu")
+    assert d.done and d.t_reached == p.t_max and d.undecided == 0
+    np.testing.assert_array_equal(d.values, ref.values)
+    np.testing.assert_array_equal(d.status, ref.status)
+    assert d.steps == ref.pendulum_steps
+    assert store.files() == 0 and len(store) == 0  # a finished state leaves nothing behind
+
+
+def test_spilled_states_are_bounded_on_disk(tmp_path):
+    """Beyond ``max_disk_bytes`` the oldest spilled states are deleted (their tiles start again when
+    asked for: the same values, bit for bit, as the store's test above shows for a kept state);
+    a state read back leaves no file; files of an earlier server count, oldest first."""
+    from dpwarp.explore.scheduler import StateStore
+
+    layer = parse_layer({"t_max": "6"}, Limits(tile_px=16))
+    p = layer.tile_params(2, 3, 0, 16)
+    band = compute.bands(16, 1)[0]
+    one = compute.TileRun("flip", p, layer.options, band, "cpu")
+    one.advance(one.target_step(1.0), threading.Event(), 600)
+    store = StateStore(1, tmp_path / "s", max_disk_bytes=10 ** 9)
+    for k in range(3):  # three states: each new one spills the one before
+        with store.lease(("s", k), lambda: compute.TileRun("flip", p, layer.options, band, "cpu"), None) as lease:
+            lease.state.advance(lease.state.target_step(1.0), threading.Event(), 600)
+    assert store.files() == 2 and len(store) == 1
+    size = store.disk_bytes // 2
+    first = store.path(store.key_text(("s", 0)))
+    os.utime(first, (first.stat().st_atime, first.stat().st_mtime - 60))  # written first, a minute before
+    small = StateStore(1, tmp_path / "s", max_disk_bytes=size)  # a restart with room for one file
+    assert small.files() == 1 and small.counts["dropped_from_disk"] == 1
+    kept = next((tmp_path / "s").glob("*.npz"))
+    assert kept.name == small.path(small.key_text(("s", 1))).name  # the newer one
+
+    def restore(path, text):
+        return compute.TileRun.restore(path, text, "flip", p, layer.options, band, "cpu")
+
+    with small.lease(("s", 1), None, restore) as lease:
+        assert lease.state.steps_done == one.steps_done
+        np.testing.assert_array_equal(lease.state.snapshot().status, one.snapshot().status)
+    assert small.files() == 0 and small.counts["restored"] == 1
+
+
+def test_a_partial_tile_is_the_map_of_the_time_reached():
+    """What a tile shows at time t is final: its flipped pixels are those of the flip map with
+    t_max = t, bit for bit, its undecided ones that map's no-flips; the FTLE so far is the FTLE
+    map of t_max = t."""
+    for kind, t_max, t in (("flip", "12", 6.0), ("ftle", "4", 2.0)):
+        layer = parse_layer({"map": kind, "t_max": t_max}, Limits(tile_px=16))
+        p = layer.tile_params(2, 3, 0, 16)
+        run = compute.TileRun(kind, p, layer.options, compute.bands(16, 1)[0], "cpu")
+        run.advance(run.target_step(t), threading.Event(), 600)
+        snap = run.snapshot()
+        assert not snap.finished and snap.steps_done * p.h == pytest.approx(t)
+        ref = compute_map(kind, p.replace(t_max=t), layer.options, device="cpu")
+        if kind == "flip":
+            assert snap.partial == compute.PARTIAL_DECIDED
+            assert (ref.status == 1).sum() > 10 and (ref.status == 3).sum() > 10  # both kinds of pixel
+            np.testing.assert_array_equal(snap.values, ref.values)
+            np.testing.assert_array_equal(snap.status == 0, ref.status == 3)
+            np.testing.assert_array_equal(snap.status[snap.status != 0], ref.status[snap.status != 0])
+        else:
+            assert snap.partial == compute.PARTIAL_SO_FAR
+            np.testing.assert_array_equal(snap.values, ref.values)
+
+
+def test_a_tile_and_its_point_mirror_are_reflections_bit_for_bit():
+    layer = parse_layer({"t_max": "6"}, Limits(tile_px=16))
+    assert compute.mirror_partner("flip", layer.params, layer.options, 2, 3, 0) == (0, 3)
+    a = compute_map("flip", layer.tile_params(2, 3, 0, 16), layer.options, device="cpu")
+    b = compute_map("flip", layer.tile_params(2, 0, 3, 16), layer.options, device="cpu")
+    assert np.isfinite(a.values).sum() > 10
+    np.testing.assert_array_equal(a.values, b.values[::-1, ::-1])
+    np.testing.assert_array_equal(a.status, b.status[::-1, ::-1])
+    moving = parse_layer({"t_max": "6"}, Limits(tile_px=16)).params.replace(omega1=0.1)
+    assert compute.mirror_partner("flip", moving, layer.options, 2, 3, 0) is None  # starts in motion: no mirror
+
+
+def test_a_slow_tile_comes_in_slices_never_a_503_and_ends_as_the_one_shot_tile(tmp_path):
+    """With a slice limit far below a tile's cost, every request answers 200 with the tile as it
+    stands (undecided pixels counted, time reached growing), and asking again continues it until
+    it is final: the map of the window bit for bit; states spilled to the cache folder come back."""
+    st = ServerThread(Explorer(Limits(tile_px=16, slice_seconds=0.02), device="cpu", cache_dir=tmp_path / "cache",
+                               state_bytes=1, state_disk_bytes=1 << 30))
+    try:
+        q = "t_max=40&res=64&lo=0.5&hi=12"  # 4096 pixels x 4000 steps: a second or so of work (launches of 0.15 s)
+        times, undecided, n = [], [], 0
+        while True:
+            assert get(st, f"tile/2/3/1.png?{q}")[0] == 200  # another tile between: two states, one spilled
+            status, body, headers = get(st, f"tile/2/3/0.png?{q}")
+            assert status == 200, body
+            n += 1
+            times.append(float(headers["X-Tile-Time"]))
+            undecided.append(int(headers["X-Tile-Undecided"]))
+            if headers["X-Tile-Done"] == "1":
+                break
+            assert headers["X-Tile-Partial"] == "decided" and headers["X-Tile-Shown"] == "1"
+            assert n < 10000
+        assert n > 2 and times == sorted(times) and times[-1] == 40.0 and undecided[-1] == 0
+        assert max(undecided[:-1]) > 0
+        layer = parse_layer({"t_max": "40"}, Limits(tile_px=16))
+        ref = compute_map("flip", layer.tile_params(2, 3, 0, 64), MapOptions(), device="cpu")
+        d = st.explorer.scheduler.cache.get(("tile", layer.compute_key(), 2, 3, 0, 64))
+        np.testing.assert_array_equal(d.values, ref.values)
+        np.testing.assert_array_equal(d.status, ref.status)
+        png = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+        np.testing.assert_array_equal(png, map_image("flip", ref.values, ref.status, ColorScale(0.5, 12.0, True, "viridis")))
+        # the point mirror of the tile is served from it, reflected, without computing
+        status, body, headers = get(st, f"tile/2/0/3.png?{q}")
+        assert status == 200 and headers["X-Tile-Mirrored"] == "1" and headers["X-Tile-Steps"] == "0"
+        assert headers["X-Tile-Done"] == "1"
+        counts = st.explorer.states.counts
+        assert counts["spilled"] > 0 and counts["restored"] > 0
+        # the finished tile's state is gone from memory and disk (the other tile's may still be there)
+        text = st.explorer.states.key_text(("state", layer.compute_key(), 2, 3, 0, 64, 0))
+        assert not st.explorer.states.path(text).exists() and text not in st.explorer.states._mem
+        assert st.explorer.scheduler.counts["failed"] == 0
+    finally:
+        st.stop()
 
 
 def test_disk_cache_serves_tiles_again_after_a_restart(tmp_path):

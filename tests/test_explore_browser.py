@@ -125,3 +125,46 @@ def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, t
     assert page.inner_text("#r-val") != "–"  # the cursor readout got a value
     page.screenshot(path=str(tmp_path / "explore-pendulum.png"))
     assert page.console_errors == []
+
+
+BOUNDARY = "?map=flip&t_max=10&c=1.5458,0.7606&z=7"  # zoom 7 on the edge of a no-flip region
+
+
+def test_a_zoomed_boundary_view_on_the_cpu_completes_with_no_503(browser_page):
+    """A zoom-7 view of the flip map's boundary, on the CPU, with a slice limit far below a tile's
+    cost: every tile is answered 200 slice by slice (undecided pixels shown marked while they
+    last), and every tile of the view ends final, the map of its window bit for bit.  (Kept to
+    seconds: 64-pixel tiles, t_max = 10, a 0.2 s slice limit in place of the default 5 s.)"""
+    from dpwarp.explore.view import parse_layer
+    from dpwarp.maps import ColorScale, MapOptions, compute_map, map_image
+
+    st = ServerThread(Explorer(Limits(tile_px=TILE, slice_seconds=0.2), device="cpu"))
+    try:
+        page = browser_page
+        responses = []
+        page.on("response", lambda r: responses.append((r.url, r.status, r.headers)) if "/tile/" in r.url else None)
+        page.set_viewport_size({"width": 480, "height": 320})  # a map of about 4 x 5 tiles
+        page.goto(st.url + BOUNDARY)
+        page.wait_for_function(_SETTLED, timeout=300_000)
+        page.wait_for_function("document.getElementById('progress-text').textContent.startsWith('view final')",
+                               timeout=60_000)
+        assert responses and all(s == 200 for _, s, _ in responses), [r[:2] for r in responses if r[1] != 200]
+        partial = [h for _, _, h in responses if h.get("x-tile-done") == "0" and int(h.get("x-tile-undecided", 0)) > 0]
+        assert partial, "no tile was shown before it was final"
+        assert any(float(h["x-tile-time"]) < float(h["x-tile-t-max"]) for h in partial)
+        assert "failed" not in page.inner_text("#progress-text")
+        z = page.evaluate("dpExplore.map.getZoom()")
+        assert z == 7
+        # every tile of the view is the map of its window, coloured by the legend's scale
+        lg = page.evaluate("dpExplore.legend()")
+        layer = parse_layer({"t_max": "10"}, Limits(tile_px=TILE))
+        shown = page.evaluate(f"Object.values(dpExplore.layer()._tiles).filter((t) => t.coords.z === {z})"
+                              ".map((t) => [t.coords.x, t.coords.y])")
+        assert len(shown) >= 4
+        for x, y in shown[:3]:
+            ref = compute_map("flip", layer.tile_params(z, x, y, TILE), MapOptions(), device="cpu")
+            want = map_image("flip", ref.values, ref.status, ColorScale(lg["lo"], lg["hi"], True, lg["colormap"]))
+            np.testing.assert_array_equal(_canvas_tile(page, z, x, y), want)
+        assert page.console_errors == []
+    finally:
+        st.stop()

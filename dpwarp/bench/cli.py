@@ -32,7 +32,8 @@ SUITE_HELP = ("main: dpwarp against the baselines, every precision, integrator a
               "accuracy; systems: the flip map of every system, hand-written against generated equations; "
               "symmetry: the main job's flip map integrated whole and on its top half, mirrored; "
               "kinds: every map kind on the same job, each against the flip map; "
-              "megno: the MEGNO map's time to the FTLE map's regular/chaotic classification at T = 1000 "
+              "megno: the MEGNO map's time to the FTLE map's regular/chaotic classification at T = 1000; "
+              "explore: the explorer's whole plane until every tile is final against flipmap of the same pixels "
               "(default %(default)s)")
 
 
@@ -65,12 +66,19 @@ def settings_from_args(a) -> Settings:
         kw.update(res_cpu=a.res, res_cuda=a.res, adaptive_res_cpu=a.res, adaptive_res_cuda=a.res, symmetry_res_cpu=a.res,
                   symmetry_res_cuda=a.res, kinds_res_cpu=a.res, kinds_res_cuda=a.res, megno_res_cpu=a.res,
                   megno_res_cuda=a.res)
+    if a.res is not None and a.suite == "explore":
+        n = a.res // 256
+        if a.res % 256 or n & (n - 1):
+            raise ParamError("--res", f"the explore suite's view is 256-pixel tiles, a power of two of them a side "
+                             f"(256, 512, 1024, ...), got {a.res}")
+        kw["explore_view"] = a.res
     if a.repeats is not None:
         if a.suite == "adaptive":
             raise ParamError("--repeats", "does not apply to --suite adaptive (it runs each setting once)")
         if not 1 <= a.repeats <= 100:
             raise ParamError("--repeats", f"must be between 1 and 100, got {a.repeats}")
         kw["repeats"] = a.repeats
+        kw["explore_repeats"] = a.repeats
     if a.baselines is not None:
         from .baselines import IMPLS
 

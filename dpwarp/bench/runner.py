@@ -36,7 +36,7 @@ from . import adaptive, baselines, megno, timing
 from .jobs import FixedTile, OptionFlipTile, factory
 
 PROG = "dpwarp bench"
-SUITES = ("main", "variants", "adaptive", "systems", "symmetry", "kinds", "megno")
+SUITES = ("main", "variants", "adaptive", "systems", "symmetry", "kinds", "megno", "explore")
 
 
 @dataclasses.dataclass
@@ -90,13 +90,20 @@ class Settings:
     megno_t_ref: float = 1000.0
     megno_t_list: tuple = (10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0)
     megno_lambda_threshold: float = 0.02
+    # explore suite: the explorer's whole plane (the page's requests, every tile final) against
+    # compute_map of the same pixels with flipmap's defaults (mirrored), alternated
+    explore_view: int = 512
+    explore_tile_px: int = 256
+    explore_t_max: float = 100.0
+    explore_repeats: int = 3
 
     @classmethod
     def quick_settings(cls, **kw) -> "Settings":
         base = dict(quick=True, res_cpu=32, res_cuda=256, integrators=("rk4",), models=("rod",), precisions=("float32",),
                     adaptive_res_cpu=16, adaptive_res_cuda=64, adaptive_t_max=5.0, symmetry_res_cpu=24, symmetry_res_cuda=64,
                     kinds_res_cpu=16, kinds_res_cuda=64, kinds_t_max=2.0,
-                    symmetry_t_max=5.0, megno_res_cpu=16, megno_res_cuda=64, megno_t_ref=20.0,
+                    symmetry_t_max=5.0, explore_view=64, explore_tile_px=32, explore_t_max=5.0,
+                    explore_repeats=1, megno_res_cpu=16, megno_res_cuda=64, megno_t_ref=20.0,
                     megno_t_list=(5.0, 10.0, 20.0), repeats=2, target_s_cpu=0.05, target_s_cuda=0.05, flip_t_max=2.0, sweep_cpu=(16, 32),
                     sweep_cuda=(128, 256), baselines=("dpwarp-kernel", "numpy", "cuda-c"), accuracy_steps=50)
         base.update(kw)
@@ -179,6 +186,7 @@ class Bench:
         self.symmetry: list[dict] = []
         self.kinds: list[dict] = []
         self.megno: list[dict] = []
+        self.explore: list[dict] = []
 
     def out_of_time(self, what: str) -> bool:
         """True (and noted once per ``what``) when the run's time budget is spent."""
@@ -518,6 +526,8 @@ class Bench:
                 self.section("kinds", self.kind_rows, d)
             elif self.s.suite == "megno":
                 self.section("megno", self.megno_rows, d)
+            elif self.s.suite == "explore":
+                self.section("explore", self.explore_rows, d)
             else:
                 for name, fn in (("variants", self.variant_runs), ("launch sizes", self.launch_sizes),
                                  ("lane efficiency", self.lane_efficiency)):
@@ -675,6 +685,25 @@ class Bench:
                             log=log, out_of_time=lambda: self.out_of_time("megno"))
         self.megno.append(dict(device=device, device_name=devices.describe(device), **rec))
 
+    # ------------------------------------------------------------------ explore
+
+    def explore_rows(self, device: str) -> None:
+        """The explorer's whole plane at ``explore_view``² pixels, asked for as the page asks
+        (coarse pass, then the full pass slice by slice, until every tile is final), against
+        ``compute_map`` of the same pixels with flipmap's defaults (the top half integrated,
+        mirrored), alternated repeat by repeat (:func:`dpwarp.bench.explore.measure`)."""
+        if self.out_of_time("explore"):
+            return
+        from . import explore
+
+        rec = explore.measure(device, self.s.explore_view, self.s.explore_tile_px, self.s.explore_t_max,
+                              self.s.explore_repeats, log=log)
+        rec.update(device=device, device_name=devices.describe(device))
+        self.explore.append(rec)
+        log(f"explore {device} whole plane {rec['view_px']}² t_max {rec['t_max']:g}: explorer {rec['explorer_median_s']:.1f} s, "
+            f"flipmap {rec['flipmap_median_s']:.1f} s (explorer/flipmap {rec['explorer_over_flipmap']:.2f}), "
+            f"same pixels: {rec['same_pixels']}")
+
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
         for mod in ("torch", "cupy", "jax", "cv2"):
@@ -701,6 +730,7 @@ class Bench:
             "symmetry": self.symmetry,
             "kinds": self.kinds,
             "megno": self.megno,
+            "explore": self.explore,
             "skipped": self.skipped,
         }
 
@@ -756,6 +786,10 @@ def table(rep: dict) -> str:
                      f"(fastest runs {k['fastest_over_flip']:.2f}×)")
     for m in rep.get("megno", []):
         lines.append(megno.table(m))
+    for e in rep.get("explore", []):
+        lines.append(f"explore {e['device']:7s} whole plane {e['view_px']}² ({e['tile_px']}² tiles) flip map t_max {e['t_max']:g}: "
+                     f"explorer {e['explorer_median_s']:.1f} s to every tile final, flipmap {e['flipmap_median_s']:.1f} s "
+                     f"(explorer/flipmap {e['explorer_over_flipmap']:.2f}), same pixels {e['same_pixels']}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

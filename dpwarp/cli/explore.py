@@ -42,8 +42,12 @@ def build_parser() -> CleanParser:
                    "sqrt(l1/g) (default %(default)g)")
     c.add_argument("--max-tile-steps", type=float, default=5e10,
                    help="pendulum-steps of one tile at most, max-res^2 x steps (default %(default)g)")
-    c.add_argument("--tile-seconds", type=float, default=120.0,
-                   help="a tile integrating longer than this is stopped and answered 503 (default %(default)g)")
+    c.add_argument("--slice-seconds", type=float, default=5.0,
+                   help="integration time of one tile request at most: a tile advances in time slices, its state "
+                   "kept between them, and the page asks for the next (default %(default)g)")
+    c.add_argument("--state-mb", type=int, default=256,
+                   help="memory for the states of unfinished tiles, MiB; beyond it they are spilled to the cache "
+                   "folder (or a temporary one) as .npz files (default %(default)s)")
     c.add_argument("--max-queue", type=int, default=256, help="tiles queued or running at once at most; more "
                    "requests are answered 503 (default %(default)s)")
     c.add_argument("--traj-t-max", type=float, default=200.0,
@@ -66,9 +70,12 @@ def _main(argv: list[str] | None) -> int:
         raise ParamError("--workers", f"must be between 1 and 256, got {a.workers}")
     if not 1 <= a.cache_mb <= 1 << 20:
         raise ParamError("--cache-mb", f"must be between 1 and 1048576, got {a.cache_mb}")
+    if not 1 <= a.state_mb <= 1 << 20:
+        raise ParamError("--state-mb", f"must be between 1 and 1048576, got {a.state_mb}")
     limits = Limits(tile_px=a.tile_px, max_res=a.max_res, max_t_max=a.max_t_max, max_tile_steps=a.max_tile_steps,
-                    tile_seconds=a.tile_seconds, max_queue=a.max_queue, traj_t_max=a.traj_t_max)
-    explorer = Explorer(limits, device=a.device, cache_dir=a.cache, cache_bytes=a.cache_mb << 20, workers=a.workers)
+                    slice_seconds=a.slice_seconds, max_queue=a.max_queue, traj_t_max=a.traj_t_max)
+    explorer = Explorer(limits, device=a.device, cache_dir=a.cache, cache_bytes=a.cache_mb << 20,
+                        state_bytes=a.state_mb << 20, workers=a.workers)
     if a.host not in ("127.0.0.1", "localhost", "::1") and not a.quiet:
         print(f"{PROG}: warning: listening on {a.host}: anyone who can reach it can make this machine compute",
               file=sys.stderr)

@@ -1,17 +1,24 @@
 """Every call of the explorer into dpwarp's compute API, in one place.
 
-The explorer computes nothing itself: a tile is a small map run
-(:func:`dpwarp.maps.compute_map` on a :class:`~dpwarp.params.RunParams` whose window is
-the tile, through :func:`dpwarp.engine.run_map`), coloured by
+The explorer computes nothing itself: a tile is the engine's own tile job of the map kind
+(:func:`dpwarp.maps.job_factory`, the kernels of :func:`dpwarp.maps.compute_map`) on a
+:class:`~dpwarp.params.RunParams` whose window is the tile, coloured by
 :func:`dpwarp.maps.map_image` with a :class:`~dpwarp.maps.ColorScale`, and a clicked
 start is integrated by :func:`dpwarp.trajectory.integrate` (an adaptive solver's by
 :func:`~dpwarp.trajectory.integrate_adaptive`).  What the engine lacks for
 an interactive use is built here around it:
 
-* cancellation and a time limit of a running tile: the engine calls its progress sink
-  after every launch from the worker thread; :class:`_Watch` raises there when the
-  request was dropped or ran out of time, and ``run_map`` stops the tile and re-raises
-  it in the caller (the launch in flight finishes first, so a launch is kept short);
+* progressive tiles (:class:`TileRun`): a band of a tile advanced in time slices, in
+  launches of :data:`LAUNCH_SECONDS`, stopped by a time limit or a cancel flag between
+  launches with its state kept (and written to disk and read back, :meth:`TileRun.save`,
+  :meth:`TileRun.restore`), so that slices end bit for bit as the one-shot tile; what a
+  tile means before t_max (:func:`partial_mode`), its bands put together
+  (:func:`assemble`), undecided pixels marked in its PNG (:func:`pass_png`), and the tile
+  whose point mirror it is (:func:`mirror_partner`);
+* a one-shot tile with cancellation and a time limit (:func:`compute_tile`, the legend's
+  overview): the engine calls its progress sink after every launch from the worker
+  thread; :class:`_Watch` raises there when the request was dropped or ran out of time,
+  and ``run_map`` stops the tile and re-raises it in the caller;
 * one compile per kernel variant: the first tile of a (map, model, integrator,
   precision) variant compiles its kernels under a lock, so that parallel tiles do
   not race to build the same module.
@@ -21,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 import time
 from pathlib import Path
@@ -30,10 +38,13 @@ import numpy as np
 
 from .. import devices
 from ..devices import DeviceError
+from ..grid import Tile
+from ..kernels.status import MapStatus, Status
 from ..kernels.models import MODELS
 from ..kernels.solvers import SOLVERS
+from ..map_jobs import EnergyTile, FTLETile, TrustTile
 from ..maps import (MAP_KINDS, ColorScale, MapOptions, check_options, color_scale_from_range, compute_map,
-                    energy_scale, map_image)
+                    energy_scale, job_factory, map_image, mirror_refusal)
 from ..kinds import headline
 from ..params import PRECISIONS, ParamError, RunParams
 from ..progress import Progress
@@ -43,13 +54,15 @@ from ..trajectory import energies, integrate, integrate_adaptive
 
 __all__ = [
     "COLORMAPS", "DeviceError", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
-    "ParamError", "RunParams", "TileCancelled", "TileData", "TileTimeout", "catalogue", "check", "compute_tile",
+    "ParamError", "RunParams", "PassData", "TileCancelled", "TileData", "TileRun", "TileTimeout", "assemble", "bands",
+    "blank_png", "catalogue", "check", "compute_tile", "load_final", "mirror_partner", "partial_mode", "pass_png",
+    "save_final",
     "ensure_compiled", "legend", "scale_from_overview", "resolve_devices", "tile_png", "trajectory",
     "trajectory_compiled",
 ]
 
 #: Seconds one launch of a tile aims at: a dropped tile stops within about this long.
-LAUNCH_SECONDS = 0.05
+LAUNCH_SECONDS = 0.15
 
 
 class TileCancelled(Exception):
@@ -339,3 +352,360 @@ def _trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, 
         "lengths": [1.0, params.l2 / params.l1],
         "model": params.model,
     }
+
+
+# ------------------------------------------------------------------------------------------
+# progressive tiles: a tile's state kept between time slices
+
+#: how a tile's state reads before t_max: ``decided`` (an event map: a pixel whose event
+#: happened holds its final value, the others are undecided), ``so_far`` (the value up to
+#: the time reached: FTLE, energy drift), None (no meaning before the end: the trust map)
+PARTIAL_DECIDED, PARTIAL_SO_FAR = "decided", "so_far"
+
+#: the fields of a tile's device state (``TileState``) that carry it from one launch to the
+#: next: the system, the observer, status and steps; an adaptive pair's clock besides
+_STATE_FIELDS = ("z", "ov", "status", "steps", "f", "t", "h", "err", "rejected", "rhs")
+
+
+def _observer_tiles(job) -> list:
+    """The :class:`~dpwarp.map_jobs.ObserverTile` runs of a tile job (the trust map has two)."""
+    return [job.a, job.b] if isinstance(job, TrustTile) else [job]
+
+
+def partial_mode(job) -> str | None:
+    """What a tile job's values mean before t_max (:data:`PARTIAL_DECIDED`, :data:`PARTIAL_SO_FAR`
+    or None).  An event map's pixel is final once its status leaves ACTIVE (a flip, a
+    separation: ``valid`` is not DONE); the FTLE of fixed steps so far is its log-growth at
+    the last renormalisation over that time (slices end on renormalisations); the energy drift
+    so far is the largest drift yet.  An adaptive FTLE (each pixel on its own clock) and the
+    trust map (two runs compared at their ends) have no partial value."""
+    if isinstance(job, FTLETile):
+        return None if job.adaptive else PARTIAL_SO_FAR
+    if isinstance(job, EnergyTile):
+        return PARTIAL_SO_FAR
+    if getattr(job, "valid", int(MapStatus.DONE)) != int(MapStatus.DONE):  # an event's status ends the pixel
+        return PARTIAL_DECIDED
+    return None
+
+
+def step_alignment(job) -> int:
+    """Steps a slice's end must be a multiple of: the FTLE's renormalisation period (its value
+    so far is defined there), else 1."""
+    if isinstance(job, FTLETile) and not job.adaptive:
+        return max(1, int(job.options.renorm))
+    return 1
+
+
+@dataclasses.dataclass
+class BandSnapshot:
+    """A band of a tile as it stands: ``values`` float64 (rows, cols) in the map's units (NaN
+    where no value; an undecided pixel of a ``decided`` map is NaN with status ACTIVE, of a
+    ``so_far`` map its value so far), ``status`` int32 (rows, cols); None both while a map with
+    no partial meaning is not finished.  ``steps_done`` global steps reached (0 … ``n_total``),
+    ``finished`` (t_max reached or every pixel decided), ``pendulum_steps`` integrated so
+    far in total, ``steps_now`` / ``seconds_now`` of the call that returned it."""
+
+    tile: Tile
+    values: np.ndarray | None
+    status: np.ndarray | None
+    steps_done: int
+    n_total: int
+    finished: bool
+    pendulum_steps: int
+    steps_now: int
+    seconds_now: float
+    partial: str | None
+    device: str = ""
+    target: int = 0
+
+
+class TileRun:
+    """One band (a rectangle of rows) of a tile pass, advanced in slices on one device.
+
+    The band is a tile job of :func:`dpwarp.maps.job_factory` (the engine's own, on
+    :class:`~dpwarp.grid.Tile` ``band`` of the window ``params``); its state between slices
+    is the job's device arrays (``TileState``: z, ov, status, steps, an adaptive clock) and
+    its step index, so a band advanced in any number of slices, spilled to disk and restored
+    between them, ends bit for bit as the one-shot run (the driver's launches may be cut
+    anywhere: a pixel's arithmetic does not depend on where a launch ends).
+    """
+
+    def __init__(self, kind: str, params: RunParams, options: MapOptions, band: Tile, device: str, start: bool = True):
+        ensure_compiled(kind, params, options, device)
+        self.kind, self.params, self.options, self.band, self.device = kind, params, options, band, device
+        self.job = job_factory(kind, options)(params, band, device)
+        self.partial = partial_mode(self.job)
+        self.align = step_alignment(self.job)
+        self.finished = False
+        self.chunk = 16
+        if start:
+            self.job.start()
+
+    @property
+    def n_total(self) -> int:
+        return self.job.n_total
+
+    @property
+    def steps_done(self) -> int:
+        return self.job.steps_done
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the device state kept between slices."""
+        total = 0
+        for o in _observer_tiles(self.job):
+            for name in _STATE_FIELDS:
+                a = getattr(o.state, name, None)
+                if a is not None:
+                    total += a.capacity
+        return total
+
+    def target_step(self, t: float) -> int:
+        """The step a slice ending at time ``t`` (time units) stops at: ⌈t/h⌉ up to a multiple of
+        :attr:`align`, at most n_total."""
+        n = self.n_total
+        k = min(n, max(1, math.ceil(t / self.params.h - 1e-9)))
+        if self.align > 1 and k < n:
+            k = min(n, -(-k // self.align) * self.align)
+        return k
+
+    def advance(self, target: int, cancel: threading.Event, limit_s: float) -> tuple[int, float]:
+        """Advance toward global step ``target`` in launches of about :data:`LAUNCH_SECONDS`
+        until it is reached, every pixel is decided, or ``limit_s`` seconds have passed (the
+        state stays where it got: the next call continues).  Raises :class:`TileCancelled`
+        when ``cancel`` is set (after the launch in flight; the state is kept).  Returns the
+        pendulum-steps integrated and the seconds taken."""
+        job = self.job
+        t0 = time.perf_counter()
+        before = self._pendulum_steps()
+        target = min(int(target), self.n_total)
+        while not self.finished and job.steps_done < target:
+            if cancel.is_set():
+                raise TileCancelled()
+            n = min(self.chunk, target - job.steps_done)
+            end = job.steps_done + n
+            if self.align > 1 and end < target:  # stop on a renormalisation: the value so far is defined there
+                end = max(job.steps_done + self.align, end // self.align * self.align)
+                n = min(end, target) - job.steps_done
+            t = time.perf_counter()
+            active = job.step(n)
+            dt = time.perf_counter() - t
+            if active == 0 or job.steps_done >= self.n_total:
+                self.finished = True
+                break
+            self.chunk = int(max(1, min(1 << 20, self.chunk * min(4.0, LAUNCH_SECONDS / max(dt, 1e-6)))))
+            if time.perf_counter() - t0 > limit_s:
+                break
+        return self._pendulum_steps() - before, time.perf_counter() - t0
+
+    def _pendulum_steps(self) -> int:
+        return sum(int(o.state.steps.numpy().astype(np.int64).sum()) for o in _observer_tiles(self.job))
+
+    def snapshot(self, steps_now: int = 0, seconds_now: float = 0.0) -> BandSnapshot:
+        """The band as it stands (see :class:`BandSnapshot`)."""
+        job = self.job
+        values = status = None
+        if self.finished:
+            r = job.result()
+            values, status = r.values, r.status
+        elif self.partial is not None:
+            st, ov, _ = job.arrays()
+            r = job.result()
+            values, status = r.values, r.status
+            if self.partial == PARTIAL_SO_FAR:
+                active = st == int(Status.ACTIVE)
+                if isinstance(job, FTLETile):
+                    k = job.steps_done
+                    so_far = ov[..., 0] / (k * job.params.h) if k > 0 else np.full(st.shape, np.nan)
+                else:
+                    so_far = job.value(ov)
+                values = np.where(active, so_far, values)
+        return BandSnapshot(self.band, values, status, job.steps_done, self.n_total, self.finished,
+                            self._pendulum_steps(), steps_now, seconds_now, self.partial, self.device)
+
+    # ---- spilled to disk and back ---------------------------------------------------
+
+    def save(self, path: Path, key_text: str) -> None:
+        """Write the state to ``path`` (.npz, atomically: a temporary file renamed into place),
+        with ``key_text`` to check on :meth:`restore`."""
+        arrays = {"key": np.array(key_text), "finished": np.array(self.finished), "chunk": np.array(self.chunk)}
+        for i, o in enumerate(_observer_tiles(self.job)):
+            arrays[f"{i}.step0"] = np.array(o._step0, dtype=np.int64)
+            arrays[f"{i}.active"] = np.array(-1 if o._active is None else o._active, dtype=np.int64)
+            for name in _STATE_FIELDS:
+                a = getattr(o.state, name, None)
+                if a is not None:
+                    arrays[f"{i}.{name}"] = a.numpy()
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    @classmethod
+    def restore(cls, path: Path, key_text: str, kind: str, params: RunParams, options: MapOptions, band: Tile,
+                device: str) -> "TileRun":
+        """The run saved at ``path`` by :meth:`save`, on ``device``; ValueError when the file is
+        not a state of ``key_text`` (another tile, or damaged)."""
+        run = cls(kind, params, options, band, device, start=False)
+        with np.load(path, allow_pickle=False) as d:
+            if str(d["key"]) != key_text:
+                raise ValueError(f"{path} holds the state of another tile")
+            run.finished = bool(d["finished"])
+            run.chunk = int(d["chunk"])
+            for i, o in enumerate(_observer_tiles(run.job)):
+                o._step0 = int(d[f"{i}.step0"])
+                active = int(d[f"{i}.active"])
+                o._active = None if active < 0 else active
+                for name in _STATE_FIELDS:
+                    a = getattr(o.state, name, None)
+                    if a is not None:
+                        a.assign(d[f"{i}.{name}"])
+        return run
+
+
+#: pixels a band has at least: a smaller one pays its lanes' tail (the last few pixels of a
+#: band run with idle SIMD lanes) and its per-request bookkeeping more often than it gains
+MIN_BAND_PIXELS = 8192
+
+
+def bands(res: int, n: int, min_pixels: int = MIN_BAND_PIXELS) -> list[Tile]:
+    """A ``res``² tile cut into at most ``n`` bands of whole rows, each of at least
+    ``min_pixels`` pixels (one band for a small tile)."""
+    n = max(1, min(n, res, res * res // max(1, min_pixels)))
+    edges = [round(k * res / n) for k in range(n + 1)]
+    return [Tile(k, edges[k], 0, edges[k + 1] - edges[k], res) for k in range(n)]
+
+
+@dataclasses.dataclass
+class PassData(TileData):
+    """A tile pass (one tile at one resolution) as it stands, assembled from its bands.
+
+    Beyond :class:`TileData`: ``t_reached`` the time every band has reached (time units),
+    ``t_max``; ``done`` (every band finished: the values are final); ``undecided`` pixels
+    still ACTIVE; ``partial`` as :func:`partial_mode`; ``shown`` False while a map with no
+    partial meaning is unfinished (``values``/``status`` then hold nothing to draw);
+    ``steps_now`` / ``seconds_now`` the work of the request that returned it; ``mirrored``:
+    served as the point reflection of the tile (−θ1, −θ2)."""
+
+    t_reached: float = 0.0
+    t_max: float = 0.0
+    done: bool = False
+    undecided: int = 0
+    partial: str | None = None
+    shown: bool = True
+    steps_now: int = 0
+    seconds_now: float = 0.0
+    mirrored: bool = False
+
+    def reflected(self) -> "PassData":
+        """The same pass read as its point mirror: pixel (i, j) ↦ (res−1−i, res−1−j)."""
+        return dataclasses.replace(self, values=self.values[::-1, ::-1].copy(), status=self.status[::-1, ::-1].copy(),
+                                   mirrored=not self.mirrored)
+
+
+def assemble(parts: list[BandSnapshot], params: RunParams, device: str) -> PassData:
+    """The pass of ``params.res``² from the snapshots of its bands (values (res, res) float64, or
+    (res, res, k) for a map of k values a pixel)."""
+    res = params.res
+    h = params.h
+    shown = all(p.values is not None for p in parts)
+    # (a map of several values a pixel, the Lyapunov spectrum's, has them along a third axis)
+    extra = parts[0].values.shape[2:] if shown else ()
+    values = np.full((res, res) + extra, np.nan)
+    status = np.zeros((res, res), dtype=np.int32)
+    if shown:
+        for p in parts:
+            rs, cs = p.tile.slices
+            values[rs, cs], status[rs, cs] = p.values, p.status
+    done = all(p.finished for p in parts)
+    reached = min(p.n_total if p.finished else p.steps_done for p in parts)
+    n_total = parts[0].n_total
+    t_reached = params.t_max if reached >= n_total else reached * h
+    undecided = int((status == int(Status.ACTIVE)).sum()) if shown else res * res
+    return PassData(values, status, sum(p.pendulum_steps for p in parts), max(p.seconds_now for p in parts), device,
+                    t_reached=t_reached, t_max=params.t_max, done=done, undecided=0 if done else undecided,
+                    partial=parts[0].partial, shown=shown or done, steps_now=sum(p.steps_now for p in parts),
+                    seconds_now=max(p.seconds_now for p in parts))
+
+
+#: BGR of the two greys that mark an undecided pixel (a checkerboard, so that it reads as
+#: "no value yet" against any colour map and the black of "no flip by t_max")
+UNDECIDED_BGR = ((92, 92, 92), (150, 150, 150))
+
+
+def pass_png(kind: str, data: PassData, scale: ColorScale | None, render: str = "log") -> bytes:
+    """PNG bytes of a pass: :func:`tile_png` of its values (``render`` as there), its undecided
+    pixels (a ``decided`` map before its end) marked by a grey checkerboard."""
+    img = flip_bands_image(data.values) if render == "bands" else map_image(kind, data.values, data.status, scale)
+    if not data.done and data.partial == PARTIAL_DECIDED:
+        mask = data.status == int(Status.ACTIVE)
+        r, c = np.indices(mask.shape)
+        dark = ((r + c) & 1) == 0
+        img[mask & dark] = UNDECIDED_BGR[0]
+        img[mask & ~dark] = UNDECIDED_BGR[1]
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def mirror_partner(kind: str, layer_params: RunParams, options: MapOptions, z: int, x: int, y: int):
+    """``(x', y')`` of the tile whose pixels are this one's point reflection bit for bit, when the
+    map of ``layer_params`` (the whole plane, centred on (0, 0)) is point-symmetric bit for bit
+    (:func:`dpwarp.maps.mirror_refusal`), else None.  Tile (z, x, y) and (z, 2^z−1−x, 2^z−1−y)
+    have centres ±(c1, c2) and the same pitch, and a pixel's start is computed as centre +
+    offset × pitch with offsets that change sign exactly, so their starts are exact negations."""
+    if mirror_refusal(kind, layer_params, options) is not None:
+        return None
+    n = 1 << z
+    return n - 1 - x, n - 1 - y
+
+
+def blank_png(res: int) -> bytes:
+    """A fully transparent ``res``² PNG (the body of a pass that has nothing to draw yet)."""
+    ok, buf = cv2.imencode(".png", np.zeros((res, res, 4), np.uint8))
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def _final_store(cache_dir: Path, kind: str, params: RunParams, options: MapOptions):
+    key = store_key(kind, params, options)
+    try:
+        return TileStore.open(Path(cache_dir) / key_hash(key)[:32], key, params.res, tile_size=params.res)
+    except StoreError:
+        return None  # held by another process, or damaged: go without it
+
+
+def load_final(cache_dir: Path, kind: str, params: RunParams, options: MapOptions) -> PassData | None:
+    """The finished pass of ``params`` from the disk cache's one-tile store, or None."""
+    store = _final_store(cache_dir, kind, params, options)
+    if store is None:
+        return None
+    try:
+        if store.missing():
+            return None
+        values, status, steps = store.load(0)
+    except Exception:  # noqa: BLE001 - a damaged file: computed again
+        return None
+    finally:
+        store.close()
+    return PassData(values, status, steps, 0.0, "disk cache", from_store=True, t_reached=params.t_max,
+                    t_max=params.t_max, done=True, partial=None)
+
+
+def save_final(cache_dir: Path, kind: str, params: RunParams, options: MapOptions, data: PassData) -> None:
+    """Keep a finished pass in the disk cache (a one-tile :class:`~dpwarp.tilestore.TileStore`)."""
+    store = _final_store(cache_dir, kind, params, options)
+    if store is None:
+        return
+    try:
+        store.save(Tile(0, 0, 0, params.res, params.res), data.values, data.status, data.steps, data.device)
+    except OSError:
+        pass  # a full disk: the tile stays in memory only
+    finally:
+        store.close()

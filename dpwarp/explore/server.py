@@ -1,14 +1,15 @@
 """The explorer's HTTP server (aiohttp): the page, its tiles, legend, probe and trajectories.
 
 Routes (every query value is checked by :mod:`dpwarp.explore.view`; a bad one gets
-400 with ``{"error": "key: message"}``, a full queue or an over-long tile 503, never a
-traceback):
+400 with ``{"error": "key: message"}``, a full queue 503, never a traceback):
 
 ``GET /``                         the page (``static/index.html``)
 ``GET /static/…``                 its scripts, styles and the vendored Leaflet
 ``GET /api/config``               choices, limits, deepest zoom per precision, device
 ``GET /api/scale?LAYER``          colour legend of a parameter set (fits a coarse overview)
-``GET /tile/Z/X/Y.png?LAYER&res&lo&hi``  one tile, computed for that window at ``res``²
+``GET /tile/Z/X/Y.png?LAYER&res&t&ahead&lo&hi``  one tile, computed for that window at ``res``² up to
+                                  time ``t`` (default t_max) or ``--slice-seconds``, its
+                                  state kept for the next request (see :meth:`Explorer.tile`)
 ``GET /api/probe?LAYER&z&theta1&theta2``  pixel centre and value under the cursor (cached tiles only),
                                   and whether a click's trajectory kernels are built
 ``GET /api/trajectory?LAYER&theta1&theta2``  a start and its twin, integrated
@@ -26,8 +27,11 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import dataclasses
 import math
+import shutil
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -37,14 +41,25 @@ from aiohttp import web
 
 from . import compute
 from .compute import MAP_KINDS, ParamError, TileCancelled, TileTimeout
-from .scheduler import Busy, TileScheduler
+from .scheduler import Busy, StateStore, TileScheduler, default_workers
 from ..systems import SYSTEMS
 from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limits, bands_legend, check_keys, fit_view,
                    integer, locate, max_zoom, no_scale, number, option_specs, parse_layer, parse_scale, pixel_center,
                    view_command)
 
 STATIC = Path(__file__).parent / "static"
-TILE_KEYS = LAYER_KEYS + ("res", "lo", "hi")
+TILE_KEYS = LAYER_KEYS + ("res", "lo", "hi", "t", "ahead")
+
+#: the time slices of a tile, as fractions of t_max: the page asks for each in turn (each
+#: request also stops after ``--slice-seconds``; the page then asks for the same slice again)
+SLICE_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+
+#: seconds a band that reached its slice quickly goes on into the next slices within one request
+#: (a cheap tile is not asked for slice by slice, which would cost more in requests than in work)
+QUICK_SLICE_SECONDS = 0.25
+
+#: seconds the legend's overview (a coarse map of the whole plane, one shot) may integrate
+OVERVIEW_SECONDS = 120.0
 
 
 def _error(status: int, message: str) -> web.Response:
@@ -61,7 +76,7 @@ async def _errors(request: web.Request, handler):
     except Busy as e:
         return _error(503, f"busy: {e}; retry when the view has settled")
     except TileTimeout as e:
-        return _error(503, f"the tile took longer than {e.args[0]:g} s (--tile-seconds); lower t_max or res")
+        return _error(503, f"the legend's overview took longer than {e.args[0]:g} s; lower t_max")
     except TileCancelled:
         return _error(503, "the tile was cancelled: the server is shutting down")
     except web.HTTPException:
@@ -75,7 +90,8 @@ class Explorer:
     """The application and its compute state: one :class:`TileScheduler` over ``devices``."""
 
     def __init__(self, limits: Limits = Limits(), device: str = "auto", cache_dir: str | Path | None = None,
-                 cache_bytes: int = 512 << 20, workers: int | None = None, log=None):
+                 cache_bytes: int = 512 << 20, workers: int | None = None, log=None, state_bytes: int = 256 << 20,
+                 state_disk_bytes: int | None = None):
         self.limits = limits
         self.devices = compute.resolve_devices(device)
         self.cache_dir = Path(cache_dir) if cache_dir else None
@@ -85,6 +101,15 @@ class Explorer:
             except OSError as e:
                 raise ParamError("--cache", f"cannot create {self.cache_dir}: {e.strerror or e}") from None
         self.scheduler = TileScheduler(self.devices, limits.max_queue, cache_bytes, workers)
+        # unfinished tiles' states: spilled to the cache folder, or to a temporary one removed at shutdown
+        self._state_tmp = None if self.cache_dir else tempfile.mkdtemp(prefix="dpwarp-explore-states-")
+        self.states = StateStore(state_bytes, self.cache_dir / "states" if self.cache_dir else self._state_tmp,
+                                 state_disk_bytes)
+        # bands per tile: on the CPU a tile's rows are cut into bands that the cores advance side by side
+        # (four per worker, so that unequal bands even out); a GPU takes a tile whole
+        n_workers = sum(workers or default_workers(d) for d in self.devices)
+        self.bands = 4 * n_workers if all(d == "cpu" for d in self.devices) else 1
+        self._ahead: dict[tuple, set] = {}  # jobs queued ahead for a pass (dropped with its request)
         self.log = log or (lambda msg: None)
         self.computed: collections.deque = collections.deque(maxlen=2000)  # recent tiles: dicts
         self.app = web.Application(middlewares=[_errors])
@@ -103,6 +128,8 @@ class Explorer:
 
     async def _shutdown(self, app) -> None:
         await asyncio.get_running_loop().run_in_executor(None, self.scheduler.close)
+        if self._state_tmp is not None:
+            shutil.rmtree(self._state_tmp, ignore_errors=True)
 
     # ---- pages -----------------------------------------------------------------------
 
@@ -126,6 +153,8 @@ class Explorer:
             "max_res": lim.max_res,
             "max_zoom": {p: max_zoom(p, lim.tile_px) for p in compute.PRECISIONS},
             "max_t_max": lim.max_t_max,
+            "slice_fractions": list(SLICE_FRACTIONS),
+            "slice_seconds": lim.slice_seconds,
             "traj_t_max": lim.traj_t_max,
             "devices": [compute.describe_device(d) for d in self.devices],
         })
@@ -136,21 +165,126 @@ class Explorer:
         check_keys(request.query, allowed)
         return parse_layer(request.query, self.limits)
 
-    async def _tile_data(self, layer: Layer, z: int, x: int, y: int, res: int, priority: float):
-        params = layer.tile_params(z, x, y, res)
-        limit = self.limits.tile_seconds
+    def _slice_times(self, t_max: float) -> list[float]:
+        return [f * t_max for f in SLICE_FRACTIONS]
 
-        def fn(device, cancel):
-            d = compute.compute_tile(layer.kind, params, layer.options, device, cancel, limit, self.cache_dir)
-            self.computed.append({"z": z, "x": x, "y": y, "res": res, "seconds": d.seconds, "steps": d.steps,
-                                  "device": d.device, "from_store": d.from_store, "at": time.time()})
-            return d
+    async def _tile_data(self, layer: Layer, z: int, x: int, y: int, res: int, t: float | None = None,
+                         ahead: bool = True):
+        """The pass (z, x, y, res) advanced toward time ``t`` (default t_max) for at most
+        ``--slice-seconds``: a :class:`~dpwarp.explore.compute.PassData`.  A finished pass comes
+        from memory or the disk cache; a tile whose point mirror is the same map bit for bit
+        is served from the mirror's pass (one of each pair is computed).  ``ahead``: work past
+        ``t`` while the page draws (see :meth:`_advance`); off for a pass that the page asks
+        for once (the coarse pass's first slice)."""
+        p = layer.params
+        t = p.t_max if t is None else min(t, p.t_max)
+        ck = layer.compute_key()
+        cx, cy, mirrored = x, y, False
+        partner = compute.mirror_partner(layer.kind, p, layer.options, z, x, y)
+        if partner is not None and (partner[1], partner[0]) < (y, x):
+            cx, cy, mirrored = partner[0], partner[1], True
+        params = layer.tile_params(z, cx, cy, res)
+        fkey = ("final", ck, z, cx, cy, res)
+        d = self.scheduler.cache.get(fkey)
+        if d is None and self.cache_dir is not None:
+            d = await asyncio.get_running_loop().run_in_executor(
+                None, compute.load_final, self.cache_dir, layer.kind, params, layer.options)
+            if d is not None:
+                self.scheduler.cache.put(fkey, d)
+        if d is not None:
+            d = dataclasses.replace(d, steps_now=0, seconds_now=0.0)  # nothing computed for this request
+        else:
+            d = await self._advance(layer, ck, z, cx, cy, params, t, ahead)
+            if d.done:
+                self.scheduler.cache.put(fkey, d)
+                if self.cache_dir is not None:
+                    await asyncio.get_running_loop().run_in_executor(
+                        None, compute.save_final, self.cache_dir, layer.kind, params, layer.options, d)
+        if mirrored:
+            d = d.reflected()
+        self.scheduler.cache.put(("tile", ck, z, x, y, res), d)  # as it stands: what the probe reads
+        self.computed.append({"z": z, "x": x, "y": y, "res": res, "seconds": d.seconds_now, "steps": d.steps_now,
+                              "device": d.device, "from_store": d.from_store, "t": d.t_reached, "done": d.done,
+                              "undecided": d.undecided, "mirrored": d.mirrored, "at": time.time()})
+        return d
 
-        return await self.scheduler.run(("tile", layer.compute_key(), z, x, y, res), priority, fn)
+    async def _advance(self, layer: Layer, ck, z: int, x: int, y: int, params, t: float, ahead: bool = True):
+        """Every band of pass (z, x, y, params.res) advanced toward ``t`` (one scheduler job each,
+        so that the workers share a tile); an unfinished band gets its next slice queued ahead
+        (:meth:`TileScheduler.submit`; the same slice again when the limit stopped it short), so
+        that no band waits for the page to ask again while its tile's other bands finish; when the
+        request is cancelled (the tile left the view) the jobs queued ahead for the pass that
+        nobody waits for are cancelled too.  Without ``ahead`` neither that nor the quick run into
+        later slices happens."""
+        res, t_max = params.res, params.t_max
+        limit = self.limits.slice_seconds
+        times = self._slice_times(t_max)
+        kind, options = layer.kind, layer.options
+
+        def priority(tt):  # lower first: coarse passes before full ones, earlier slices first
+            return res + 0.5 * tt / t_max
+
+        def job(band, tt):
+            skey = ("state", ck, z, x, y, res, band.index)
+
+            def fn(device, cancel):
+                def create():
+                    return compute.TileRun(kind, params, options, band, device)
+
+                def restore(path, text):
+                    return compute.TileRun.restore(path, text, kind, params, options, band, device)
+
+                with self.states.lease(skey, create, restore) as lease:
+                    run = lease.state
+                    target = run.target_step(tt)
+                    steps, seconds = run.advance(target, cancel, limit)
+                    for t_next in (u for u in times if u > tt and ahead):  # quick so far: on into the next slices
+                        if run.finished or run.steps_done < target or seconds >= QUICK_SLICE_SECONDS:
+                            break
+                        target = run.target_step(t_next)
+                        more, sec = run.advance(target, cancel, min(limit, QUICK_SLICE_SECONDS) - seconds)
+                        steps, seconds = steps + more, seconds + sec
+                    snap = run.snapshot(steps, seconds)
+                    snap.target = target
+                # (a finished band's state is kept until every band of the tile is: see below)
+                return snap
+
+            return ("band", ck, z, x, y, res, band.index, tt), fn
+
+        async def one(band):
+            key, fn = job(band, t)
+            snap = await self.scheduler.run(key, priority(t), fn, cache=False)
+            if ahead and not snap.finished:  # its next slice (the same one when the limit stopped it short)
+                reached = snap.steps_done * params.h
+                nxt = next((u for u in times if u > reached * (1 + 1e-9)), None)
+                if nxt is not None:
+                    k2, f2 = job(band, nxt)
+                    if self.scheduler.submit(k2, priority(nxt), f2):
+                        self._ahead.setdefault(pkey, set()).add(k2)
+            return snap
+
+        pkey = (ck, z, x, y, res)
+        tile_bands = compute.bands(res, self.bands)
+        try:
+            parts = await asyncio.gather(*(one(b) for b in tile_bands))
+        except asyncio.CancelledError:  # the page let the tile go: so does the work queued ahead for it
+            for k in self._ahead.pop(pkey, ()):
+                self.scheduler.cancel_unwaited(k)
+            raise
+        ahead_keys = self._ahead.get(pkey)
+        if ahead_keys:  # forget those that have run or been taken up by this request
+            ahead_keys.difference_update([k for k in ahead_keys if k[-1] <= t])
+        d = compute.assemble(list(parts), params, parts[0].device)
+        if d.done:  # the tile is final (kept by the caller): its bands' states are no longer needed
+            self._ahead.pop(pkey, None)
+            loop = asyncio.get_running_loop()
+            for b in tile_bands:
+                await loop.run_in_executor(None, self.states.discard, ("state", ck, z, x, y, res, b.index))
+        return d
 
     async def _overview(self, layer: Layer):
         p = layer.params
-        limit = self.limits.tile_seconds
+        limit = OVERVIEW_SECONDS
 
         def fn(device, cancel):
             return compute.compute_tile(layer.kind, p, layer.options, device, cancel, limit, self.cache_dir)
@@ -188,14 +322,35 @@ class Explorer:
         return z, x, y
 
     async def tile(self, request):
+        """One pass of a tile (``res``² pixels) as it stands after advancing toward time ``t``
+        (time units, default t_max) for at most ``--slice-seconds``; its state is kept, so the
+        next request continues where this one stopped.  The PNG marks undecided pixels (a flip
+        or horizon map before its end) with a grey checkerboard; an FTLE or energy map shows its
+        value so far.  Headers: ``X-Tile-Time`` the time every pixel has reached, ``X-Tile-T-Max``,
+        ``X-Tile-Done`` 1 when the values are final, ``X-Tile-Undecided`` / ``X-Tile-Pixels``,
+        ``X-Tile-Partial`` (decided, so_far, none), ``X-Tile-Shown`` 0 when a map without a
+        partial meaning (trust) is not finished (the PNG is then not the map), ``X-Tile-Steps``
+        / ``X-Tile-Seconds`` this request's pendulum-steps and seconds, ``X-Tile-Total-Steps``,
+        ``X-Tile-Mirrored``, ``X-Tile-Device``.  ``ahead=0``: no work past ``t`` for this pass
+        (the page's coarse pass, of which it draws the first slice only)."""
         layer = self._layer(request, TILE_KEYS)
         z, x, y = self._tile_coords(request, layer)
         res = integer(request.query, "res", 1, self.limits.max_res, default=str(self.limits.tile_px))
+        t = None
+        if "t" in request.query:
+            t = number(request.query, "t")
+            if not t > 0:
+                raise ParamError("t", f"must be a time > 0 (time units), got {t:g}")
+        ahead = integer(request.query, "ahead", 0, 1, default="1") == 1
         sc = (await self._scale(request, layer))[0] if layer.render == "log" else None
-        d = await self._tile_data(layer, z, x, y, res, priority=res)
-        png = compute.tile_png(layer.kind, d.values, d.status, sc, layer.render)
-        headers = {"Cache-Control": "no-store", "X-Tile-Seconds": f"{d.seconds:.4f}",
-                   "X-Tile-Steps": str(d.steps), "X-Tile-Device": d.device}
+        d = await self._tile_data(layer, z, x, y, res, t, ahead)
+        png = compute.pass_png(layer.kind, d, sc, layer.render) if d.shown else compute.blank_png(res)
+        headers = {"Cache-Control": "no-store", "X-Tile-Seconds": f"{d.seconds_now:.4f}",
+                   "X-Tile-Steps": str(d.steps_now), "X-Tile-Total-Steps": str(d.steps), "X-Tile-Device": d.device,
+                   "X-Tile-Time": repr(d.t_reached), "X-Tile-T-Max": repr(d.t_max), "X-Tile-Done": str(int(d.done)),
+                   "X-Tile-Undecided": str(d.undecided), "X-Tile-Pixels": str(res * res),
+                   "X-Tile-Partial": d.partial or "none", "X-Tile-Shown": str(int(d.shown)),
+                   "X-Tile-Mirrored": str(int(d.mirrored))}
         return web.Response(body=png, content_type="image/png", headers=headers)
 
     def _theta(self, request) -> tuple[float, float]:
@@ -216,12 +371,16 @@ class Explorer:
         for res in (self.limits.tile_px, self.limits.coarse_res):
             x, y, row, col = locate(z, res, t1, t2)
             d = self._cached(layer, z, x, y, res)
-            if d is None:
+            if d is None or not d.shown:
+                continue
+            undecided = not d.done and int(d.status[row, col]) == 0 and d.partial != compute.PARTIAL_SO_FAR
+            if undecided:  # not decided yet at this resolution: a coarser pass may have its value
+                out["undecided_by"] = d.t_reached
                 continue
             c1, c2 = pixel_center(layer.tile_params(z, x, y, res), row, col)
             v = float(d.values[row, col])
             out.update(theta1=c1, theta2=c2, value=v if math.isfinite(v) else None, status=int(d.status[row, col]),
-                       res=res, pixel=2.0 * WORLD_HALF / ((1 << z) * res))
+                       res=res, pixel=2.0 * WORLD_HALF / ((1 << z) * res), final=d.done, t_reached=d.t_reached)
             break
         return web.json_response(out)
 
@@ -295,8 +454,12 @@ class Explorer:
 
     async def stats(self, request):
         s = self.scheduler
+        st = self.states
         return web.json_response({"pending": s.pending(), "running": s.running, "counts": dict(s.counts),
                                   "cache_entries": len(s.cache), "cache_bytes": s.cache.nbytes,
+                                  "states": {"in_memory": len(st), "bytes": st.nbytes, "files": st.files(),
+                                             "disk_bytes": st.disk_bytes,
+                                             "counts": dict(st.counts)},
                                   "computed": list(self.computed)})
 
     # ---- serving -----------------------------------------------------------------------

@@ -51,7 +51,8 @@ class Limits:
     ``tile_px`` tile edge shown on screen (CSS pixels) and full resolution of a tile;
     ``max_res`` largest tile resolution a request may ask for; ``max_t_max`` longest
     integration (time units); ``max_tile_steps`` pendulum-steps of one tile at most
-    (res² × steps); ``tile_seconds`` integration time of one tile at most; ``max_queue``
+    (res² × steps); ``slice_seconds`` integration time of one request at most (a tile's
+    state is kept between requests: the limit bounds a slice, not the tile); ``max_queue``
     tiles waiting or running at most; ``traj_t_max`` / ``traj_frames`` the longest
     animated trajectory (time units) and its samples.
     """
@@ -60,7 +61,7 @@ class Limits:
     max_res: int = 512
     max_t_max: float = 10000.0
     max_tile_steps: float = 5e10
-    tile_seconds: float = 120.0
+    slice_seconds: float = 5.0
     max_queue: int = 256
     traj_t_max: float = 200.0
     traj_frames: int = 1200
@@ -71,7 +72,7 @@ class Limits:
             raise ParamError("--tile-px", f"must be a power of two between 8 and 1024, got {self.tile_px}")
         if not self.tile_px <= self.max_res <= 4096:
             raise ParamError("--max-res", f"must be between --tile-px ({self.tile_px}) and 4096, got {self.max_res}")
-        for name in ("max_t_max", "max_tile_steps", "tile_seconds", "traj_t_max"):
+        for name in ("max_t_max", "max_tile_steps", "slice_seconds", "traj_t_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ParamError("--" + name.replace("_", "-"), f"must be a finite number > 0, got {v!r}")

@@ -183,40 +183,85 @@
     map.fitBounds(world);
   }
 
-
-  // ---- progress: every tile fetch (coarse and full pass) counts ------------------------------
-  const prog = { total: 0, done: 0, coarse: 0, coarseDone: 0, hideTimer: 0, t0: 0 };
-  function progStart(coarse) {
-    if (prog.total === prog.done) { prog.total = prog.done = prog.coarse = prog.coarseDone = 0; prog.t0 = performance.now(); }
-    prog.total++; if (coarse) prog.coarse++;
+  // ---- progress: every tile pass (coarse, full) of the loaded tiles, as the server reports it -----
+  // A pass advances in time slices (cfg.slice_fractions of t_max); each response says the time its
+  // pixels reached, how many are still undecided, and whether the pass is final.
+  const prog = { passes: new Map(), t0: 0, steps: 0, hideTimer: 0 };
+  function progAdd(id, coarse, pixels) {
+    const open = [...prog.passes.values()].some((p) => !p.done);
+    if (!open) { prog.t0 = performance.now(); prog.steps = 0; }
+    prog.passes.set(id, { coarse, pixels, undecided: pixels, t: 0, done: false, partial: 'decided', failed: false });
     clearTimeout(prog.hideTimer); $('progress').hidden = false; progShow();
   }
-  function progEnd(coarse) {
-    prog.done++; if (coarse) prog.coarseDone++;
+  function progUpdate(id, r) {
+    const p = prog.passes.get(id);
+    if (!p) return;
+    Object.assign(p, { t: r.t, done: r.done, undecided: r.undecided, partial: r.partial });
+    prog.steps += r.steps;
     progShow();
-    if (prog.done === prog.total) prog.hideTimer = setTimeout(() => { $('progress').hidden = true; }, 500);
   }
+  function progEnd(id, failed) {
+    const p = prog.passes.get(id);
+    if (p && !p.done) { p.done = true; p.failed = failed; }
+    progShow();
+  }
+  function progDrop(prefix) { for (const id of [...prog.passes.keys()]) if (id.startsWith(prefix)) prog.passes.delete(id); progShow(); }
+  function fmtRate(v) { return v >= 1e4 ? v.toExponential(1) : v.toFixed(0); }
   function progShow() {
-    $('progress-bar').style.width = (prog.total ? 100 * prog.done / prog.total : 0) + '%';
-    const s = ((performance.now() - prog.t0) / 1000).toFixed(1);
-    $('progress-text').textContent = prog.done === prog.total
-      ? `view computed: ${prog.total} tile passes in ${s} s`
-      : `computing tiles: coarse ${prog.coarseDone}/${prog.coarse}, full ${prog.done - prog.coarseDone}/${prog.total - prog.coarse} · ${s} s`;
+    const all = [...prog.passes.values()];
+    const tmax = layer ? layer.options.tmax : 0;
+    const dt = Number(form.elements.dt.value) || 0.01;
+    const secs = (performance.now() - prog.t0) / 1000;
+    const rate = secs > 0 ? prog.steps / secs : 0;
+    const full = all.filter((p) => !p.coarse), coarse = all.filter((p) => p.coarse);
+    const open = all.filter((p) => !p.done);
+    const done = (ps) => ps.filter((p) => p.done).length;
+    $('progress-bar').style.width = (all.length ? 100 * (all.length - open.length) / all.length : 0) + '%';
+    if (!open.length) {
+      const failed = all.filter((p) => p.failed).length;
+      $('progress-text').textContent = `view final: ${all.length - failed} tile passes to t ${fmt(tmax)}` +
+        (failed ? `, ${failed} failed` : '') + ` in ${secs.toFixed(1)} s` + (rate ? ` · ${fmtRate(rate)} steps/s` : '');
+      prog.hideTimer = setTimeout(() => { $('progress').hidden = true; }, 1500);
+      return;
+    }
+    // the least time any open pass of the deepest stage has reached; pixels decided over the view's full passes
+    const stage = open.some((p) => p.coarse) ? coarse : full;
+    const tmin = Math.min(...stage.filter((p) => !p.done).map((p) => p.t));
+    const px = stage.reduce((a, p) => a + p.pixels, 0), und = stage.reduce((a, p) => a + (p.done ? 0 : p.undecided), 0);
+    const soFar = stage.some((p) => p.partial === 'so_far');
+    // what is left at most: every undecided pixel integrated to t_max (a flip map's usually end sooner)
+    const left = all.reduce((a, p) => a + (p.done ? 0 : p.undecided * Math.max(0, tmax - p.t) / dt), 0);
+    const eta = rate > 0 ? left / rate : null;
+    const parts = [`coarse ${done(coarse)}/${coarse.length} shown`, `full ${done(full)}/${full.length} final`,
+      `${stage === coarse ? 'coarse' : 'full'} pass at t ≥ ${fmt(tmin)} of ${fmt(tmax)}`];
+    if (soFar) parts.push('values so far');
+    else if (px) parts.push(`${(100 * (1 - und / px)).toFixed(1)}% decided (grey checks: not yet)`);
+    if (rate) parts.push(`${fmtRate(rate)} steps/s`);
+    if (eta !== null) parts.push(`≤ ${eta < 90 ? eta.toFixed(0) + ' s' : (eta / 60).toFixed(1) + ' min'} left`);
+    parts.push(`${secs.toFixed(1)} s`);
+    $('progress-text').textContent = parts.join(' · ');
   }
 
-  async function fetchTile(coords, res, q, signal) {
-    const r = await fetch(`/tile/${coords.z}/${coords.x}/${coords.y}.png?${q}&res=${res}`, { signal });
+  async function fetchTile(coords, res, q, t, signal) {
+    const ahead = res === cfg.coarse_res ? '&ahead=0' : '';   // the coarse pass: only its first slice is drawn
+    const r = await fetch(`/tile/${coords.z}/${coords.x}/${coords.y}.png?${q}&res=${res}&t=${t}${ahead}`, { signal });
     if (!r.ok) {
       let msg = r.statusText;
       try { msg = (await r.json()).error; } catch (e) { /* not JSON */ }
       throw new Error(msg);
     }
-    return createImageBitmap(await r.blob());
+    const h = (k) => r.headers.get(k);
+    const shown = h('X-Tile-Shown') === '1';
+    const blob = await r.blob();
+    return { img: shown ? await createImageBitmap(blob) : null, shown, done: h('X-Tile-Done') === '1',
+      t: Number(h('X-Tile-Time')), undecided: Number(h('X-Tile-Undecided')), partial: h('X-Tile-Partial'),
+      steps: Number(h('X-Tile-Steps')) || 0 };
   }
 
-  // A tile is a canvas: the coarse pass (res/4, drawn pixelated) first, then the full pass.
-  // Leaflet fires 'tileunload' when a tile leaves the view: its fetches are aborted, and the
-  // server drops the job when no request waits for it any more.
+  // A tile is a canvas: the coarse pass (res/4, drawn pixelated: its first time slice, or all of it
+  // for a map without a partial meaning), then the full pass slice by slice in time (the server
+  // keeps the tile's state between requests), each slice drawn as it lands, until it is final.  Leaflet fires 'tileunload' when a tile leaves the view:
+  // its fetches are aborted, and the server drops the job when no request waits for it any more.
   const DpLayer = L.GridLayer.extend({
     createTile(coords, done) {
       const tile = document.createElement('canvas');
@@ -225,29 +270,47 @@
       ctx.imageSmoothingEnabled = false;
       const ctl = new AbortController();
       tile._dpAbort = ctl;
-      const q = this.options.query;
+      const q = this.options.query, tmax = this.options.tmax, slices = cfg.slice_fractions;
+      const base = `${this._leaflet_id}/${coords.z}/${coords.x}/${coords.y}/`;
+      tile._dpPasses = base;
       const passes = [cfg.coarse_res, T];
-      progStart(true); progStart(false);
+      for (const res of passes) progAdd(base + res, res === cfg.coarse_res, res * res);
       (async () => {
         let first = true;
         for (let k = 0; k < passes.length; k++) {
-          const res = passes[k], coarse = k === 0;
-          try {
-            const img = await fetchTile(coords, res, q, ctl.signal);
-            ctx.drawImage(img, 0, 0, T, T);
-            tile.dataset.res = String(res);
-            if (first) { first = false; done(null, tile); }
-          } catch (e) {
-            if (!ctl.signal.aborted) {
-              ctx.fillStyle = 'rgba(120,0,0,.6)'; ctx.fillRect(0, 0, T, 14);
-              ctx.fillStyle = '#fff'; ctx.font = '10px sans-serif'; ctx.fillText(String(e.message).slice(0, 60), 3, 10);
-              say(String(e.message));
+          const res = passes[k], id = base + res;
+          let s = 0, last = -1;
+          for (;;) {
+            let r;
+            try {
+              r = await fetchTile(coords, res, q, slices[s] * tmax, ctl.signal);
+            } catch (e) {
+              if (!ctl.signal.aborted) {
+                ctx.fillStyle = 'rgba(120,0,0,.6)'; ctx.fillRect(0, 0, T, 14);
+                ctx.fillStyle = '#fff'; ctx.font = '10px sans-serif'; ctx.fillText(String(e.message).slice(0, 60), 3, 10);
+                say(String(e.message));
+                if (first) { first = false; done(null, tile); }
+                for (let j = k; j < passes.length; j++) progEnd(base + passes[j], true);   // this pass and the skipped ones
+              }
+              return;
+            }
+            if (r.shown) {
+              ctx.clearRect(0, 0, T, T);
+              ctx.drawImage(r.img, 0, 0, T, T);
+              tile.dataset.shown = `${res}@${r.t}`;
+              if (r.done) tile.dataset.res = String(res);   // a final pass
               if (first) { first = false; done(null, tile); }
             }
-            for (let j = k; j < passes.length; j++) progEnd(j === 0);   // this pass and the skipped ones
-            return;
+            progUpdate(id, r);
+            if (r.done) break;
+            // the coarse pass is the first picture: once it shows (what is decided at its first slice),
+            // the full pass takes over; a map without a partial meaning (trust) runs it to the end
+            if (res === cfg.coarse_res && r.shown && r.partial !== 'none') { progEnd(id, false); break; }
+            // the next slice past the time reached (the same one again when the request stopped short of it)
+            while (s < slices.length - 1 && slices[s] * tmax <= r.t * (1 + 1e-9)) s++;
+            if (r.t <= last && r.steps === 0) await new Promise((ok) => setTimeout(ok, 250));   // nothing moved: do not spin
+            last = r.t;
           }
-          progEnd(coarse);
         }
       })();
       return tile;
@@ -304,9 +367,14 @@
     // the tiles carry the legend's scale, so every tile is coloured as the legend says
     if (body.scale !== 'categorical') { q.set('lo', String(body.lo)); q.set('hi', String(body.hi)); }
     if (layer) map.removeLayer(layer);
+    prog.passes.clear();
     layer = new DpLayer({ tileSize: T, bounds: world, noWrap: true, keepBuffer: 1, updateWhenZooming: false,
-      updateInterval: 150, query: q.toString(), maxZoom: body.max_zoom });
-    layer.on('tileunload', (e) => { if (e.tile._dpAbort) e.tile._dpAbort.abort(); });
+      updateInterval: 150, query: q.toString(), maxZoom: body.max_zoom,
+      tmax: Number(q.get('t_max') || cfg.defaults.t_max) });
+    layer.on('tileunload', (e) => {
+      if (e.tile._dpAbort) e.tile._dpAbort.abort();
+      if (e.tile._dpPasses) progDrop(e.tile._dpPasses);
+    });
     layer.addTo(map);
     saveUrl();
     drawAxes();
