@@ -43,7 +43,7 @@ from .render import colormap_lut
 
 # Kernel internals used by the videos — kept in this one block, so that a reorganisation
 # of kernels/ has a single place to re-point.
-from .kernels.driver import start_plane  # noqa: E402
+from .kernels.grid import start_plane  # noqa: E402
 from .kernels.fixed import make_fixed_kernel  # noqa: E402  (the maps' fixed-step loop without tests)
 from .kernels.frames import TORUS_LUT_SIZE, colour_flips, fill_torus_lut, make_angle_colour_kernel, make_grid_kernels  # noqa: E402
 from .kernels.solvers import SOLVERS  # noqa: E402

@@ -25,7 +25,8 @@ import warp as wp
 
 from .tile_job import TileResult
 from .grid import Tile, tile_grid
-from .kernels.driver import make_map_kernels, start_plane
+from .kernels.driver import make_map_kernels
+from .kernels.grid import start_plane
 from .kernels.layout import active_flags, active_order
 from .kernels.options import KernelOptions, device_kind
 from .kernels.flip import FLIP, FlipParams

@@ -80,7 +80,7 @@ from typing import Any
 import warp as wp
 
 from .embedded import StepControl, dense_eval_for, propose_step
-from .grid import TileGrid, initial_state
+from .grid import TileGrid, initial_state, plane_state_of, start_plane
 from .layout import block_pixel, loop_pixel
 from .models import Model, PendulumParams
 from .observer import FIXED_CLOCK, Observer, StepClock, adaptive_step_time
@@ -272,16 +272,6 @@ def _step_args(scalar, adaptive, model):
     return step_args(scalar, adaptive, model.Params, "_" + model.name)
 
 
-@functools.lru_cache(maxsize=None)
-def start_plane(dim: int):
-    """``StartPlane`` struct of a model with ``dim`` = 2n > 4: where the map's plane lies in its
-    state space.  ``base`` vector(dim, float64): the start of every pixel (radians, radians per
-    time unit); ``axis1``, ``axis2`` int32: the coordinates (0-based) the tile's grid sweeps as
-    its θ1 and θ2 (their velocities are the grid's ω1, ω2)."""
-    return _struct(f"StartPlane_{dim}", {"base": wp.types.vector(dim, wp.float64), "axis1": wp.int32,
-                                         "axis2": wp.int32})
-
-
 def _clock(integrator) -> StepClock:
     if integrator.adaptive:
         return StepClock(adaptive_step_time, dense_eval_for(integrator))
@@ -307,19 +297,13 @@ def _start_kernel(model, scalar, observer, trig, adaptive):
 
         return map_start
 
-    n = model.n
     Plane = start_plane(model.dim)
+    plane_state = plane_state_of(model.dim)
 
     @wp.kernel(enable_backward=False, module="unique")
     def map_start_plane(grid: TileGrid, params: Params, op: observer.Params, ts: TS, plane: Plane):
         r, c = wp.tid()
-        g = initial_state(grid, r, c, wp.float64(0.0))
-        y0 = plane.base
-        y0[plane.axis1] = g[0]
-        y0[plane.axis2] = g[1]
-        y0[wp.static(n) + plane.axis1] = g[2]
-        y0[wp.static(n) + plane.axis2] = g[3]
-        z, o, st = start(op, params, y0)
+        z, o, st = start(op, params, plane_state(plane, grid, r, c))
         ts.z[r, c] = z
         ts.ov[r, c] = o
         ts.status[r, c] = st

@@ -23,8 +23,7 @@ import functools
 
 import warp as wp
 
-from .driver import start_plane
-from .grid import TileGrid, initial_state
+from .grid import TileGrid, initial_state, plane_state_of, start_plane
 from .models import PendulumParams
 from .status import ACTIVE, FLIPPED, NONFINITE
 
@@ -107,7 +106,7 @@ def make_grid_kernels(model, integrator, scalar):
     Works on any (rows, cols) array, also a (1, N) list of pendulums.
 
     A model of n ≠ 2 links (state vector(2n, scalar)) takes its own parameter struct, and
-    ``grid_start(grid, plane, y, status)`` a :func:`~dpwarp.kernels.driver.start_plane`
+    ``grid_start(grid, plane, y, status)`` a :func:`~dpwarp.kernels.grid.start_plane`
     ``plane`` as well: the grid's angles and velocities go to the plane's two coordinates, the
     others are the plane's base state (as the maps' starts).
     """
@@ -147,22 +146,18 @@ def make_grid_kernels(model, integrator, scalar):
 
 
 def _grid_kernels_n(model, integrator, scalar):
-    dim, n = model.dim, model.n
+    dim = model.dim
     vec = wp.types.vector(dim, scalar)
     vec64 = wp.types.vector(dim, wp.float64)
     step = integrator.build(model.rhs, dim)
     Plane = start_plane(dim)
+    plane_state = plane_state_of(dim)
     Params = model.Params
 
     @wp.kernel(enable_backward=False, module="unique")
     def grid_start_n(grid: TileGrid, plane: Plane, y: wp.array2d(dtype=vec), status: wp.array2d(dtype=wp.int32)):
         r, c = wp.tid()
-        g = initial_state(grid, r, c, wp.float64(0.0))
-        y0 = plane.base
-        y0[plane.axis1] = g[0]
-        y0[plane.axis2] = g[1]
-        y0[wp.static(n) + plane.axis1] = g[2]
-        y0[wp.static(n) + plane.axis2] = g[3]
+        y0 = plane_state(plane, grid, r, c)
         out = vec()
         for i in range(wp.static(dim)):
             out[i] = scalar(y0[i])
@@ -239,39 +234,15 @@ def torus_lut_rgb(lut: wp.array3d(dtype=wp.float32), th1: wp.float64, th2: wp.fl
 @functools.lru_cache(maxsize=None)
 def make_angle_colour_kernel(scalar, dim: int = 4, axes: tuple = (0, 1)):
     """``colour_angles(y, status, lut, nonfinite, rgb)``: pixel ``(r, c)`` of ``rgb`` (rows, cols, 3)
-    = the colour wheel (:func:`torus_lut_rgb` of the table ``lut``) at the angles of ``y[r, c]``;
-    NONFINITE pixels, and pixels whose state is not finite (an advance that keeps no status),
-    get ``nonfinite``.  ``dim`` = 2n > 4: the states of n links, coloured by the angles of the
-    coordinates ``axes`` (0-based: the map's plane)."""
-    if dim != 4:
-        return _colour_kernel_n(scalar, dim, axes)
-    vec = wp.types.vector(4, scalar)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def colour_angles(
-        y: wp.array2d(dtype=vec),
-        status: wp.array2d(dtype=wp.int32),
-        lut: wp.array3d(dtype=wp.float32),
-        nonfinite: wp.vec3f,
-        rgb: wp.array3d(dtype=wp.uint8),
-    ):
-        r, c = wp.tid()
-        colour = nonfinite
-        yi = y[r, c]
-        yd = wp.vector(wp.float64(yi[0]), wp.float64(yi[1]), wp.float64(yi[2]), wp.float64(yi[3]))
-        if status[r, c] != NONFINITE and _finite4(yd):
-            colour = torus_lut_rgb(lut, yd[0], yd[1])
-        store_rgb(rgb, r, c, colour)
-
-    return colour_angles
-
-
-def _colour_kernel_n(scalar, dim, axes):
+    = the colour wheel (:func:`torus_lut_rgb` of the table ``lut``) at the angles of the
+    coordinates ``axes`` (0-based: the map's plane; (θ1, θ2) for two links) of ``y[r, c]``, a
+    vector(dim, scalar); NONFINITE pixels, and pixels whose state is not finite (an advance
+    that keeps no status), get ``nonfinite``."""
     vec = wp.types.vector(dim, scalar)
     a1, a2 = axes
 
     @wp.kernel(enable_backward=False, module="unique")
-    def colour_angles_n(
+    def colour_angles(
         y: wp.array2d(dtype=vec),
         status: wp.array2d(dtype=wp.int32),
         lut: wp.array3d(dtype=wp.float32),
@@ -289,7 +260,7 @@ def _colour_kernel_n(scalar, dim, axes):
             colour = torus_lut_rgb(lut, wp.float64(yi[wp.static(a1)]), wp.float64(yi[wp.static(a2)]))
         store_rgb(rgb, r, c, colour)
 
-    return colour_angles_n
+    return colour_angles
 
 
 @wp.kernel(enable_backward=False)
