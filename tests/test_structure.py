@@ -56,6 +56,7 @@ LAYER_OF = {
     "dpwarp.animate": "outputs",
     "dpwarp.volume": "outputs",
     "dpwarp.boundary": "outputs",
+    "dpwarp.section": "outputs",
     "dpwarp.cli": "cli",
     "dpwarp.bench": "cli",
     "dpwarp.explore": "cli",

@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "explore": "dpwarp.cli.explore:main",
     "animate": "dpwarp.cli.animate:main",
     "dimension": "dpwarp.cli.dimension:entry",
+    "section": "dpwarp.cli.section:entry",
 }
 
 PROG = "dpwarp"
