@@ -390,17 +390,28 @@ def default_batch(n: int, device: str, crossings: int, keep: bool) -> int:
 
 def run_section(spec: SectionSpec, device: str = "auto", *, progress: bool = False, batch: int | None = None,
                 on_crossings: Callable[[int, np.ndarray], None] | None = None,
-                log: Callable[[str], None] | None = None) -> SectionResult:
+                log: Callable[[str], None] | None = None, starts=None) -> SectionResult:
     """Run ``spec``: seeds, the indicator pass, the crossing pass (module docstring).
 
     ``on_crossings(first, records)``: called (in order of ``first``, from one thread at a time)
     with each batch's records float64 (orbits, crossings, 4) ``(t, θ2, p2, E)`` from orbit
     ``first`` on (NaN after an orbit's last crossing); None: the crossings are only counted
-    into the histograms.  ``batch``: orbits per job (default :func:`default_batch`)."""
+    into the histograms.  ``batch``: orbits per job (default :func:`default_batch`).
+    ``starts``: ``(θ2, p2)``, two float64 arrays of ``spec.orbits`` points inside the allowed
+    region, instead of the seeds (ParamError naming ``starts`` otherwise)."""
     devmod.init()
     devs = devmod.resolve(device)
     k = spec.k
-    th2, p2 = seeds(spec.orbits, spec.energy, k, spec.seed)
+    if starts is None:
+        th2, p2 = seeds(spec.orbits, spec.energy, k, spec.seed)
+    else:
+        th2, p2 = (np.asarray(x, dtype=np.float64).reshape(-1) for x in starts)
+        if th2.shape != (spec.orbits,) or p2.shape != (spec.orbits,):
+            raise ParamError("starts", f"expected two arrays of {spec.orbits} values (theta2, p2), got shapes "
+                             f"{th2.shape} and {p2.shape}")
+        if not (np.all(np.isfinite(th2)) and np.all(np.abs(p2) <= p2_bound(th2, spec.energy, k))):
+            raise ParamError("starts", f"every start must be finite and inside the allowed region |p2| <= "
+                             f"sqrt(2 b (E + d + e cos theta2)) at E = {spec.energy:g}")
     states = section_states(th2, p2, spec.energy, k)
     keep = on_crossings is not None
     size = batch or default_batch(spec.orbits, devs[0], spec.crossings, keep)
