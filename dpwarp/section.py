@@ -524,10 +524,13 @@ def section_figure(result: SectionResult, display: int = 512) -> np.ndarray:
     lo, hi = spec.p2_range
     th = -math.pi + (np.arange(size) + 0.5) * (2 * math.pi / size)
     edge = p2_bound(th, spec.energy, spec.k)
-    for sign in (1.0, -1.0):
-        rows = (hi - sign * edge) / (hi - lo) * size
-        pts = np.stack([np.arange(size), np.clip(rows, 0, size - 1)], axis=1).round().astype(np.int32)
-        cv2.polylines(shown, [pts.reshape(-1, 1, 2)], False, EDGE_COLOR, 1, cv2.LINE_AA)
+    inside = np.flatnonzero(edge > 0)  # where θ2 is reachable at all (the whole circle above E = e − d)
+    if inside.size:
+        cols = np.arange(inside[0], inside[-1] + 1)  # (the reachable θ2 are one interval around 0)
+        for sign in (1.0, -1.0):
+            rows = (hi - sign * edge[cols]) / (hi - lo) * size
+            pts = np.stack([cols, np.clip(rows, 0, size - 1)], axis=1).round().astype(np.int32)
+            cv2.polylines(shown, [pts.reshape(-1, 1, 2)], False, EDGE_COLOR, 1, cv2.LINE_AA)
     n = typeset.number
     entries = [(CLASS_COLORS[0], f"regular: λ < {n(spec.threshold)}"), (CLASS_COLORS[1], "chaotic"),
                (EDGE_COLOR, "edge of the allowed region")]
