@@ -81,6 +81,23 @@ def test_crossings_match_scipy_event_location(device):
         np.testing.assert_allclose(got[:n, 2], p2[:n], rtol=0, atol=tol)
 
 
+@pytest.mark.matrix
+def test_dense_output_crossings_match_scipy(device):
+    # an adaptive pair locates the crossing on its own dense output (order 7 for dop853): on the
+    # regular orbit the crossings agree with SciPy's to its tolerance (rtol 1e-10 here: measured 3e-9)
+    params = section.section_run_params("point", t_max=60.0, integrator="dop853", rtol=1e-10)
+    spec = section.SectionSpec(params, -2.5, orbits=1, crossings=8, res=64, indicator_time=50.0)
+    recs = []
+    section.run_section(spec, device, on_crossings=lambda first, rec: recs.append(rec),
+                        starts=(np.array([0.3]), np.array([0.0])))
+    k = section.coefficients(params)
+    t, th2, p2 = _scipy_crossings(section.section_states(np.array([0.3]), np.array([0.0]), -2.5, k)[0], 60.0)
+    got = recs[0][0]
+    np.testing.assert_allclose(got[:, 0], t[:8], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(got[:, 1], th2[:8], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(got[:, 2], p2[:8], rtol=0, atol=1e-7)
+
+
 def test_energy_at_every_crossing(device):
     # the interpolated state's energy at each crossing: RK4 at dt = 0.01 conserves E to a few
     # 1e-7 of the well's depth (6 m1 g l1) over t = 300, and the Hermite cubic adds O(h⁴) ~ 1e-9;
