@@ -26,9 +26,13 @@ orbit's crossing number ``ov[2]``).  After ``op.n_cross`` crossings the orbit st
 status ``DONE``; an orbit that reaches t_max first ends ``DONE`` too (``ov[2]`` says how many
 it made).  A downward passage (ω1 < 0) is not a crossing; the start itself is not counted.
 
-Not seen: an orbit whose θ1 passes a level upward and falls back below it within one step
-(a turning point of θ1 within about h·|ω1| of the section, ω1 ≈ 0 at the crossing); at the
-default step this is a crossing with ω1 of order h, at the allowed region's edge.
+**Grazes.**  θ1 may pass a level and fall back within one step (or dip below it and come
+back up), so that both step ends lie on one side: where θ1's velocity changes sign in the step
+and an end plus the Hermite cubic's overshoot bound (the flip map's
+:data:`~dpwarp.kernels.flip.GRAZE_MARGIN`) reaches a level, ``observe`` says ``LOOK_INSIDE``
+and ``resolve`` finds the upward passage on the Hermite cubic of θ1
+(:func:`graze_fraction`; an adaptive pair then takes the state there from its dense output), or
+nothing, and the orbit goes on.
 """
 
 from typing import Any
@@ -36,7 +40,7 @@ from typing import Any
 import warp as wp
 
 from .embedded import make_dense_crossing
-from .flip import finite_flag, hermite_crossing
+from .flip import GRAZE_MARGIN, finite_flag, hermite_crossing, hermite_graze
 from .observer import Observer, ObserverHooks
 from .status import ACTIVE, DONE, LOOK_INSIDE, NONFINITE
 
@@ -100,6 +104,30 @@ def hermite_state(y0: Any, f0: Any, y1: Any, f1: Any, h: Any, s: Any):
     return h00 * y0 + (h10 * h) * f0 + h01 * y1 + (h11 * h) * f1
 
 
+@wp.func
+def graze_fraction(z0: Any, z1: Any, h: Any, level: Any):
+    """Fraction s ∈ [0, 1] of the step ``z0 → z1`` (length ``h``) where θ1 passes ``level``
+    upward at a turning point inside the step, or 2 for none.  Both ends lie on one side of
+    the level and θ1's velocity changes sign: below it with ω1 going from + to − (up through
+    the level and back: the crossing before the top), or above it with ω1 going from − to +
+    (down through it and back up: the crossing after the bottom).  The flip map's
+    :func:`~dpwarp.kernels.flip.hermite_graze` on the step's Hermite cubic of θ1, shifted so
+    that the level is +π (or −π, with the step reversed in time for the crossing after the
+    bottom)."""
+    pi = type(h)(wp.pi)
+    one = type(h)(1.0)
+    s = type(h)(2.0)
+    if z0[2] > type(h)(0.0):
+        shift = pi - level
+        s = hermite_graze(z0[0] + shift, z1[0] + shift, h * z0[2], h * z1[2])
+    else:
+        shift = -pi - level
+        u = hermite_graze(z1[0] + shift, z0[0] + shift, -h * z1[2], -h * z0[2])
+        if u <= one:
+            s = one - u
+    return s
+
+
 class SectionObserver(Observer):
     """Crossings of θ1 = 0 (mod 2π), ω1 > 0, into a histogram of (θ2, p2) per orbit class."""
 
@@ -128,33 +156,59 @@ class SectionObserver(Observer):
         @wp.func(inline=True)
         def observe(op: SectionParams, ov: Any, z0: Any, z1: Any, kv: Any, h: Any):
             inv = scalar(1.0 / TWO_PI)
-            up = wp.where(wp.floor(z1[0] * inv) > wp.floor(z0[0] * inv), 1, 0)
-            code = wp.where(finite_flag(z1) != 0, wp.where(up != 0, LOOK_INSIDE, ACTIVE), NONFINITE)
+            two_pi = scalar(TWO_PI)
+            zero = scalar(0.0)
+            f0 = wp.floor(z0[0] * inv)
+            f1 = wp.floor(z1[0] * inv)
+            up = wp.where(f1 > f0, 1, 0)
+            # a turning point of θ1 inside the step near a level (a graze: see :func:`graze_fraction`)
+            w0 = z0[2]
+            w1 = z1[2]
+            reach = scalar(GRAZE_MARGIN) * h * (wp.abs(w0) + wp.abs(w1))
+            near_top = wp.where(w0 > zero, 1, 0) & wp.where(w1 < zero, 1, 0) & wp.where(
+                wp.max(z0[0], z1[0]) + reach >= (f1 + scalar(1.0)) * two_pi, 1, 0)
+            near_bottom = wp.where(w0 < zero, 1, 0) & wp.where(w1 > zero, 1, 0) & wp.where(
+                wp.min(z0[0], z1[0]) - reach < f1 * two_pi, 1, 0)
+            look = up | (wp.where(f1 == f0, 1, 0) & (near_top | near_bottom))
+            code = wp.where(finite_flag(z1) != 0, wp.where(look != 0, LOOK_INSIDE, ACTIVE), NONFINITE)
             return ov, code
 
         @wp.func
-        def locate(op: SectionParams, z0: Any, z1: Any, F: Any, h: Any, level: Any):
-            # (s, state at s) of the step's interpolant where θ1 reaches ``level``
-            s = type(h)(0.0)
-            y = z0
-            if wp.static(adaptive):
-                s = crossing(F, z0[0], 0, level)
-                v, _dv = dense_eval(F, s)
-                y = z0 + v
+        def locate(op: SectionParams, z0: Any, z1: Any, F: Any, h: Any):
+            # (s, level, state at s) of the step's upward crossing of a level 2πk by θ1; s > 1: none
+            two_pi = scalar(TWO_PI)
+            inv = scalar(1.0 / TWO_PI)
+            f0 = wp.floor(z0[0] * inv)
+            f1 = wp.floor(z1[0] * inv)
+            s = type(h)(2.0)
+            level = f1 * two_pi
+            if f1 > f0:  # the ends straddle the level
+                if wp.static(adaptive):
+                    s = crossing(F, z0[0], 0, level)
+                else:
+                    s = hermite_crossing(z0[0], z1[0], h * z0[2], h * z1[2], level)
             else:
-                kv = vec5(scalar(op.k[0]), scalar(op.k[1]), scalar(op.k[2]), scalar(op.k[3]), scalar(op.k[4]))
-                s = hermite_crossing(z0[0], z1[0], h * z0[2], h * z1[2], level)
-                y = hermite_state(z0, rhs(z0, kv), z1, rhs(z1, kv), h, s)
-            return s, y
+                if z0[2] > scalar(0.0):  # up through the next level and back: the crossing before the top
+                    level = (f1 + scalar(1.0)) * two_pi
+                s = graze_fraction(z0, z1, h, level)
+            y = z0
+            if s <= type(h)(1.0):
+                if wp.static(adaptive):
+                    v, _dv = dense_eval(F, s)
+                    y = z0 + v
+                else:
+                    kv = vec5(scalar(op.k[0]), scalar(op.k[1]), scalar(op.k[2]), scalar(op.k[3]), scalar(op.k[4]))
+                    y = hermite_state(z0, rhs(z0, kv), z1, rhs(z1, kv), h, s)
+            return s, level, y
 
         @wp.func
         def resolve(op: SectionParams, ov: Any, z0: Any, z1: Any, F: Any, index: wp.int64, t0: wp.float64, h: Any,
                     code: int):
             if code != LOOK_INSIDE:
                 return ov, code
-            two_pi = scalar(TWO_PI)
-            level = wp.floor(z1[0] * scalar(1.0 / TWO_PI)) * two_pi
-            s, y = locate(op, z0, z1, F, h, level)
+            s, level, y = locate(op, z0, z1, F, h)
+            if s > type(h)(1.0):  # a turning point near a level that stayed short of it
+                return ov, ACTIVE
             y64 = wp.vector(wp.float64(level), wp.float64(y[1]), wp.float64(y[2]), wp.float64(y[3]))
             th2 = wrap_angle(y64[1])
             p2 = section_momentum(y64, op.k)

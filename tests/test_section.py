@@ -212,3 +212,65 @@ def test_starts_outside_the_region_are_refused():
     spec = section.SectionSpec(section.section_run_params("point", t_max=10.0), -2.5, orbits=1, crossings=1)
     with pytest.raises(ParamError, match="allowed region"):
         section.run_section(spec, "cpu", starts=(np.array([0.0]), np.array([5.0])))
+
+
+def _hermite(a0, a1, b0, b1, s):
+    return ((2 * s**3 - 3 * s**2 + 1) * a0 + (s**3 - 2 * s**2 + s) * b0 + (3 * s**2 - 2 * s**3) * a1
+            + (s**3 - s**2) * b1), ((6 * s**2 - 6 * s) * (a0 - a1) + (3 * s**2 - 4 * s + 1) * b0 + (3 * s**2 - 2 * s) * b1)
+
+
+def test_observer_counts_upward_passages_inside_one_step(device):
+    # the observer's hooks on hand-made steps of h = 0.01 (θ1, θ2, ω1, ω2): a passage between the
+    # step ends; passages at a turning point inside the step (up through 0 and back, down through
+    # 2π and back up); a turning point that stays short of the level; a downward passage
+    import warp as wp
+
+    from dpwarp.kernels.models import POINT
+    from dpwarp.kernels.observer import FIXED_CLOCK
+    from dpwarp.kernels.section import SECTION, SectionParams
+
+    hooks = SECTION.build(POINT, wp.float64, "native", FIXED_CLOCK)
+    observe, resolve = hooks.observe, hooks.resolve
+
+    @wp.kernel
+    def probe(op: SectionParams, z0s: wp.array(dtype=wp.vec4d), z1s: wp.array(dtype=wp.vec4d), h: wp.float64,
+              codes: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        z0 = z0s[i]
+        z1 = z1s[i]
+        ov = wp.vec3d(wp.float64(0.0), wp.float64(i), wp.float64(0.0))
+        o, c = observe(op, ov, z0, z1, op.k, h)
+        if c != 0:
+            o, c = resolve(op, o, z0, z1, z0, wp.int64(0), wp.float64(0.0), h, c)
+        codes[i] = c
+        counts[i] = o[2]
+
+    h = 0.01
+    tp = 2 * np.pi
+    z0 = np.array([[-0.005, 0.2, 1.0, 0.1], [-0.0011, 0.2, 1.0, 0.1], [tp + 0.0011, 0.2, -1.0, 0.1],
+                   [-0.004, 0.2, 1.0, 0.1], [0.005, 0.2, -1.0, 0.1]])
+    z1 = np.array([[0.005, 0.21, 1.0, 0.1], [-0.0012, 0.21, -1.0, 0.1], [tp + 0.0012, 0.21, 1.0, 0.1],
+                   [-0.004, 0.21, -1.0, 0.1], [-0.005, 0.21, -1.0, 0.1]])
+    k = section.coefficients(section.section_run_params("point"))
+    op = SectionParams()
+    op.k = wp.types.vector(5, wp.float64)(*k)
+    op.n_cross = 10
+    op.th2_lo, op.th2_hi, op.p2_lo, op.p2_hi, op.res = -np.pi, np.pi, -3.0, 3.0, 8
+    op.hist = wp.zeros((2, 8, 8), dtype=wp.int32, device=device)
+    op.keep = 1
+    op.out = wp.full((5, 10), value=wp.vec4d(np.nan, np.nan, np.nan, np.nan), dtype=wp.vec4d, device=device)
+    codes = wp.zeros(5, dtype=wp.int32, device=device)
+    counts = wp.zeros(5, dtype=wp.float64, device=device)
+    wp.launch(probe, dim=5, inputs=[op, wp.array(z0, dtype=wp.vec4d, device=device),
+                                    wp.array(z1, dtype=wp.vec4d, device=device), h, codes, counts], device=device)
+    assert counts.numpy().tolist() == [1, 1, 1, 0, 0] and np.all(codes.numpy() == 0)
+    out = op.out.numpy()
+    assert op.hist.numpy().sum() == 3
+    for i, level, side in ((0, 0.0, None), (1, 0.0, "before the top"), (2, tp, "after the bottom")):
+        s = out[i, 0, 0] / h  # t = (index + s) h with index 0
+        theta, slope = _hermite(z0[i, 0], z1[i, 0], h * z0[i, 2], h * z1[i, 2], s)
+        assert abs(theta - level) < 1e-12 and slope > 0, (i, s, theta, slope)
+        if side == "before the top":
+            assert s < 0.5
+        if side == "after the bottom":
+            assert s > 0.5
