@@ -192,6 +192,9 @@ def test_energy_sweep_video(tmp_path):
     (["--start", "0,0,0,0", "--energy", "1"], "--start"),
     (["--video", "x.mp4"], "--energies"),
     (["--m2", "-1"], "--m2"),
+    (["--video", "nowhere/x.mp4", "--energies=-2,-1,2"], "--video"),
+    (["--video", "x.avi", "--energies=-2,-1,2"], "--video"),
+    (["--video", "x.mp4", "--energies=-2,-1,1"], "--energies"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, option):
     assert cli.entry(argv + ["--out", str(tmp_path / "s"), "--device", "cpu", "--quiet"]) == 2

@@ -17,12 +17,13 @@ import io
 import math
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from ..kernels.solvers import SOLVERS
 from ..kinds.base import finite_float
-from ..output import OutputPlan, check_writable, encode_png, json_bytes
+from ..output import OutputError, OutputPlan, check_writable, encode_png, json_bytes
 from ..params import PRECISIONS, ParamError
 from .common import CleanParser, device_spec, run_cli, run_metadata_fields
 
@@ -118,7 +119,7 @@ def build_parser() -> CleanParser:
 def _spec(a, energy: float):
     from ..section import SectionSpec, section_run_params
 
-    if a.per_orbit is not None and not 1 <= a.per_orbit <= 1 << 24:
+    if not 1 <= a.per_orbit <= 1 << 24:
         raise ParamError("--per-orbit", f"must be a whole number from 1 to {1 << 24}, got {a.per_orbit}")
     t_max = a.t_max if a.t_max is not None else 40.0 * a.per_orbit
     params = section_run_params(a.model, a.m2, a.l2, t_max=t_max, dt=a.dt, integrator=a.integrator,
@@ -208,7 +209,9 @@ def _result_fields(result, a) -> dict:
         "indicator": {"method": "largest finite-time Lyapunov exponent of the tangent equations (Benettin), "
                                 "renormalised every renorm steps", "time": result.spec.indicator_time,
                       "threshold": result.spec.threshold},
-        "crossings_file": (result.spec.orbits, result.spec.crossings, 4) if a.crossings else None,
+        "crossings_file": ({"file": "OUT" + CROSSINGS_SUFFIX, "dtype": "float64",
+                            "shape": [result.spec.orbits, result.spec.crossings, 4], "record": ["t", "theta2", "p2", "E"]}
+                           if a.crossings else None),
         "device": ", ".join(devices.describe(d) for d in result.devices),
         **result.summary(),
     }
@@ -221,7 +224,7 @@ def _sweep(a, argv, base, prefix, say) -> int:
     import cv2
 
     from .. import section
-    from ..videofile import VideoWriter, video_format
+    from ..videofile import VideoError, VideoWriter, check_encoder, video_format
 
     e0, e1, n = a.energies
     if not 2 <= n <= 10000:
@@ -232,8 +235,12 @@ def _sweep(a, argv, base, prefix, say) -> int:
     if a.crossings:
         raise ParamError("--crossings", "a sweep writes no crossing records; leave out --crossings or --video")
     try:
-        video_format(a.video)
-    except Exception as e:  # VideoError: an unknown suffix
+        check_encoder(video_format(a.video))
+    except VideoError as e:  # an unknown suffix, or no encoder for it
+        raise ParamError("--video", str(e)) from None
+    try:
+        check_writable(Path(a.video).with_suffix(""))  # its folder, before any work
+    except OutputError as e:
         raise ParamError("--video", str(e)) from None
     energies = np.linspace(e0, e1, n)
     specs = [dataclasses.replace(base, energy=float(e)) for e in energies]
