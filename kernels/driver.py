@@ -6,7 +6,7 @@ A map kernel is built from four values (:func:`make_map_kernels`):
   computed once per thread;
 * a **solver** (:data:`~dpwarp.kernels.solvers.SOLVERS`, at constant step or adaptive, as its
   controller says): it owns its step, seen here as :class:`SolverHooks` for
-  the system the pixel carries (:mod:`~dpwarp.kernels.systems`: ``plain`` state,
+  the system the pixel carries (:mod:`~dpwarp.kernels.pixel_state`: ``plain`` state,
   ``tangent`` state + tangent vector, or ``twin`` state + twin);
 * an **observer** (:class:`~dpwarp.kernels.observer.Observer`, whose hooks are
   :class:`~dpwarp.kernels.observer.ObserverHooks`: the flip map in :mod:`~dpwarp.kernels.flip`,
@@ -86,7 +86,7 @@ from .models import Model, PendulumParams
 from .observer import FIXED_CLOCK, Observer, StepClock, adaptive_step_time
 from .options import KernelOptions, module_options
 from .status import ACTIVE, NONFINITE, STEP_LIMIT
-from .systems import CONTROLLED, system_dims, system_rhs, system_step
+from .pixel_state import CONTROLLED, system_dims, system_rhs, system_step
 
 def _struct(name: str, fields: dict):
     cls = type(name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": name})
@@ -258,7 +258,7 @@ def make_map_kernels(model, integrator, scalar, observer: Observer, device_kind:
 
 
 def _dims(system: str, model) -> tuple[int, int]:
-    """:func:`~dpwarp.kernels.systems.system_dims` (None: a two-link model)."""
+    """:func:`~dpwarp.kernels.pixel_state.system_dims` (None: a two-link model)."""
     if model is None:
         from .models import POINT
 

@@ -10,7 +10,7 @@ import warp as wp
 from .layout import patch_pixel
 from .models import PendulumParams
 from .options import KernelOptions, device_kind, module_options
-from .systems import system_step
+from .pixel_state import system_step
 
 def make_fixed_kernel(model, integrator, scalar, *, fast_math=False, trig="auto", layout="patch", lanes=None,
                       lane_rows=None, refill=True, cuda_registers=None, device="cpu"):

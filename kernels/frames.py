@@ -6,7 +6,7 @@ Device code only.  Three families:
   from a :class:`~dpwarp.kernels.grid.TileGrid`; ``grid_advance`` takes ``n`` fixed
   steps of ``h`` for every pixel that is still finite (the frame interval of a video).
   Steps ``integrator.build(model.rhs)``, the model's own right-hand side (the maps step its
-  coefficient form, :func:`~dpwarp.kernels.systems.system_step`: the same equations, the
+  coefficient form, :func:`~dpwarp.kernels.pixel_state.system_step`: the same equations, the
   last bits may differ).
 * :func:`make_angle_colour_kernel` — ``colour_angles``: every pixel's current
   ``(θ1, θ2)`` through :func:`torus_rgb`, a colour wheel of the 2-torus (tabulated once

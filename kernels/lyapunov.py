@@ -1,7 +1,7 @@
 """The Lyapunov-spectrum observer of the advance driver: all 2n exponents of each start.
 
 One pixel = one start (θ1, θ2) of the tile grid (angles in radians, times in the run's time
-unit).  The pixel carries the ``spectrum`` system (:mod:`~dpwarp.kernels.systems`): the
+unit).  The pixel carries the ``spectrum`` system (:mod:`~dpwarp.kernels.pixel_state`): the
 state ``y`` (2n components) and a basis of m = 2n tangent vectors ``v_1 … v_m`` (each 2n),
 stepped together by the solver with the right-hand side ``(f(y), J(y) v_1, …, J(y) v_m)``.
 They start as the unit vectors ``v_j(0) = e_j``.

@@ -2,7 +2,7 @@
 (Cincotta & Simó 2000), a chaos indicator from one tangent vector.
 
 One pixel = one start (θ1, θ2) of the tile grid; it carries the ``tangent`` system of
-:mod:`~dpwarp.kernels.systems` (state and tangent vector δ, 2 × 2n components for n links,
+:mod:`~dpwarp.kernels.pixel_state` (state and tangent vector δ, 2 × 2n components for n links,
 8 for two, the FTLE map's), stepped by the solver's own tangent step.  Times in the run's time unit.
 
 Definitions (δ the tangent vector, δ̇ = J(y) δ, L(t) = ln ‖δ(t)‖, so L' = (δ̇·δ)/(δ·δ))::

@@ -48,7 +48,7 @@ FIXED_CLOCK = StepClock(fixed_step_time)
 class Observer:
     """What a map observes along each pixel's run (a value; subclasses define the device code).
 
-    ``system`` (see :data:`~dpwarp.kernels.systems.SYSTEMS`), ``nv`` float64 values per pixel, ``Params`` the
+    ``system`` (see :data:`~dpwarp.kernels.pixel_state.SYSTEMS`), ``nv`` float64 values per pixel, ``Params`` the
     ``@wp.struct`` of its parameters.  :meth:`build` (``clock``: a :class:`StepClock`)
     returns the device functions as :class:`ObserverHooks`::
 

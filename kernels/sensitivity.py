@@ -46,7 +46,7 @@ import functools
 
 from .flip import finite_flag, finite_flag_of
 from .models import PendulumParams
-from .systems import halves
+from .pixel_state import halves
 from .status import ACTIVE, DONE, NONFINITE, NOT_SEPARATED, SEPARATED
 
 TWIN_OUTWARD = 0  #: twin displaced away from θ1 = 0 (exactly mirror-symmetric maps)

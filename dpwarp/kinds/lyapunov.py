@@ -19,7 +19,7 @@ import io
 import numpy as np
 
 from ..kernels.status import MapStatus, Status
-from ..kernels.systems import has_tangent_equations
+from ..kernels.pixel_state import has_tangent_equations
 from ..map_jobs import LyapunovTile, device_model
 from ..output import encode_png
 from ..params import ParamError
