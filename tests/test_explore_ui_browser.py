@@ -371,9 +371,10 @@ def test_a_system_of_three_links_offers_its_plane_and_a_slider_for_the_fixed_ang
     page.click("#copy")
     page.wait_for_function("document.getElementById('cmd').value.includes('--system=triple')", timeout=60_000)
     assert "--plane=1,3" in page.input_value("#cmd")
-    # a click: the animated pendulum is drawn for two links, and says so in one line
+    # a click: the animated pendulum of three links, its angle plot naming the plane's angles
     box = page.locator("#map").bounding_box()
-    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-    page.wait_for_function("document.getElementById('message').textContent.startsWith('model:')", timeout=30_000)
-    assert "two-link systems" in page.inner_text("#message") and page.is_hidden("#pendulum")
-    _clean(page, 1)
+    page.mouse.click(box["x"] + box["width"] / 2 + 40, box["y"] + box["height"] / 2 - 30)
+    page.wait_for_selector("#pendulum:not([hidden])", timeout=180_000)
+    d = page.evaluate("dpExplore.pendulum()")
+    assert len(d["lengths"]) == 3 and d["axes"] == [0, 2] and len(d["a"][0]) == 6
+    _clean(page, 0)

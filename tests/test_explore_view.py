@@ -106,13 +106,35 @@ def test_fit_view_of_one_value_and_of_a_linear_kind():
     (f"api/scale?{FAST}&integrator=dop853&rtol=1e-30", "rtol", "unreachable"),
     (f"api/scale?{FAST}&map=trust&trust_ref=fp64", "trust_ref", "float32"),
     (f"api/scale?{FAST}&map=ftle&renorm=0", "renorm", "between 1 and"),
-    (f"api/trajectory?{FAST}&model=triple&theta1=1&theta2=1", "model", "two-link systems"),
+    (f"api/trajectory?{FAST}&model=triple&integrator=dop853&theta1=1&theta2=1", "integrator", "constant-step"),
 ])
 def test_refusals_name_their_key(server, path, key, words):
     status, body = get(server, path)
     assert status == 400, body
     msg = json.loads(body)["error"]
     assert msg.startswith(key + ": ") and words in msg and "Traceback" not in msg and "\n" not in msg
+
+
+def test_a_triple_pendulums_click_is_its_chain_of_three_arms(server):
+    """A clicked start of a triple pendulum on the plane (θ1, θ3), θ2 fixed: six-component states
+    from its generated equations, against SciPy's DOP853 on the independent LagrangesMethod
+    equations (rk4 at dt 0.01 over 2 time units: 1e-6)."""
+    from physics_reference import lagranges_rhs
+    from scipy.integrate import solve_ivp
+
+    status, body = get(server, f"api/trajectory?{FAST}&model=triple&plane=1,3&fixed=0.3&theta1=1.2&theta2=-0.7")
+    assert status == 200, body
+    d = json.loads(body)
+    assert len(d["lengths"]) == 3 and d["axes"] == [0, 2] and len(d["a"][0]) == 6
+    start = np.array([1.2, 0.3, -0.7, 0.0, 0.0, 0.0])
+    assert np.array_equal(d["a"][0], start)
+    assert d["b"][0][0] == pytest.approx(1.2 + d["delta0"]) and d["b"][0][1:] == d["a"][0][1:]
+    params = parse_layer({"model": "triple", "plane": "1,3", "fixed": "0.3", "t_max": "2", "dt": "0.01"},
+                         Limits(tile_px=TILE)).params
+    ref = solve_ivp(lagranges_rhs(3, params.system_values()), (0.0, d["t"][-1]), start, method="DOP853",
+                    rtol=1e-11, atol=1e-12).y[:, -1]
+    np.testing.assert_allclose(d["a"][-1], ref, rtol=0, atol=1e-6)
+    assert max(d["energy_error"][0]) < 1e-6
 
 
 def test_bands_tiles_and_legend_are_flipmaps_bands(server):

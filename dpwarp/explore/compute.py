@@ -35,6 +35,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import warp as wp
 
 from .. import devices
 from ..devices import DeviceError
@@ -51,6 +52,9 @@ from ..progress import Progress
 from ..render import COLORMAPS, colormap_lut, flip_bands_image
 from ..tilestore import StoreError, TileStore, key_hash
 from ..trajectory import energies, integrate, integrate_adaptive
+from ..animate import arm_lengths
+from ..map_jobs import device_model
+from ..kernels.ensemble import make_advance_kernel, make_energy_kernel
 
 __all__ = [
     "COLORMAPS", "DeviceError", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
@@ -292,10 +296,15 @@ def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t
     twin), integrated with ``params``' model, integrator, precision and step to ``t_end``
     (an adaptive solver: at ``params.rtol`` / ``atol``, restarted at each sample).
 
+    A system of n ≠ 2 links (or the generated equations): the start is on the map's plane (the
+    other angles at ``params.fixed``), integrated by its generated equations with a
+    constant-step solver.
+
     Returns JSON-able lists sampled ``frames`` + 1 times: ``t`` (time units), ``a``/``b``
-    states (θ1, θ2, ω1, ω2) of the start and the twin (rad, rad per time unit; continuous
+    states (θ1..θn, ω1..ωn) of the start and the twin (rad, rad per time unit; continuous
     angles), ``energy_error`` |E − E0| / (max V − min V) of each, ``separation`` the
-    Euclidean distance of the twins in (θ1, θ2), rad; and from the map kernels themselves
+    Euclidean distance of the twins' angles, rad; ``lengths`` the arms relative to the
+    first, ``axes`` the plane's coordinates (0-based); and from the map kernels themselves
     ``flip_time`` of each and the ``horizon`` (None where there is none within t_max);
     ``compile_seconds``: the seconds its kernels took to build first (None when this process
     had built them already; see :func:`trajectory_compiled`).
@@ -304,8 +313,45 @@ def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t
     return {**_trajectory(params, options, th1, th2, t_end, frames, device), "compile_seconds": built}
 
 
+def _chain_states(params: RunParams, options: MapOptions, th1: float, th2: float, t_end: float, frames: int,
+                  device: str):
+    """``(t, states (frames+1, 2, 2n), energy error (frames+1, 2))`` of a start on the plane of a
+    system of n ≠ 2 links and its twin, by its generated equations and the constant-step
+    solver's own step (:mod:`dpwarp.kernels.ensemble`, the tests' advance kernels)."""
+    model = device_model(params)
+    n = params.system.n
+    i1, i2 = (a - 1 for a in params.plane)
+    y = np.array([params.start_state(), params.start_state()])
+    for row, a in zip(y, (th1, th1 + _twin_sign(th1, th2) * options.delta0)):
+        row[i1], row[i2], row[n + i1], row[n + i2] = a, th2, params.omega1, params.omega2
+    scalar = wp.float64 if params.precision == "float64" else wp.float32
+    vec = wp.types.vector(2 * n, scalar)
+    ys = wp.array(y.astype(np.float64 if scalar is wp.float64 else np.float32), dtype=vec, device=device)
+    p = model.params_struct(params.system_values())
+    advance = make_advance_kernel(model, SOLVERS[params.integrator], scalar)
+    h = params.h
+    n_total = max(1, min(params.n_steps, math.ceil(t_end / h - 1e-9)))
+    k = max(1, math.ceil(n_total / frames))
+    states, t, done = [y], [0.0], 0
+    while done < n_total:
+        m = min(k, n_total - done)
+        wp.launch(advance, dim=2, inputs=[p, scalar(h), m, ys], device=device)
+        done += m
+        states.append(ys.numpy().astype(np.float64))
+        t.append(done * h)
+    s = np.stack(states)
+    y64 = wp.array(s.reshape(-1, 2 * n), dtype=wp.types.vector(2 * n, wp.float64), device=device)
+    e = wp.zeros(y64.shape[0], dtype=wp.float64, device=device)
+    wp.launch(make_energy_kernel(model, wp.float64), dim=y64.shape[0], inputs=[p, y64, e], device=device)
+    e = e.numpy().reshape(len(t), 2)
+    return t, s, np.abs(e - e[0]) / energy_scale(params, MapOptions(energy_scale="range"))
+
+
 def _trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t_end: float, frames: int,
                 device: str) -> dict:
+    if not params.two_link or params.generated:
+        return _trajectory_of(params, options, th1, th2, *_chain_states(params, options, th1, th2, t_end, frames, device),
+                              device)
     h = params.h
     n_total = max(1, min(params.n_steps, math.ceil(t_end / h - 1e-9)))
     k = max(1, math.ceil(n_total / frames))
@@ -329,8 +375,21 @@ def _trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, 
     s = np.stack(states)  # (frames+1, 2, 4)
     e = energies(params.model, s.reshape(-1, 4), consts, "float64", device).reshape(len(t), 2)
     scale = energy_scale(params, MapOptions(energy_scale="range"))
-    err = np.abs(e - e[0]) / scale
-    sep = np.hypot(s[:, 0, 0] - s[:, 1, 0], s[:, 0, 1] - s[:, 1, 1])
+    return _trajectory_of(params, options, th1, th2, t, s, np.abs(e - e[0]) / scale, device)
+
+
+def _trajectory_of(params: RunParams, options: MapOptions, th1: float, th2: float, t: list, s: np.ndarray,
+                   err: np.ndarray, device: str) -> dict:
+    """:func:`trajectory`'s answer from the times ``t``, the states ``s`` (frames+1, 2, 2n) of
+    the start and its twin and their energy errors ``err`` (frames+1, 2)."""
+    n = params.system.n
+    sg = _twin_sign(th1, th2)
+    h = params.h
+    k = round(t[1] / h) if len(t) > 1 else 1
+    if n == 2:
+        sep = np.hypot(s[:, 0, 0] - s[:, 1, 0], s[:, 0, 1] - s[:, 1, 1])
+    else:
+        sep = np.sqrt(np.sum((s[:, 0, :n] - s[:, 1, :n]) ** 2, axis=-1))
     return {
         "t": t,
         "a": _finite_list(s[:, 0, :]),
@@ -349,7 +408,8 @@ def _trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, 
         "step": h,
         "steps_per_frame": k,
         "time_unit": params.time_unit_label,
-        "lengths": [1.0, params.l2 / params.l1],
+        "lengths": [x / arm_lengths(params)[0] for x in arm_lengths(params)],
+        "axes": [a - 1 for a in params.plane],
         "model": params.model,
     }
 

@@ -828,19 +828,23 @@
     const d = pend.data, i = pend.i;
     const [ctx, cw, ch] = context($('pend-anim'));
     ctx.fillStyle = '#0c0c10'; ctx.fillRect(0, 0, cw, ch);
-    const l1 = d.lengths[0], l2 = d.lengths[1];
-    const s = (ch / 2 - 8) / (l1 + l2), ox = cw / 2, oy = ch / 2;
-    const pos = (y) => {
-      const x1 = ox + s * l1 * Math.sin(y[0]), y1 = oy + s * l1 * Math.cos(y[0]);
-      return [x1, y1, x1 + s * l2 * Math.sin(y[1]), y1 + s * l2 * Math.cos(y[1])];
+    // one arm a link (a chain of n links draws n), angles from the downward vertical
+    const ls = d.lengths, total = ls.reduce((a, b) => a + b, 0);
+    const s = (ch / 2 - 8) / total, ox = cw / 2, oy = ch / 2;
+    const pos = (y) => {                      // [x1, y1, x2, y2, ...]: the joints, the tip last
+      const out = [];
+      let x = ox, yy = oy;
+      ls.forEach((l, k) => { x += s * l * Math.sin(y[k]); yy += s * l * Math.cos(y[k]); out.push(x, yy); });
+      return out;
     };
+    const tip = (p) => [p[p.length - 2], p[p.length - 1]];
     const runs = [[d.a, '#ffb347'], [d.b, '#4fc3f7']];
     for (const [ys, col] of runs) {          // trails of the lower bob
       ctx.strokeStyle = col; ctx.globalAlpha = 0.35; ctx.lineWidth = 1; ctx.beginPath();
       for (let k = Math.max(0, i - 150); k <= i; k++) {
         if (!ys[k] || ys[k][0] === null) break;
-        const p = pos(ys[k]);
-        if (k === Math.max(0, i - 150)) ctx.moveTo(p[2], p[3]); else ctx.lineTo(p[2], p[3]);
+        const [tx, ty] = tip(pos(ys[k]));
+        if (k === Math.max(0, i - 150)) ctx.moveTo(tx, ty); else ctx.lineTo(tx, ty);
       }
       ctx.stroke(); ctx.globalAlpha = 1;
     }
@@ -848,9 +852,11 @@
       if (!ys[i] || ys[i][0] === null) continue;
       const p = pos(ys[i]);
       ctx.strokeStyle = col; ctx.lineWidth = 3; ctx.beginPath();
-      ctx.moveTo(ox, oy); ctx.lineTo(p[0], p[1]); ctx.lineTo(p[2], p[3]); ctx.stroke();
+      ctx.moveTo(ox, oy);
+      for (let q = 0; q < p.length; q += 2) ctx.lineTo(p[q], p[q + 1]);
+      ctx.stroke();
       ctx.fillStyle = col;
-      for (const [x, y] of [[p[0], p[1]], [p[2], p[3]]]) { ctx.beginPath(); ctx.arc(x, y, 4, 0, 7); ctx.fill(); }
+      for (let q = 0; q < p.length; q += 2) { ctx.beginPath(); ctx.arc(p[q], p[q + 1], 4, 0, 7); ctx.fill(); }
     }
     ctx.fillStyle = '#888'; ctx.beginPath(); ctx.arc(ox, oy, 3, 0, 7); ctx.fill();
     ctx.fillStyle = '#ddd'; ctx.font = '11px sans-serif'; ctx.textAlign = 'left';
@@ -862,10 +868,11 @@
     const t = d.t, tc = t[i];
     const flips = d.flip_time.map((f, k) => f === null ? null
       : { x: f, color: runs[k][1], label: `${k ? 'twin' : 'start'} flips ${f.toFixed(2)}` });
+    const [u, v] = d.axes || [0, 1], sub = (k) => String(k + 1).replace(/\d/g, (c) => '₀₁₂₃₄₅₆₇₈₉'[c]);
     plot($('plot-angles'), {
-      title: 'angles: solid θ1, dashed θ2; flip = first |θ| = π', ylabel: 'θ (rad)', unit,
-      series: [[t, d.a.map((y) => y[0]), '#ffb347', []], [t, d.a.map((y) => y[1]), '#ffb347', [4, 3]],
-        [t, d.b.map((y) => y[0]), '#4fc3f7', []], [t, d.b.map((y) => y[1]), '#4fc3f7', [4, 3]]],
+      title: `angles: solid θ${sub(u)}, dashed θ${sub(v)}; flip = first |θ| = π`, ylabel: 'θ (rad)', unit,
+      series: [[t, d.a.map((y) => y[u]), '#ffb347', []], [t, d.a.map((y) => y[v]), '#ffb347', [4, 3]],
+        [t, d.b.map((y) => y[u]), '#4fc3f7', []], [t, d.b.map((y) => y[v]), '#4fc3f7', [4, 3]]],
       hlines: [Math.PI, -Math.PI], vlines: flips.filter(Boolean), cursor: tc,
     });
     plot($('plot-energy'), {
@@ -873,7 +880,7 @@
       series: [[t, d.energy_error[0], '#ffb347', []], [t, d.energy_error[1], '#4fc3f7', []]], cursor: tc,
     });
     plot($('plot-sep'), {
-      title: `twins' separation in (θ1, θ2); tol ${d.tol} rad`, ylabel: 'Δθ (rad)', log: true, unit, xlabel: true,
+      title: `twins' separation in ${ls.length > 2 ? 'all angles' : '(θ1, θ2)'}; tol ${d.tol} rad`, ylabel: 'Δθ (rad)', log: true, unit, xlabel: true,
       series: [[t, d.separation, '#e0e0e0', []]], hlines: [d.tol],
       vlines: d.horizon === null ? [] : [{ x: d.horizon, color: '#ff6e6e', label: `horizon ${d.horizon.toFixed(2)}` }],
       cursor: tc,
