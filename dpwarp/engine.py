@@ -264,6 +264,24 @@ def prefilled_map(res: int, all_tiles, pending, store, keep_map: bool, channels:
     return values, status
 
 
+def run_workers(threads, stop: threading.Event, cleanup: Callable[[], None] = lambda: None) -> None:
+    """Start the worker ``threads`` and wait for them, waking every 0.2 s so that Ctrl-C reaches
+    the main thread; on an interrupt (or any error here) set ``stop``, wait until every worker
+    has finished its launch, call ``cleanup`` and re-raise."""
+    try:
+        for th in threads:
+            th.start()
+        for th in threads:
+            while th.is_alive():
+                th.join(0.2)
+    except BaseException:
+        stop.set()
+        for th in threads:
+            th.join()
+        cleanup()
+        raise
+
+
 def run_map(
     params: RunParams,
     job_factory: JobFactory,
@@ -372,18 +390,7 @@ def run_map(
         for k in range(per or workers_per_device(d))
     ] if pending else []
     t0 = time.perf_counter()
-    try:
-        for th in threads:
-            th.start()
-        for th in threads:
-            while th.is_alive():
-                th.join(0.2)
-    except BaseException:
-        stop.set()
-        for th in threads:
-            th.join()
-        bar.close()
-        raise
+    run_workers(threads, stop, bar.close)
     elapsed = time.perf_counter() - t0
     bar.close()
     if errors:

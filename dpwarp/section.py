@@ -48,7 +48,7 @@ import numpy as np
 import warp as wp
 
 from . import devices as devmod
-from .engine import compile_notice, run_tile, workers_per_device
+from .engine import compile_notice, run_tile, run_workers, workers_per_device
 from .grid import Tile
 from .kernels.models import MODELS
 from .kernels.section import SECTION, SECTION_VALUES, SectionParams
@@ -361,17 +361,7 @@ def _run_jobs(make_job: Callable, batches: list[slice], devs: list[str], on_done
 
     threads = [threading.Thread(target=worker, args=(d,), daemon=True, name=f"dpwarp-section-{d}-{k}")
                for d in devs for k in range(workers_per_device(d))]
-    try:
-        for th in threads:
-            th.start()
-        for th in threads:
-            while th.is_alive():
-                th.join(0.2)
-    except BaseException:
-        stop.set()
-        for th in threads:
-            th.join()
-        raise
+    run_workers(threads, stop)
     if errors:
         raise errors[0]
 
