@@ -55,3 +55,15 @@ def browser_page():
             context.close()
         finally:
             browser.close()
+
+
+def tiles_settled(tile_px: int) -> str:
+    """A JavaScript predicate for ``page.wait_for_function``: every tile of the explorer's
+    current zoom level has its full pass (``tile_px`` pixels a side) drawn."""
+    return f"""() => {{
+  const m = window.dpExplore && window.dpExplore.map, lay = m && window.dpExplore.layer();
+  if (!lay) return false;
+  const z = m.getZoom();
+  const tiles = Object.values(lay._tiles).filter((t) => t.coords.z === z);
+  return tiles.length > 0 && tiles.every((t) => t.el.dataset.res === '{tile_px}');
+}}"""

@@ -16,6 +16,8 @@ import pytest
 
 pytest.importorskip("aiohttp")
 
+from browser_support import tiles_settled  # noqa: E402
+
 from dpwarp.explore.server import Explorer, ServerThread  # noqa: E402
 from dpwarp.explore.view import Limits  # noqa: E402
 
@@ -23,13 +25,7 @@ TILE = 64
 START = "?map=flip&t_max=4&c=2.1,0.8&z=3"  # the edge of a flip lobe
 
 # every tile of the current zoom level has its full pass drawn
-_SETTLED = f"""() => {{
-  const m = window.dpExplore && window.dpExplore.map, lay = m && window.dpExplore.layer();
-  if (!lay) return false;
-  const z = m.getZoom();
-  const tiles = Object.values(lay._tiles).filter((t) => t.coords.z === z);
-  return tiles.length > 0 && tiles.every((t) => t.el.dataset.res === '{TILE}');
-}}"""
+_SETTLED = tiles_settled(TILE)
 
 
 @pytest.fixture

@@ -18,6 +18,8 @@ import pytest
 
 pytest.importorskip("aiohttp")
 
+from browser_support import tiles_settled  # noqa: E402
+
 from dpwarp.explore.server import Explorer, ServerThread  # noqa: E402
 from dpwarp.explore.view import WORLD_HALF, Limits, parse_layer  # noqa: E402
 from dpwarp.kernels.solvers import SOLVERS  # noqa: E402
@@ -25,13 +27,7 @@ from dpwarp.kernels.solvers import SOLVERS  # noqa: E402
 TILE = 64
 START = "?map=flip&t_max=2&c=2.1,0.8&z=3"
 
-_SETTLED = f"""() => {{
-  const m = window.dpExplore && window.dpExplore.map, lay = m && window.dpExplore.layer();
-  if (!lay) return false;
-  const z = m.getZoom();
-  const tiles = Object.values(lay._tiles).filter((t) => t.coords.z === z);
-  return tiles.length > 0 && tiles.every((t) => t.el.dataset.res === '{TILE}');
-}}"""
+_SETTLED = tiles_settled(TILE)
 
 
 @pytest.fixture
