@@ -37,15 +37,14 @@ default the twin is displaced *outward* (:func:`twin_offset_sign`), which makes 
 and twin-FTLE maps exactly symmetric too; ``TWIN_PLUS`` uses +δ0 everywhere.
 """
 
+import functools
 from typing import Any
 
 import warp as wp
 
-from .observer import Observer, ObserverHooks
-import functools
-
 from .flip import finite_flag, finite_flag_of
 from .models import PendulumParams
+from .observer import Observer, ObserverHooks
 from .pixel_state import halves
 from .status import ACTIVE, DONE, NONFINITE, NOT_SEPARATED, SEPARATED
 
