@@ -19,7 +19,7 @@ run() {  # name, limit in seconds, command...
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
 run tests ${LIM_TESTS:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovider -o addopts= -m "not slow" -k cuda -rfE \
-    tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py tests/test_megno.py tests/test_lyapunov.py
+    tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py tests/test_megno.py tests/test_lyapunov.py tests/test_section.py tests/test_tangent.py tests/test_sensitivity_maps.py
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
 [ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
