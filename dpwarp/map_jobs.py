@@ -186,18 +186,24 @@ class ObserverTile:
         return self._step0
 
     def start(self) -> None:
-        inputs = [tile_grid(self.params, self.tile), self.sa.params, self.op, self.state]
-        if self.params.system.n != 2:  # the map's plane through the angle space
-            plane = start_plane(2 * self.params.system.n)()
-            plane.base = wp.types.vector(2 * self.params.system.n, wp.float64)(*self.params.start_state())
-            plane.axis1, plane.axis2 = (a - 1 for a in self.params.plane)
-            inputs.append(plane)
-        wp.launch(self.kernels.start, dim=self.shape, inputs=inputs, device=self.device)
+        self.launch_start(self.params, self.tile, self.state)
         if self.adaptive:
             wp.launch(self.kernels.clock_start, dim=self.shape,
                       inputs=[self.sa.params, self.ctl, float(self.params.t_max), self.state], device=self.device)
         self._active = None
         self._step0 = 0
+
+    def launch_start(self, params: RunParams, tile: Tile, ts) -> None:
+        """Fill ``ts`` (this job's ``TileState``, or one whose per-pixel arrays are a band of
+        rows of it, shape (tile.rows, tile.cols)) with the starts of ``tile`` of ``params``'
+        map: the pixels' angles and velocities, and the observer's initial values."""
+        inputs = [tile_grid(params, tile), self.sa.params, self.op, ts]
+        if params.system.n != 2:  # the map's plane through the angle space
+            plane = start_plane(2 * params.system.n)()
+            plane.base = wp.types.vector(2 * params.system.n, wp.float64)(*params.start_state())
+            plane.axis1, plane.axis2 = (a - 1 for a in params.plane)
+            inputs.append(plane)
+        wp.launch(self.kernels.start, dim=(tile.rows, tile.cols), inputs=inputs, device=self.device)
 
     def step(self, n: int) -> int:
         n = int(min(n, self.n_total - self._step0))

@@ -18,22 +18,38 @@ so host memory holds one slice at a time whatever ``res`` is.
 0, the flow commutes with θ → −θ, so slice ``res − 1 − k`` is slice ``k`` turned by 180°, bit
 for bit (the swept angles of the two are exact negatives, as the pixels' are): only the first
 half of the slices is integrated (:func:`mirror_refusal` says when not).
+
+**Slabs.**  A slice of 256² starts is a quarter of the threads an H100 keeps resident, so on
+CUDA whole slices are integrated several at a time as one tile job (:class:`FlipSlab`, about
+2048² starts, the 2-D maps' CUDA tile): its rows are the slices' rows one slice after another,
+each band started from its own slice's plane by the maps' own start kernel, then advanced by
+one launch of the maps' own kernel.  No pixel's arithmetic depends on where it sits in a tile,
+so every slice is bit for bit the map it would be alone; each is saved to its own tile folder,
+so a resume does not care how the slices were grouped.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import queue
+import threading
+import time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import warp as wp
 
 from . import figure
-from .engine import default_tile_size, run_map
+from .engine import _Cancelled, compile_notice, default_tile_size, run_map, run_tile, run_workers, warm_up
+from .grid import Tile
+from .kernels.options import KernelOptions
 from .kinds import mirror_refusal as kind_mirror_refusal
 from .map_jobs import FlipTile
+from .tile_job import TileResult
 from .params import ParamError, RunParams
 from .tilestore import TileStore
 
@@ -102,6 +118,109 @@ def mirror_refusal(spec: VolumeSpec) -> str | None:
     return kind_mirror_refusal("flip", spec.params.replace(fixed=()))
 
 
+#: starts a slab of slices should hold on CUDA: the 2-D maps' CUDA tile (2048²)
+SLAB_PIXELS = 2048 * 2048
+
+
+def slab_slices(devices: list[str], res: int) -> int:
+    """How many slices one :class:`FlipSlab` integrates at once: on CUDA as many whole
+    ``res``² slices as make about :data:`SLAB_PIXELS` starts (1 for a slice that already
+    fills a tile); on the CPU 1, whose workers share a slice's quarter tiles instead."""
+    if any(d.startswith("cuda") for d in devices) and res * res < SLAB_PIXELS:
+        return max(1, SLAB_PIXELS // (res * res))
+    return 1
+
+
+class FlipSlab(FlipTile):
+    """The flip maps of several slices (``slices``: their :class:`RunParams`, one plane and
+    ``res``, each its own fixed angles) as one tile job of ``len(slices) · res`` rows ×
+    ``res`` columns: rows ``s·res … s·res + res − 1`` are slice ``s``.  :meth:`start` fills
+    each band of rows with the maps' start kernel for its slice; the maps' advance kernel then
+    runs over the whole slab.  :meth:`slice_results` gives each slice's :class:`TileResult`
+    (values float64 (res, res), flip time in time units or NaN)."""
+
+    def __init__(self, slices: list[RunParams], device: str, kernel: KernelOptions = KernelOptions()):
+        if not slices or any(p.res != slices[0].res or p.replace(fixed=()) != slices[0].replace(fixed=())
+                             for p in slices):
+            raise ValueError("a slab holds slices of one plane, res and run: only their fixed angles differ")
+        res = slices[0].res
+        super().__init__(slices[0], Tile(0, 0, 0, res * len(slices), res), device, kernel)
+        self.slices = list(slices)
+
+    def start(self) -> None:
+        res = self.params.res
+        one = Tile(0, 0, 0, res, res)
+        ts = self.state
+        for s, p in enumerate(self.slices):
+            band = self.kernels.TileState()
+            for name in ("z", "ov", "status", "steps"):  # what the start kernel writes: this slice's rows
+                setattr(band, name, getattr(ts, name)[s * res:(s + 1) * res])
+            for name in ("active", "counter", "work", "order"):
+                setattr(band, name, getattr(ts, name))
+            self.launch_start(p, one, band)
+        if self.adaptive:
+            wp.launch(self.kernels.clock_start, dim=self.shape,
+                      inputs=[self.sa.params, self.ctl, float(self.params.t_max), ts], device=self.device)
+        self._active = None
+        self._step0 = 0
+
+    def slice_results(self) -> list[TileResult]:
+        res = self.params.res
+        status, ov, _ = self.arrays()
+        steps = self.state.steps.numpy().astype(np.int64)
+        rejected = self.state.rejected.numpy().astype(np.int64) if self.adaptive else None
+        rhs = self.state.rhs.numpy().astype(np.int64) if self.adaptive else None
+        out = []
+        for s in range(len(self.slices)):
+            b = slice(s * res, (s + 1) * res)
+            out.append(TileResult(np.where(status[b] == self.valid, self.value(ov[b]), np.nan), status[b],
+                                  int(steps[b].sum()),
+                                  rejected=int(rejected[b].sum()) * self.kernels.pendulums if self.adaptive else 0,
+                                  rhs_evaluations=int(rhs[b].sum()) if self.adaptive else 0))
+        return out
+
+
+def run_slabs(slabs: list[list[RunParams]], devices: list[str], on_slab: Callable[[int, list[TileResult], str], None],
+              log: Callable[[str], None] = lambda msg: None, launch_seconds: float = 0.25) -> float:
+    """Integrate each slab (a list of slices' :class:`RunParams`) as one :class:`FlipSlab`,
+    the slabs dealt to one worker thread per device (the next slab to whichever is free);
+    ``on_slab(index, results, device)`` in the worker after each.  Returns the seconds taken."""
+    todo: queue.Queue[int] = queue.Queue()
+    for i in range(len(slabs)):
+        todo.put(i)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+    with compile_notice(log):
+        for d in devices:
+            warm_up(FlipTile, slabs[0][0], d)
+
+    def worker(dev: str):
+        chunk = [16]
+        try:
+            with wp.ScopedDevice(dev):
+                while not stop.is_set():
+                    try:
+                        i = todo.get_nowait()
+                    except queue.Empty:
+                        return
+                    job = FlipSlab(slabs[i], dev)
+                    run_tile(job, chunk, launch_seconds, 1 << 20, lambda n: None, stop)
+                    on_slab(i, job.slice_results(), dev)
+                    del job
+        except _Cancelled:
+            return
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            errors.append(e)
+            stop.set()
+
+    threads = [threading.Thread(target=worker, args=(d,), name=f"dpwarp-slab-{d}", daemon=True) for d in devices]
+    t0 = time.perf_counter()
+    run_workers(threads, stop)
+    if errors:
+        raise errors[0]
+    return time.perf_counter() - t0
+
+
 def volume_tile_size(devices: list[str], res: int) -> int:
     """The tile edge of a volume's slices: the maps' own on CUDA; on the CPU a quarter of the
     slice (at least 16 px), so that a slice of 128² keeps every core busy (the maps' 128 px
@@ -134,12 +253,15 @@ class VolumeStats:
 def compute_volume(spec: VolumeSpec, prefix, values_path, status_path, devices: list[str],
                    tile_size: int | None = None, force: bool = False,
                    on_slice: Callable[[int, VolumeStats], None] | None = None,
-                   log: Callable[[str], None] = lambda msg: None, symmetry: bool = True) -> VolumeStats:
+                   log: Callable[[str], None] = lambda msg: None, symmetry: bool = True,
+                   slab: int | None = None) -> VolumeStats:
     """Compute every slice of ``spec`` (resuming the tiles in ``NAME.slices/``) and write the
     volume into the ``.npy`` files ``values_path`` (float64) and ``status_path`` (int8), created
     here (shape (res, res, res)).  ``on_slice(k, stats)`` after each slice (progress).
     ``symmetry``: where :func:`mirror_refusal` allows, the second half of the slices is the
-    first half turned by 180°."""
+    first half turned by 180°.  ``slab``: slices integrated together as one :class:`FlipSlab`
+    (default :func:`slab_slices`; 1: one slice at a time, as a tiled map).  Slabs take the
+    slices whose tile folders are new, with one whole-slice tile; the others run alone."""
     p = spec.params
     res = p.res
     folder = slices_folder(prefix)
@@ -147,43 +269,77 @@ def compute_volume(spec: VolumeSpec, prefix, values_path, status_path, devices: 
     values = np.lib.format.open_memmap(values_path, mode="w+", dtype=np.float64, shape=(res, res, res))
     status = np.lib.format.open_memmap(status_path, mode="w+", dtype=np.int8, shape=(res, res, res))
     stats = VolumeStats()
-    default = volume_tile_size(devices, res)
+    per = slab_slices(devices, res) if slab is None else int(slab)
+    if per < 1:
+        raise ValueError(f"slab must be ≥ 1 slices, got {slab!r}")
+    default = res if per > 1 else volume_tile_size(devices, res)
     mirrored = symmetry and mirror_refusal(spec) is None
+    computed = [k for k in range(res) if not (mirrored and k >= (res + 1) // 2)]
+
+    def count(codes_counts):
+        for code, n in codes_counts:
+            stats.status_counts[int(code)] = stats.status_counts.get(int(code), 0) + int(n)
+
+    def assemble(k: int, store) -> None:
+        for row0, v, s in store.iter_slabs():
+            values[k, row0:row0 + len(v)] = v
+            status[k, row0:row0 + len(s)] = s
+        st = store.stats()
+        count(st.status_counts.items())
+        if st.finite_min is not None:
+            stats.finite_min = st.finite_min if stats.finite_min is None else min(stats.finite_min, st.finite_min)
+        if st.finite_max is not None:
+            stats.finite_max = st.finite_max if stats.finite_max is None else max(stats.finite_max, st.finite_max)
+        if on_slice is not None:
+            on_slice(k, stats)
+
     try:
-        for k in range(res):
-            if mirrored and k >= (res + 1) // 2:
-                src = res - 1 - k
-                values[k] = values[src, ::-1, ::-1]
-                status[k] = status[src, ::-1, ::-1]
-                codes, counts = np.unique(status[k], return_counts=True)
-                for code, count in zip(codes, counts):
-                    stats.status_counts[int(code)] = stats.status_counts.get(int(code), 0) + int(count)
-                stats.slices_mirrored += 1
-                if on_slice is not None:
-                    on_slice(k, stats)
-                continue
-            pk = spec.slice_params(k)
-            key = {"map": "flip_time", "params": pk.to_dict()}
-            with TileStore.open(folder / f"{k:04d}.tiles", key, res, tile_size, default, force, log) as store:
-                before = store.n_done
-                if before < len(store.tiles):
-                    r = run_map(pk, FlipTile, devices, store=store, keep_map=False, progress=False,
-                                description="flip map", log=log)
-                    stats.pendulum_steps += r.pendulum_steps
-                    stats.elapsed_s += r.elapsed_s
-                    stats.slices_computed += 1
+        # a group of slices is open at once: its new ones are split into slabs, one per device
+        group_size = per * len(devices)
+        for g0 in range(0, len(computed), group_size):
+            group = computed[g0:g0 + group_size]
+            with contextlib.ExitStack() as held:
+                stores = {}
+                for k in group:
+                    key = {"map": "flip_time", "params": spec.slice_params(k).to_dict()}
+                    stores[k] = held.enter_context(TileStore.open(folder / f"{k:04d}.tiles", key, res, tile_size,
+                                                                  default, force, log))
+                fresh = [k for k in group if per > 1 and stores[k].n_done == 0 and len(stores[k].tiles) == 1]
+                if len(fresh) > 1:
+                    n_slabs = min(len(devices), len(fresh))
+                    slabs = [fresh[i::n_slabs] for i in range(n_slabs)]
+                    lock = threading.Lock()
+
+                    def on_slab(i, results, dev, slabs=slabs, stores=stores):
+                        for k, r in zip(slabs[i], results):
+                            stores[k].save(stores[k].tiles[0], r.values, r.status, r.steps, dev,
+                                           rejected=r.rejected, rhs_evaluations=r.rhs_evaluations)
+                            with lock:
+                                stats.pendulum_steps += r.steps
+
+                    stats.elapsed_s += run_slabs([[spec.slice_params(k) for k in ks] for ks in slabs], devices,
+                                                 on_slab, log)
+                    stats.slices_computed += len(fresh)
                 else:
-                    stats.slices_reused += 1
-                for row0, v, s in store.iter_slabs():
-                    values[k, row0:row0 + len(v)] = v
-                    status[k, row0:row0 + len(s)] = s
-                st = store.stats()
-                for code, count in st.status_counts.items():
-                    stats.status_counts[int(code)] = stats.status_counts.get(int(code), 0) + int(count)
-                if st.finite_min is not None:
-                    stats.finite_min = st.finite_min if stats.finite_min is None else min(stats.finite_min, st.finite_min)
-                if st.finite_max is not None:
-                    stats.finite_max = st.finite_max if stats.finite_max is None else max(stats.finite_max, st.finite_max)
+                    fresh = []
+                for k in group:
+                    store = stores[k]
+                    if k not in fresh:
+                        if store.n_done < len(store.tiles):
+                            r = run_map(spec.slice_params(k), FlipTile, devices, store=store, keep_map=False,
+                                        progress=False, description="flip map", log=log)
+                            stats.pendulum_steps += r.pendulum_steps
+                            stats.elapsed_s += r.elapsed_s
+                            stats.slices_computed += 1
+                        else:
+                            stats.slices_reused += 1
+                    assemble(k, store)
+        for k in sorted(set(range(res)) - set(computed)):
+            src = res - 1 - k
+            values[k] = values[src, ::-1, ::-1]
+            status[k] = status[src, ::-1, ::-1]
+            count(zip(*np.unique(status[k], return_counts=True)))
+            stats.slices_mirrored += 1
             if on_slice is not None:
                 on_slice(k, stats)
         values.flush()

@@ -53,6 +53,33 @@ def test_volume_slices_are_flip_maps_and_the_volume_is_point_symmetric(tmp_path)
     assert json.loads(open(f"{full}.json").read())["slices"]["computed_this_run"] == 12
 
 
+def test_slices_integrated_as_slabs_are_the_slices_integrated_alone(tmp_path):
+    """--slab K integrates K slices as one tile job (what CUDA does by default): the volume is
+    byte for byte the one of slices integrated alone, and the slabs' slice folders resume
+    either way (slices already done are reused, the others grouped)."""
+    args = ("--res", "10", "--t-max", "3", "--device", "cpu", "--quiet", "--no-symmetry", "--depth", "0.4,2")
+    alone = tmp_path / "alone"
+    r = volume(*args, "--slab", "1", "--out", str(alone))
+    assert r.returncode == 0, r.stderr
+    slab = tmp_path / "slab"
+    r = volume(*args, "--slab", "4", "--out", str(slab))
+    assert r.returncode == 0, r.stderr
+    meta = json.loads(open(f"{slab}.json").read())
+    assert meta["slab_slices"] == 4 and meta["slices"]["computed_this_run"] == 10
+    for suffix in (".npy", ".status.npy"):
+        assert open(f"{slab}{suffix}", "rb").read() == open(f"{alone}{suffix}", "rb").read()
+    # drop three slices' folders: a rerun in slabs recomputes just those, into the same bytes
+    import shutil
+    for k in (0, 5, 6):
+        shutil.rmtree(f"{slab}.slices/{k:04d}.tiles")
+    r = volume(*args, "--slab", "3", "--out", str(slab))
+    assert r.returncode == 0, r.stderr
+    meta = json.loads(open(f"{slab}.json").read())
+    assert meta["slices"]["computed_this_run"] == 3 and meta["slices"]["reused"] == 7
+    for suffix in (".npy", ".status.npy"):
+        assert open(f"{slab}{suffix}", "rb").read() == open(f"{alone}{suffix}", "rb").read()
+
+
 def test_an_off_centre_volume_is_not_mirrored(tmp_path):
     out = tmp_path / "v"
     r = volume("--res", "6", "--t-max", "2", "--device", "cpu", "--quiet", "--depth", "0.5,2", "--out", str(out))
@@ -67,6 +94,7 @@ def test_an_off_centre_volume_is_not_mirrored(tmp_path):
     (["--axis", "1"], "--axis"),
     (["--depth", "0,3.5"], "--depth"),
     (["--gallery", "0"], "--gallery"),
+    (["--slab", "0"], "--slab"),
 ])
 def test_bad_volume_options_get_one_line(tmp_path, args, option):
     r = volume(*RUN, *args, "--out", str(tmp_path / "v"))

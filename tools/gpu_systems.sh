@@ -2,7 +2,8 @@
 # Systems of any number of links on a GPU, in priority order, each step bounded in time:
 # the CUDA tests of the generated systems, their maps and the flips inside a step; the systems
 # bench (every built-in's flip map, the two-link ones hand-written and generated, one run);
-# a triple-pendulum flip volume (default 256³, t_max 20, float32) timed; Wikipedia's map (rod 1024²,
+# a triple-pendulum flip volume (default 256³, t_max 20, float32) timed, in slabs and one slice at a
+# time (the two compared byte for byte); Wikipedia's map (rod 1024²,
 # t_max 10⁴, float32 and float64, twice each) timed; the main bench.
 # Usage: D=cuda:0 R=256 bash tools/gpu_systems.sh OUTDIR   (OUTDIR/systems/*.log, *.json)
 #        ONLY="tests bench_systems" runs only the named steps (one device call is limited to 600 s)
@@ -23,6 +24,10 @@ run tests ${LIM_TESTS:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
 [ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
+run volume_alone 150 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
+    --out "$O/volume_alone" --slab 1 --quiet
+for v in volume volume_alone; do [ -f "$O/$v.json" ] && python -c "import json; d=json.load(open('$O/$v.json')); print('$v', d['shape'], 'slab', d.get('slab_slices'), 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1; done
+[ -f "$O/volume_alone.npy" ] && cmp "$O/volume.npy" "$O/volume_alone.npy" && cmp "$O/volume.status.npy" "$O/volume_alone.status.npy" && echo "volume: slabs and slices alone byte-identical"
 run wikipedia 90 python -c "
 import sys
 from dpwarp.flipmap import compute_flip_map

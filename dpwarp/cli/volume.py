@@ -21,7 +21,7 @@ from ..output import OutputError, OutputPlan, check_writable, encode_png
 from ..params import ParamError
 from ..progress import Progress
 from ..render import COLORMAPS, flip_time_image
-from ..volume import VolumeSpec, compute_volume, gallery, mirror_refusal, slices_folder
+from ..volume import VolumeSpec, compute_volume, gallery, mirror_refusal, slab_slices, slices_folder
 from .common import (CleanParser, add_integration, add_physics, add_window, check_tile, pair, params_from_args,
                      run_cli, run_metadata_fields)
 
@@ -50,6 +50,9 @@ def build_parser() -> CleanParser:
     g.add_argument("--no-symmetry", action="store_true",
                    help="integrate every slice (by default, at rest in a centred cube, the second half of the "
                    "slices is the first half turned by 180°, bit for bit)")
+    g.add_argument("--slab", type=int, default=None, metavar="K",
+                   help="slices integrated together as one launch (default: on CUDA enough for about 2048² starts, "
+                   "on the CPU 1); each slice is still its own resumable map, the same bit for bit")
     g.add_argument("--force", action="store_true", help="discard OUT.slices/ and start afresh")
     g.add_argument("--out", default="volume", help="output prefix (default %(default)s)")
     g.add_argument("--quiet", action="store_true", help="no progress")
@@ -59,6 +62,8 @@ def build_parser() -> CleanParser:
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     check_tile(a)
+    if a.slab is not None and not 1 <= a.slab <= 4096:
+        raise ParamError("--slab", f"must be between 1 and 4096 slices, got {a.slab}")
     if not 1 <= a.gallery <= 256:
         raise ParamError("--gallery", f"must be between 1 and 256 slices, got {a.gallery}")
     if a.video and not (16 <= a.video_size <= 4096 and a.video_size % 2 == 0):
@@ -105,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             stats = compute_volume(spec, prefix, values_path, status_path, devices, a.tile, a.force, on_slice, log,
-                                   symmetry=not a.no_symmetry)
+                                   symmetry=not a.no_symmetry, slab=a.slab)
         finally:
             bar.close()
         volume = np.load(values_path, mmap_mode="r")
@@ -133,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             "symmetry": ({"mirrored_slices": stats.slices_mirrored} if stats.slices_mirrored else
                          {"mirrored_slices": 0, "why_not": "--no-symmetry" if a.no_symmetry else mirror_refusal(spec)}),
             "devices": devices,
+            "slab_slices": slab_slices(devices, res) if a.slab is None else a.slab,
             "elapsed_s": stats.elapsed_s,
             "pendulum_steps": stats.pendulum_steps,
             "pendulum_steps_per_s": stats.pendulum_steps / stats.elapsed_s if stats.elapsed_s > 0 else None,
