@@ -321,6 +321,8 @@ def _clock_kernel(model, integrator, scalar, system, nv, trig):
     initial_step = integrator.build_initial_step(model.coefficient_rhs(trig), model.dim)
     coefficient_vector = model.coefficient_vector
     vec = wp.types.vector(dim, scalar)
+    sd = model.dim  # one pendulum's state: 2n
+    svec = wp.types.vector(sd, scalar)
     Params = model.Params
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -343,8 +345,16 @@ def _clock_kernel(model, integrator, scalar, system, nv, trig):
                     y = wp.vector(z[4 * g], z[4 * g + 1], z[4 * g + 2], z[4 * g + 3])
                     fy = wp.vector(f[4 * g], f[4 * g + 1], f[4 * g + 2], f[4 * g + 3])
                     h0 = wp.min(wp.float64(initial_step(y, fy, kv, rtol, atol, scalar(t_end))), h0)
-            else:  # a plain state of 2n components
+            elif wp.static(dim == sd):  # a plain state of 2n components
                 h0 = wp.min(wp.float64(initial_step(z, f, kv, rtol, atol, scalar(t_end))), h0)
+            else:  # each pendulum's own 2n components (a tangent's or a twin's state): the shorter step
+                for g in range(wp.static(pend)):
+                    y = svec()
+                    fy = svec()
+                    for i in range(wp.static(sd)):
+                        y[i] = z[wp.static(sd) * g + i]
+                        fy[i] = f[wp.static(sd) * g + i]
+                    h0 = wp.min(wp.float64(initial_step(y, fy, kv, rtol, atol, scalar(t_end))), h0)
             n = 2 * wp.static(pend)
         ts.f[r, c] = f
         ts.h[r, c] = h0

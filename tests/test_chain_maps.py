@@ -133,3 +133,25 @@ def test_every_kind_maps_a_triple_pendulum(device):
     t = compute_map("trust", params, device=device, progress=False)
     assert set(np.unique(t.status)) <= {int(c) for c in MapStatus} | {int(c) for c in Status}
     assert (t.status == int(MapStatus.TRUSTED)).any() or (t.status == int(MapStatus.TRUSTED_NO_FLIP)).any()
+
+
+@pytest.mark.matrix
+def test_adaptive_sensitivity_maps_of_a_triple_pendulum(device):
+    """The embedded pairs carry the tangent and the twin of n links too: the triple pendulum's
+    FTLE at a tight rtol equals the fixed-step map's (rk4 at dt 0.002: error ~1e-9) within
+    1e-6, and its horizon map gives the same separation times within 1e-3 (a time found to a
+    step of the pair, on a trajectory that agrees with rk4's to rtol)."""
+    params = RunParams(model="triple", res=4, t_max=3.0, dt=0.002, span1=2.0, span2=2.0)
+    fixed = compute_map("ftle", params, device=device, progress=False)
+    pair = compute_map("ftle", params.replace(integrator="dopri54", rtol=1e-11, atol=1e-13), device=device,
+                       progress=False)
+    assert (pair.status == int(MapStatus.DONE)).all()
+    assert np.allclose(pair.values, fixed.values, rtol=0, atol=1e-6), np.abs(pair.values - fixed.values).max()
+    opts = MapOptions(delta0=1e-5)
+    hp = params.replace(t_max=20.0, dt=0.01)
+    h_fixed = compute_map("horizon", hp.replace(dt=0.002), opts, device=device, progress=False)
+    h_pair = compute_map("horizon", hp.replace(integrator="dopri54", rtol=1e-11, atol=1e-13), opts, device=device,
+                         progress=False)
+    assert np.array_equal(h_pair.status, h_fixed.status)
+    both = np.isfinite(h_fixed.values)
+    assert both.any() and np.allclose(h_pair.values[both], h_fixed.values[both], rtol=0, atol=1e-3)

@@ -30,6 +30,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--integrators", default="rk4")
     ap.add_argument("--pairs", default="dopri54,dop853", help="adaptive kernels (every observer) of these pairs ('' for none)")
+    ap.add_argument("--systems", default="rod,point,triple,chain-4",
+                    help="systems whose spectrum, MEGNO, section (two links) and generated flip/FTLE/energy kernels "
+                    "are built too (rk4 and dopri54, float32 and float64; '' for none)")
     a = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -57,6 +60,7 @@ def main(argv=None):
                 k = make_map_kernels(model, SOLVERS[name], scalar, obs, "cuda", KernelOptions())
                 tag = f"adaptive {obs.name} {name} {scalar.__name__}"
                 jobs += [(tag + " advance", k.advance), (tag + " start", k.start), (tag + " clock_start", k.clock_start)]
+    jobs += _system_jobs(filter(None, a.systems.split(",")))
     seen = set()
     failed = 0
     for tag, kernel in jobs:
@@ -72,6 +76,40 @@ def main(argv=None):
             print(f"FAIL {tag}: {e}", flush=True)
     print(f"{len(seen) - failed} of {len(seen)} modules compiled for sm_{a.arch}", flush=True)
     return 1 if failed else 0
+
+
+def _system_jobs(names):
+    """The kernels of the observers that carry more than one tangent vector or read a system's
+    own structs: the Lyapunov spectrum, MEGNO, the Poincaré section (two links), and for the
+    generated equations (``--system`` of more links, or a two-link system's ``generated``)
+    the flip, FTLE, twin, horizon, final-state and energy maps."""
+    from dpwarp.kernels.lyapunov import spectrum_observer
+    from dpwarp.kernels.section import SECTION
+    from dpwarp.kernels.sensitivity import energy_observer
+    from dpwarp.map_jobs import device_model
+    from dpwarp.params import RunParams
+
+    jobs = []
+    for name in names:
+        p = RunParams(model=name)
+        models = [device_model(p)] + ([device_model(p.replace(generated=True))] if p.two_link else [])
+        for model in models:
+            dim = model.dim
+            gen = model is not MODELS.get(name)
+            observers = [spectrum_observer(dim), MEGNO_OBSERVER]
+            if gen:
+                observers += [FLIP, FTLE, TWIN_FTLE, HORIZON, FINAL, energy_observer(model)]
+            if dim == 4 and not gen:
+                observers.append(SECTION)
+            for integ in ("rk4", "dopri54"):
+                for scalar in (wp.float32, wp.float64):
+                    for obs in observers:
+                        k = make_map_kernels(model, SOLVERS[integ], scalar, obs, "cuda", KernelOptions())
+                        tag = f"{name}{' generated' if gen and p.two_link else ''} {obs.name} {integ} {scalar.__name__}"
+                        jobs += [(tag + " advance", k.advance), (tag + " start", k.start)]
+                        if SOLVERS[integ].adaptive:
+                            jobs.append((tag + " clock_start", k.clock_start))
+    return jobs
 
 
 if __name__ == "__main__":
