@@ -307,33 +307,38 @@ class FlipTile(_MapTile):
 
 
 class FTLETile(_MapTile):
-    """FTLE by the tangent equations: λ = ln-growth / t_max (1/time unit) where ``DONE``."""
+    """FTLE by the tangent equations: λ = ln-growth / t_max (1/time unit) where ``DONE``.
 
-    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
+    ``run``: :class:`ObserverTile`'s ``precision``, ``substeps`` and ``rtol`` (the trust
+    map's reference run of this map); T is ``n_total · h`` (= ``n_steps · dt`` bit for bit
+    at any power-of-two ``substeps``)."""
+
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions(), **run):
         self.options = options
-        super().__init__(params, tile, device, FTLE, _sensitivity_params(params, options), kernel)
+        super().__init__(params, tile, device, FTLE, _sensitivity_params(params, options), kernel, **run)
 
     def value(self, ov):
         if self.adaptive:
             return ov[..., 0] / self.params.t_max
-        return ov[..., 0] / (self.n_total * self.params.h)
+        return ov[..., 0] / (self.n_total * self.h)
 
 
 class LyapunovTile(ObserverTile):
     """The Lyapunov spectrum: values (rows, cols, 2n) float64, λ_j = (sum of ln r_jj) / T
     (1/time unit, T = n_total·h, or t_max for adaptive steps) where ``DONE``, NaN elsewhere;
-    the QR every ``options.renorm`` steps (:mod:`~dpwarp.kernels.lyapunov`)."""
+    the QR every ``options.renorm`` steps (:mod:`~dpwarp.kernels.lyapunov`); ``run`` as
+    :class:`FTLETile`'s."""
 
-    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions(), **run):
         self.options = options
         op = LyapunovParams()
         op.renorm = options.renorm
-        super().__init__(params, tile, device, spectrum_observer(device_model(params).dim), op, kernel)
+        super().__init__(params, tile, device, spectrum_observer(device_model(params).dim), op, kernel, **run)
 
     def result(self) -> TileResult:
         status, ov, steps = self.arrays()
         rejected, rhs = self.costs()
-        span = self.params.t_max if self.adaptive else self.n_total * self.params.h
+        span = self.params.t_max if self.adaptive else self.n_total * self.h
         done = (status == int(MapStatus.DONE))[..., None]
         return TileResult(np.where(done, ov / span, np.nan), status, steps, rejected=rejected, rhs_evaluations=rhs)
 
@@ -341,9 +346,10 @@ class LyapunovTile(ObserverTile):
 class TwinFTLETile(FTLETile):
     """FTLE from a twin ``delta0`` away, pulled back every ``renorm`` steps (cross-check)."""
 
-    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions(), **run):
         self.options = options
-        _MapTile.__init__(self, params, tile, device, TWIN_FTLE, _sensitivity_params(params, options), kernel)
+        _MapTile.__init__(self, params, tile, device, TWIN_FTLE, _sensitivity_params(params, options), kernel, **run)
+
 
 class HorizonTile(_MapTile):
     """Predictability horizon: the time (time units) the twin left ``tol``, where ``SEPARATED``."""
@@ -463,7 +469,37 @@ def trust_status(params: RunParams, tol: float, ha: float, sub: int, a, b) -> tu
     return status, diff
 
 
-class TrustTile:
+class PairTile:
+    """Two runs of one tile advanced side by side, ``a`` (the judged run) and ``b`` (its
+    reference), each an :class:`ObserverTile`: a step of ``n`` global steps is ``n`` of ``a``
+    and ``n · sub`` of ``b`` (``sub`` = 2 for a dt/2 reference, else 1), so both reach each
+    global step's time together.  ``steps_done`` and ``n_total`` are ``a``'s (the run's
+    ``params.n_steps``).  Subclasses build ``a``, ``b`` and ``sub`` and compare them in
+    ``result``."""
+
+    a: ObserverTile
+    b: ObserverTile
+    sub: int = 1
+
+    def _pair(self, a: ObserverTile, b: ObserverTile, sub: int) -> None:
+        self.a, self.b, self.sub = a, b, sub
+        self.n_total = a.n_total
+        self.launch_seconds = a.launch_seconds
+
+    @property
+    def steps_done(self) -> int:
+        return self.a.steps_done
+
+    def start(self) -> None:
+        self.a.start()
+        self.b.start()
+
+    def step(self, n: int) -> int:
+        n = int(min(n, self.n_total - self.a.steps_done))
+        return self.a.step(n) + self.b.step(n * self.sub)
+
+
+class TrustTile(PairTile):
     """Numerical trust: the judged map's own run (its dt and precision, its kernels) against
     a reference run (dt/2 in the same precision, or float64 at the same dt), per pixel.
     With an adaptive integrator the reference is the same pair at ``rtol/10`` (same atol),
@@ -481,32 +517,18 @@ class TrustTile:
         adaptive = is_adaptive(params)
         rtol_b = None
         if options.trust_ref == "fp64":
-            prec_b, self.sub = "float64", 1
+            prec_b, sub = "float64", 1
         elif adaptive:
-            prec_b, self.sub, rtol_b = params.precision, 1, params.rtol / 10
+            prec_b, sub, rtol_b = params.precision, 1, params.rtol / 10
         else:
-            prec_b, self.sub = params.precision, 2
+            prec_b, sub = params.precision, 2
         self.on_state = options.trust_on == "state"
         if self.on_state:
             obs, op = FINAL, _sensitivity_params(params, options)
         else:
             obs, op = FLIP, _flip_params(params)
-        self.a = ObserverTile(params, tile, device, obs, op, kernel)
-        self.b = ObserverTile(params, tile, device, obs, op, kernel, precision=prec_b, substeps=self.sub, rtol=rtol_b)
-        self.n_total = params.n_steps
-        self.launch_seconds = self.a.launch_seconds
-
-    @property
-    def steps_done(self) -> int:
-        return self.a.steps_done
-
-    def start(self) -> None:
-        self.a.start()
-        self.b.start()
-
-    def step(self, n: int) -> int:
-        n = int(min(n, self.n_total - self.a.steps_done))
-        return self.a.step(n) + self.b.step(n * self.sub)
+        self._pair(ObserverTile(params, tile, device, obs, op, kernel),
+                   ObserverTile(params, tile, device, obs, op, kernel, precision=prec_b, substeps=sub, rtol=rtol_b), sub)
 
     def result(self) -> TileResult:
         sa, ova, stepsa = self.a.arrays()

@@ -46,7 +46,7 @@ def test_config_lists_systems_solvers_renderings_and_option_specs(server):
     assert list(cfg["integrators"]) == list(SOLVERS)
     assert {k for k, v in cfg["integrators"].items() if v["adaptive"]} == {k for k, s in SOLVERS.items() if s.adaptive}
     assert cfg["renders"]["flip"] == ["log", "bands"] and cfg["renders"]["trust"] == ["log"]
-    assert cfg["options"]["trust_ref"]["choices"] == ["halfdt", "fp64"] and cfg["options"]["renorm"]["number"] == "int"
+    assert cfg["options"]["trust_ref"]["choices"] == ["halfdt", "fp64", "renorm"] and cfg["options"]["renorm"]["number"] == "int"
     for key in ("omega1", "omega2", "plane", "fixed", "rtol", "atol", "render", "trust_tol", "ftle_method"):
         assert key in cfg["layer_keys"]
 

@@ -43,7 +43,7 @@ from ..grid import Tile
 from ..kernels.status import MapStatus, Status
 from ..kernels.models import MODELS
 from ..kernels.solvers import SOLVERS
-from ..map_jobs import EnergyTile, FTLETile, TrustTile
+from ..map_jobs import EnergyTile, FTLETile, PairTile
 from ..maps import (MAP_KINDS, ColorScale, MapOptions, check_options, color_scale_from_range, compute_map,
                     energy_scale, job_factory, map_image, mirror_refusal)
 from ..kinds import headline
@@ -428,8 +428,9 @@ _STATE_FIELDS = ("z", "ov", "status", "steps", "f", "t", "h", "err", "rejected",
 
 
 def _observer_tiles(job) -> list:
-    """The :class:`~dpwarp.map_jobs.ObserverTile` runs of a tile job (the trust map has two)."""
-    return [job.a, job.b] if isinstance(job, TrustTile) else [job]
+    """The :class:`~dpwarp.map_jobs.ObserverTile` runs of a tile job (a trust map has two: a
+    :class:`~dpwarp.map_jobs.PairTile`)."""
+    return [job.a, job.b] if isinstance(job, PairTile) else [job]
 
 
 def partial_mode(job) -> str | None:

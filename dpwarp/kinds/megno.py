@@ -61,13 +61,15 @@ class MEGNOOptions(KindOptions):
 
 class MEGNOTile(ObserverTile):
     """One tile of the MEGNO map: the value is ⟨Y⟩(t_max) (``megno_value="mean"``) or
-    Y(t_max) (``"last"``), dimensionless, where ``DONE``; :meth:`megno` gives all of them."""
+    Y(t_max) (``"last"``), dimensionless, where ``DONE``; :meth:`megno` gives all of them.
+    ``run``: :class:`~dpwarp.map_jobs.ObserverTile`'s ``precision``, ``substeps``, ``rtol``
+    (the trust map's reference run)."""
 
-    def __init__(self, params, tile, device, options: MEGNOOptions, kernel: KernelOptions = KernelOptions()):
+    def __init__(self, params, tile, device, options: MEGNOOptions, kernel: KernelOptions = KernelOptions(), **run):
         self.options = options
         op = SensitivityParams()
         op.renorm = options.renorm  # (the observer reads nothing else of it)
-        super().__init__(params, tile, device, MEGNO_OBSERVER, op, kernel)
+        super().__init__(params, tile, device, MEGNO_OBSERVER, op, kernel, **run)
 
     def megno(self, arrays=None) -> dict:
         """Per pixel (rows, cols) float64, NaN where the status is not ``DONE``: ``mean``
@@ -81,7 +83,7 @@ class MEGNOTile(ObserverTile):
         else:
             # the device's own clock: k · h, h rounded to the state's precision as the kernel has it
             t = ov[..., CLOCK] * float(np.float32(self.h) if self.scalar is wp.float32 else self.h)
-            lam = ov[..., GROWTH] / (self.n_total * self.params.h)
+            lam = ov[..., GROWTH] / (self.n_total * self.h)
         ok = status == int(MapStatus.DONE)
         with np.errstate(invalid="ignore", divide="ignore"):
             out = {"mean": ov[..., Y_MEAN_INTEGRAL] / t, "last": ov[..., Y_LAST], "lambda": lam, "t": t}
