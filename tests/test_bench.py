@@ -60,16 +60,21 @@ def test_quick_run_writes_json_and_png(tmp_path):
 
 def test_quick_kinds_suite_times_every_map_kind_against_the_flip_map(tmp_path):
     from dpwarp.kinds import MAP_KINDS
+    from dpwarp.kinds.trust import VALUE_TRUST
 
     r = bench(["--suite", "kinds", "--quick", "--device", "cpu", "--out", str(tmp_path / "k")], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = json.loads((tmp_path / "k.json").read_text())["kinds"]
-    assert [k["kind"] for k in rows] == list(MAP_KINDS)
+    trust_rows = [f"trust:{on}" for on in VALUE_TRUST]  # the trust map of each value map besides
+    assert [k["case"] for k in rows] == list(MAP_KINDS) + trust_rows
+    assert [k["kind"] for k in rows] == list(MAP_KINDS) + ["trust"] * len(trust_rows)
+    assert [k["options"].get("trust_on") for k in rows[len(MAP_KINDS):]] == list(VALUE_TRUST)
     assert rows[0]["over_flip"] == 1.0
     for k in rows:
         assert math.isfinite(k["steps_per_s"]) and k["steps_per_s"] > 0 and k["over_flip"] > 0
         assert k["pendulum_steps"] > 0 and k["first_run_s"] > 0
     assert any(line.startswith("kind cpu") and "lyapunov" in line for line in r.stdout.splitlines())
+    assert any(line.startswith("kind cpu") and "trust:megno" in line for line in r.stdout.splitlines())
 
 
 def test_quick_explore_suite_times_the_page_and_flipmap_on_the_same_pixels(tmp_path):

@@ -637,38 +637,44 @@ class Bench:
         steps its pixels integrated, a twin's or the trust map's two runs counted twice, a
         tangent system's step once), its ratio to the flip map's median rate, and the ratio of
         the fastest runs (what other jobs disturb least).  Every pixel is integrated (no
-        mirror), so the rates compare the kernels."""
+        mirror), so the rates compare the kernels.  After the kinds' defaults, the trust map
+        of each value map it judges (``--trust-on ftle`` …: that map's kernels twice, at dt
+        and dt/2), a row each (``case`` ``trust:NAME``, its ``options``)."""
+        from ..kinds.trust import VALUE_TRUST
         from ..maps import MAP_KINDS, MapOptions, compute_map
 
         res = self.s.kinds_res_cuda if device.startswith("cuda") else self.s.kinds_res_cpu
         p = RunParams(model="rod", res=res, t_max=self.s.kinds_t_max, dt=self.s.dt)
-        kinds = list(MAP_KINDS)  # flip first: the others are measured against it
-        first, runs = {}, {k: [] for k in kinds}
-        for kind in kinds:
+        # flip first: the others are measured against it
+        cases = {k: (k, {}) for k in MAP_KINDS} | {f"trust:{on}": ("trust", {"trust_on": on}) for on in VALUE_TRUST}
+        first, runs = {}, {c: [] for c in cases}
+        for case, (kind, opts) in cases.items():
             if self.out_of_time("kinds"):
                 return
             t0 = time.perf_counter()
-            compute_map(kind, p, MapOptions(), device)  # warm-up: kernels built or loaded
-            first[kind] = time.perf_counter() - t0
-            log(f"kind {device} {kind}: first run {first[kind]:.1f} s")
+            compute_map(kind, p, MapOptions(**opts), device)  # warm-up: kernels built or loaded
+            first[case] = time.perf_counter() - t0
+            log(f"kind {device} {case}: first run {first[case]:.1f} s")
         for _ in range(self.s.repeats):
             if self.out_of_time("kinds"):
                 break
-            for kind in kinds:
-                runs[kind].append(compute_map(kind, p, MapOptions(), device))
+            for case, (kind, opts) in cases.items():
+                runs[case].append(compute_map(kind, p, MapOptions(**opts), device))
         if not runs["flip"]:
             return
-        stats = {k: timing.stats([r.elapsed_s for r in runs[k]]) for k in kinds}
-        rate = {k: runs[k][-1].pendulum_steps / stats[k]["median_s"] for k in kinds}
-        fastest = {k: runs[k][-1].pendulum_steps / stats[k]["min_s"] for k in kinds}
-        for kind in kinds:
-            row = dict(device=device, device_name=devices.describe(device), kind=kind, res=res, t_max=p.t_max, dt=p.dt,
-                       model=p.model, integrator=p.integrator, precision=p.precision,
-                       pendulum_steps=int(runs[kind][-1].pendulum_steps), first_run_s=first[kind],
-                       steps_per_s=rate[kind], over_flip=rate[kind] / rate["flip"],
-                       fastest_over_flip=fastest[kind] / fastest["flip"], **stats[kind])
+        done = [c for c in cases if runs[c]]
+        stats = {c: timing.stats([r.elapsed_s for r in runs[c]]) for c in done}
+        rate = {c: runs[c][-1].pendulum_steps / stats[c]["median_s"] for c in done}
+        fastest = {c: runs[c][-1].pendulum_steps / stats[c]["min_s"] for c in done}
+        for case in done:
+            kind, opts = cases[case]
+            row = dict(device=device, device_name=devices.describe(device), case=case, kind=kind, options=opts,
+                       res=res, t_max=p.t_max, dt=p.dt, model=p.model, integrator=p.integrator, precision=p.precision,
+                       pendulum_steps=int(runs[case][-1].pendulum_steps), first_run_s=first[case],
+                       steps_per_s=rate[case], over_flip=rate[case] / rate["flip"],
+                       fastest_over_flip=fastest[case] / fastest["flip"], **stats[case])
             self.kinds.append(row)
-            log(f"kind {device} {kind:9s} {res}² t_max {p.t_max:g}: {rate[kind]:.3e} steps/s, "
+            log(f"kind {device} {case:14s} {res}² t_max {p.t_max:g}: {rate[case]:.3e} steps/s, "
                 f"{row['over_flip']:.2f}× the flip map (fastest runs {row['fastest_over_flip']:.2f}×)")
 
     # ------------------------------------------------------------------ megno
@@ -781,7 +787,7 @@ def table(rep: dict) -> str:
                      f"Msteps/s of covered pixels ({s['mirrored']['integrated_steps_per_s'] / 1e6:.1f} integrated), "
                      f"speed-up {s['speedup']:.2f} (fastest runs {s['speedup_of_fastest']:.2f}), same map {s['same_map']}")
     for k in rep.get("kinds", []):
-        lines.append(f"kind {k['device']:7s} {k['kind']:9s} {k['model']} {k['integrator']} {k['precision']} res {k['res']:5d} "
+        lines.append(f"kind {k['device']:7s} {k.get('case', k['kind']):14s} {k['model']} {k['integrator']} {k['precision']} res {k['res']:5d} "
                      f"t_max {k['t_max']:g}: {k['steps_per_s'] / 1e6:10.2f} Msteps/s {k['over_flip']:6.2f}× flip "
                      f"(fastest runs {k['fastest_over_flip']:.2f}×)")
     for m in rep.get("megno", []):
