@@ -336,6 +336,7 @@ KIND_CASES = {  # name: (map kind, MapOptions fields)
     "energy": ("energy", {}),
     "trust_flip": ("trust", dict(trust_tol=1e-6)),
     "trust_state": ("trust", dict(trust_on="state", trust_tol=1e-6)),
+    "trust_ftle": ("trust", dict(trust_on="ftle", trust_tol=1e-6)),
 }
 
 

@@ -177,6 +177,32 @@ def test_trust_atlas_has_a_legend(tmp_path, device):
         assert _ink(img, [bx + bw + 4, yc - 6, 120, 12]) > 10
 
 
+def test_trust_atlas_of_the_ftle_sweeps_the_tolerance(tmp_path, device):
+    """A trust map of the FTLE over two tolerances: the tighter one trusts fewer starts, the
+    panels' titles give the tolerance in 1/time unit, each panel's legend (titled with its
+    tolerance) has the three codes it can show (trusted, untrusted, non-finite)."""
+    from dpwarp.atlas import panel_title
+    from dpwarp.kinds import MAP_KINDS
+
+    base = RunParams(model="point", res=10, t_max=30, dt=0.05)
+    options = MapOptions(trust_on="ftle")
+    sweeps = [parse_sweep("trust_tol=1e-7,1e-3")]
+    panels = plan("trust", base, options, sweeps)
+    data = compute_atlas("trust", panels, sweeps, base, options, RenderSettings(panel=100), device)
+    tight, loose = ((pd.status == 8).sum() for pd in data.panels)
+    assert 0 < tight < loose
+    assert panel_title("trust", [("trust_tol", 1e-3)], base, options) == "tol = 0.001 √(g/l₁)"  # 1/time unit
+    img, lay = render_atlas(data)
+    entries = MAP_KINDS["trust"].legend(MAP_KINDS["trust"].options_of(options))
+    assert [c for c, _, _ in entries] == [8, 10, 4]
+    for pl in lay["panels"]:  # a legend a panel: its title names the panel's tolerance
+        bx, by, bw, bh = pl["bar"]
+        line = bh // len(entries)
+        for k, (_, color, _) in enumerate(entries):
+            yc = by + k * line + 6
+            assert tuple(img[yc, bx + 6]) == color
+
+
 def test_figure_ticks():
     assert figure.nice_ticks(-3, 3) == [-3, -2, -1, 0, 1, 2, 3]
     assert figure.axis_ticks(-2.2, 2.8) == [-2, -1, 0, 1, 2, 2.8]

@@ -375,14 +375,14 @@ def _advance_in_slices(store, key, kind, p, options, band, t, limit_s):
             return snap
 
 
-@pytest.mark.parametrize("kind", ["flip", "ftle", "trust"])
-def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile(kind, tmp_path):
+@pytest.mark.parametrize("kind, query", [("flip", {}), ("ftle", {}), ("trust", {}), ("trust", {"trust_on": "ftle"})])
+def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile(kind, query, tmp_path):
     """A tile's bands advanced in time slices of a few milliseconds each, every state but the
     one in use written to disk and read back between them (a store of 1 byte), end bit for bit
-    as the one-shot map of the same window."""
+    as the one-shot map of the same window (the trust map of the FTLE: both its FTLE runs)."""
     from dpwarp.explore.scheduler import StateStore
 
-    layer = parse_layer({"map": kind, "t_max": "6" if kind == "flip" else "3"}, Limits(tile_px=16))
+    layer = parse_layer({"map": kind, "t_max": "6" if kind == "flip" else "3", **query}, Limits(tile_px=16))
     p = layer.tile_params(2, 3, 0, 16)  # flips and no flips by t_max
     ref = compute_map(kind, p, layer.options, device="cpu")
     store = StateStore(1, tmp_path / "states", max_disk_bytes=1 << 30)

@@ -161,12 +161,13 @@ class TrustOptions(KindOptions):
     megno_threshold: float = _shared(MEGNOOptions, "megno_threshold")
 
     def store_key(self) -> dict:
-        """The comparison and, for a value map, that map's own store key and the options the
-        comparison reads (the flip and state comparisons read no other option)."""
+        """The comparison and, for a value map, beside it that map's own store key and the
+        options the comparison reads (one flat dict of scalars; the flip and state
+        comparisons read no other option)."""
         d = {"trust_on": self.trust_on, "trust_ref": self.trust_ref, "trust_tol": self.trust_tol}
         vt = VALUE_TRUST.get(self.trust_on)
         if vt is not None:
-            d["judged"] = {**vt.kind.options_of(self).store_key(), **{k: getattr(self, k) for k in vt.reads}}
+            d.update(vt.kind.options_of(self).store_key(), **{k: getattr(self, k) for k in vt.reads})
         return d
 
 
