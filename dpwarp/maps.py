@@ -20,8 +20,10 @@ Map values (NaN wherever the status says the value is not defined):
              1/(time unit)) by a tangent basis re-orthonormalised by QR every ``renorm``
              steps; drawn by λ1; the pairing residual max_j |λ_j + λ_{2n+1−j}| beside it.
 ``trust``    |Δ| between the run at dt and at dt/2 (or fp32 vs fp64): flip times (time
-             units, where both flipped) or final angles (rad, torus distance); the status
-             is the mask (TRUSTED… / UNTRUSTED…).
+             units, where both flipped) or final angles (rad, torus distance), or the
+             values of the ftle / lyapunov (largest |Δλ_j|, 1/time unit) / megno map
+             (``trust_on``; ``trust_ref="renorm"``: renorm doubled); the status is the
+             mask (TRUSTED… / UNTRUSTED…).
 ``megno``    the time-averaged MEGNO ⟨Y⟩(t_max) (dimensionless): 2 on quasi-periodic
              orbits, 0 on stable periodic ones, about λ t_max / 2 on chaotic ones;
              ``megno_value="last"``: Y(t_max).
