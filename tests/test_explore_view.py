@@ -175,3 +175,5 @@ def test_the_copied_command_carries_every_parameter_the_page_sets(server):
     assert (o.ftle_method, o.delta0, o.renorm, o.twin_offset) == ("twin", 1e-7, 5, "plus")
     argv, a, p, o = _argv(server, f"{FAST}&map=trust&trust_on=state&trust_tol=0.01")
     assert (o.trust_on, o.trust_tol) == ("state", 0.01) and not any(w.startswith("--scale") for w in argv)
+    argv, a, p, o = _argv(server, f"{FAST}&map=trust&trust_on=megno&trust_ref=renorm&renorm=5&megno_threshold=4")
+    assert (o.trust_on, o.trust_ref, o.renorm, o.megno_threshold) == ("megno", "renorm", 5, 4.0)
