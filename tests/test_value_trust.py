@@ -2,8 +2,8 @@
 
 The kernel variants are the default suite's own (the point model's rk4 float64 tangent,
 spectrum and MEGNO observers, its float32 tangent, the rod's dopri54 tangent, the triple's
-generated tangent FTLE; one CPU lane); the spectrum and MEGNO of more links, and adaptive
-spectra, are in the matrix.  Stated tolerances (measured values in brackets, CPU float64,
+generated tangent FTLE; one CPU lane); the spectrum and MEGNO of more links, in float32 and
+with dopri54 are in the matrix.  Stated tolerances (measured values in brackets, CPU float64,
 point model, one pixel, dt = 0.02 against dt/2, default trust_tol 1e-3):
 
 * a regular start (0.3, −0.2) rad at T = 200: trusted, difference < 1e-5 [FTLE and
@@ -190,6 +190,28 @@ def test_more_links_spectrum_and_megno(device, on):
     if on == "megno":
         want &= (a.values > 3.0) == (b.values > 3.0)
     assert np.array_equal(t.values, d)
+    assert np.array_equal(t.status, np.where(want, TRUSTED, UNTRUSTED))
+
+
+@pytest.mark.matrix  # (new kernel variants: float32 and dopri54 spectra and MEGNO)
+@pytest.mark.parametrize("on", ["lyapunov", "megno"])
+def test_float32_and_adaptive_spectrum_and_megno(device, on):
+    p = RunParams(model="point", res=4, span1=0.5, span2=0.5, t_max=10, dt=0.02, precision="float32")
+    a = compute_map(on, p, MapOptions(), device)
+    b = compute_map(on, p.replace(precision="float64"), MapOptions(), device)
+    t = compute_map("trust", p, MapOptions(trust_on=on, trust_ref="fp64", trust_tol=1e-4), device)
+    d = distance(a.values, b.values)
+    assert np.array_equal(t.values, d)
+    want = (d <= 1e-4) & (((a.values > 3.0) == (b.values > 3.0)) if on == "megno" else True)
+    assert np.array_equal(t.status, np.where(want, TRUSTED, UNTRUSTED))
+    p = RunParams(model="rod", res=4, span1=2.9, span2=2.9, t_max=6.0, dt=0.5, integrator="dopri54", rtol=1e-8,
+                  atol=1e-10)
+    a = compute_map(on, p, MapOptions(), device)
+    b = compute_map(on, p.replace(rtol=1e-9), MapOptions(), device)
+    t = compute_map("trust", p, MapOptions(trust_on=on, trust_tol=1e-9), device)
+    d = distance(a.values, b.values)
+    assert np.array_equal(t.values, d)
+    want = (d <= 1e-9) & (((a.values > 3.0) == (b.values > 3.0)) if on == "megno" else True)
     assert np.array_equal(t.status, np.where(want, TRUSTED, UNTRUSTED))
 
 
