@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Systems of any number of links on a GPU, in priority order, each step bounded in time:
-# the CUDA tests of the generated systems, their maps and the flips inside a step; the systems
+# the CUDA tests of the generated systems, their maps (and the value maps' trust maps) and the flips inside a step; the systems
 # bench (every built-in's flip map, the two-link ones hand-written and generated, one run);
 # a triple-pendulum flip volume (default 256³, t_max 20, float32) timed, in slabs and one slice at a
 # time (the two compared byte for byte); Wikipedia's map (rod 1024²,
@@ -20,7 +20,7 @@ run() {  # name, limit in seconds, command...
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
 run tests ${LIM_TESTS:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovider -o addopts= -m "not slow" -k cuda -rfE \
-    tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py tests/test_megno.py tests/test_lyapunov.py tests/test_section.py tests/test_tangent.py tests/test_sensitivity_maps.py
+    tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py tests/test_megno.py tests/test_lyapunov.py tests/test_section.py tests/test_tangent.py tests/test_sensitivity_maps.py tests/test_value_trust.py
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
 [ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
