@@ -18,9 +18,9 @@ named map computed twice, by that map's own tile job and kernels, at the run's s
 
 The comparison and its tolerance ``--trust-tol`` (absolute) are in the value's unit:
 
-* ``ftle``: |λ_A − λ_B| ≤ tol, 1/time unit (default 1e-3: a tenth of the contrast that
-  separates regular starts, λ(T) → 0 like 1/T, from the chaotic sea, λ ≈ 0.1–1, at the T
-  the maps are drawn for);
+* ``ftle``: |λ_A − λ_B| ≤ tol, 1/time unit (default 1e-3: a hundredth of the smallest
+  exponent of the chaotic sea, λ ≈ 0.1–1, that the maps tell from regular starts, whose
+  λ(T) goes to 0 like 1/T);
 * ``lyapunov``: max over the 2n exponents, column by column of the QR (both runs take the
   same columns), |λ_A,j − λ_B,j| ≤ tol, 1/time unit;
 * ``megno``: both runs classify the start alike at ``--megno-threshold`` (chaotic where
@@ -43,7 +43,7 @@ codes, the palette, the reference runs and the option names (``--trust-ref``,
 this kind too (shared with that kind: same flag, default and check), so they enter the
 trust map's tile-store key where they are read; its tile job is the judged kind's job
 twice (:class:`ValueTrustTile`), so a new value kind is judged by one entry in
-:data:`VALUE_TRUST`.
+:data:`VALUE_TRUST` (and, where it has options of its own, their fields here).
 """
 
 from __future__ import annotations
@@ -90,6 +90,8 @@ def _abs_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _megno_chaotic(values: np.ndarray, options) -> np.ndarray:
+    """The MEGNO map's class (rows, cols) bool: chaotic where the value exceeds the threshold
+    (NaN: False; such a pixel is not compared)."""
     return values > options.megno_threshold
 
 
