@@ -46,7 +46,7 @@ def test_config_lists_systems_solvers_renderings_and_option_specs(server):
     assert list(cfg["integrators"]) == list(SOLVERS)
     assert {k for k, v in cfg["integrators"].items() if v["adaptive"]} == {k for k, s in SOLVERS.items() if s.adaptive}
     assert cfg["renders"]["flip"] == ["log", "bands"] and cfg["renders"]["trust"] == ["log"]
-    assert cfg["options"]["trust_ref"]["choices"] == ["halfdt", "fp64"] and cfg["options"]["renorm"]["number"] == "int"
+    assert cfg["options"]["trust_ref"]["choices"] == ["halfdt", "fp64", "renorm"] and cfg["options"]["renorm"]["number"] == "int"
     for key in ("omega1", "omega2", "plane", "fixed", "rtol", "atol", "render", "trust_tol", "ftle_method"):
         assert key in cfg["layer_keys"]
 
@@ -175,3 +175,5 @@ def test_the_copied_command_carries_every_parameter_the_page_sets(server):
     assert (o.ftle_method, o.delta0, o.renorm, o.twin_offset) == ("twin", 1e-7, 5, "plus")
     argv, a, p, o = _argv(server, f"{FAST}&map=trust&trust_on=state&trust_tol=0.01")
     assert (o.trust_on, o.trust_tol) == ("state", 0.01) and not any(w.startswith("--scale") for w in argv)
+    argv, a, p, o = _argv(server, f"{FAST}&map=trust&trust_on=megno&trust_ref=renorm&renorm=5&megno_threshold=4")
+    assert (o.trust_on, o.trust_ref, o.renorm, o.megno_threshold) == ("megno", "renorm", 5, 4.0)
