@@ -77,6 +77,20 @@ def test_quick_kinds_suite_times_every_map_kind_against_the_flip_map(tmp_path):
     assert any(line.startswith("kind cpu") and "trust:megno" in line for line in r.stdout.splitlines())
 
 
+def test_volume_rows_time_slabs_against_slices_alone():
+    """The systems suite's volume row: the triple's volume in slabs and one slice at a time,
+    the same bytes and the same pendulum-steps (float64: the volume tests' kernels)."""
+    from dpwarp.bench.runner import Bench, Settings, table
+
+    b = Bench(Settings.quick_settings(volume_precision="float64", volume_t_max=3.0, repeats=2))
+    b.volume_rows("cpu")
+    (v,) = b.volumes
+    assert v["same_volume"] is True and v["slab_slices"] == 4 and v["res"] == 16
+    assert v["slabs"]["pendulum_steps"] == v["alone"]["pendulum_steps"] > 0
+    assert v["slabs_speedup"] > 0 and all(t > 0 for t in v["slabs"]["times_s"] + v["alone"]["times_s"])
+    assert "volume cpu" in table({"records": [], "accuracy": [], "variants": [], "skipped": [], "volumes": [v]})
+
+
 def test_quick_explore_suite_times_the_page_and_flipmap_on_the_same_pixels(tmp_path):
     """``--suite explore``: the explorer's whole plane, asked for as the page asks, until every tile
     is final, beside compute_map with flipmap's defaults; the same pixels, both times there."""

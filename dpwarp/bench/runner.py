@@ -73,6 +73,11 @@ class Settings:
     systems_res_cpu: int = 128
     systems_res_cuda: int = 1024
     systems_t_max: float = 20.0
+    # and the triple pendulum's flip volume, in slabs of slices and one slice at a time
+    volume_res_cpu: int = 32
+    volume_res_cuda: int = 256
+    volume_t_max: float = 20.0
+    volume_precision: str = "float32"
     # symmetry suite: the main job (flipmap's defaults: rod, rk4, float64, [-3, 3]², at rest, t_max 100)
     # integrated whole and on its top half, mirrored
     symmetry_res_cpu: int = 512
@@ -183,6 +188,7 @@ class Bench:
         self.divergence: list[dict] = []
         self.adaptive: list[dict] = []
         self.systems: list[dict] = []
+        self.volumes: list[dict] = []
         self.symmetry: list[dict] = []
         self.kinds: list[dict] = []
         self.megno: list[dict] = []
@@ -520,6 +526,7 @@ class Bench:
                 self.section("adaptive", self.adaptive_rows, d)
             elif self.s.suite == "systems":
                 self.section("systems", self.system_rows, d)
+                self.section("volume", self.volume_rows, d)
             elif self.s.suite == "symmetry":
                 self.section("symmetry", self.symmetry_rows, d)
             elif self.s.suite == "kinds":
@@ -583,6 +590,55 @@ class Bench:
                 ratio = f", {row['generated_over_hand']:.2f}× the hand-written" if "generated_over_hand" in row else ""
                 log(f"system {device} {prec} {name:10s} {row['equations']:12s} res {res}: "
                     f"{row['steps_per_s']:.3e} steps/s{ratio}")
+
+    def volume_rows(self, device: str) -> None:
+        """The triple pendulum's flip volume (RES³, float32 by default, at rest, mirrored) computed with
+        the slices in slabs (:func:`dpwarp.volume.slab_slices`: CUDA's default; on the CPU 4
+        slices) and one slice at a time, fresh each time, timed in alternation (the wall time of
+        the whole computation, tile folders and assembly included; ``integrating_s`` the part
+        spent in the kernels' loops); the rates are pendulum-steps per second of the integrated
+        half, and whether the volumes are the same bytes."""
+        import tempfile
+        from pathlib import Path
+
+        from ..volume import VolumeSpec, compute_volume, slab_slices
+
+        if self.out_of_time("volume"):
+            return
+        res = self.s.volume_res_cuda if device.startswith("cuda") else self.s.volume_res_cpu
+        if self.s.quick:
+            res = min(res, 16)
+        spec = VolumeSpec(RunParams(model="triple", res=res, t_max=self.s.volume_t_max,
+                                    precision=self.s.volume_precision), 3)
+        slab = slab_slices([device], res)
+        modes = {"slabs": slab if slab > 1 else 4, "alone": 1}
+        runs = {m: [] for m in modes}
+        data = {}
+        with tempfile.TemporaryDirectory(prefix="dpwarp_bench_volume_") as tmp:
+            for repeat in range(1 + max(2, self.s.repeats // 2)):  # repeat 0: warm-up
+                for mode, k in modes.items():
+                    if repeat and self.out_of_time("volume"):
+                        return
+                    d = Path(tmp) / f"{mode}{repeat}"
+                    d.mkdir()
+                    t0 = time.perf_counter()
+                    st = compute_volume(spec, d / "v", d / "v.npy", d / "s.npy", [device], slab=k)
+                    if repeat:
+                        runs[mode].append((time.perf_counter() - t0, st))
+                    data[mode] = ((d / "v.npy").read_bytes(), (d / "s.npy").read_bytes())
+        rec = dict(device=device, device_name=devices.describe(device), system="triple", res=res,
+                   t_max=spec.params.t_max, precision=spec.params.precision, integrator=spec.params.integrator,
+                   slab_slices=modes["slabs"], same_volume=bool(data["slabs"] == data["alone"]))
+        for mode in modes:
+            st = timing.stats([wall for wall, _ in runs[mode]])
+            steps = runs[mode][-1][1].pendulum_steps
+            rec[mode] = dict(st, pendulum_steps=int(steps), steps_per_s=steps / st["median_s"],
+                             integrating_s=[r.elapsed_s for _, r in runs[mode]])
+        rec["slabs_speedup"] = rec["alone"]["median_s"] / rec["slabs"]["median_s"]
+        self.volumes.append(rec)
+        log(f"volume {device} triple {res}³ {spec.params.precision}: slabs of {modes['slabs']} {rec['slabs']['median_s']:.2f} s, "
+            f"one slice at a time {rec['alone']['median_s']:.2f} s (speed-up {rec['slabs_speedup']:.2f}), "
+            f"same volume {rec['same_volume']}")
 
     # ------------------------------------------------------------------ symmetry
 
@@ -733,6 +789,7 @@ class Bench:
             "lane_efficiency": self.divergence,
             "adaptive": self.adaptive,
             "systems": self.systems,
+            "volumes": self.volumes,
             "symmetry": self.symmetry,
             "kinds": self.kinds,
             "megno": self.megno,
@@ -781,6 +838,11 @@ def table(rep: dict) -> str:
         ratio = f"{r['generated_over_hand']:6.2f}× hand" if "generated_over_hand" in r else ""
         lines.append(f"system {r['device']:7s} {r['precision']:8s} {r['system']:10s} n={r['n']} {r['equations']:12s} "
                      f"res {r['res']:5d} {r['steps_per_s'] / 1e6:10.1f} Msteps/s {ratio}")
+    for v in rep.get("volumes", []):
+        lines.append(f"volume {v['device']:7s} triple {v['res']}³ {v['precision']} t_max {v['t_max']:g}: slabs of {v['slab_slices']} "
+                     f"{v['slabs']['median_s']:.2f} s ({v['slabs']['steps_per_s'] / 1e6:.1f} Msteps/s), one slice at a "
+                     f"time {v['alone']['median_s']:.2f} s ({v['alone']['steps_per_s'] / 1e6:.1f} Msteps/s), speed-up "
+                     f"{v['slabs_speedup']:.2f}, same volume {v['same_volume']}")
     for s in rep.get("symmetry", []):
         lines.append(f"symmetry {s['device']:7s} {s['res']}² {s['model']} flip map t_max {s['t_max']:g} {s['precision']}: "
                      f"full {s['full']['steps_per_s'] / 1e6:.1f}, mirrored {s['mirrored']['steps_per_s'] / 1e6:.1f} "
