@@ -226,12 +226,12 @@ class _Band:
 
 
 class GridMotion:
-    """The whole ``res`` × ``res`` grid moving; frames coloured by the current angles.
+    """The whole W × H grid (``params.width`` × ``params.height``) moving; frames coloured by the current angles.
 
     State stays on ``device`` (one band of rows per CPU core on ``cpu``: Warp's CPU
     launches are single-threaded and release the GIL, so the bands advance in
     parallel threads; one band on CUDA).  Frame ``i`` is the grid at ``clock.time(i)``.
-    ``size``: the frame's ``(width, height)`` (default ``res`` × ``res``); ``clock_label``
+    ``size``: the frame's ``(width, height)`` (default W × H); ``clock_label``
     and ``key`` draw the clock and an inset colour key.
 
     ``kernel``: ``fast`` advances with the flip kernels' fixed-step loop
@@ -252,7 +252,7 @@ class GridMotion:
         clock.check_steps()
         devices.init()
         self.params, self.clock, self.device = params, clock, device
-        self.width, self.height = size or (params.res, params.res)
+        self.width, self.height = size or (params.width, params.height)
         self.clock_label, self.key = clock_label, key
         self.timings = Timings()
         self.scalar = SCALARS[params.precision]
@@ -264,11 +264,11 @@ class GridMotion:
         self.colour_kernel = make_angle_colour_kernel(self.scalar, model.dim, tuple(a - 1 for a in params.plane))
         self.lut = torus_lut(device)
         self.p = pendulum_params(params)
-        res = params.res
-        n_bands = 1 if wp.get_device(device).is_cuda else max(1, min(os.cpu_count() or 1, res // 8 or 1))
-        rows = -(-res // n_bands)
-        self.bands = [_Band(params, Tile(i, r0, 0, min(rows, res - r0), res), device, self.kernels, self.scalar)
-                      for i, r0 in enumerate(range(0, res, rows))]
+        width, height = params.width, params.height
+        n_bands = 1 if wp.get_device(device).is_cuda else max(1, min(os.cpu_count() or 1, height // 8 or 1))
+        rows = -(-height // n_bands)
+        self.bands = [_Band(params, Tile(i, r0, 0, min(rows, height - r0), width), device, self.kernels, self.scalar)
+                      for i, r0 in enumerate(range(0, height, rows))]
         self._pool = concurrent.futures.ThreadPoolExecutor(len(self.bands)) if len(self.bands) > 1 else None
         self._key_img = colour_key(device, self.scalar) if key else None
         # compile and load the kernels now, so that the timings hold no compile time
@@ -303,13 +303,13 @@ class GridMotion:
         out[rs] = band.rgb.numpy()
 
     def raw_frame(self) -> np.ndarray:
-        """The grid's current colours, (res, res, 3) uint8 RGB, one pixel per pendulum."""
-        out = np.empty((self.params.res, self.params.res, 3), dtype=np.uint8)
+        """The grid's current colours, (H, W, 3) uint8 RGB, one pixel per pendulum."""
+        out = np.empty(self.params.map_shape + (3,), dtype=np.uint8)
         self._each_band(lambda b: self._colour(b, out))
         return out
 
     def states(self) -> np.ndarray:
-        """The grid's current states (res, res, 2n) float64 (θ1..θn, ω1..ωn)."""
+        """The grid's current states (H, W, 2n) float64 (θ1..θn, ω1..ωn)."""
         return np.concatenate([b.y.numpy().astype(np.float64) for b in self.bands], axis=0)
 
     def status(self) -> np.ndarray:
@@ -320,7 +320,7 @@ class GridMotion:
         with _Stopwatch(self.timings, "integrate"):
             self._each_band(self._advance)
             wp.synchronize_device(self.device)
-        self.timings.pendulum_steps += self.params.res ** 2 * self.clock.steps_per_frame
+        self.timings.pendulum_steps += self.params.pixels * self.clock.steps_per_frame
 
     def frames(self) -> Iterator[np.ndarray]:
         try:
@@ -398,7 +398,7 @@ class FlipGrowth:
     ``linear`` (frame i at ``i·t_max/(frames−1)``) or ``log`` (from the first flip to
     ``t_max``, even in log t: the early flips get as much of the video as the late ones).
 
-    ``flip_map``: ``(t_flip, status)`` float64/int32 (res, res) to reuse; by default the map
+    ``flip_map``: ``(t_flip, status)`` float64/int32 (H, W) to reuse; by default the map
     is computed here with :func:`~dpwarp.flipmap.compute_flip_map` on ``map_device``
     (any spec it takes, ``all`` included), and frames are coloured on ``device``.
     """
@@ -410,7 +410,7 @@ class FlipGrowth:
         if time_scale not in ("linear", "log"):
             raise ValueError("time_scale must be linear or log")
         self.params, self.device = params, device
-        self.width, self.height = size or (params.res, params.res)
+        self.width, self.height = size or (params.width, params.height)
         self.clock_label = clock_label
         self.timings = Timings()
         if flip_map is None:
@@ -445,19 +445,19 @@ class FlipGrowth:
         self._t = wp.array(self.t_flip, dtype=wp.float64, device=device)
         self._s = wp.array(self.status_map, dtype=wp.int32, device=device)
         self._lut = wp.array(self.lut, dtype=wp.uint8, device=device)
-        self._rgb = wp.empty((params.res, params.res, 3), dtype=wp.uint8, device=device)
+        self._rgb = wp.empty(params.map_shape + (3,), dtype=wp.uint8, device=device)
         self.raw_frame(0.0)  # compile and load the kernel now: the timings hold no compile time
 
     def raw_frame(self, t_now: float) -> np.ndarray:
-        """The map at clock ``t_now``: (res, res, 3) uint8 RGB."""
-        wp.launch(colour_flips, dim=(self.params.res, self.params.res),
+        """The map at clock ``t_now``: (H, W, 3) uint8 RGB."""
+        wp.launch(colour_flips, dim=self.params.map_shape,
                   inputs=[self._t, self._s, float(t_now), math.log10(self.t_lo), math.log10(self.t_hi), self._lut,
                           wp.vec3f(*self.pending), self.flash, int(self.log_clock)], outputs=[self._rgb],
                   device=self.device)
         return np.array(self._rgb.numpy(), copy=True)  # on the CPU .numpy() is a view of the device buffer
 
     def frames(self) -> Iterator[np.ndarray]:
-        n_pix = self.params.res ** 2
+        n_pix = self.params.pixels
         for i, t in enumerate(self.times):
             with _Stopwatch(self.timings, "colour"):
                 img = self.raw_frame(t)

@@ -5,8 +5,8 @@ re-integrating.
 ``--out NAME`` gives ``NAME.png`` (the figure) and the folder ``NAME.atlas/``:
 
 ``atlas.json``                 map kind, sweeps, grid shape, render settings, panel list
-``panel_NNN.npy``              the panel's map, float64 (res, res), dpwarp grid convention
-``panel_NNN.status.npy``       its status codes, int32 (res, res)
+``panel_NNN.npy``              the panel's map, float64 (H, W) (``--res W,H``), dpwarp grid convention
+``panel_NNN.status.npy``       its status codes, int32 (H, W)
 ``panel_NNN.json``             its RunParams, MapOptions, value meaning/units, run statistics
 
 Sweeps (``KEY=V1,V2,…``): the first sweep runs along the columns, the others (their
@@ -289,7 +289,7 @@ def panel_title(kind: str, combo, params: RunParams, options) -> str:
 
 @dataclasses.dataclass
 class PanelData:
-    """A panel's saved map: ``values`` float64 and ``status`` int32 (res, res), and its JSON."""
+    """A panel's saved map: ``values`` float64 and ``status`` int32 (H, W), and its JSON."""
 
     meta: dict
     values: np.ndarray
@@ -517,11 +517,12 @@ def load_atlas(path: str | os.PathLike) -> AtlasData:
             if not (isinstance(r, list) and len(r) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
                                                                  and math.isfinite(x) for x in r) and r[0] < r[1]):
                 raise ParamError("--from-data", f"{folder}: {name}.json: {axis} is {r!r}, expected [low, high]")
-        res = params.res
-        ch = MAP_KINDS[meta["map"]].channels(params)  # a map of several values a pixel is (res, res, C)
-        if values.shape != ((res, res) if ch == 1 else (res, res, ch)) or status.shape != (res, res) or \
+        shape = params.map_shape
+        ch = MAP_KINDS[meta["map"]].channels(params)  # a map of several values a pixel is (H, W, C)
+        if values.shape != (shape if ch == 1 else shape + (ch,)) or status.shape != shape or \
                 values.dtype != np.float64 or not np.issubdtype(status.dtype, np.integer):
-            raise ParamError("--from-data", f"{folder}: panel {name} arrays do not match res {res}")
+            raise ParamError("--from-data", f"{folder}: panel {name} arrays do not match res "
+                             f"{params.width}x{params.height}")
         panels.append(PanelData(pm, values, status))
     return AtlasData(meta, panels)
 
@@ -595,10 +596,10 @@ def render_atlas(data: AtlasData, render: RenderSettings | None = None) -> tuple
     panels = []
     n, cols = len(data.panels), data.meta["cols"]
     for k, (pd, sc, key) in enumerate(zip(data.panels, scales, keys)):
-        res = pd.values.shape[0]
-        disp = figure.display_size(res, render.panel)
+        h, w = pd.values.shape[:2]
+        disp = figure.display_size(w if w == h else (w, h), render.panel)
         img = map_image(kind, pd.values, pd.status, sc)
-        side = None if shared else _draw_key(kind, key, [pd], disp)
+        side = None if shared else _draw_key(kind, key, [pd], figure.display_dims(disp)[1])
         # the axes are named once a row (left column) and once a column (lowest panel)
         x_label = figure.X_LABEL if k + cols >= n else ""
         y_label = figure.Y_LABEL if k % cols == 0 else ""

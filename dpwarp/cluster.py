@@ -155,7 +155,7 @@ def run_map_dask(
     res = params.res
     if keep_map is None:
         keep_map = store is None
-    ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: min(res, 128))
+    ts, all_tiles, pending = plan_tiles(res, store, tile_size, lambda: min(max(params.width, params.height), 128))
     pending = list(pending)
     sink = TileSink(params, all_tiles, pending, store, keep_map, ts, on_tile, store is not None and store.mirror)
     n_total = params.n_steps

@@ -34,15 +34,15 @@ import warp as wp
 from . import devices as devmod
 from .grid import Tile, mirror_tiles, mirror_weight, mirrored_rows, tiles
 from .memory import check_memory
-from .params import ParamError, RunParams
+from .params import ParamError, RunParams, res_dims, res_text
 from .progress import Progress
 from .tile_job import JobFactory, TileJob, TileResult
 
 
 @dataclasses.dataclass(repr=False)
 class RunResult:
-    """What a run computed: ``values`` float64 (res, res), or (res, res, C) for a map of C
-    values a pixel (the Lyapunov spectrum), ``status`` int32 (res, res).
+    """What a run computed: ``values`` float64 (H, W) (``params.map_shape``: rows, columns), or
+    (H, W, C) for a map of C values a pixel (the Lyapunov spectrum), ``status`` int32 (H, W).
 
     ``values``/``status`` are None when the run was asked not to keep the map in memory
     (``keep_map=False``: the tiles are in a :class:`~dpwarp.tilestore.TileStore`).
@@ -90,8 +90,7 @@ class RunResult:
         return self.covered_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
 
     def __repr__(self) -> str:
-        res = self.params.res
-        return (f"{type(self).__name__}({self.kind or 'map'}, {res}x{res} px, {self.pendulum_steps:.3e} pendulum-steps "
+        return (f"{type(self).__name__}({self.kind or 'map'}, {res_text(self.params.res, 'x')} px, {self.pendulum_steps:.3e} pendulum-steps "
                 f"in {self.elapsed_s:.3g} s on {', '.join(self.devices)}" + ("" if self.values is not None else
                                                                              ", map not kept in memory") + ")")
 
@@ -149,10 +148,11 @@ class TileSink:
                          covered_steps=self.covered)
 
 
-def default_tile_size(device: str, res: int) -> int:
+def default_tile_size(device: str, res: int | tuple[int, int]) -> int:
     """CUDA: large tiles that fill the GPU (2048² pendulums, ~200 MB of state);
-    CPU: 128² so that every core gets tiles to balance."""
-    return min(res, 2048 if device.startswith("cuda") else 128)
+    CPU: 128² so that every core gets tiles to balance; at most the map's longer side
+    (``res``: N for N × N, or (W, H))."""
+    return min(max(res_dims(res)), 2048 if device.startswith("cuda") else 128)
 
 
 def workers_per_device(device: str) -> int:
@@ -232,7 +232,7 @@ def warm_up(job_factory: JobFactory, params: RunParams, device: str) -> None:
     warm.step(1)
 
 
-def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[], int], mirror: bool = False):
+def plan_tiles(res: int | tuple[int, int], store, tile_size: int | None, default_size: Callable[[], int], mirror: bool = False):
     """``(tile_size, all_tiles, pending)``: the store's tiling and missing tiles when there is a
     store (``tile_size``, if given, must agree with it), else ``tile_size or default_size()``
     (``mirror``: the tiles of :func:`~dpwarp.grid.mirror_tiles`)."""
@@ -247,14 +247,15 @@ def plan_tiles(res: int, store, tile_size: int | None, default_size: Callable[[]
     return ts, all_tiles, all_tiles
 
 
-def prefilled_map(res: int, all_tiles, pending, store, keep_map: bool, channels: int = 1):
-    """``(values, status)`` full-size arrays (NaN / 0; values (res, res), or (res, res,
-    ``channels``) for more than one value a pixel) with the store's finished tiles filled in,
-    or ``(None, None)`` when ``keep_map`` is False."""
+def prefilled_map(res: int | tuple[int, int], all_tiles, pending, store, keep_map: bool, channels: int = 1):
+    """``(values, status)`` full-size arrays of a map of ``res`` (N × N, or (W, H)) (NaN / 0;
+    values (H, W), or (H, W, ``channels``) for more than one value a pixel) with the store's
+    finished tiles filled in, or ``(None, None)`` when ``keep_map`` is False."""
     if not keep_map:
         return None, None
-    values = np.full((res, res) if channels == 1 else (res, res, channels), np.nan, dtype=np.float64)
-    status = np.zeros((res, res), dtype=np.int32)
+    width, height = res_dims(res)
+    values = np.full((height, width) if channels == 1 else (height, width, channels), np.nan, dtype=np.float64)
+    status = np.zeros((height, width), dtype=np.int32)
     if store is not None:
         todo_idx = {t.index for t in pending}
         for t in all_tiles:
@@ -302,7 +303,7 @@ def run_map(
     mirror: bool = False,
     channels: int = 1,
 ) -> RunResult:
-    """Compute a full ``params.res``² map with ``job_factory``'s tile jobs on ``device``.
+    """Compute a full ``params.width`` × ``params.height`` map with ``job_factory``'s tile jobs on ``device``.
 
     ``device``: as :func:`dpwarp.devices.resolve` (``auto``, ``cpu``, ``cuda:N``, ``all``,
     comma list), or a list of such names.  Tiles are dealt dynamically: each worker
@@ -321,13 +322,13 @@ def run_map(
     are being compiled (default: stderr when ``progress`` is on).
 
     ``mirror``: compute only the tiles of :func:`~dpwarp.grid.mirror_tiles` (the top half
-    and an odd ``res``'s middle row) and fill the rest of the map with their reflection
-    (pixel (i, j) = (res−1−i, res−1−j)).  Only for a map known to be point-symmetric bit for
+    and an odd height's middle row) and fill the rest of the map with their reflection
+    (pixel (i, j) = (H−1−i, W−1−j)).  Only for a map known to be point-symmetric bit for
     bit (:func:`dpwarp.kinds.mirror_refusal` says which are; :func:`dpwarp.maps.compute_map`
     asks it); with a ``store`` the store's own tiling decides.
 
     ``channels``: values a pixel of the jobs' results (a map kind's
-    :attr:`~dpwarp.kinds.MapKind.channels`); the map is then (res, res, channels).
+    :attr:`~dpwarp.kinds.MapKind.channels`); the map is then (H, W, channels).
     """
     if not isinstance(params, RunParams):
         raise TypeError(f"params: expected a RunParams, got {type(params).__name__}")

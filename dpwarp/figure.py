@@ -271,21 +271,39 @@ def legend(entries: list[tuple[tuple[int, int, int], str]], height: int, title: 
 # panels and figures
 
 
-def display_size(res: int, target: int) -> int:
-    """Edge of a ``res``-pixel map shown at about ``target`` px: an integer multiple of
-    ``res`` (nearest-neighbour, every map pixel a square block) or ``target`` if res is larger."""
-    if res >= target:
-        return target
-    return res * max(1, target // res)
+def display_size(res: int | tuple[int, int], target: int) -> int | tuple[int, int]:
+    """Size in px of a map of ``res`` pixels shown at about ``target`` px along its longer side.
+
+    A square map (``res`` = N): the edge, an integer multiple of N (nearest-neighbour, every
+    map pixel a square block) or ``target`` if N is larger.  A W × H map (``res`` = (W, H)):
+    ``(width, height)``, both sides the same multiple k of W and H (k = ⌊target / max(W, H)⌋ ≥ 1),
+    or, where the longer side exceeds ``target``, shrunk to ``target`` with the map's aspect
+    (the other side ``round(target · short / long)``, at least 1)."""
+    if not isinstance(res, tuple):
+        if res >= target:
+            return target
+        return res * max(1, target // res)
+    w, h = res
+    long = max(w, h)
+    if long >= target:
+        return (max(1, round(target * w / long)), max(1, round(target * h / long)))
+    k = max(1, target // long)
+    return (w * k, h * k)
 
 
-def scale_map(image: np.ndarray, size: int) -> np.ndarray:
-    """Resize a square map image to ``size``: pixel blocks when enlarging, area average when shrinking."""
-    res = image.shape[0]
-    if res == size:
+def display_dims(display: int | tuple[int, int]) -> tuple[int, int]:
+    """``(width, height)`` in px of a :func:`display_size` (an int: a square)."""
+    return tuple(display) if isinstance(display, tuple) else (display, display)
+
+
+def scale_map(image: np.ndarray, size: int | tuple[int, int]) -> np.ndarray:
+    """Resize a map image (H, W, 3) to ``size`` (an edge, or (width, height) px): pixel blocks
+    when enlarging, area average when shrinking."""
+    w, h = display_dims(size)
+    if image.shape[:2] == (h, w):
         return image.copy()
-    interp = cv2.INTER_NEAREST if size > res else cv2.INTER_AREA
-    return cv2.resize(image, (size, size), interpolation=interp)
+    interp = cv2.INTER_NEAREST if w > image.shape[1] or h > image.shape[0] else cv2.INTER_AREA
+    return cv2.resize(image, (w, h), interpolation=interp)
 
 
 @dataclasses.dataclass
@@ -300,17 +318,18 @@ class PanelLayout:
 
 
 def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_range: tuple[float, float],
-          side: tuple[np.ndarray, Box] | None, display: int, x_label: str = X_LABEL,
+          side: tuple[np.ndarray, Box] | None, display: int | tuple[int, int], x_label: str = X_LABEL,
           y_label: str = Y_LABEL) -> tuple[np.ndarray, PanelLayout]:
-    """One panel: ``title`` on top (none if empty), the map (shown ``display`` px wide, θ₁
-    along x, θ₂ up along y) framed, with ticks and tick labels of both axes in radians and
+    """One panel: ``title`` on top (none if empty), the map (shown ``display`` px: an edge, or
+    (width, height); θ₁ along x, θ₂ up along y) framed, with ticks and tick labels of both axes in radians and
     their names (an empty name is left out, with its room: a grid names the axes on its
     outer panels only), and ``side`` (a colourbar or legend image and the box of its bar;
     None: no key, the figure has one for every panel) on the right."""
     shown = scale_map(map_image, display)
-    n_ticks = max(2, min(7, display // 24))  # at most one label per 24 px (a 48-px map gets one)
-    xt = axis_ticks(*x_range, n_ticks)
-    yt = axis_ticks(*y_range, n_ticks)
+    dw, dh = display_dims(display)
+    # at most one label per 24 px (a 48-px map gets one)
+    xt = axis_ticks(*x_range, max(2, min(7, dw // 24)))
+    yt = axis_ticks(*y_range, max(2, min(7, dh // 24)))
     xl = [format_tick(t, xt) for t in xt]
     yl = [format_tick(t, yt) for t in yt]
     ylab = vertical_text(y_label) if y_label else np.zeros((0, 0, 3), np.uint8)
@@ -324,36 +343,36 @@ def panel(map_image: np.ndarray, title: str, x_range: tuple[float, float], y_ran
     right = 14 + side_img.shape[1] + 6 if side is not None else 10
     # the title is centred over the map where it fits, else it ends short of the key (or of the
     # panel's right edge) and the panel widens to the left to hold it
-    title_x = display // 2 - ttw // 2  # from the map's left edge
-    title_end = display + (8 if side is not None else right - 2)
+    title_x = dw // 2 - ttw // 2  # from the map's left edge
+    title_end = dw + (8 if side is not None else right - 2)
     title_x = min(title_x, title_end - ttw)
     left = max(left, 2 - title_x)
     sy = max(0, top - side_bar.y)  # the bar's top sits level with the map's top
-    h = max(top + display + bottom, sy + side_img.shape[0] + 4)
-    w = left + display + right
+    h = max(top + dh + bottom, sy + side_img.shape[0] + 4)
+    w = left + dw + right
     img = blank(h, w)
     title_box = (put_text(img, title, left + title_x, top - ttb - 6, TITLE_SIZE) if title
-                 else Box(left + display // 2, 0, 0, 0))
+                 else Box(left + dw // 2, 0, 0, 0))
     mbox = paste(img, shown, left, top)
-    cv2.rectangle(img, (left - 1, top - 1), (left + display, top + display), FRAME, 1)
+    cv2.rectangle(img, (left - 1, top - 1), (left + dw, top + dh), FRAME, 1)
     # axes: x = theta1 left → right, y = theta2 bottom → top; ticks at value positions
     for t, s in zip(xt, xl):
         f = (t - x_range[0]) / (x_range[1] - x_range[0])
-        x = left + int(round(f * (display - 1)))
-        cv2.line(img, (x, top + display), (x, top + display + 4), INK, 1)
-        put_text(img, s, x, top + display + 5, align="center", valign="top")
+        x = left + int(round(f * (dw - 1)))
+        cv2.line(img, (x, top + dh), (x, top + dh + 4), INK, 1)
+        put_text(img, s, x, top + dh + 5, align="center", valign="top")
     for t, s in zip(yt, yl):
         f = (t - y_range[0]) / (y_range[1] - y_range[0])
-        y = top + int(round((1.0 - f) * (display - 1)))
+        y = top + int(round((1.0 - f) * (dh - 1)))
         cv2.line(img, (left - 5, y), (left - 1, y), INK, 1)
         put_text(img, s, left - 7, y, align="right", valign="middle")
     if x_label:
-        put_text(img, x_label, left + display // 2, top + display + 5 + th + tb + 4, align="center", valign="top")
+        put_text(img, x_label, left + dw // 2, top + dh + 5 + th + tb + 4, align="center", valign="top")
     if y_label:
-        paste(img, ylab, 1, top + max(0, (display - ylab.shape[0]) // 2))
+        paste(img, ylab, 1, top + max(0, (dh - ylab.shape[0]) // 2))
     bar = None
     if side is not None:
-        sx = left + display + 14
+        sx = left + dw + 14
         paste(img, side_img, sx, sy)
         bar = side_bar.shifted(sx, sy)
     return img, PanelLayout(mbox, bar, title_box, (w, h))
@@ -452,11 +471,11 @@ def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: s
 
 
 def map_figure(map_image: np.ndarray, title: str, subtitle: str, x_range: tuple[float, float],
-               y_range: tuple[float, float], side: tuple[np.ndarray, Box], display: int,
+               y_range: tuple[float, float], side: tuple[np.ndarray, Box], display: int | tuple[int, int],
                labels: tuple[str, str] = (X_LABEL, Y_LABEL)) -> np.ndarray:
     """One map as a figure (BGR uint8): ``title`` and ``subtitle`` on top, the map shown
-    ``display`` px wide with its axes (``labels``, default θ₁/θ₂) in radians, and ``side``
-    (from :func:`map_side`)."""
+    ``display`` px (an edge, or (width, height): :func:`display_size`) with its axes
+    (``labels``, default θ₁/θ₂) in radians, and ``side`` (from :func:`map_side`, as high as the map)."""
     fig, _, _, _ = grid_figure([panel(map_image, "", x_range, y_range, side, display, *labels)], 1, 1, title,
                                subtitle)
     return fig
@@ -518,7 +537,7 @@ def settings(params, skip: frozenset | set = frozenset()) -> list[str]:
     run += [getattr(p, k) for k in ("integrator", "precision") if k not in skip]
     groups = [", ".join(system), ", ".join(run)]
     if "res" not in skip:
-        groups.append(f"{p.res} × {p.res} pixels")
+        groups.append(f"{p.width} × {p.height} pixels")
     return [g for g in groups if g]
 
 

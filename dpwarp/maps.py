@@ -16,7 +16,7 @@ Map values (NaN wherever the status says the value is not defined):
              rad away in (θ1, θ2) (time units); NaN = still within tol at t_max.
 ``energy``   max over the run of |E(t) − E(0)| / scale: ``range`` scale = max V − min V
              = 2(d + e) (dimensionless), ``absolute`` = 1 (the model's energy unit).
-``lyapunov`` all 2n Lyapunov exponents λ1 … λ2n of each start (values (res, res, 2n),
+``lyapunov`` all 2n Lyapunov exponents λ1 … λ2n of each start (values (H, W, 2n),
              1/(time unit)) by a tangent basis re-orthonormalised by QR every ``renorm``
              steps; drawn by λ1; the pairing residual max_j |λ_j + λ_{2n+1−j}| beside it.
 ``trust``    |Δ| between the run at dt and at dt/2 (or fp32 vs fp64): flip times (time

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from .params import ParamError
+from .params import ParamError, res_dims, res_text
 
 #: host memory a run needs per tile for its bookkeeping (the tile list, the store's
 #: per-tile arrays, the assembly's row index): 216 bytes measured for 2²⁰ tiles, ×2 margin
@@ -30,21 +30,22 @@ def _gib(n: float) -> str:
     return f"{n / 2**30:.3g} GiB"
 
 
-def check_memory(res: int, tile_size: int, keep_map: bool) -> None:
+def check_memory(res: int | tuple[int, int], tile_size: int, keep_map: bool) -> None:
     """Refuse (:class:`~dpwarp.params.ParamError` naming ``tile_size``/``--tile`` or
     ``keep_map``/``--res``) a run whose host memory, estimated before any work, exceeds
     what is available: ``BYTES_PER_TILE`` per tile, plus 12 bytes a pixel when the whole
-    map is kept in memory (float64 values + int32 status)."""
+    map is kept in memory (float64 values + int32 status).  ``res``: N (N × N) or (W, H)."""
     avail = available_memory()
     if avail is None:
         return
-    n_tiles = (-(-res // tile_size)) ** 2
+    width, height = res_dims(res)
+    n_tiles = (-(-width // tile_size)) * (-(-height // tile_size))
     need_tiles = n_tiles * BYTES_PER_TILE
     if need_tiles > avail:
         raise ParamError("--tile", f"{n_tiles:.3g} tiles of {tile_size}² would need about {_gib(need_tiles)} of memory "
                          f"for their bookkeeping, {_gib(avail)} is available; use a larger tile", argument="tile_size")
-    need_map = res * res * 12 if keep_map else 0
+    need_map = width * height * 12 if keep_map else 0
     if need_tiles + need_map > avail:
-        raise ParamError("--res", f"a {res}² map in memory needs about {_gib(need_tiles + need_map)}, {_gib(avail)} is "
+        raise ParamError("--res", f"a {res_text(res)} map in memory needs about {_gib(need_tiles + need_map)}, {_gib(avail)} is "
                          "available; use a smaller res, or keep_map=False with a tile store (the command-line tools do)",
                          argument="keep_map")

@@ -121,6 +121,60 @@ def check_coefficients(model: str, precision: str, constants) -> str | None:
     return None
 
 
+def _whole_pixels(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def normalise_res(res: Any) -> int | tuple[int, int]:
+    """The pixel size of a map as :class:`RunParams` keeps it: ``N`` (an int) for an N × N map,
+    given as ``N`` or ``(N, N)``; ``(W, H)`` (a tuple of two ints) for a map ``W`` pixels wide
+    (θ1, columns) and ``H`` high (θ2, rows), ``W ≠ H``.  A square map keeps the int, so its
+    JSON and tile-store key are what they were before maps could be W × H.  Each side is
+    1 … :data:`MAX_RES`; anything else is a :class:`ParamError` naming ``res``."""
+    if _whole_pixels(res):
+        sides = (int(res),)
+    elif isinstance(res, (tuple, list)) and len(res) == 2 and all(_whole_pixels(x) for x in res):
+        sides = (int(res[0]), int(res[1]))
+    else:
+        raise _error("res", f"expected a whole number of pixels N (N × N) or a pair W,H (W wide, H high), got "
+                     f"{res!r}")
+    for name, n in zip(("width", "height") if len(sides) == 2 else ("size",), sides):
+        if not 1 <= n <= MAX_RES:
+            raise _error("res", f"the {name} must be between 1 and {MAX_RES} pixels, got {n}")
+    if len(sides) == 1 or sides[0] == sides[1]:
+        return sides[0]
+    return sides
+
+
+def res_dims(res: int | tuple[int, int]) -> tuple[int, int]:
+    """``(width, height)`` in pixels of a :func:`normalise_res` size: ``N`` → ``(N, N)``."""
+    if isinstance(res, tuple):
+        return res
+    return (res, res)
+
+
+def res_text(res: int | tuple[int, int], sep: str = "×") -> str:
+    """A map's size in words: ``"720×640"`` (width × height; ``"256×256"`` for a square)."""
+    w, h = res_dims(res)
+    return f"{w}{sep}{h}"
+
+
+def parse_res(text: str) -> int | tuple[int, int]:
+    """``--res``: ``N`` (an N × N map) or ``W,H`` (W pixels wide, H high), normalised
+    (:func:`normalise_res`); a :class:`ParamError` naming ``--res`` for anything else."""
+    parts = [x.strip() for x in str(text).split(",")]
+    try:
+        sides = [int(x) for x in parts]
+    except ValueError:
+        sides = None
+    if sides is None or len(sides) > 2:
+        raise ParamError("--res", f"expected N (an N × N map) or W,H (W pixels wide, H high), got {text!r}")
+    try:
+        return normalise_res(sides[0] if len(sides) == 1 else tuple(sides))
+    except ParamError as e:
+        raise ParamError("--res", e.message) from None
+
+
 def _choice(field: str, value: Any, choices) -> str:
     if not isinstance(value, str) or value not in choices:
         raise _error(field, f"unknown {field.replace('_', ' ')} {value!r}; choose from {', '.join(choices)}")
@@ -143,7 +197,9 @@ class RunParams:
     g and the lengths as given (SI when g = 9.81 m/s² and lengths in metres).
 
     The window is ``theta1 ∈ [center1 − span1, center1 + span1]`` and likewise for
-    θ2, ``res`` × ``res`` pixels (pixel centres); it must lie inside (−π, π).
+    θ2, :attr:`width` × :attr:`height` pixels (pixel centres; columns sweep θ1, rows θ2); it
+    must lie inside (−π, π).  ``res`` is ``N`` for an N × N map or ``(W, H)`` for one W pixels
+    wide and H high (a square pair is kept as ``N``: :func:`normalise_res`).
 
     ``model`` names a system of :data:`dpwarp.systems.SYSTEMS` (``point``, ``rod``: the
     two-link systems, ``triple``, ``triple-rod``, ``chain-4``, ``chain-5``).  A system of
@@ -170,7 +226,7 @@ class RunParams:
     center2: float = 0.0
     span1: float = 3.0
     span2: float = 3.0
-    res: int = 256
+    res: int | tuple = 256
     t_max: float = 100.0
     dt: float = 0.01
     integrator: str = "rk4"
@@ -246,11 +302,7 @@ class RunParams:
                     "span" + k,
                     f"window θ{k} ∈ [{c - s:.6g}, {c + s:.6g}] leaves (−π, π); shrink the span or move the centre",
                 )
-        if isinstance(self.res, (bool, np.bool_)) or not isinstance(self.res, numbers.Integral):
-            raise _error("res", f"expected a whole number of pixels (an int), got {self.res!r} ({type(self.res).__name__})")
-        set_("res", int(self.res))
-        if not 1 <= self.res <= MAX_RES:
-            raise _error("res", f"must be between 1 and {MAX_RES}, got {self.res}")
+        set_("res", normalise_res(self.res))
         if self.dt > self.t_max:
             raise _error("dt", f"step {self.dt:.6g} is longer than t_max {self.t_max:.6g}")
         if self.t_max / self.dt > MAX_STEPS:
@@ -321,6 +373,31 @@ class RunParams:
         if any(not -math.pi < a < math.pi for a in fx):
             raise _error("fixed", f"fixed angles must lie inside (−π, π), got {fx!r}")
         set_("fixed", fx if any(a != 0.0 for a in fx) else ())
+
+    @property
+    def width(self) -> int:
+        """Pixels across: the columns, θ1 increasing left to right."""
+        return res_dims(self.res)[0]
+
+    @property
+    def height(self) -> int:
+        """Pixels down: the rows, θ2 decreasing top to bottom."""
+        return res_dims(self.res)[1]
+
+    @property
+    def square(self) -> bool:
+        """True for an N × N map (``res`` an int)."""
+        return not isinstance(self.res, tuple)
+
+    @property
+    def pixels(self) -> int:
+        """``width · height``."""
+        return self.width * self.height
+
+    @property
+    def map_shape(self) -> tuple[int, int]:
+        """The shape ``(height, width)`` of the map's arrays (rows, columns)."""
+        return (self.height, self.width)
 
     @property
     def system(self):
@@ -449,6 +526,8 @@ class RunParams:
                 del d[name]
             elif isinstance(d[name], tuple):  # as JSON holds it (a key is compared with a saved one)
                 d[name] = [list(x) if isinstance(x, tuple) else x for x in d[name]]
+        if isinstance(d["res"], tuple):  # [W, H]; a square map keeps its int (its saved keys are unchanged)
+            d["res"] = list(d["res"])
         if self.system.key:  # a system from a file: its Lagrangian, so an edited file is another run
             d["system_key"] = self.system.key
         return d

@@ -1,6 +1,6 @@
 """Large outputs, built slab by slab from a tile store in bounded memory.
 
-* ``NAME.npy``: the map's values, float64 (res, res) (or (res, res, C)), written as a standard ``.npy``
+* ``NAME.npy``: the map's values, float64 (H, W) (or (H, W, C)), written as a standard ``.npy``
   header (:func:`numpy.lib.format.write_array_header_1_0`, the same bytes
   :func:`numpy.save` writes) followed by the rows streamed from the tiles.
 * ``NAME.png``: 8-bit RGB PNG, streamed: rows are fed to zlib (level 6) as they come,
@@ -11,8 +11,8 @@
   (its ``CV_IO_MAX_IMAGE_PIXELS``); beyond that only the pyramid is written.
 * ``NAME.dzi`` + ``NAME_files/LEVEL/COL_ROW.png``: a Deep Zoom image pyramid (the
   format OpenSeadragon and other zoomable viewers open), 256-pixel tiles, no overlap.
-  Level ``L`` (0 … ``max_level`` = ⌈log2(res)⌉) is ⌈res / 2^(max_level − L)⌉ pixels
-  wide; each level is the 2×2 box average (rounded, edge pixel repeated at odd
+  Level ``L`` (0 … ``max_level`` = ⌈log2(max(W, H))⌉) is ⌈W / 2^(max_level − L)⌉ pixels
+  wide and ⌈H / 2^(max_level − L)⌉ high; each level is the 2×2 box average (rounded, edge pixel repeated at odd
   sizes) of the one above.  ``NAME.html`` beside it is a dependency-free viewer
   (drag to pan, wheel to zoom, θ1/θ2 under the cursor, the view kept in the URL as
   ``#x=…&y=…&z=…``) that works from ``file://``.
@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from .output import OutputPlan
+from .params import res_dims
 
 PNG_MAX_PIXELS = 1 << 30
 #: ``pyramid="auto"`` writes a pyramid for images above this many pixels (16384²).
@@ -372,18 +373,21 @@ def output_plan(prefix: Path, checked: tuple[str, ...] = (), stale: tuple[str, .
     return OutputPlan(prefix, files, folders, checked=checked, stale=[*every, *stale])
 
 
-def want_png(res: int) -> bool:
-    return res * res <= PNG_MAX_PIXELS
+def want_png(res: int | tuple[int, int]) -> bool:
+    """Whether a map of ``res`` (N × N, or (W, H)) gets a PNG: up to :data:`PNG_MAX_PIXELS`."""
+    w, h = res_dims(res)
+    return w * h <= PNG_MAX_PIXELS
 
 
-def want_pyramid(res: int, mode: str) -> bool:
+def want_pyramid(res: int | tuple[int, int], mode: str) -> bool:
     """``mode``: ``on``, ``off`` or ``auto`` (on above :data:`PYRAMID_AUTO_PIXELS`, and
     always when no PNG can be written)."""
     if mode == "on":
         return True
     if mode == "off":
         return not want_png(res)
-    return res * res > PYRAMID_AUTO_PIXELS or not want_png(res)
+    w, h = res_dims(res)
+    return w * h > PYRAMID_AUTO_PIXELS or not want_png(res)
 
 
 def assemble(
@@ -403,11 +407,11 @@ def assemble(
     """Write ``prefix``.npy / .status.npy / .png / .dzi + _files/ + .html from the finished
     tiles of ``store`` in one streaming pass.
 
-    ``render(values (n, res) float64 (or (n, res, C) for C values a pixel), status (n, res)
-    int32) -> (n, res, 3) uint8 BGR``
+    ``render(values (n, W) float64 (or (n, W, C) for C values a pixel), status (n, W)
+    int32) -> (n, W, 3) uint8 BGR`` (W, H: the map's width and height)
     colours one slab; it must be pixelwise (a pixel's colour may depend only on that
     pixel and on constants fixed before the pass) so slabs join seamlessly.
-    ``status_npy``: also ``NAME.status.npy``, the status codes as int8 (res, res).
+    ``status_npy``: also ``NAME.status.npy``, the status codes as int8 (H, W).
     ``extra``: ``{suffix: bytes}`` more files (e.g. ``".json"``) renamed into place with
     the others.  All or nothing: every file is written under a temporary name and the
     set is renamed together (:class:`~dpwarp.output.Commit`), so a failure at any point
@@ -418,6 +422,7 @@ def assemble(
     prefix = Path(prefix)
     name = prefix.name
     res = store.res
+    width, height = store.width, store.height
     png = png and want_png(res)
     plan = output_plan(prefix, npy=npy, png=png, status_npy=status_npy, pyramid=pyramid, extra=list(extra or {}))
     files = []
@@ -433,18 +438,19 @@ def assemble(
         npy_f = status_f = png_w = dzi_w = None
         if npy:
             npy_f = temp(".npy")
-            ch = store.channels  # a map of several values a pixel is (res, res, C)
+            ch = store.channels  # a map of several values a pixel is (H, W, C)
             np.lib.format.write_array_header_1_0(npy_f, {"descr": "<f8", "fortran_order": False,
-                                                         "shape": (res, res) if ch == 1 else (res, res, ch)})
+                                                         "shape": (height, width) if ch == 1 else (height, width, ch)})
         if status_npy:
             status_f = temp(".status.npy")
-            np.lib.format.write_array_header_1_0(status_f, {"descr": "|i1", "fortran_order": False, "shape": (res, res)})
+            np.lib.format.write_array_header_1_0(status_f, {"descr": "|i1", "fortran_order": False,
+                                                            "shape": (height, width)})
         if png:
-            png_w = PngStreamWriter(temp(".png"), res, res, level=png_level)
+            png_w = PngStreamWriter(temp(".png"), width, height, level=png_level)
         for suffix, data in (extra or {}).items():
             temp(suffix).write(data)
         if pyramid:
-            dzi_w = DeepZoomWriter(plan.temp_dir(name + "_files"), res, res)
+            dzi_w = DeepZoomWriter(plan.temp_dir(name + "_files"), width, height)
         if png_w is not None:
             feeders.append(_Feeder(png_w.write_rows))
         if dzi_w is not None:
@@ -467,7 +473,7 @@ def assemble(
         if dzi_w is not None:
             dzi_w.close()
             temp(".dzi").write(dzi_w.dzi_xml().encode())
-            temp(".html").write(viewer_html(name, res, res, dzi_w.tile, axes).encode())
+            temp(".html").write(viewer_html(name, width, height, dzi_w.tile, axes).encode())
         for f in files:
             f.flush()
             os.fsync(f.fileno())

@@ -1,7 +1,7 @@
 """Turn maps into images: plain-array functions, BGR uint8 out (OpenCV's channel order).
 
-Every function takes a map of shape (res, res) in dpwarp's grid convention
-(row 0 = largest θ2, column 0 = smallest θ1) and returns a (res, res, 3) uint8
+Every function takes a map of shape (H, W) in dpwarp's grid convention
+(row 0 = largest θ2, column 0 = smallest θ1) and returns an (H, W, 3) uint8
 BGR image of the same size: one image pixel per map pixel, nothing drawn on top.
 BGR is what ``cv2.imwrite``/``cv2.imencode`` expect; for matplotlib, PIL or a notebook
 pass the image through :func:`to_rgb`, or use :meth:`dpwarp.MapResult.image`, which

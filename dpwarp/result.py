@@ -51,7 +51,7 @@ class MapResult(RunResult):
         return map_image(kind, self.values, self.status, scale), scale
 
     def image(self, colormap: str | None = None, render: str = "log") -> np.ndarray:
-        """The map as an RGB uint8 (res, res, 3) image, one pixel per map pixel, row 0 the
+        """The map as an RGB uint8 (H, W, 3) image, one pixel per map pixel, row 0 the
         largest θ2 (``imshow`` puts it on top).  ``colormap``: one of
         :data:`dpwarp.render.COLORMAPS` (default: the map kind's); ``render="bands"``:
         Wikipedia's flip-time bands."""
@@ -65,8 +65,8 @@ class MapResult(RunResult):
         options = mk.options_of(self.options)
         display = figure.display_size(self.params.res, size)
         side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
-                               display, render=render, options=options, t_max=self.params.t_max,
-                               show_missing=bool(np.isnan(self.values).any()))
+                               figure.display_dims(display)[1], render=render, options=options,
+                               t_max=self.params.t_max, show_missing=bool(np.isnan(self.values).any()))
         return figure.map_figure(img, figure.map_title(kind, self.params.model),
                                  figure.figure_subtitle(self.params, kind, options),
                                  self.params.theta1_edges(), self.params.theta2_edges(), side, display,

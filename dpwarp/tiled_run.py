@@ -144,7 +144,7 @@ class TiledRun:
                 f"{self.elapsed_s:.2f} s = {self.steps_computed / self.elapsed_s:.3e} steps/s")
         if self.mirror:
             st = self.store.stats()
-            line += (f"; mirrored: {st.pixels_computed} of {self.params.res ** 2} pixels integrated, this run's tiles "
+            line += (f"; mirrored: {st.pixels_computed} of {self.params.pixels} pixels integrated, this run's tiles "
                      f"cover {self.covered_steps:.3e} pendulum-steps = {self.covered_steps / self.elapsed_s:.3e} "
                      "covered steps/s")
         return line
@@ -157,9 +157,11 @@ class TiledRun:
         if not self.mirror:
             d["why_not"] = self.no_mirror
             return d
+        p = self.params
         d.update(
-            reflection="(theta1, theta2) -> (-theta1, -theta2) at rest: pixel (i, j) = pixel (res-1-i, res-1-j)",
-            top_rows_computed=self.params.res // 2, middle_row_computed=bool(self.params.res % 2),
+            reflection="(theta1, theta2) -> (-theta1, -theta2) at rest: pixel (i, j) = pixel "
+                       + ("(res-1-i, res-1-j)" if p.square else "(height-1-i, width-1-j)"),
+            top_rows_computed=p.height // 2, middle_row_computed=bool(p.height % 2),
             pixels_computed=st.pixels_computed, pixels_mirrored=st.pixels_covered - st.pixels_computed,
             pendulum_steps_integrated=st.steps, pendulum_steps_covered=st.covered_steps)
         return d
@@ -178,14 +180,14 @@ class TiledRun:
 
     def preview(self, max_edge: int):
         """``(values, status)`` of the finished map subsampled by a whole stride to at most
-        about ``max_edge`` pixels a side (every stride-th row and column, from the first),
-        streamed from the tiles: memory stays bounded whatever the resolution."""
-        res = self.store.res
-        k = max(1, -(-res // max(1, max_edge)))
-        n = len(range(0, res, k))
+        about ``max_edge`` pixels along its longer side (every stride-th row and column, from
+        the first), streamed from the tiles: memory stays bounded whatever the resolution."""
+        width, height = self.store.width, self.store.height
+        k = max(1, -(-max(width, height) // max(1, max_edge)))
+        rows_n, cols_n = len(range(0, height, k)), len(range(0, width, k))
         ch = self.store.channels
-        values = np.empty((n, n) if ch == 1 else (n, n, ch), dtype=np.float64)
-        status = np.empty((n, n), dtype=np.int32)
+        values = np.empty((rows_n, cols_n) if ch == 1 else (rows_n, cols_n, ch), dtype=np.float64)
+        status = np.empty((rows_n, cols_n), dtype=np.int32)
         for row0, v, s in self.store.iter_slabs():
             first = -(-row0 // k) * k
             rows = np.arange(first, row0 + v.shape[0], k)

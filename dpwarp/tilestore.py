@@ -41,7 +41,7 @@ finished on the CPU, and re-colouring a finished run recomputes nothing.
 
 A *mirrored* store (``mirror=True``, recorded in the manifest; the key must say so too)
 holds only the tiles of the map's top half (:func:`~dpwarp.grid.mirror_tiles`) and reads
-back the whole map, the other half reflected (pixel (i, j) = (res−1−i, res−1−j)): a
+back the whole map, the other half reflected (pixel (i, j) = (H−1−i, W−1−j)): a
 point-symmetric map is computed once per pixel pair, and the folder only ever holds
 computed tiles.
 """
@@ -69,7 +69,7 @@ import numpy as np
 from .grid import Tile, mirror_tiles, mirror_weight, mirrored_rows, tiles
 from .memory import check_memory
 from .output import atomic_write, parse_json
-from .params import ParamError
+from .params import ParamError, normalise_res, res_dims
 from .version import __version__
 
 FORMAT = "dpwarp-tiles"
@@ -174,15 +174,17 @@ class TileStore:
     it as a context manager) to release the lock.  :meth:`save` may be called from several
     threads at once."""
 
-    def __init__(self, folder: Path, key: dict, res: int, tile_size: int, lock_fd: int, log: Callable[[str], None],
-                 mirror: bool = False):
+    def __init__(self, folder: Path, key: dict, res: int | tuple[int, int], tile_size: int, lock_fd: int,
+                 log: Callable[[str], None], mirror: bool = False):
         self.folder = folder
         self.key = key
         self.key_sha256 = key_hash(key)
-        self.res = res
+        #: the map's size: N (N × N) or (W, H), as :func:`~dpwarp.params.normalise_res` keeps it
+        self.res = normalise_res(res)
+        self.width, self.height = res_dims(self.res)
         self.tile_size = tile_size
         self.mirror = bool(mirror)
-        self.tiles: list[Tile] = mirror_tiles(res, tile_size) if mirror else tiles(res, tile_size)
+        self.tiles: list[Tile] = mirror_tiles(self.res, tile_size) if mirror else tiles(self.res, tile_size)
         # per-tile bookkeeping in flat arrays (a few dozen bytes a tile, whatever the count);
         # digests and offsets are read back from each tile's header when it is read
         n = len(self.tiles)
@@ -196,7 +198,7 @@ class TileStore:
         self._codes: list[int] = []  # status code of each column of _counts
         self._counts = np.zeros((n, 0), dtype=np.int64)
         # full-map pixels a tile's pixel stands for (2 in a mirrored store, 1 in its middle row)
-        self._weights = np.array([mirror_weight(res, t) if mirror else 1 for t in self.tiles], dtype=np.int64)
+        self._weights = np.array([mirror_weight(self.res, t) if mirror else 1 for t in self.tiles], dtype=np.int64)
         self._pixels = np.array([t.pixels for t in self.tiles], dtype=np.int64)
         self._lock_fd = lock_fd
         self._lock_is_dir = stat.S_ISDIR(os.fstat(lock_fd).st_mode)
@@ -211,14 +213,15 @@ class TileStore:
         cls,
         folder: str | os.PathLike,
         key: dict,
-        res: int,
+        res: int | tuple[int, int],
         tile_size: int | None = None,
         default_tile_size: int = 128,
         force: bool = False,
         log: Callable[[str], None] | None = None,
         mirror: bool = False,
     ) -> "TileStore":
-        """Open (creating if needed) the work folder ``folder`` for a run with ``key``.
+        """Open (creating if needed) the work folder ``folder`` for a run with ``key`` of a map of
+        ``res`` pixels (N: N × N; (W, H): W wide, H high).
 
         ``tile_size`` None: keep the folder's tiling, or ``default_tile_size`` for a new
         folder.  A folder holding another key, another tiling or a damaged manifest is
@@ -231,8 +234,9 @@ class TileStore:
         folder = Path(folder)
         log = log or (lambda msg: None)
         _canonical(key)  # must be JSON-able, finite
+        res = normalise_res(res)
         if not folder.exists():
-            check_memory(res, tile_size or min(res, default_tile_size), keep_map=False)
+            check_memory(res, tile_size or min(max(res_dims(res)), default_tile_size), keep_map=False)
         try:
             folder.mkdir(exist_ok=True)
         except FileExistsError:
@@ -289,7 +293,7 @@ class TileStore:
                 raise StoreError("--out", f"{folder} is not a dpwarp tile folder (it holds {extra[0]!r}); pick another --out")
             if tile_dir.is_dir():
                 # the manifest is missing or damaged: the tiles' own headers say which run they belong to
-                recovered = _tile_size_from_headers(tile_dir, key_hash(key), res)
+                recovered = _tile_size_from_headers(tile_dir, key_hash(key), max(res_dims(res)))
         how = "missing" if damaged is None else f"unreadable ({damaged})"
 
         fresh = manifest is None or force
@@ -308,12 +312,13 @@ class TileStore:
             log(f"{folder}: its manifest is {how} and its tiles were made with --tile {recovered}; "
                 f"they are discarded for --tile {tile_size}")
             recovered, retiled = None, True
+        edge = max(res_dims(res))  # no tile is larger than the map's longer side
         if fresh:
-            ts = recovered or tile_size or min(res, default_tile_size)
+            ts = recovered or tile_size or min(edge, default_tile_size)
         else:
             ts = int(manifest["tile_size"])
-        if not 1 <= ts <= max(res, 1):
-            ts = max(1, min(ts, res))
+        if not 1 <= ts <= edge:
+            ts = max(1, min(ts, edge))
         check_memory(res, ts, keep_map=False)
         store = cls(folder, key, res, ts, lock_fd, log, mirror)
         try:
@@ -341,7 +346,7 @@ class TileStore:
             "version": VERSION,
             "key": self.key,
             "key_sha256": self.key_sha256,
-            "res": self.res,
+            "res": list(self.res) if isinstance(self.res, tuple) else self.res,  # N, or [W, H]
             "tile_size": self.tile_size,
             "n_tiles": len(self.tiles),
             "tile_files": "tiles/NNNNNN.tile, row-major tile index; see dpwarp/tilestore.py",
@@ -349,8 +354,13 @@ class TileStore:
             "dpwarp_version": __version__,
         }
         if self.mirror:
-            m["mirror"] = ("(theta1, theta2) -> (-theta1, -theta2): the tiles hold the top res // 2 rows (and the middle "
-                           "row of an odd res); row i below them is row res - 1 - i, columns reversed")
+            if isinstance(self.res, tuple):
+                m["mirror"] = ("(theta1, theta2) -> (-theta1, -theta2): the tiles hold the top H // 2 rows of the W x H "
+                               "map (and the middle row of an odd H); row i below them is row H - 1 - i, columns "
+                               "reversed")
+            else:  # the words every square store's manifest has
+                m["mirror"] = ("(theta1, theta2) -> (-theta1, -theta2): the tiles hold the top res // 2 rows (and the "
+                               "middle row of an odd res); row i below them is row res - 1 - i, columns reversed")
         data = (json.dumps(m, indent=2, sort_keys=True) + "\n").encode()
         _write_atomic(self.folder / "manifest.json", data, fsync=True)
 
@@ -624,19 +634,19 @@ class TileStore:
     def iter_slabs(self, max_bytes: int = 32 << 20) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Stream the finished map top to bottom in slabs of whole image rows.
 
-        Yields ``(row0, values float64 (n, res) or (n, res, C), status int32 (n, res))`` with about
-        ``max_bytes`` of values per slab (at least one row), so memory stays bounded
+        Yields ``(row0, values float64 (n, W) or (n, W, C), status int32 (n, W))`` (W: the map's
+        width) with about ``max_bytes`` of values per slab (at least one row), so memory stays bounded
         whatever the resolution.  Every tile's checksums are verified before the last
         slab holding its rows is yielded; a damaged tile raises :class:`CorruptTile`
         (its file deleted) and the caller should recompute and start again.  A mirrored
-        store (:attr:`mirror`) yields the whole ``res`` × ``res`` map: its own rows, then
+        store (:attr:`mirror`) yields the whole W × H map: its own rows, then
         the rest as its top rows reflected (read bottom up, rows and columns reversed;
         each tile's checksums verified again before its rows are read).
         """
         if not self.complete:
             raise RuntimeError(f"{len(self.missing())} tiles are not finished")
-        res = self.res
-        slab_rows = max(1, int(max_bytes) // (res * 8 * self.channels))
+        width, height = self.width, self.height
+        slab_rows = max(1, int(max_bytes) // (width * 8 * self.channels))
         by_row: dict[int, list[Tile]] = {}
         for t in self.tiles:
             by_row.setdefault(t.row0, []).append(t)
@@ -644,18 +654,18 @@ class TileStore:
             for s0, values, status in self._band_slabs(by_row[row0], slab_rows, reverse=False):
                 yield row0 + s0, values, status
         if self.mirror:
-            for row0 in sorted((r for r in by_row if r < mirrored_rows(res)), reverse=True):
+            for row0 in sorted((r for r in by_row if r < mirrored_rows(self.res)), reverse=True):
                 band = by_row[row0]
                 for s0, values, status in self._band_slabs(band, slab_rows, reverse=True):
                     n = values.shape[0]
-                    yield (res - row0 - s0 - n, np.ascontiguousarray(values[::-1, ::-1]),
+                    yield (height - row0 - s0 - n, np.ascontiguousarray(values[::-1, ::-1]),
                            np.ascontiguousarray(status[::-1, ::-1]))
 
     def _band_slabs(self, band: list[Tile], slab_rows: int, reverse: bool):
         """``(s0, values, status)`` slabs of ``slab_rows`` rows (from row ``s0`` of the band) of
         one band of tiles side by side, top down (checksums verified before the last slab is
         yielded) or, with ``reverse``, bottom up (checksums verified first)."""
-        res = self.res
+        width = self.width
         files = []
         try:
             recs = [self.record(t.index) for t in band]
@@ -675,8 +685,8 @@ class TileStore:
             for s0 in (reversed(starts) if reverse else starts):
                 n = min(slab_rows, band_rows - s0)
                 ch = recs[0].channels
-                values = np.empty((n, res) if ch == 1 else (n, res, ch), dtype=np.float64)
-                status = np.empty((n, res), dtype=np.int32)
+                values = np.empty((n, width) if ch == 1 else (n, width, ch), dtype=np.float64)
+                status = np.empty((n, width), dtype=np.int32)
                 for k, (t, rec, f) in enumerate(zip(band, recs, files)):
                     if rec.channels != ch:
                         self.discard(t.index)
@@ -843,9 +853,10 @@ def _write_atomic(path: Path, data, fsync: bool) -> None:
     atomic_write(path, write, fsync, "tile")
 
 
-def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | None:
+def _tile_size_from_headers(tile_dir: Path, key_sha256: str, edge: int) -> int | None:
     """The tile edge of the tiles in ``tile_dir`` that belong to run ``key_sha256`` (read
-    from their headers: the largest tile edge), or None when none does."""
+    from their headers: the largest tile edge, at most the map's longer side ``edge``), or
+    None when none does."""
     best = 0
     for p in tile_dir.iterdir():
         if not _TILE_RE.match(p.name):
@@ -863,7 +874,7 @@ def _tile_size_from_headers(tile_dir: Path, key_sha256: str, res: int) -> int | 
                 best = max(best, int(h["rows"]), int(h["cols"]))
         except (OSError, ValueError, KeyError, TypeError, struct.error):
             continue
-    return min(best, res) if best else None
+    return min(best, edge) if best else None
 
 
 def manifest_key(folder) -> dict | None:

@@ -85,6 +85,9 @@ class VolumeSpec:
         if self.center - self.span <= -math.pi or self.center + self.span >= math.pi:
             raise ParamError("--depth", f"θ{self.axis} ∈ [{self.center - self.span:.6g}, {self.center + self.span:.6g}] "
                              "leaves (−π, π); shrink the half-width or move the centre")
+        if not p.square:
+            raise ParamError("--res", f"a volume is res³ voxels (every slice res × res, res slices): give one "
+                             f"size N, got {p.width},{p.height}")
         if p.res ** 3 > MAX_VOXELS:
             raise ParamError("--res", f"{p.res}³ = {p.res ** 3:.3g} voxels is more than {MAX_VOXELS:.3g}")
 

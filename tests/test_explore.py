@@ -201,8 +201,10 @@ def test_command_gives_the_views_window_options_and_a_name(server):
     assert cmd["text"] == " ".join(argv)  # nothing to quote
     a = build_parser().parse_args(argv[2:])
     p = params_from_args(a)
-    # the square covering the view: its longer side (20 px, or 21 where the centre falls inside a pixel) both ways
-    assert p.res == cmd["res"] in (20, 21) and p.span1 == p.span2 == p.res * pitch / 2
+    # the whole pixels covering the view: 20 x 12 (one more where an edge falls inside a pixel), W wide, H high
+    assert (p.width, p.height) == (cmd["width"], cmd["height"]) and p.width in (20, 21) and p.height in (12, 13)
+    assert p.res == tuple(cmd["res"]) == (p.width, p.height) and "--res=%d,%d" % p.res in argv
+    assert p.span1 == p.width * pitch / 2 and p.span2 == p.height * pitch / 2
     assert p.center1 - p.span1 <= -0.25 - 10 * pitch + 1e-6 * pitch and p.center1 + p.span1 >= -0.25 + 10 * pitch
     assert abs(p.center2 + 1.5) <= pitch
     for c, s_ in ((p.center1, p.span1), (p.center2, p.span2)):  # edges on the zoom's pixel edges
@@ -211,7 +213,8 @@ def test_command_gives_the_views_window_options_and_a_name(server):
     assert a.out == cmd["out"] and a.out.startswith("view-horizon-m") and a.out.endswith(f"-z{z}")
     c1, c2 = (float(t.replace("m", "-")) for t in a.out.split("-")[2].split("_"))  # the centre, to a pixel
     assert abs(c1 - p.center1) < pitch and abs(c2 - p.center2) < pitch
-    assert set(a.out) <= set("abcdefghijklmnopqrstuvwxyz0123456789._-") and "square" in cmd["note"]
+    assert set(a.out) <= set("abcdefghijklmnopqrstuvwxyz0123456789._-")
+    assert f"the {p.width} × {p.height} full-resolution pixels of zoom {z}" in cmd["note"]
     # another view, another name; numbers are written in full
     other = _command(server, f"t_max=12.3456789&z=5&c1=0.5&c2=0.5&s1=0.05&s2=0.05")
     assert other["out"] != a.out and build_parser().parse_args(other["argv"][2:]).t_max == 12.3456789
@@ -219,13 +222,15 @@ def test_command_gives_the_views_window_options_and_a_name(server):
     cmd = _command(server, "z=1&c1=0&c2=0&s1=5&s2=4")
     p = params_from_args(build_parser().parse_args(cmd["argv"][2:]))
     assert (p.center1, p.center2, p.span1, p.span2, p.res) == (0.0, 0.0, WORLD_HALF, WORLD_HALF, 32)
+    assert "--res=32" in cmd["argv"] and f"--span={WORLD_HALF!r}" in cmd["argv"]  # a square: one number each
     # a categorical map has no --scale
     assert not any(w.startswith("--scale") for w in _command(server, "map=trust&z=2&c1=1&c2=1&s1=0.1&s2=0.1")["argv"])
 
 
-# (zoom, centre, half-widths in pixels of that zoom, side of the square)
-VIEWS = {"left of theta1 = 0, not square, off the pixel edges": (3, (-0.83, 1.41), (18.7, 11.3), 38),
-         "zoomed out: the whole plane (a map mirrored about (0, 0))": (1, (0.0, 0.0), (40.0, 25.0), 32)}
+# (zoom, centre, half-widths in pixels of that zoom, (width, height) of the map: the whole pixels covering the view)
+VIEWS = {"left of theta1 = 0, wider than tall, off the pixel edges": (3, (-0.83, 2.2), (18.7, 11.3), (38, 24)),
+         "taller than wide, odd by even": (3, (1.2, -2.0), (6.2, 13.6), (13, 28)),
+         "zoomed out: the whole plane (a square map mirrored about (0, 0))": (1, (0.0, 0.0), (40.0, 25.0), (32, 32))}
 
 
 @pytest.mark.parametrize("view", VIEWS.values(), ids=VIEWS.keys())
@@ -235,7 +240,7 @@ def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_pat
     import subprocess
     import sys
 
-    z, (c1, c2), (h1, h2), side = view
+    z, (c1, c2), (h1, h2), (W, H) = view
     T = 16
     n = T << z
     pitch = 2 * WORLD_HALF / n
@@ -251,22 +256,21 @@ def test_copied_command_computes_the_views_full_resolution_tiles(server, tmp_pat
     assert r.returncode == 0, r.stderr
     values = np.load(tmp_path / f"{cmd['out']}.npy")
     png = cv2.imread(str(tmp_path / f"{cmd['out']}.png"))
-    R = cmd["res"]
-    assert values.shape == (R, R) and R == side
+    assert values.shape == (H, W) and (cmd["width"], cmd["height"]) == (W, H)  # rows: theta2, columns: theta1
     # the same pixels from the explorer's full-resolution tiles, through its tile endpoint
     (a1, _), (_, b2) = cmd["window"]["theta1"], cmd["window"]["theta2"]
     i0, r0 = round((a1 + WORLD_HALF) / pitch), round((WORLD_HALF - b2) / pitch)  # first column, top row
     layer = parse_layer({"t_max": "2", "dt": "0.01"}, server.explorer.limits)
-    want_v = np.empty((R, R))
-    want_png = np.empty((R, R, 3), np.uint8)
-    for y in range(r0 // T, (r0 + R - 1) // T + 1):
-        for x in range(i0 // T, (i0 + R - 1) // T + 1):
+    want_v = np.empty((H, W))
+    want_png = np.empty((H, W, 3), np.uint8)
+    for y in range(r0 // T, (r0 + H - 1) // T + 1):
+        for x in range(i0 // T, (i0 + W - 1) // T + 1):
             status, body, _ = get(server, f"tile/{z}/{x}/{y}.png?{FAST}&res={T}&{scale}")
             assert status == 200
             tile_png = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
             tile_v = server.explorer.scheduler.cache.get(("tile", layer.compute_key(), z, x, y, T)).values
-            rows = slice(max(r0, y * T), min(r0 + R, (y + 1) * T))
-            cols = slice(max(i0, x * T), min(i0 + R, (x + 1) * T))
+            rows = slice(max(r0, y * T), min(r0 + H, (y + 1) * T))
+            cols = slice(max(i0, x * T), min(i0 + W, (x + 1) * T))
             tr, tc = slice(rows.start - y * T, rows.stop - y * T), slice(cols.start - x * T, cols.stop - x * T)
             mr, mc = slice(rows.start - r0, rows.stop - r0), slice(cols.start - i0, cols.stop - i0)
             want_v[mr, mc] = tile_v[tr, tc]

@@ -87,14 +87,15 @@ def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, t
     # the URL holds the view
     assert f"z={z}" in page.url and "map=flip" in page.url
 
-    # the copied command: the installed dpwarp flipmap, the view's square of full-resolution pixels
-    # (its longer side), the legend's scale, an --out named after the view
+    # the copied command: the installed dpwarp flipmap, the view's full-resolution pixels (--res W,H:
+    # the map's width and height in screen pixels at full resolution), the legend's scale, an --out named after the view
     page.click("#copy")
     page.wait_for_function("document.getElementById('cmd').value.startsWith('dpwarp flipmap ')", timeout=60_000)
     words = page.input_value("#cmd").split()
     opts = dict(w[2:].split("=", 1) for w in words[2:])
     size = page.evaluate("dpExplore.map.getSize()")
-    assert int(opts["res"]) in (max(size["x"], size["y"]), max(size["x"], size["y"]) + 1), (opts, size)
+    w, h = (int(v) for v in opts["res"].split(",")) if "," in opts["res"] else (int(opts["res"]),) * 2
+    assert w in (size["x"], size["x"] + 1) and h in (size["y"], size["y"] + 1), (opts, size)
     lg = page.evaluate("dpExplore.legend()")
     assert tuple(float(v) for v in opts["scale"].split(",")) == (lg["lo"], lg["hi"])
     assert opts["out"].startswith("view-flip-")

@@ -17,7 +17,7 @@ from pathlib import Path
 from .. import devices
 from ..animate import MAX_FRAMES, ArmsScene, FlipGrowth, FrameClock, GridMotion, constant_step_solver, frame_count, render
 from ..output import OutputError, OutputPlan, check_writable
-from ..params import ParamError
+from ..params import ParamError, parse_res, res_dims, res_text
 from ..render import COLORMAPS, parse_color
 from ..videofile import FORMATS, PRESETS, VideoError, VideoWriter, check_encoder, video_format
 from .common import CleanParser, add_integration, add_physics, add_window, finite_float, params_from_args, run_cli
@@ -68,7 +68,7 @@ def build_parser() -> CleanParser:
     g.add_argument("--seconds", type=finite_float, default=10.0,
                    help="length of the video in seconds; it shows t = 0 … --t-max (default %(default)s)")
     g.add_argument("--size", type=size_arg, default=None, metavar="WxH or N",
-                   help="frame size in pixels, even numbers (default: res × res for grid and flip, pixels "
+                   help="frame size in pixels, even numbers (default: the --res W × H for grid and flip, pixels "
                    "enlarged sharp or shrunk by averaging; 720 high for arms)")
     g.add_argument("--quality", type=int, default=None,
                    help="constant-quality factor (CRF), lower is better and bigger: " +
@@ -113,10 +113,11 @@ def _check(a) -> tuple[int, Path]:
         if not (2 <= w <= MAX_SIZE and 2 <= h <= MAX_SIZE) or w % 2 or h % 2:
             raise ParamError("--size", f"{w}x{h}: width and height must be even and within 2 … {MAX_SIZE} "
                              "(4:2:0 video halves the chroma resolution)")
-    elif a.mode != "arms" and a.res % 2:
-        raise ParamError("--res", f"{a.res} is odd; 4:2:0 video needs an even frame size: give an even --res or a --size")
-    if a.mode != "arms" and a.res > MAX_SIZE:
-        raise ParamError("--res", f"at most {MAX_SIZE} for a video, got {a.res}")
+    elif a.mode != "arms" and any(n % 2 for n in res_dims(parse_res(a.res))):
+        raise ParamError("--res", f"{res_text(parse_res(a.res), 'x')} has an odd side; 4:2:0 video needs an even frame "
+                         "size: give an even --res or a --size")
+    if a.mode != "arms" and max(res_dims(parse_res(a.res))) > MAX_SIZE:
+        raise ParamError("--res", f"at most {MAX_SIZE} a side for a video, got {res_text(parse_res(a.res), 'x')}")
     if a.twin < 0 or a.twin >= 1:
         raise ParamError("--twin", f"must be in [0, 1) rad, got {a.twin:g}")
     if a.trail < 0:
@@ -171,14 +172,14 @@ def _main(argv: list[str] | None) -> int:
     unit = params.time_unit_label
     where = ", ".join(devices.describe(d) for d in listed)
     if a.mode == "grid":
-        size = a.size or (params.res, params.res)
-        say(f"grid {params.res}×{params.res} {params.model} model, t = 0 … {params.t_max:g} {unit} in {frames} frames "
+        size = a.size or (params.width, params.height)
+        say(f"grid {params.width}×{params.height} {params.model} model, t = 0 … {params.t_max:g} {unit} in {frames} frames "
             f"({clock.steps_per_frame} steps of {clock.h:.4g} per frame), {params.integrator} {params.precision}, "
             f"on {where} → {out} ({fmt.label}, {size[0]}×{size[1]})")
         scene = GridMotion(params, clock, device, size=size, clock_label=overlays, key=overlays, kernel=a.advance)
     elif a.mode == "flip":
-        size = a.size or (params.res, params.res)
-        say(f"flip map {params.res}×{params.res} {params.model} model to t_max {params.t_max:g} {unit}, "
+        size = a.size or (params.width, params.height)
+        say(f"flip map {params.width}×{params.height} {params.model} model to t_max {params.t_max:g} {unit}, "
             f"{params.integrator} {params.precision}, on {where}; {frames} frames, {a.time_scale} clock → {out} "
             f"({fmt.label}, {size[0]}×{size[1]})")
         scene = FlipGrowth(params, frames, device, size=size, colormap=a.colormap, pending=pending, flash=a.flash,

@@ -139,12 +139,12 @@ def main(argv: list[str] | None = None) -> int:
 # ------------------------------------------------------------------------------------------
 # flipmap --map ftle|horizon|energy|trust: one sensitivity map, written like the flip map
 
-#: above this size NAME.status.npy is not assembled (it stays in NAME.tiles/)
+#: above this size (its square: pixels) NAME.status.npy is not assembled (it stays in NAME.tiles/)
 STATUS_NPY_MAX_RES = 16384
 
 
 def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> int:
-    """``flipmap --map KIND`` for the sensitivity maps: NAME.png (the map, res × res), NAME.npy
+    """``flipmap --map KIND`` for the sensitivity maps: NAME.png (the map, W × H), NAME.npy
     (float64 values, NaN where undefined), NAME.status.npy (int8 status codes) and NAME.json,
     computed through the same resumable tile store as the flip map (NAME.tiles/).  ``fixed``:
     the colour scale given by ``--scale`` (None: fitted to the map's values)."""
@@ -166,14 +166,14 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
     except ValueError as e:
         raise ParamError("--never-color", str(e)) from None
     prefix = check_writable(a.out)
-    status_npy = params.res <= STATUS_NPY_MAX_RES
+    status_npy = params.pixels <= STATUS_NPY_MAX_RES ** 2
     check_map_outputs(a, prefix, params, status_npy=status_npy, extra=mk.extra_files)
     log = (lambda msg: None) if a.quiet else (lambda msg: print(f"{prog}: {msg}", file=sys.stderr))
     key = store_key(kind, params, options)  # the kind's own options only: others' options change no tile
     run = TiledRun.from_args(a, prefix, params, key, job_factory(kind, options), description=f"{kind} map", log=log,
                              kind=kind, options=options)
     with run:
-        log(f"{params.res}x{params.res} {kind} map, {params.model} model, t_max {params.t_max:g} "
+        log(f"{params.width}x{params.height} {kind} map, {params.model} model, t_max {params.t_max:g} "
             f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}")
         r = run.compute()
         st = run.store.stats()
@@ -210,15 +210,15 @@ def sensitivity_main(prog: str, a, argv, params, options=None, fixed=None) -> in
 
 
 def _whole_map(store):
-    """``(values, status)`` of a finished store's whole map, read slab by slab (values (res,
-    res) or (res, res, C) float64, status (res, res) int32): what a kind's ``extras`` draws
-    from (res² · (C + 1) · 8 bytes in memory)."""
+    """``(values, status)`` of a finished store's whole map, read slab by slab (values (H, W)
+    or (H, W, C) float64, status (H, W) int32): what a kind's ``extras`` draws from
+    (W · H · (C + 1) · 8 bytes in memory)."""
     import numpy as np
 
-    res = store.res
+    shape = (store.height, store.width)
     ch = store.channels
-    values = np.empty((res, res) if ch == 1 else (res, res, ch), dtype=np.float64)
-    status = np.empty((res, res), dtype=np.int32)
+    values = np.empty(shape if ch == 1 else shape + (ch,), dtype=np.float64)
+    status = np.empty(shape, dtype=np.int32)
     for row0, v, s in store.iter_slabs():
         values[row0:row0 + v.shape[0]] = v
         status[row0:row0 + v.shape[0]] = s

@@ -12,7 +12,7 @@ from ..devices import DeviceError
 from ..kernels.solvers import SOLVERS
 from ..kinds.base import finite_float
 from ..output import OutputError
-from ..params import PRECISIONS, TIME_UNITS, ParamError, RunParams
+from ..params import PRECISIONS, TIME_UNITS, ParamError, RunParams, parse_res
 from ..systems import ALIASES, SYSTEMS
 
 EXIT_USAGE = 2
@@ -136,7 +136,10 @@ def add_physics(p: argparse.ArgumentParser, default_model: str = "rod") -> None:
 
 def add_window(p: argparse.ArgumentParser, default_res: int = 1024) -> None:
     g = p.add_argument_group("window (radians; θ1 left→right, θ2 bottom→top; must stay inside (−π, π))")
-    g.add_argument("--res", type=int, default=default_res, help="image size in pixels, res × res (default %(default)s)")
+    # kept as written: params_from_args reads it (parse_res), so a bad size is a ParamError naming --res
+    g.add_argument("--res", default=str(default_res), metavar="N or W,H",
+                   help="image size in pixels: N × N, or W,H: W wide (θ1, columns) by H high (θ2, rows) "
+                   "(default %(default)s)")
     g.add_argument("--center", type=pair, default=(0.0, 0.0), metavar="C or C1,C2", help="window centre (θ1, θ2) in rad (default 0,0)")
     g.add_argument("--span", type=pair, default=(3.0, 3.0), metavar="S or S1,S2",
                    help="half-width of the window in rad: θ ∈ [C − S, C + S] (default 3, Wikipedia's [−3, 3])")
@@ -198,7 +201,7 @@ def params_from_args(a: argparse.Namespace, **extra) -> RunParams:
     return RunParams(
         model=a.model, m1=a.m1, m2=a.m2, l1=a.l1, l2=a.l2, g=a.g, omega1=a.omega1, omega2=a.omega2,
         center1=a.center[0], center2=a.center[1], span1=a.span[0], span2=a.span[1],
-        res=a.res, t_max=a.t_max, dt=a.dt, integrator=a.integrator, precision=a.precision,
+        res=parse_res(a.res), t_max=a.t_max, dt=a.dt, integrator=a.integrator, precision=a.precision,
         time_unit=a.time_unit, fast_math=a.fast_math, rtol=a.rtol, atol=a.atol,
         masses=getattr(a, "m", ()), lengths=getattr(a, "l", ()),
         plane=getattr(a, "plane", (1, 2)), fixed=getattr(a, "fixed", ()),
@@ -229,8 +232,9 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
         from ..output import encode_png
 
         display = figure.display_size(params.res, FIGURE_SIZE)
-        values, status = run.preview(2 * display)
-        side = figure.map_side(kind, lo, hi, log, colormap, units, display, missing, render=mode, options=options,
+        shown_w, shown_h = figure.display_dims(display)
+        values, status = run.preview(2 * max(shown_w, shown_h))
+        side = figure.map_side(kind, lo, hi, log, colormap, units, shown_h, missing, render=mode, options=options,
                                t_max=params.t_max, show_missing=bool(np.isnan(values).any()))
         fig = figure.map_figure(render(values, status), figure.map_title(kind, params.model),
                                 figure.figure_subtitle(params, kind, options), params.theta1_edges(),

@@ -89,7 +89,7 @@ def map_prefix(text: str) -> Path:
 
 
 def load_flip_map(text: str) -> tuple[np.ndarray, RunParams, dict]:
-    """``(t_flip, params, meta)`` of the flip map ``--from`` names: float64 (res, res) flip times
+    """``(t_flip, params, meta)`` of the flip map ``--from`` names: float64 (H, W) flip times
     (time units, NaN = no flip), its :class:`~dpwarp.params.RunParams` and its JSON.  Any fault
     is a :class:`~dpwarp.params.ParamError` naming ``--from``."""
     prefix = map_prefix(text)
@@ -115,9 +115,9 @@ def load_flip_map(text: str) -> tuple[np.ndarray, RunParams, dict]:
         t = np.load(npy, allow_pickle=False)
     except (OSError, ValueError, EOFError) as e:
         raise ParamError("--from", f"{str(npy)!r}: unreadable ({e})") from None
-    if t.shape != (params.res, params.res) or t.dtype != np.float64:
+    if t.shape != params.map_shape or t.dtype != np.float64:
         raise ParamError("--from", f"{str(npy)!r} holds a {t.dtype} array of shape {t.shape}; its JSON says a "
-                         f"float64 ({params.res}, {params.res}) flip map")
+                         f"float64 {params.map_shape} flip map")
     bad = ~np.isnan(t) & ~((t >= 0) & (t <= params.t_max * (1 + 1e-9)))
     if bad.any():
         raise ParamError("--from", f"{str(npy)!r}: {int(bad.sum())} values are not flip times in [0, t_max = "
@@ -126,6 +126,7 @@ def load_flip_map(text: str) -> tuple[np.ndarray, RunParams, dict]:
 
 
 def _check_analysis(a, res: int) -> None:
+    """Check the analysis options for a map whose shorter side is ``res`` px (the lags run along both axes)."""
     if a.k_min < 1:
         raise ParamError("--k-min", f"must be at least 1, got {a.k_min}")
     if a.k_max is not None and not a.k_min <= a.k_max:
@@ -187,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         params = params_from_args(a)
         t_flip, source = None, {"computed": True}
-    _check_analysis(a, params.res)
+    _check_analysis(a, min(params.width, params.height))
     fine_pitch = _check_fine(a, params, pixel_size(params))
     prefix = check_writable(a.out)
     if a.from_map is not None and os.path.abspath(prefix) == os.path.abspath(map_prefix(a.from_map)):
@@ -198,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         if t_flip is None:
             from ..flipmap import compute_flip_map
 
-            say(f"computing a {params.res}x{params.res} flip map, t_max {params.t_max:g} {params.time_unit_label}")
+            say(f"computing a {params.width}x{params.height} flip map, t_max {params.t_max:g} {params.time_unit_label}")
             t_flip = compute_flip_map(params, a.device, tile_size=a.tile, progress=not a.quiet).values
         pitch = pixel_size(params)
         lags = boundary.geometric_lags(a.k_min, a.k_max, a.lags)

@@ -24,8 +24,8 @@ def build_parser() -> CleanParser:
     p = CleanParser(
         prog=PROG,
         description="Flip-time map of the double pendulum: for each start (θ1, θ2) at rest, the time until "
-        "either arm first passes upright. Writes NAME.png (the fractal, res × res), NAME.npy (float64 "
-        "flip times in the time unit, NaN = no flip within t_max) and NAME.json (everything needed to "
+        "either arm first passes upright. Writes NAME.png (the fractal, W × H pixels: --res), NAME.npy "
+        "(float64 (H, W) flip times in the time unit, NaN = no flip within t_max) and NAME.json (everything needed to "
         "reproduce the run).",
     )
     add_physics(p)
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _compute_and_write(a, argv, params, never, prefix, run, fixed=None) -> int:
     if not a.quiet:
-        print(f"{PROG}: {params.res}×{params.res} {params.physics_label()}, t_max {params.t_max:g} "
+        print(f"{PROG}: {params.width}×{params.height} {params.physics_label()}, t_max {params.t_max:g} "
               f"{params.time_unit_label}, {params.integrator} {params.precision}, on {run.where()}",
               file=sys.stderr)
     r = run.compute()
@@ -129,7 +129,7 @@ def _compute_and_write(a, argv, params, never, prefix, run, fixed=None) -> int:
     written = run.write(render, extra, axes)
     if not a.quiet:
         flipped = counts["flipped"]
-        print(f"{PROG}: {flipped} of {params.res ** 2} starts flipped; {run.summary()}", file=sys.stderr)
+        print(f"{PROG}: {flipped} of {params.pixels} starts flipped; {run.summary()}", file=sys.stderr)
         print(f"{PROG}: wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
     return 0
 

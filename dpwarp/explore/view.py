@@ -172,13 +172,6 @@ def _covering(lo: float, hi: float, pitch: float, n: int) -> tuple[int, int]:
     return max(0, min(i0, n - 1)), min(n, max(i1, i0 + 1, 1))
 
 
-def _square(i0: int, i1: int, side: int, n: int) -> tuple[int, int]:
-    """``[i0, i1)`` widened to ``side`` pixels about its middle and moved inside ``[0, n)``."""
-    a = i0 - (side - (i1 - i0)) // 2
-    a = min(max(a, 0), n - side)
-    return a, a + side
-
-
 def _name_part(c: float, decimals: int) -> str:
     return ("m" if c < 0 else "") + f"{abs(c):.{decimals}f}"
 
@@ -188,16 +181,17 @@ def view_command(layer: Layer, z: int, bounds: tuple[float, float, float, float]
     """The ``dpwarp flipmap`` command that computes a view of the page as one map.
 
     ``bounds`` ``(θ1 west, θ1 east, θ2 south, θ2 north)`` (rad) of the view at zoom ``z``
-    (whose full-resolution pixels are ``2L / (tile_px · 2^z)`` rad).  The map is square: its
-    window is the square of whole pixels of that zoom which covers the view (clipped to the
-    plane; a view wider than tall gets the square of its width), at ``--res`` = its side in
-    those pixels, so every pixel of the map is the pixel of a full-resolution tile (the same
+    (whose full-resolution pixels are ``2L / (tile_px · 2^z)`` rad).  The map's window is the
+    rectangle of whole pixels of that zoom which covers the view (clipped to the plane), at
+    ``--res W,H`` = its width and height in those pixels (``--res N`` and one ``--span`` where
+    they are equal), so every pixel of the map is the pixel of a full-resolution tile (the same
     start, see the module docstring).  ``scale``: the colour scale the view's tiles are drawn
     with (``--scale``; None for a categorical kind).  ``--out`` names the view
     (``view-KIND-C1_C2-zZ``, ``m`` for a minus sign, digits enough to tell pixels apart).
 
     Returns ``argv`` (the words), ``text`` (one shell line), ``window`` (``theta1``/``theta2``
-    edges, rad), ``res``, ``out`` and ``note`` (a sentence saying how the window was chosen).
+    edges, rad), ``width`` and ``height`` (pixels), ``res`` (``N``, or ``[W, H]`` where they
+    differ), ``out`` and ``note`` (a sentence saying how the window was chosen).
     """
     n = tile_px << z
     pitch = 2.0 * WORLD_HALF / n
@@ -207,34 +201,37 @@ def view_command(layer: Layer, z: int, bounds: tuple[float, float, float, float]
         raise ParamError("c1", "the view does not overlap the plane")
     i0, i1 = _covering(west, east, pitch, n)
     j0, j1 = _covering(south, north, pitch, n)
-    side = max(i1 - i0, j1 - j0)
-    i0, i1 = _square(i0, i1, side, n)
-    j0, j1 = _square(j0, j1, side, n)
-    # edges, centre and half-width are exact doubles (multiples of half a pitch, see above)
+    width, height = i1 - i0, j1 - j0
+    # edges, centres and half-widths are exact doubles (multiples of half a pitch, see above),
+    # and so is each pitch 2 span / res the map computes back from them
     a1, b1 = -WORLD_HALF + i0 * pitch, -WORLD_HALF + i1 * pitch
     a2, b2 = -WORLD_HALF + j0 * pitch, -WORLD_HALF + j1 * pitch
-    c1, c2, span = (a1 + b1) / 2, (a2 + b2) / 2, (b1 - a1) / 2
+    c1, c2, span1, span2 = (a1 + b1) / 2, (a2 + b2) / 2, (b1 - a1) / 2, (b2 - a2) / 2
     decimals = min(17, max(2, math.ceil(-math.log10(pitch)) + 1))
     out = f"view-{layer.kind}-{_name_part(c1, decimals)}_{_name_part(c2, decimals)}-z{z}"
-    args = layer.flipmap_args() + [f"--center={_num(c1)},{_num(c2)}", f"--span={_num(span)}", f"--res={side}"]
+    square = width == height
+    args = layer.flipmap_args() + [
+        f"--center={_num(c1)},{_num(c2)}",
+        f"--span={_num(span1)}" if square else f"--span={_num(span1)},{_num(span2)}",
+        f"--res={width}" if square else f"--res={width},{height}"]
     if scale is not None:
         args.append(f"--scale={_num(scale.lo)},{_num(scale.hi)}")
     args.append(f"--out={out}")
     argv = ["dpwarp", "flipmap"] + args
-    note = (f"the square of {side} × {side} full-resolution pixels of zoom {z} that covers the view "
-            f"(θ1 {a1!r} to {b1!r}, θ2 {a2!r} to {b2!r} rad): flipmap maps are square, so a view wider than "
-            "tall (or taller than wide) gets its longer side both ways")
-    return {"argv": argv, "text": " ".join(shlex.quote(w) for w in argv), "res": side, "out": out,
+    note = (f"the {width} × {height} full-resolution pixels of zoom {z} that cover the view "
+            f"(θ1 {a1!r} to {b1!r}, θ2 {a2!r} to {b2!r} rad), the pixels of its tiles")
+    return {"argv": argv, "text": " ".join(shlex.quote(w) for w in argv), "width": width, "height": height,
+            "res": width if square else [width, height], "out": out,
             "window": {"theta1": [a1, b1], "theta2": [a2, b2]}, "note": note}
 
 
 def pixel_center(params: RunParams, row: int, col: int) -> tuple[float, float]:
     """(θ1, θ2) of pixel (row, col) of a window, in the order of operations of the kernels'
     ``initial_state`` (offset from the window centre times the pitch)."""
-    d1 = 2.0 * params.span1 / params.res
-    d2 = 2.0 * params.span2 / params.res
-    off = -0.5 * (params.res - 1)
-    return params.center1 + (off + col) * d1, params.center2 - (off + row) * d2
+    d1 = 2.0 * params.span1 / params.width
+    d2 = 2.0 * params.span2 / params.height
+    return (params.center1 + (-0.5 * (params.width - 1) + col) * d1,
+            params.center2 - (-0.5 * (params.height - 1) + row) * d2)
 
 
 def locate(z: int, res: int, theta1: float, theta2: float) -> tuple[int, int, int, int]:

@@ -261,7 +261,7 @@ class MapKind:
     explorer offers for it (query keys).
 
     Values a pixel: ``channels(params)`` (default 1): a map of C > 1 values a pixel is
-    (res, res, C) float64 (NAME.npy too); it is scaled and drawn by its channel 0 (the
+    (H, W, C) float64 (NAME.npy too); it is scaled and drawn by its channel 0 (the
     headline, :func:`headline`: ``fit``, ``image`` and the tile store's finite range see that
     channel), and ``extras(values, status, params, options, scale, name)`` gives what else
     the commands write beside ``name`` (the output prefix's file name): ``({suffix: bytes},
@@ -273,7 +273,7 @@ class MapKind:
 
     Symmetry: ``mirror(options)`` is None when the map with these options is point-symmetric
     bit for bit under (θ1, θ2) → (−θ1, −θ2) at rest (pixel (i, j) holds exactly the value
-    and status of (res−1−i, res−1−j) on a centred grid), else why not (a phrase); a run may
+    and status of (H−1−i, W−1−j) on a centred grid of W × H), else why not (a phrase); a run may
     then compute half of it and mirror the rest (:func:`dpwarp.kinds.mirror_refusal`).
     The default declares no symmetry.
     """

@@ -1,7 +1,7 @@
 """The Lyapunov spectrum map: all 2n exponents λ1 … λ2n of each start by Benettin's method
 (a tangent basis re-orthonormalised by QR every ``renorm`` steps), and their pairing residual.
 
-Values (res, res, 2n) float64 in 1/time unit, λ_j = (1/T) Σ ln r_jj over the QR steps (T =
+Values (H, W, 2n) float64 in 1/time unit, λ_j = (1/T) Σ ln r_jj over the QR steps (T =
 t_max; :mod:`dpwarp.kernels.lyapunov`), in the order of the QR's columns (for long T the
 descending order).  The map is drawn by λ1 (the headline channel; it is the FTLE map's λ for
 the same T and ``renorm``); the commands write the image of λ2 beside it and the pairing
@@ -82,7 +82,7 @@ def _residual_scale(res: np.ndarray, cmap: str) -> ColorScale:
 
 def _extras(values, status, params, options, scale, name: str) -> tuple[dict, dict]:
     """NAME.lambda2.png (λ2 through its own linear scale), NAME.pairing.npy (the residual map,
-    float64 (res, res), NaN where not DONE), NAME.pairing.png (log scale) and the JSON's
+    float64 (H, W), NaN where not DONE), NAME.pairing.png (log scale) and the JSON's
     ``exponents`` and ``pairing_residual`` statistics (1/time unit)."""
     miss = LYAPUNOV.missing_color
     l2 = values[..., 1]
@@ -118,7 +118,8 @@ def _details(params, options: LyapunovOptions) -> dict:
                        "the last, T = t_max; Euclidean norm of (d theta, d omega) in integration units (the FTLE "
                        "map's: lambda_1 is its lambda)"),
         "channels": [f"lambda{j + 1}" for j in range(n2)],
-        "map_shape": "(res, res, %d)" % n2,
+        # a square map says it as it always has; a W × H one gives its numbers
+        "map_shape": "(res, res, %d)" % n2 if params.square else "(%d, %d, %d)" % (params.height, params.width, n2),
         "renorm_steps": options.renorm,
         "image": "NAME.png draws lambda1",
     }

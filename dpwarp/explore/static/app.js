@@ -676,8 +676,8 @@
   });
 
   // ---- copy the dpwarp flipmap command of the view ----------------------------------------------
-  // the server writes it: the square of full-resolution pixels of this zoom that covers the view,
-  // the scale the tiles are drawn with, an --out named after the view
+  // the server writes it: the rectangle of full-resolution pixels of this zoom that covers the view
+  // (--res W,H), the scale the tiles are drawn with, an --out named after the view
   $('copy').addEventListener('click', async () => {
     if (!shown) return;
     const q = viewQuery();
