@@ -90,9 +90,10 @@ class RunResult:
         return self.covered_steps / self.elapsed_s if self.elapsed_s > 0 else float("nan")
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}({self.kind or 'map'}, {res_text(self.params.res, 'x')} px, {self.pendulum_steps:.3e} pendulum-steps "
-                f"in {self.elapsed_s:.3g} s on {', '.join(self.devices)}" + ("" if self.values is not None else
-                                                                             ", map not kept in memory") + ")")
+        kept = "" if self.values is not None else ", map not kept in memory"
+        return (f"{type(self).__name__}({self.kind or 'map'}, {res_text(self.params.res, 'x')} px, "
+                f"{self.pendulum_steps:.3e} pendulum-steps in {self.elapsed_s:.3g} s on {', '.join(self.devices)}"
+                f"{kept})")
 
 
 class TileSink:

@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     prefix = check_writable(a.out)
     atlas_output_plan(prefix)  # checked before any work (and a killed run's temporaries removed)
     dev = devices.resolve(a.device)[0]
-    log(f"{a.map} atlas: {len(panels)} panels of {base.res}x{base.res}, on {devices.describe(dev)}")
+    log(f"{a.map} atlas: {len(panels)} panels of {base.width}x{base.height}, on {devices.describe(dev)}")
     data = compute_atlas(a.map, panels, sweeps, base, options, render, dev, a.tile, progress=not a.quiet, log=log)
     image, layout = render_atlas(data, render)
     written = write_atlas(prefix, data, png_bytes(image), layout)
