@@ -88,7 +88,7 @@ def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, t
     assert f"z={z}" in page.url and "map=flip" in page.url
 
     # the copied command: the installed dpwarp flipmap, the view's full-resolution pixels (--res W,H:
-    # the map's width and height in screen pixels at full resolution), the legend's scale, an --out named after the view
+    # the map's width and height in screen pixels), the legend's scale, an --out named after the view
     page.click("#copy")
     page.wait_for_function("document.getElementById('cmd').value.startsWith('dpwarp flipmap ')", timeout=60_000)
     words = page.input_value("#cmd").split()
@@ -99,7 +99,8 @@ def test_explorer_page_zooms_computes_and_animates(browser_page, explorer_url, t
     lg = page.evaluate("dpExplore.legend()")
     assert tuple(float(v) for v in opts["scale"].split(",")) == (lg["lo"], lg["hi"])
     assert opts["out"].startswith("view-flip-")
-    assert opts["out"].endswith(f"-z{z}") and "square" in page.inner_text("#cmd-note")
+    assert opts["out"].endswith(f"-z{z}")
+    assert f"the {w} × {h} full-resolution pixels of zoom {z}" in page.inner_text("#cmd-note")
 
     # click a start: the pendulum and its plots appear; the first start of its kernels says it built them
     from dpwarp.explore import compute
