@@ -134,12 +134,14 @@ def add_physics(p: argparse.ArgumentParser, default_model: str = "rod") -> None:
                    "hand-written kernels (they agree to rounding; see docs/systems.md)")
 
 
-def add_window(p: argparse.ArgumentParser, default_res: int = 1024) -> None:
+def add_window(p: argparse.ArgumentParser, default_res: int = 1024, res_help: str | None = None) -> None:
+    """``--res``, ``--center``, ``--span`` (``res_help``: the help of ``--res`` where a command takes
+    only N, e.g. the volume's cube)."""
     g = p.add_argument_group("window (radians; θ1 left→right, θ2 bottom→top; must stay inside (−π, π))")
     # kept as written: params_from_args reads it (parse_res), so a bad size is a ParamError naming --res
-    g.add_argument("--res", default=str(default_res), metavar="N or W,H",
-                   help="image size in pixels: N × N, or W,H: W wide (θ1, columns) by H high (θ2, rows) "
-                   "(default %(default)s)")
+    g.add_argument("--res", default=str(default_res), metavar="N" if res_help else "N or W,H",
+                   help=(res_help or "image size in pixels: N × N, or W,H: W wide (θ1, columns) by H high (θ2, "
+                         "rows)") + " (default %(default)s)")
     g.add_argument("--center", type=pair, default=(0.0, 0.0), metavar="C or C1,C2", help="window centre (θ1, θ2) in rad (default 0,0)")
     g.add_argument("--span", type=pair, default=(3.0, 3.0), metavar="S or S1,S2",
                    help="half-width of the window in rad: θ ∈ [C − S, C + S] (default 3, Wikipedia's [−3, 3])")

@@ -31,7 +31,7 @@ PROG = "dpwarp volume"
 def build_parser() -> CleanParser:
     p = CleanParser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1])
     add_physics(p, default_model="triple")
-    add_window(p, default_res=64)
+    add_window(p, default_res=64, res_help="starts per side: N × N per slice, N slices (one number: a cube)")
     add_integration(p, default_t_max=20.0)
     g = p.add_argument_group("volume")
     g.add_argument("--axis", type=int, default=None, metavar="I",
