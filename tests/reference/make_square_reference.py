@@ -10,6 +10,9 @@ existing runs stay valid), and the JSON sidecars.  Fields that differ between tw
 same command are taken out of the JSON before it is hashed (:data:`VOLATILE`: the time, the
 host, the rates, the versions) and the run's own folder is written ``OUT``.
 
+When a change is meant to alter these outputs (a new JSON field, another message), write the
+file again from the code before the change under test, then check the change against it.
+
 Each case of :data:`CASES` is (name, command, arguments); the command is ``flipmap`` or
 ``atlas``, run in-process with the CPU's one-lane kernels (``DPWARP_CPU_LANES=1``, as the
 default test suite sets it: the maps are the same bits for any lane count).
