@@ -30,9 +30,10 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--integrators", default="rk4")
     ap.add_argument("--pairs", default="dopri54,dop853", help="adaptive kernels (every observer) of these pairs ('' for none)")
+    ap.add_argument("--system-solvers", default="rk4,dopri54", help="the solvers of --systems' kernels")
     ap.add_argument("--systems", default="rod,point,triple,chain-4",
-                    help="systems whose spectrum, MEGNO, section (two links) and generated flip/FTLE/energy kernels "
-                    "are built too (rk4 and dopri54, float32 and float64; '' for none)")
+                    help="systems whose spectrum, MEGNO, section (two links) and generated flip/FTLE/twin/energy "
+                    "kernels are built too (with --system-solvers, float32 and float64; '' for none)")
     a = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -60,7 +61,7 @@ def main(argv=None):
                 k = make_map_kernels(model, SOLVERS[name], scalar, obs, "cuda", KernelOptions())
                 tag = f"adaptive {obs.name} {name} {scalar.__name__}"
                 jobs += [(tag + " advance", k.advance), (tag + " start", k.start), (tag + " clock_start", k.clock_start)]
-    jobs += _system_jobs(filter(None, a.systems.split(",")))
+    jobs += _system_jobs(filter(None, a.systems.split(",")), a.system_solvers.split(","))
     seen = set()
     failed = 0
     for tag, kernel in jobs:
@@ -78,7 +79,7 @@ def main(argv=None):
     return 1 if failed else 0
 
 
-def _system_jobs(names):
+def _system_jobs(names, solvers=("rk4", "dopri54")):
     """The kernels of the observers that carry more than one tangent vector or read a system's
     own structs: the Lyapunov spectrum, MEGNO, the Poincaré section (two links), and for the
     generated equations (``--system`` of more links, or a two-link system's ``generated``)
@@ -101,7 +102,7 @@ def _system_jobs(names):
                 observers += [FLIP, FTLE, TWIN_FTLE, HORIZON, FINAL, energy_observer(model)]
             if dim == 4 and not gen:
                 observers.append(SECTION)
-            for integ in ("rk4", "dopri54"):
+            for integ in solvers:
                 for scalar in (wp.float32, wp.float64):
                     for obs in observers:
                         k = make_map_kernels(model, SOLVERS[integ], scalar, obs, "cuda", KernelOptions())
