@@ -165,11 +165,6 @@ def integrate_adaptive(
     ``STEP_LIMIT``: the step fell below ``h_min``).  ``controller`` overrides the pair's
     default PI :class:`~dpwarp.kernels.embedded.StepController`.
     """
-    from .kernels.driver import make_map_kernels
-    from .kernels.options import KernelOptions, device_kind
-    from .kernels.sensitivity import FINAL, SensitivityParams
-    from .kernels.status import MapStatus, Status
-
     devices.init()
     adaptive = [k for k, v in SOLVERS.items() if v.adaptive]
     if not isinstance(integrator, str) or integrator not in adaptive:
@@ -183,14 +178,35 @@ def integrate_adaptive(
     if not _real(h_min) or not math.isfinite(h_min) or h_min < 0:
         raise _error("h_min", f"must be a finite number >= 0, got {h_min!r}")
     params = _params(model, constants, precision)
-    pair = SOLVERS[integrator]
     scalar = SCALARS[precision]
     ys = _states(y0, scalar, device, "y0")
+    steps, rejected, status = advance_adaptive(MODELS[model], params, ys, t, integrator, rtol, atol, device,
+                                               controller, h_min)
+    return ys.numpy().astype(np.float64), steps, rejected, status
+
+
+def advance_adaptive(model, params, ys, t: float, integrator: str, rtol: float, atol: float, device: str,
+                     controller=None, h_min: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Advance the states ``ys`` in place by time ``t`` (> 0, time units) with the adaptive pair
+    ``integrator`` at ``rtol`` / ``atol``: the maps' own driver (the final-state observer, one
+    pixel per thread, platform sin/cos, no refill) on a 1 × N tile whose states are ``ys``.
+
+    ``model``: a device model (:data:`~dpwarp.kernels.models.MODELS`' two-link kernels, or a
+    system's generated equations, :attr:`dpwarp.systems.System.generated`) and ``params`` its
+    ``Params`` struct; ``ys`` a Warp array (N,) of ``vector(model.dim, scalar)``: (θ1..θn,
+    ω1..ωn), rad and rad per time unit.  Each state starts its own clock at t = 0 (Hairer's
+    initial step), so a run cut into several calls restarts the step control at each cut.
+    Returns ``(accepted, rejected, status)``, (N,) int32 each (status as
+    :func:`integrate_adaptive`'s)."""
+    from .kernels.driver import make_map_kernels
+    from .kernels.options import REFERENCE, device_kind
+    from .kernels.sensitivity import FINAL, SensitivityParams
+    from .kernels.status import MapStatus, Status
+
+    pair = SOLVERS[integrator]
+    scalar = ys.dtype._wp_scalar_type_
     n = ys.shape[0]
-    # the maps' own driver (final-state observer, one pixel per thread, platform sin/cos) on a
-    # 1 × n tile whose states are written here
-    k = make_map_kernels(MODELS[model], pair, scalar, FINAL, device_kind(device),
-                         KernelOptions(trig="native", layout="rows", lanes=1, refill=False))
+    k = make_map_kernels(model, pair, scalar, FINAL, device_kind(device), REFERENCE)
     ts = k.TileState()
     shape = (1, n)
     ts.z = ys.reshape(shape)
@@ -211,7 +227,7 @@ def integrate_adaptive(
     wp.launch(k.advance, dim=n, inputs=[sa, ts, SensitivityParams()], device=device)
     st = ts.status.numpy()[0]
     st = np.where(st == MapStatus.DONE, int(Status.NO_FLIP), st).astype(np.int32)
-    return ys.numpy().astype(np.float64), ts.steps.numpy()[0], ts.rejected.numpy()[0], st
+    return ts.steps.numpy()[0], ts.rejected.numpy()[0], st
 
 
 def _check_names(model: str, integrator: str = "rk4", precision: str = "float64") -> None:
