@@ -15,9 +15,11 @@ import pytest
 
 pytest.importorskip("aiohttp")
 
+from dpwarp.explore import compute  # noqa: E402
 from dpwarp.explore.server import Explorer, ServerThread  # noqa: E402
 from dpwarp.explore.view import Limits, fit_view, parse_layer, pixel_center  # noqa: E402
 from dpwarp.kernels.solvers import SOLVERS  # noqa: E402
+from dpwarp.kernels.status import Status  # noqa: E402
 from dpwarp.render import flip_bands_image  # noqa: E402
 from dpwarp.systems import SYSTEMS  # noqa: E402
 
@@ -106,7 +108,6 @@ def test_fit_view_of_one_value_and_of_a_linear_kind():
     (f"api/scale?{FAST}&integrator=dop853&rtol=1e-30", "rtol", "unreachable"),
     (f"api/scale?{FAST}&map=trust&trust_ref=fp64", "trust_ref", "float32"),
     (f"api/scale?{FAST}&map=ftle&renorm=0", "renorm", "between 1 and"),
-    (f"api/trajectory?{FAST}&model=triple&integrator=dop853&theta1=1&theta2=1", "integrator", "constant-step"),
 ])
 def test_refusals_name_their_key(server, path, key, words):
     status, body = get(server, path)
@@ -135,6 +136,81 @@ def test_a_triple_pendulums_click_is_its_chain_of_three_arms(server):
                     rtol=1e-11, atol=1e-12).y[:, -1]
     np.testing.assert_allclose(d["a"][-1], ref, rtol=0, atol=1e-6)
     assert max(d["energy_error"][0]) < 1e-6
+
+
+def _scipy_flip_time(f, y0, n, t_max):
+    """First time any |θ_i| reaches π by SciPy's DOP853 event location (rtol = atol = 1e-12), or None."""
+    import math
+
+    from scipy.integrate import solve_ivp
+
+    events = []
+    for i in range(n):
+        for sign in (1.0, -1.0):
+            ev = (lambda i, sign: lambda t, s: s[i] - sign * math.pi)(i, sign)
+            ev.terminal = True
+            events.append(ev)
+    sol = solve_ivp(f, (0.0, t_max), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=events)
+    times = [e[0] for e in sol.t_events if len(e)]
+    return min(times) if times else None
+
+
+@pytest.mark.parametrize("model, fixed, integrator", [
+    ("triple", "0.3", "dopri54"),
+    pytest.param("triple", "0.3", "dop853", marks=pytest.mark.slow),
+    pytest.param("chain-4", "2.0,1.5", "dop853", marks=pytest.mark.slow),
+    pytest.param("chain-5", "2.0,1.5,-1.0", "dopri54", marks=pytest.mark.slow),
+])
+def test_an_adaptive_click_of_more_links_follows_scipy_and_flips_at_the_maps_value(server, model, fixed, integrator):
+    """A clicked start of a system of n ≥ 3 links with an adaptive pair at rtol 1e-10 (atol
+    1e-12), on the plane (θ1, θ3): every sample of its states against SciPy's DOP853 (rtol =
+    atol = 1e-12) on the independent LagrangesMethod equations within 1e-8 (measured for the
+    triple with dopri54 over its 4 time units, restarted at each of its 400 samples: 3e-11, the
+    tolerance times the steps times the chaos' growth), its flip time the map's value of the
+    pixel whose centre it is (the same kernels at the same start: equal), and SciPy's event
+    location within 1e-8 (measured 8e-11); the horizon of its twin (δ0 = 1e-4, tol 1e-3) where the
+    sampled twins' separation first passes the tolerance."""
+    from physics_reference import lagranges_rhs
+
+    query = {"model": model, "plane": "1,3", "fixed": fixed, "t_max": "4", "dt": "0.01", "integrator": integrator,
+             "rtol": "1e-10", "delta0": "1e-4", "tol": "1e-3"}
+    q = "&".join(f"{k}={v}" for k, v in query.items())
+    z, x, y = 1, 1, 0
+    layer = parse_layer(query, Limits(tile_px=TILE))
+    # the variant's kernels built here first: a new one compiles for minutes on a busy CPU, past a request's timeout
+    for kind in ("flip", "horizon"):
+        compute.ensure_compiled(kind, layer.params, layer.options, "cpu")
+    compute.trajectory(layer.params, layer.options, 1.0, 1.0, layer.params.h, 1, "cpu")
+    assert get(server, f"tile/{z}/{x}/{y}.png?{q}&res={TILE}")[0] == 200
+    d = server.explorer.scheduler.cache.get(("tile", layer.compute_key(), z, x, y, TILE))
+    assert d is not None and d.done
+    flipped = np.where(d.status == int(Status.FLIPPED), d.values, np.inf)
+    r, c = np.unravel_index(np.argmin(flipped), flipped.shape)
+    assert np.isfinite(flipped[r, c]), "the tile has a start that flips by t_max"
+    t1, t2 = (float(v) for v in pixel_center(layer.tile_params(z, x, y, TILE), r, c))
+    status, body = get(server, f"api/trajectory?{q}&theta1={t1!r}&theta2={t2!r}")
+    assert status == 200, body
+    tr = json.loads(body)
+    params = layer.params
+    n = params.system.n
+    assert len(tr["a"][0]) == 2 * n and tr["axes"] == [0, 2] and len(tr["t"]) > 100
+    assert tr["a"][0][0] == t1 and tr["a"][0][2] == t2
+    assert tr["flip_time"][0] == d.values[r, c]
+    f = lagranges_rhs(n, params.system_values())
+    from scipy.integrate import solve_ivp
+
+    ref = solve_ivp(f, (0.0, tr["t"][-1]), np.array(tr["a"][0]), method="DOP853", rtol=1e-12, atol=1e-12,
+                    t_eval=tr["t"]).y.T
+    np.testing.assert_allclose(np.array(tr["a"]), ref, rtol=0, atol=1e-8)
+    assert tr["flip_time"][0] == pytest.approx(_scipy_flip_time(f, np.array(tr["a"][0]), n, params.t_max), abs=1e-8)
+    assert max(tr["energy_error"][0]) < 1e-8
+    # the horizon (the twin's own adaptive run, the twin state's step clock) where the sampled twins part
+    t, sep = np.array(tr["t"]), np.array(tr["separation"])
+    if tr["horizon"] is None:  # (the chains' starts here: their twins stay within 6e-4)
+        assert model != "triple" and sep.max() <= tr["tol"]
+    else:
+        assert 0 < tr["horizon"] < params.t_max
+        assert (sep[t < tr["horizon"]] <= tr["tol"]).all() and sep[t > tr["horizon"]][0] > tr["tol"]
 
 
 def test_bands_tiles_and_legend_are_flipmaps_bands(server):

@@ -51,7 +51,7 @@ from ..params import PRECISIONS, ParamError, RunParams
 from ..progress import Progress
 from ..render import COLORMAPS, colormap_lut, flip_bands_image
 from ..tilestore import StoreError, TileStore, key_hash
-from ..trajectory import energies, integrate, integrate_adaptive
+from ..trajectory import advance_adaptive, energies, integrate, integrate_adaptive
 from ..animate import arm_lengths
 from ..map_jobs import device_model
 from ..kernels.ensemble import make_advance_kernel, make_energy_kernel
@@ -297,8 +297,8 @@ def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t
     (an adaptive solver: at ``params.rtol`` / ``atol``, restarted at each sample).
 
     A system of n ≠ 2 links (or the generated equations): the start is on the map's plane (the
-    other angles at ``params.fixed``), integrated by its generated equations with a
-    constant-step solver.
+    other angles at ``params.fixed``), integrated by its generated equations with any solver
+    (an adaptive one as above).
 
     Returns JSON-able lists sampled ``frames`` + 1 times: ``t`` (time units), ``a``/``b``
     states (θ1..θn, ω1..ωn) of the start and the twin (rad, rad per time unit; continuous
@@ -316,8 +316,11 @@ def trajectory(params: RunParams, options: MapOptions, th1: float, th2: float, t
 def _chain_states(params: RunParams, options: MapOptions, th1: float, th2: float, t_end: float, frames: int,
                   device: str):
     """``(t, states (frames+1, 2, 2n), energy error (frames+1, 2))`` of a start on the plane of a
-    system of n ≠ 2 links and its twin, by its generated equations and the constant-step
-    solver's own step (:mod:`dpwarp.kernels.ensemble`, the tests' advance kernels)."""
+    system of n ≠ 2 links and its twin, by its generated equations: a constant-step solver's own
+    step (:mod:`dpwarp.kernels.ensemble`, the tests' advance kernels), or an adaptive pair on the
+    maps' driver (:func:`dpwarp.trajectory.advance_adaptive`) at ``params.rtol`` / ``atol``,
+    restarted at each sample as the two-link click is.  The samples are every ``k`` steps of
+    ``params.h`` (time units) in both cases, so the animation's frames are at the same times."""
     model = device_model(params)
     n = params.system.n
     i1, i2 = (a - 1 for a in params.plane)
@@ -328,14 +331,18 @@ def _chain_states(params: RunParams, options: MapOptions, th1: float, th2: float
     vec = wp.types.vector(2 * n, scalar)
     ys = wp.array(y.astype(np.float64 if scalar is wp.float64 else np.float32), dtype=vec, device=device)
     p = model.params_struct(params.system_values())
-    advance = make_advance_kernel(model, SOLVERS[params.integrator], scalar)
+    adaptive = params.solver.adaptive
+    advance = None if adaptive else make_advance_kernel(model, SOLVERS[params.integrator], scalar)
     h = params.h
     n_total = max(1, min(params.n_steps, math.ceil(t_end / h - 1e-9)))
     k = max(1, math.ceil(n_total / frames))
     states, t, done = [y], [0.0], 0
     while done < n_total:
         m = min(k, n_total - done)
-        wp.launch(advance, dim=2, inputs=[p, scalar(h), m, ys], device=device)
+        if adaptive:
+            advance_adaptive(model, p, ys, m * h, params.integrator, params.rtol, params.atol, device)
+        else:
+            wp.launch(advance, dim=2, inputs=[p, scalar(h), m, ys], device=device)
         done += m
         states.append(ys.numpy().astype(np.float64))
         t.append(done * h)

@@ -391,10 +391,6 @@ class Explorer:
     async def trajectory(self, request):
         layer = self._layer(request, LAYER_KEYS + ("theta1", "theta2", "lo", "hi", "z"))
         t1, t2 = self._theta(request)
-        if (not layer.params.two_link or layer.params.generated) and layer.params.solver.adaptive:
-            raise ParamError("integrator", f"the animated pendulum of {layer.params.model} ({layer.params.system.n} "
-                             "links, generated equations) takes a constant-step solver (rk4, gauss4, dopri5); "
-                             "its map is shown")
         t_end = min(layer.params.t_max, self.limits.traj_t_max)
         frames = self.limits.traj_frames
         p = layer.params
