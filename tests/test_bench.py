@@ -101,6 +101,10 @@ def test_quick_explore_suite_times_the_page_and_flipmap_on_the_same_pixels(tmp_p
     assert row["same_pixels"] is True and row["view_px"] == 64 and row["tile_px"] == 32
     assert row["explorer_median_s"] > 0 and row["flipmap_median_s"] > 0 and math.isfinite(row["explorer_over_flipmap"])
     assert row["repeats"][0]["requests"] >= 8  # every tile's coarse and full pass at least
+    rep0 = row["repeats"][0]
+    # CPU seconds: the workers' jobs are part of the process's time during the view; flipmap used some
+    assert 0 < rep0["worker_cpu_s"] <= rep0["explorer_cpu_s"] * 1.01 and rep0["flipmap_cpu_s"] > 0
+    assert row["explorer_cpu_over_flipmap"] > 0
     assert "explore cpu" in r.stdout
 
 

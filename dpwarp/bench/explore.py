@@ -9,6 +9,13 @@ each repeat (cold caches), times the view until every full tile is final, and ti
 :func:`dpwarp.maps.compute_map` of the same window and resolution with flipmap's defaults
 (``symmetry``: the top half integrated, mirrored) in alternation with it, and checks that the
 explorer's final tiles are that map's pixels bit for bit.
+
+Beside the wall-clock times each repeat records CPU seconds: the process's during the view
+(``explorer_cpu_s``: the workers, the server's event loop and the page's client, all in this
+process), the workers' in their jobs (``worker_cpu_s``, thread CPU time) and the process's
+during ``compute_map`` (``flipmap_cpu_s``).  On a machine shared with other jobs the wall-clock
+ratio moves with the others' load from one run to the next; the CPU ratio says whether the
+explorer did more work for the same pixels or got less of the cores.
 """
 
 from __future__ import annotations
@@ -96,24 +103,32 @@ def measure(device: str, view: int, tile_px: int, t_max: float, repeats: int, lo
             cfg = json.loads(urllib.request.urlopen(st.url + "api/config", timeout=600).read())
             sc = json.loads(urllib.request.urlopen(st.url + "api/scale?" + query, timeout=600).read())
             tq = query + f"&lo={sc['lo']!r}&hi={sc['hi']!r}"
+            busy0, cpu0, c0 = ex.scheduler.busy_s, ex.scheduler.busy_cpu_s, time.process_time()
             r = page_view(st.url, z, range(n), range(n), tq, limits.coarse_res, tile_px, t_max, cfg["slice_fractions"])
-            r["worker_busy_s"] = ex.scheduler.busy_s
+            r["explorer_cpu_s"] = time.process_time() - c0
+            r["worker_busy_s"] = ex.scheduler.busy_s - busy0
+            r["worker_cpu_s"] = ex.scheduler.busy_cpu_s - cpu0
             r["jobs"] = dict(ex.scheduler.counts)
             ck = layer.compute_key()
             tiles = {(x, y): ex.scheduler.cache.get(("tile", ck, z, x, y, tile_px)) for y in range(n) for x in range(n)}
         finally:
             st.stop()
         explorer_s.append(r["view_s"])
-        t = time.perf_counter()
+        t, c0 = time.perf_counter(), time.process_time()
         m = compute_map("flip", whole, layer.options, device=device, symmetry=True)
         flipmap_s.append(time.perf_counter() - t)
+        r["flipmap_cpu_s"] = time.process_time() - c0
         for (x, y), d in tiles.items():
             part = m.values[y * tile_px:(y + 1) * tile_px, x * tile_px:(x + 1) * tile_px]
             same = same and d is not None and d.done and part.tobytes() == d.values.tobytes()
         rows.append(dict(r, flipmap_s=flipmap_s[-1]))
         log(f"explore {device} repeat {k + 1}: whole plane {view}² in the explorer {r['view_s']:.1f} s "
-            f"({r['requests']} requests, {r['partial']} partial, workers busy {r['worker_busy_s']:.1f} s), compute_map (flipmap, mirrored) {flipmap_s[-1]:.1f} s")
+            f"({r['requests']} requests, {r['partial']} partial, workers busy {r['worker_busy_s']:.1f} s, "
+            f"CPU {r['explorer_cpu_s']:.1f} s of which the workers' jobs {r['worker_cpu_s']:.1f} s), "
+            f"compute_map (flipmap, mirrored) {flipmap_s[-1]:.1f} s (CPU {r['flipmap_cpu_s']:.1f} s)")
     ratio = float(np.median(explorer_s) / np.median(flipmap_s))
+    cpu_ratio = float(sum(r["explorer_cpu_s"] for r in rows) / max(1e-9, sum(r["flipmap_cpu_s"] for r in rows)))
     return {"view_px": view, "tile_px": tile_px, "zoom": z, "t_max": t_max, "map": "flip", "repeats": rows,
             "explorer_median_s": float(np.median(explorer_s)), "flipmap_median_s": float(np.median(flipmap_s)),
-            "explorer_over_flipmap": ratio, "same_pixels": bool(same), "slice_seconds": limits.slice_seconds}
+            "explorer_over_flipmap": ratio, "explorer_cpu_over_flipmap": cpu_ratio, "same_pixels": bool(same),
+            "slice_seconds": limits.slice_seconds}

@@ -763,8 +763,8 @@ class Bench:
         rec.update(device=device, device_name=devices.describe(device))
         self.explore.append(rec)
         log(f"explore {device} whole plane {rec['view_px']}² t_max {rec['t_max']:g}: explorer {rec['explorer_median_s']:.1f} s, "
-            f"flipmap {rec['flipmap_median_s']:.1f} s (explorer/flipmap {rec['explorer_over_flipmap']:.2f}), "
-            f"same pixels: {rec['same_pixels']}")
+            f"flipmap {rec['flipmap_median_s']:.1f} s (explorer/flipmap {rec['explorer_over_flipmap']:.2f}, "
+            f"CPU {rec['explorer_cpu_over_flipmap']:.2f}), same pixels: {rec['same_pixels']}")
 
     def report(self, command: list[str]) -> dict:
         versions = {"dpwarp": __version__, "warp": wp.config.version, "numpy": np.__version__, "python": platform.python_version()}
@@ -857,7 +857,8 @@ def table(rep: dict) -> str:
     for e in rep.get("explore", []):
         lines.append(f"explore {e['device']:7s} whole plane {e['view_px']}² ({e['tile_px']}² tiles) flip map t_max {e['t_max']:g}: "
                      f"explorer {e['explorer_median_s']:.1f} s to every tile final, flipmap {e['flipmap_median_s']:.1f} s "
-                     f"(explorer/flipmap {e['explorer_over_flipmap']:.2f}), same pixels {e['same_pixels']}")
+                     f"(explorer/flipmap {e['explorer_over_flipmap']:.2f}, CPU "
+                     f"{e['explorer_cpu_over_flipmap']:.2f}), same pixels {e['same_pixels']}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

@@ -106,6 +106,7 @@ class TileScheduler:
         self.counts = collections.Counter()  # computed, cancelled, dropped, failed, cache_hits, shared
         self.running = 0
         self.busy_s = 0.0  # seconds the workers spent in jobs, all together
+        self.busy_cpu_s = 0.0  # CPU seconds of the worker threads in jobs, all together (below busy_s when descheduled)
         self._threads = [threading.Thread(target=self._work, args=(d,), name=f"explore-{d}-{k}", daemon=True)
                          for d in devices for k in range(workers or default_workers(d))]
         for t in self._threads:
@@ -192,7 +193,7 @@ class TileScheduler:
                 continue
             with self._lock:
                 self.running += 1
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 result, error = job.fn(device, job.cancel), None
             except BaseException as e:  # noqa: BLE001 - handed to the waiting requests
@@ -200,6 +201,7 @@ class TileScheduler:
             with self._lock:
                 self.running -= 1
                 self.busy_s += time.perf_counter() - t0
+                self.busy_cpu_s += time.thread_time() - c0
                 job.done = True
                 if self._jobs.get(job.key) is job:
                     del self._jobs[job.key]
