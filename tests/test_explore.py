@@ -577,3 +577,35 @@ def test_vendored_viewer_is_present_with_its_licence():
     assert "http://" not in html and "https://" not in html  # works offline: nothing from a CDN
     # just inside (−π, π), and a number of few bits: pixel edges and centres of every zoom are exact doubles
     assert math.isclose(WORLD_HALF, math.pi, abs_tol=1e-3) and WORLD_HALF < math.pi and (WORLD_HALF * 64).is_integer()
+
+
+
+def test_band_jobs_of_a_finished_pass_are_served_from_it_not_integrated_again():
+    """Work for a pass that another request finished meanwhile (a slice queued ahead, the point
+    mirror's request in flight) runs after the pass's band states are gone: it is served from the
+    finished pass — no band state created, no step integrated — where it used to start the bands
+    again from t = 0 and integrate them all over (measured on the 512² whole plane at t_max 100:
+    4 to 13 of its 16 bands again, 12-85 % more pendulum-steps than flipmap's map)."""
+    ex = Explorer(Limits(tile_px=16), device="cpu", workers=1)
+    ex.bands = 2
+    st = ServerThread(ex)
+    try:
+        q = "t_max=5&res=128&lo=0.5&hi=5"
+        status, body, headers = get(st, f"tile/2/3/0.png?{q}")
+        assert status == 200 and headers["X-Tile-Done"] == "1"
+        layer = parse_layer({"t_max": "5"}, Limits(tile_px=16))
+        params = layer.tile_params(2, 3, 0, 128)
+        final = ex.scheduler.cache.get(("final", layer.compute_key(), 2, 3, 0, 128))
+        created = ex.states.counts["created"]
+        # the band jobs of that pass once more, as a request that raced its end would run them
+        fut = asyncio.run_coroutine_threadsafe(ex._advance(layer, layer.compute_key(), 2, 3, 0, params, 5.0), st._loop)
+        d = fut.result(timeout=120)
+        assert ex.states.counts["created"] == created and d.steps_now == 0 and d.done
+        assert d.steps == final.steps and np.array_equal(d.values, final.values, equal_nan=True)
+        assert np.array_equal(d.status, final.status)
+        # and its rows as a finished band
+        band = compute.bands(128, 2)[1]
+        snap = compute.band_of_final(final, band, params.n_steps)
+        assert snap.finished and snap.steps_now == 0 and np.array_equal(snap.status, final.status[64:])
+    finally:
+        st.stop()

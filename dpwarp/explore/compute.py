@@ -59,6 +59,7 @@ from ..kernels.ensemble import make_advance_kernel, make_energy_kernel
 __all__ = [
     "COLORMAPS", "DeviceError", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
     "ParamError", "RunParams", "PassData", "TileCancelled", "TileData", "TileRun", "TileTimeout", "assemble", "bands",
+    "band_of_final",
     "blank_png", "catalogue", "check", "compute_tile", "load_final", "mirror_partner", "partial_mode", "pass_png",
     "save_final",
     "ensure_compiled", "legend", "scale_from_overview", "resolve_devices", "tile_png", "trajectory",
@@ -646,6 +647,14 @@ def bands(res: int, n: int, min_pixels: int = MIN_BAND_PIXELS) -> list[Tile]:
     n = max(1, min(n, res, res * res // max(1, min_pixels)))
     edges = [round(k * res / n) for k in range(n + 1)]
     return [Tile(k, edges[k], 0, edges[k + 1] - edges[k], res) for k in range(n)]
+
+
+def band_of_final(final: "PassData", band: Tile, n_total: int) -> BandSnapshot:
+    """The rows of ``band`` in a finished pass ``final`` as a finished :class:`BandSnapshot`
+    (nothing computed: ``pendulum_steps``, ``steps_now`` and ``seconds_now`` 0)."""
+    rs, cs = band.slices
+    return BandSnapshot(band, final.values[rs, cs], final.status[rs, cs], n_total, n_total, True, 0, 0, 0.0,
+                        final.partial, final.device, n_total)
 
 
 @dataclasses.dataclass

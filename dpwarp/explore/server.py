@@ -220,6 +220,7 @@ class Explorer:
         limit = self.limits.slice_seconds
         times = self._slice_times(t_max)
         kind, options = layer.kind, layer.options
+        fkey = ("final", ck, z, x, y, res)
 
         def priority(tt):  # lower first: coarse passes before full ones, earlier slices first
             return res + 0.5 * tt / t_max
@@ -228,6 +229,10 @@ class Explorer:
             skey = ("state", ck, z, x, y, res, band.index)
 
             def fn(device, cancel):
+                final = self.scheduler.cache.get(fkey)
+                if final is not None:  # finished by another request (work ahead, the mirror tile's): its rows
+                    return compute.band_of_final(final, band, params.n_steps)
+
                 def create():
                     return compute.TileRun(kind, params, options, band, device)
 
@@ -274,9 +279,18 @@ class Explorer:
         ahead_keys = self._ahead.get(pkey)
         if ahead_keys:  # forget those that have run or been taken up by this request
             ahead_keys.difference_update([k for k in ahead_keys if k[-1] <= t])
+        final = self.scheduler.cache.get(fkey)
+        if final is not None:  # finished meanwhile by another request: that pass
+            return dataclasses.replace(final, steps_now=sum(p.steps_now for p in parts),
+                                       seconds_now=max(p.seconds_now for p in parts))
         d = compute.assemble(list(parts), params, parts[0].device)
-        if d.done:  # the tile is final (kept by the caller): its bands' states are no longer needed
-            self._ahead.pop(pkey, None)
+        if d.done:
+            # the tile is final: kept before its bands' states go, so that a request or a job queued ahead
+            # that comes later is served from it (a band started again would integrate it all again);
+            # the work still queued ahead for it is dropped
+            self.scheduler.cache.put(fkey, d)
+            for k in self._ahead.pop(pkey, ()):
+                self.scheduler.cancel_unwaited(k)
             loop = asyncio.get_running_loop()
             for b in tile_bands:
                 await loop.run_in_executor(None, self.states.discard, ("state", ck, z, x, y, res, b.index))
