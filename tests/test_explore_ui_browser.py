@@ -327,9 +327,9 @@ def test_controls_reach_the_server_and_an_error_says_what_is_still_shown(st, bro
     # the trust map's options are offered; one that does not fit is refused in one line, naming what is shown
     page.select_option("select[name=map]", "trust")
     page.wait_for_function("dpExplore.legend() && dpExplore.legend().map === 'trust'", timeout=60_000)
-    for name in ("trust_on", "trust_ref", "trust_tol"):
+    for name in ("trust_on", "trust_ref", "trust_tol", "renorm"):  # (and the options of the value maps it judges)
         assert page.is_visible(f"[name={name}]")
-    assert page.is_hidden("[name=renorm]")
+    assert page.is_hidden("[name=energy_scale]")
     page.select_option("select[name=trust_ref]", "fp64")
     page.wait_for_function("document.getElementById('message').textContent.startsWith('trust_ref:')", timeout=30_000)
     msg = page.inner_text("#message")
