@@ -284,6 +284,47 @@ def run_workers(threads, stop: threading.Event, cleanup: Callable[[], None] = la
         raise
 
 
+def run_jobs(items, devices: list[str], make_job: Callable, on_done: Callable, *, workers: int | None = None,
+             launch_seconds: float = 0.25, max_chunk: int = 1 << 20, on_launch: Callable[[int], None] = lambda n: None,
+             cleanup: Callable[[], None] = lambda: None, name: str = "dpwarp") -> None:
+    """Run one tile job per item of ``items`` on ``devices``: worker threads (``workers`` a
+    device, default :func:`workers_per_device`) each take the next item when free, so faster
+    devices do more; ``make_job(item, device)`` builds its job, :func:`run_tile` drives it to
+    the end (``on_launch(steps)`` after each launch) and ``on_done(item, job, result, device)``
+    is called in the worker thread.  The first error in a worker, or Ctrl-C here, stops every
+    worker after its launch (``cleanup`` then) and is re-raised in the caller's thread."""
+    todo: queue.Queue = queue.Queue()
+    for it in items:
+        todo.put(it)
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def worker(dev: str):
+        chunk = [16]  # the launch length, kept from one job to the next
+        try:
+            with wp.ScopedDevice(dev):
+                while not stop.is_set():
+                    try:
+                        it = todo.get_nowait()
+                    except queue.Empty:
+                        return
+                    job = make_job(it, dev)
+                    r = run_tile(job, chunk, launch_seconds, max_chunk, on_launch, stop)
+                    on_done(it, job, r, dev)
+                    del job
+        except _Cancelled:
+            return
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            errors.append(e)
+            stop.set()
+
+    threads = [threading.Thread(target=worker, args=(d,), name=f"{name}-{d}-{k}", daemon=True)
+               for d in devices for k in range(workers or workers_per_device(d))]
+    run_workers(threads, stop, cleanup)
+    if errors:
+        raise errors[0]
+
+
 def run_map(
     params: RunParams,
     job_factory: JobFactory,
@@ -351,12 +392,6 @@ def run_map(
     bar = progress if isinstance(progress, Progress) else Progress(len(pending) * n_total, description,
                                                                     enabled=bool(progress), tiles=len(pending))
 
-    todo: queue.Queue[Tile] = queue.Queue()
-    for t in pending:
-        todo.put(t)
-    stop = threading.Event()
-    errors: list[BaseException] = []
-
     # compile and load every kernel once, before threads race to do it
     if pending:
         loud = progress.enabled if isinstance(progress, Progress) else bool(progress)
@@ -365,38 +400,15 @@ def run_map(
             for d in devs:
                 warm_up(job_factory, params, d)
 
-    def worker(dev: str):
-        chunk = [16]
-        try:
-            with wp.ScopedDevice(dev):
-                while not stop.is_set():
-                    try:
-                        t = todo.get_nowait()
-                    except queue.Empty:
-                        return
-                    job = job_factory(params, t, dev)
-                    r = run_tile(job, chunk, launch_seconds, max_chunk, bar.update, stop)
-                    del job
-                    sink.add(t, r, dev)
-                    bar.tile_done(r.steps)
-        except _Cancelled:
-            return
-        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
-            errors.append(e)
-            stop.set()
+    def done(t: Tile, job, r: TileResult, dev: str) -> None:
+        sink.add(t, r, dev)
+        bar.tile_done(r.steps)
 
-    per = workers or None
-    threads = [
-        threading.Thread(target=worker, args=(d,), name=f"dpwarp-{d}-{k}", daemon=True)
-        for d in devs
-        for k in range(per or workers_per_device(d))
-    ] if pending else []
     t0 = time.perf_counter()
-    run_workers(threads, stop, bar.close)
+    run_jobs(pending, devs, lambda t, dev: job_factory(params, t, dev), done, workers=workers,
+             launch_seconds=launch_seconds, max_chunk=max_chunk, on_launch=bar.update, cleanup=bar.close)
     elapsed = time.perf_counter() - t0
     bar.close()
-    if errors:
-        raise errors[0]
     kind, options = result_labels(description, job_factory, kind, options)
     return sink.result(elapsed, devs, kind, options)
 

@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-import queue
 import threading
 import time
 from typing import Callable
@@ -48,7 +47,7 @@ import numpy as np
 import warp as wp
 
 from . import devices as devmod
-from .engine import compile_notice, run_tile, run_workers, workers_per_device
+from .engine import compile_notice, run_jobs, workers_per_device
 from .grid import Tile
 from .kernels.models import MODELS
 from .kernels.section import SECTION, SECTION_VALUES, SectionParams
@@ -333,37 +332,14 @@ def _run_jobs(make_job: Callable, batches: list[slice], devs: list[str], on_done
               launch_seconds: float = 0.25) -> None:
     """Run one job per batch on ``devs`` (worker threads per device as the engine's), calling
     ``on_done(batch, job)`` in the worker thread when a job has finished."""
-    todo: queue.Queue = queue.Queue()
-    for b in batches:
-        todo.put(b)
-    stop = threading.Event()
-    errors: list[BaseException] = []
     lock = threading.Lock()
 
-    def worker(dev: str):
-        chunk = [16]
-        try:
-            with wp.ScopedDevice(dev):
-                while not stop.is_set():
-                    try:
-                        b = todo.get_nowait()
-                    except queue.Empty:
-                        return
-                    job = make_job(b, dev)
-                    run_tile(job, chunk, launch_seconds, 1 << 20, bar.update, stop)
-                    with lock:
-                        on_done(b, job)
-                    bar.tile_done(int(job.state.steps.numpy().astype(np.int64).sum()))
-        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
-            if type(e).__name__ != "_Cancelled":
-                errors.append(e)
-            stop.set()
+    def done(b, job, r, dev):
+        with lock:
+            on_done(b, job)
+        bar.tile_done(int(job.state.steps.numpy().astype(np.int64).sum()))
 
-    threads = [threading.Thread(target=worker, args=(d,), daemon=True, name=f"dpwarp-section-{d}-{k}")
-               for d in devs for k in range(workers_per_device(d))]
-    run_workers(threads, stop)
-    if errors:
-        raise errors[0]
+    run_jobs(batches, devs, make_job, done, launch_seconds=launch_seconds, on_launch=bar.update, name="dpwarp-section")
 
 
 def default_batch(n: int, device: str, crossings: int, keep: bool) -> int:

@@ -34,7 +34,6 @@ import contextlib
 import dataclasses
 import math
 import os
-import queue
 import threading
 import time
 from pathlib import Path
@@ -44,7 +43,7 @@ import numpy as np
 import warp as wp
 
 from . import figure
-from .engine import _Cancelled, compile_notice, default_tile_size, run_map, run_tile, run_workers, warm_up
+from .engine import compile_notice, default_tile_size, run_jobs, run_map, warm_up
 from .grid import Tile
 from .kernels.options import KernelOptions
 from .kinds import mirror_refusal as kind_mirror_refusal
@@ -188,39 +187,13 @@ def run_slabs(slabs: list[list[RunParams]], devices: list[str], on_slab: Callabl
     """Integrate each slab (a list of slices' :class:`RunParams`) as one :class:`FlipSlab`,
     the slabs dealt to one worker thread per device (the next slab to whichever is free);
     ``on_slab(index, results, device)`` in the worker after each.  Returns the seconds taken."""
-    todo: queue.Queue[int] = queue.Queue()
-    for i in range(len(slabs)):
-        todo.put(i)
-    stop = threading.Event()
-    errors: list[BaseException] = []
     with compile_notice(log):
         for d in devices:
             warm_up(FlipTile, slabs[0][0], d)
-
-    def worker(dev: str):
-        chunk = [16]
-        try:
-            with wp.ScopedDevice(dev):
-                while not stop.is_set():
-                    try:
-                        i = todo.get_nowait()
-                    except queue.Empty:
-                        return
-                    job = FlipSlab(slabs[i], dev)
-                    run_tile(job, chunk, launch_seconds, 1 << 20, lambda n: None, stop)
-                    on_slab(i, job.slice_results(), dev)
-                    del job
-        except _Cancelled:
-            return
-        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
-            errors.append(e)
-            stop.set()
-
-    threads = [threading.Thread(target=worker, args=(d,), name=f"dpwarp-slab-{d}", daemon=True) for d in devices]
     t0 = time.perf_counter()
-    run_workers(threads, stop)
-    if errors:
-        raise errors[0]
+    run_jobs(range(len(slabs)), devices, lambda i, dev: FlipSlab(slabs[i], dev),
+             lambda i, job, r, dev: on_slab(i, job.slice_results(), dev), workers=1,
+             launch_seconds=launch_seconds, name="dpwarp-slab")
     return time.perf_counter() - t0
 
 
