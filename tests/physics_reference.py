@@ -123,3 +123,22 @@ def lagranges_rhs(n, values):
         return np.concatenate([s[n:], a])
 
     return f
+
+
+def scipy_flip_time(f, y0, n, t_max):
+    """First time any of the ``n`` angles ``y[0:n]`` reaches ±π (radians) along ``dy/dt =
+    f(t, y)`` from ``y0``, by SciPy's DOP853 event location (rtol = atol = 1e-12), or None
+    when none does by ``t_max`` (time units)."""
+    import math
+
+    from scipy.integrate import solve_ivp
+
+    events = []
+    for i in range(n):
+        for sign in (1.0, -1.0):
+            ev = (lambda i, sign: lambda t, s: s[i] - sign * math.pi)(i, sign)
+            ev.terminal = True
+            events.append(ev)
+    sol = solve_ivp(f, (0.0, t_max), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=events)
+    times = [e[0] for e in sol.t_events if len(e)]
+    return min(times) if times else None

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from physics_reference import lagranges_rhs
+from physics_reference import lagranges_rhs, scipy_flip_time
 
 from dpwarp.flipmap import compute_flip_map
 from dpwarp.kernels.status import MapStatus, Status
@@ -24,19 +24,6 @@ from dpwarp.params import ParamError, RunParams
 
 scipy_integrate = pytest.importorskip("scipy.integrate")
 sp = pytest.importorskip("sympy")
-
-
-def scipy_flip_time(f, y0, n, t_max):
-    """First time any |θ_i| reaches π (DOP853, event location), or None."""
-    events = []
-    for i in range(n):
-        for sign in (1.0, -1.0):
-            ev = (lambda i, sign: lambda t, s: s[i] - sign * math.pi)(i, sign)
-            ev.terminal = True
-            events.append(ev)
-    sol = scipy_integrate.solve_ivp(f, (0.0, t_max), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=events)
-    times = [e[0] for e in sol.t_events if len(e)]
-    return min(times) if times else None
 
 
 def pixel_angles(params):

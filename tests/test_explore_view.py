@@ -138,23 +138,6 @@ def test_a_triple_pendulums_click_is_its_chain_of_three_arms(server):
     assert max(d["energy_error"][0]) < 1e-6
 
 
-def _scipy_flip_time(f, y0, n, t_max):
-    """First time any |θ_i| reaches π by SciPy's DOP853 event location (rtol = atol = 1e-12), or None."""
-    import math
-
-    from scipy.integrate import solve_ivp
-
-    events = []
-    for i in range(n):
-        for sign in (1.0, -1.0):
-            ev = (lambda i, sign: lambda t, s: s[i] - sign * math.pi)(i, sign)
-            ev.terminal = True
-            events.append(ev)
-    sol = solve_ivp(f, (0.0, t_max), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=events)
-    times = [e[0] for e in sol.t_events if len(e)]
-    return min(times) if times else None
-
-
 @pytest.mark.parametrize("model, fixed, integrator", [
     ("triple", "0.3", "dopri54"),
     pytest.param("triple", "0.3", "dop853", marks=pytest.mark.slow),
@@ -170,7 +153,7 @@ def test_an_adaptive_click_of_more_links_follows_scipy_and_flips_at_the_maps_val
     pixel whose centre it is (the same kernels at the same start: equal), and SciPy's event
     location within 1e-8 (measured 8e-11); the horizon of its twin (δ0 = 1e-4, tol 1e-3) where the
     sampled twins' separation first passes the tolerance."""
-    from physics_reference import lagranges_rhs
+    from physics_reference import lagranges_rhs, scipy_flip_time
 
     query = {"model": model, "plane": "1,3", "fixed": fixed, "t_max": "4", "dt": "0.01", "integrator": integrator,
              "rtol": "1e-10", "delta0": "1e-4", "tol": "1e-3"}
@@ -202,7 +185,7 @@ def test_an_adaptive_click_of_more_links_follows_scipy_and_flips_at_the_maps_val
     ref = solve_ivp(f, (0.0, tr["t"][-1]), np.array(tr["a"][0]), method="DOP853", rtol=1e-12, atol=1e-12,
                     t_eval=tr["t"]).y.T
     np.testing.assert_allclose(np.array(tr["a"]), ref, rtol=0, atol=1e-8)
-    assert tr["flip_time"][0] == pytest.approx(_scipy_flip_time(f, np.array(tr["a"][0]), n, params.t_max), abs=1e-8)
+    assert tr["flip_time"][0] == pytest.approx(scipy_flip_time(f, np.array(tr["a"][0]), n, params.t_max), abs=1e-8)
     assert max(tr["energy_error"][0]) < 1e-8
     # the horizon (the twin's own adaptive run, the twin state's step clock) where the sampled twins part
     t, sep = np.array(tr["t"]), np.array(tr["separation"])
