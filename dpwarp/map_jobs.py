@@ -186,12 +186,17 @@ class ObserverTile:
         return self._step0
 
     def start(self) -> None:
-        self.launch_start(self.params, self.tile, self.state)
+        self.fill_starts()
         if self.adaptive:
             wp.launch(self.kernels.clock_start, dim=self.shape,
                       inputs=[self.sa.params, self.ctl, float(self.params.t_max), self.state], device=self.device)
         self._active = None
         self._step0 = 0
+
+    def fill_starts(self) -> None:
+        """The initial states and observer values of every pixel (:meth:`start` then starts the
+        adaptive clocks): the tile's pixels of ``params``' map; a job of other starts overrides it."""
+        self.launch_start(self.params, self.tile, self.state)
 
     def launch_start(self, params: RunParams, tile: Tile, ts) -> None:
         """Fill ``ts`` (this job's ``TileState``, or one whose per-pixel arrays are a band of

@@ -278,17 +278,12 @@ class _SeededTile(ObserverTile):
         self._z0 = states
         self._ov0 = ov0
 
-    def start(self) -> None:
+    def fill_starts(self) -> None:
         ts = self.state
         ts.z.assign(self._z0.astype(np.float32 if self.scalar is wp.float32 else np.float64).reshape(self.shape + (-1,)))
         ts.ov.assign(self._ov0.reshape(self.shape + (-1,)))
         ts.status.zero_()  # ACTIVE
         ts.steps.zero_()
-        if self.adaptive:
-            wp.launch(self.kernels.clock_start, dim=self.shape,
-                      inputs=[self.sa.params, self.ctl, float(self.params.t_max), self.state], device=self.device)
-        self._active = None
-        self._step0 = 0
 
     def result(self):
         """``(status, values, steps)`` of :meth:`ObserverTile.arrays` (the engine's ``run_tile`` asks for it)."""

@@ -40,7 +40,6 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import warp as wp
 
 from . import figure
 from .engine import compile_notice, default_tile_size, run_jobs, run_map, warm_up
@@ -137,7 +136,7 @@ class FlipSlab(FlipTile):
     """The flip maps of several slices (``slices``: their :class:`RunParams`, one plane and
     ``res``, each its own fixed angles) as one tile job of ``len(slices) · res`` rows ×
     ``res`` columns: rows ``s·res … s·res + res − 1`` are slice ``s``.  :meth:`start` fills
-    each band of rows with the maps' start kernel for its slice; the maps' advance kernel then
+    each band of rows with the maps' start kernel for its slice (:meth:`fill_starts`); the maps' advance kernel then
     runs over the whole slab.  :meth:`slice_results` gives each slice's :class:`TileResult`
     (values float64 (res, res), flip time in time units or NaN)."""
 
@@ -149,7 +148,7 @@ class FlipSlab(FlipTile):
         super().__init__(slices[0], Tile(0, 0, 0, res * len(slices), res), device, kernel)
         self.slices = list(slices)
 
-    def start(self) -> None:
+    def fill_starts(self) -> None:
         res = self.params.res
         one = Tile(0, 0, 0, res, res)
         ts = self.state
@@ -160,11 +159,6 @@ class FlipSlab(FlipTile):
             for name in ("active", "counter", "work", "order"):
                 setattr(band, name, getattr(ts, name))
             self.launch_start(p, one, band)
-        if self.adaptive:
-            wp.launch(self.kernels.clock_start, dim=self.shape,
-                      inputs=[self.sa.params, self.ctl, float(self.params.t_max), ts], device=self.device)
-        self._active = None
-        self._step0 = 0
 
     def slice_results(self) -> list[TileResult]:
         res = self.params.res
