@@ -19,8 +19,14 @@ run() {  # name, limit in seconds, command...
 }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 X=$(python -c "import xdist" 2>/dev/null && echo "-n 8")
-run tests ${LIM_TESTS:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -q $X -p no:cacheprovider -o addopts= -m "not slow" -k cuda -rfE \
-    tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py tests/test_megno.py tests/test_lyapunov.py tests/test_section.py tests/test_tangent.py tests/test_sensitivity_maps.py tests/test_value_trust.py
+T_FILES="tests/test_systems.py tests/test_chain_maps.py tests/test_grazes.py tests/test_flip.py tests/test_reference_maps.py tests/test_megno.py tests/test_lyapunov.py tests/test_section.py tests/test_tangent.py tests/test_sensitivity_maps.py tests/test_value_trust.py tests/test_volume.py"
+count() { echo "$1: $(grep -c ' PASSED' "$O/$1.log") passed, $(grep -c ' FAILED' "$O/$1.log") failed, $(grep -c ' SKIPPED' "$O/$1.log") skipped"; grep ' FAILED' "$O/$1.log" | head -20; }
+# the default suite's CUDA cases first, then the variant matrix's (each test's line is logged as it
+# ends, so a step cut by its time limit still says what passed)
+run tests ${LIM_TESTS:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -v $X -p no:cacheprovider -o addopts= -m "not slow and not matrix" -k cuda -rfE $T_FILES
+[ -f "$O/tests.log" ] && count tests
+run tests_matrix ${LIM_MATRIX:-240} env DPWARP_TEST_DEVICES=$D python -m pytest -v $X -p no:cacheprovider -o addopts= -m "matrix and not slow" -k cuda -rfE $T_FILES
+[ -f "$O/tests_matrix.log" ] && count tests_matrix
 run volume 120 python -m dpwarp volume --system triple --res $R --t-max 20 --precision float32 --device $D \
     --out "$O/volume" --quiet
 [ -f "$O/volume.json" ] && python -c "import json; d=json.load(open('$O/volume.json')); print('volume', d['shape'], 'elapsed_s', round(d['elapsed_s'], 2), 'steps/s', d['pendulum_steps_per_s'])" 2>&1
