@@ -25,7 +25,7 @@ pytest.importorskip("aiohttp")
 
 from dpwarp.explore import compute  # noqa: E402
 from dpwarp.explore.scheduler import Busy, TileScheduler  # noqa: E402
-from dpwarp.explore.server import Explorer, ServerThread  # noqa: E402
+from dpwarp.explore.server import SLICE_FRACTIONS, Explorer, ServerThread, band_priority  # noqa: E402
 from dpwarp.explore.view import WORLD_HALF, Limits, locate, max_zoom, parse_layer, pixel_center  # noqa: E402
 from dpwarp.maps import ColorScale, MapOptions, compute_map, map_image  # noqa: E402
 
@@ -405,6 +405,77 @@ def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile
     assert store.files() == 0 and len(store) == 0  # a finished state leaves nothing behind
 
 
+def _advance_first_in_slices(store, key, kind, p, options, band, sample, t, limit_s):
+    """Like :func:`_advance_in_slices`, for the band's first pixels (blocks ``sample`` × ``sample``)."""
+    def create():
+        return compute.TileRun(kind, p, options, band, "cpu")
+
+    def restore(path, text):
+        return compute.TileRun.restore(path, text, kind, p, options, band, "cpu")
+
+    while True:
+        with store.lease(key, create, restore) as lease:
+            run = lease.state
+            target = run.target_step(t)
+            run.advance_first(sample, target, threading.Event(), limit_s)
+            snap = run.first_snapshot(sample)
+        if snap.finished or snap.steps_done >= target:
+            return snap
+
+
+@pytest.mark.parametrize("kind, query", [("flip", {}), ("ftle", {}), ("trust", {}), ("trust", {"trust_on": "ftle"})])
+def test_a_first_picture_costs_the_tile_nothing_and_the_tile_ends_as_the_one_shot_tile(kind, query, tmp_path):
+    """The first picture of a tile is its own pixels of every 4th row and column run ahead, the
+    others parked: what it shows is the one-shot map's value at those pixels (decided ones; the
+    trust map's once it is final), and the tile's full pass afterwards (the other pixels brought
+    to them, then all together), in slices of a few milliseconds, spilled to disk and read back
+    between them, ends bit for bit as the one-shot map with the same pendulum-steps: no pixel is
+    integrated twice."""
+    from dpwarp.explore.scheduler import StateStore
+
+    layer = parse_layer({"map": kind, "t_max": "6" if kind == "flip" else "3", **query}, Limits(tile_px=16))
+    p = layer.tile_params(2, 3, 0, 16)
+    ref = compute_map(kind, p, layer.options, device="cpu")
+    store = StateStore(1, tmp_path / "states", max_disk_bytes=1 << 30)
+    bands = compute.bands(16, 2, min_pixels=64)
+    o = compute.sample_offset(4)
+    t_first = p.t_max if compute.partial_mode(compute.TileRun(kind, p, layer.options, bands[0], "cpu").job) is None \
+        else p.t_max / 4
+    firsts = [_advance_first_in_slices(store, ("state", i), kind, p, layer.options, b, 4, t_first, 0.002)
+              for i, b in enumerate(bands)]
+    first = compute.assemble(firsts, p.replace(res=4), "cpu")
+    sub_v, sub_s = ref.values[o::4, o::4], ref.status[o::4, o::4]
+    if first.partial is None:  # shown once final: the map's pixels
+        assert first.done
+        np.testing.assert_array_equal(first.values, sub_v)
+        np.testing.assert_array_equal(first.status, sub_s)
+    elif first.partial == compute.PARTIAL_DECIDED:  # the decided pixels are final
+        decided = first.status != 0
+        assert decided.any() and (~decided).any() and first.steps < ref.pendulum_steps / 4
+        np.testing.assert_array_equal(first.values[decided], sub_v[decided])
+        np.testing.assert_array_equal(first.status[decided], sub_s[decided])
+    else:  # the value so far: the map of t_max = the time reached, at those pixels
+        assert first.steps < ref.pendulum_steps / 4
+        so_far = compute_map(kind, p.replace(t_max=first.t_reached), layer.options, device="cpu")
+        np.testing.assert_array_equal(first.values, so_far.values[o::4, o::4])
+    snaps = [None] * len(bands)
+    for f in (0.25, 0.5, 1.0):
+        for i, band in enumerate(bands):
+            snaps[i] = _advance_in_slices(store, ("state", i), kind, p, layer.options, band, f * p.t_max, 0.002)
+            if f == 0.25 and first.partial == compute.PARTIAL_DECIDED:  # the first pixels as they stopped
+                rows, cols, _ = compute.first_pixels(band, 4)
+                dec = snaps[i].status[rows][:, cols] != 0
+                np.testing.assert_array_equal(snaps[i].values[rows][:, cols][dec],
+                                              firsts[i].values[dec])
+    assert store.counts["spilled"] > 0 and store.counts["restored"] > 0
+    d = compute.assemble(snaps, p, "cpu")
+    assert d.done and d.t_reached == p.t_max and d.undecided == 0
+    np.testing.assert_array_equal(d.values, ref.values)
+    np.testing.assert_array_equal(d.status, ref.status)
+    assert d.steps == ref.pendulum_steps
+    assert store.files() == 0 and len(store) == 0
+
+
 def test_spilled_states_are_bounded_on_disk(tmp_path):
     """Beyond ``max_disk_bytes`` the oldest spilled states are deleted (their tiles start again when
     asked for: the same values, bit for bit, as the store's test above shows for a kept state);
@@ -607,5 +678,80 @@ def test_band_jobs_of_a_finished_pass_are_served_from_it_not_integrated_again():
         band = compute.bands(128, 2)[1]
         snap = compute.band_of_final(final, band, params.n_steps)
         assert snap.finished and snap.steps_now == 0 and np.array_equal(snap.status, final.status[64:])
+    finally:
+        st.stop()
+
+
+def test_the_queue_runs_coarse_passes_first_then_slices_in_order_and_the_longest_bands_first():
+    """A band's priority orders the queue: any coarse pass before any full one, an earlier slice
+    before a later one whatever the bands' work left, and within one slice the band with more
+    pixels undecided first (its work is longest: started last, it would run alone at the end)."""
+    weights = (0.0, 0.3, 1.0)
+    for coarse, full in ((64, 256), (128, 512)):
+        assert max(band_priority(coarse, f, u) for f in SLICE_FRACTIONS for u in weights) < \
+            min(band_priority(full, f, u) for f in SLICE_FRACTIONS for u in weights)
+    for a, b in zip(SLICE_FRACTIONS, SLICE_FRACTIONS[1:]):
+        assert max(band_priority(256, a, u) for u in weights) < min(band_priority(256, b, u) for u in weights)
+    for f in SLICE_FRACTIONS:
+        assert band_priority(256, f, 0.9) < band_priority(256, f, 0.2) < band_priority(256, f, 0.0)
+        assert band_priority(256, f, 5.0) == band_priority(256, f, 1.0)  # a share is at most 1
+
+
+def test_a_finished_pass_forgets_its_bands_work_left():
+    """The bands' shares of undecided pixels are kept per pass while it runs, and dropped when it is
+    final (a long session visits many tiles)."""
+    ex = Explorer(Limits(tile_px=16), device="cpu", workers=1)
+    ex.bands = 2
+    st = ServerThread(ex)
+    try:
+        q = "t_max=5&res=128&lo=0.5&hi=5"
+        status, _, headers = get(st, f"tile/2/3/0.png?{q}&t=0.4&ahead=0")
+        assert status == 200 and headers["X-Tile-Done"] == "0"
+        (work,) = ex._band_work.values()
+        assert set(work) == {0, 1} and all(0.0 <= u <= 1.0 for u in work.values()) and max(work.values()) > 0
+        status, _, headers = get(st, f"tile/2/3/0.png?{q}")
+        assert status == 200 and headers["X-Tile-Done"] == "1"
+        assert ex._band_work == {}
+    finally:
+        st.stop()
+
+
+def test_a_views_coarse_pictures_are_its_own_pixels_and_cost_nothing():
+    """The page's coarse pass (``&from=``: the full pass's pixels of every 4th row and column, run
+    ahead) shows pixels of the full map; then the full passes, slice by slice, end as flipmap's map of
+    the same window bit for bit, and every request of the view together (coarse ones included)
+    integrated exactly that map's pendulum-steps."""
+    ex = Explorer(Limits(tile_px=128), device="cpu", workers=1)
+    ex.bands = 2
+    st = ServerThread(ex)
+    try:
+        q, t_max = "t_max=8&lo=0.5&hi=8", 8.0
+        layer = parse_layer({"t_max": "8"}, Limits(tile_px=128))
+        steps, o = 0, compute.sample_offset(4)
+        status, _, h = get(st, f"tile/2/3/0.png?{q}&res=32&from=128&t={t_max / 16!r}&ahead=0")
+        assert status == 200 and h["X-Tile-Done"] == "0" and h["X-Tile-Pixels"] == str(32 * 32)
+        steps += int(h["X-Tile-Steps"])
+        coarse = ex.scheduler.cache.get(("tile", layer.compute_key(), 2, 3, 0, 32))
+        for t in (0.125, 0.25, 0.5, 1.0):
+            status, _, h = get(st, f"tile/2/3/0.png?{q}&res=128&t={t * t_max!r}&ahead=0")
+            assert status == 200
+            steps += int(h["X-Tile-Steps"])
+        assert h["X-Tile-Done"] == "1"
+        ref = compute_map("flip", layer.tile_params(2, 3, 0, 128), layer.options, device="cpu")
+        full = ex.scheduler.cache.get(("final", layer.compute_key(), 2, 3, 0, 128))
+        np.testing.assert_array_equal(full.values, ref.values)
+        np.testing.assert_array_equal(full.status, ref.status)
+        assert steps == ref.pendulum_steps
+        decided = coarse.status != 0
+        assert decided.any() and (~decided).any()
+        np.testing.assert_array_equal(coarse.values[decided], ref.values[o::4, o::4][decided])
+        # asked again once the pass is final: its pixels, nothing integrated
+        status, _, h = get(st, f"tile/2/3/0.png?{q}&res=32&from=128")
+        assert status == 200 and h["X-Tile-Done"] == "1" and h["X-Tile-Steps"] == "0"
+        again = ex.scheduler.cache.get(("tile", layer.compute_key(), 2, 3, 0, 32))
+        np.testing.assert_array_equal(again.values, ref.values[o::4, o::4])
+        for bad in ("from=100", "from=32", "from=99999"):
+            status, body, _ = get(st, f"tile/2/3/0.png?{q}&res=32&{bad}")
+            assert status == 400 and b"from" in body
     finally:
         st.stop()

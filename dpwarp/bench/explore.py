@@ -1,7 +1,8 @@
 """The explorer's whole-plane view against ``dpwarp flipmap`` of the same pixels (``--suite explore``).
 
 :func:`page_view` asks an explorer server for every tile of a view the way the page does
-(``static/app.js``): each tile's coarse pass (until it first shows), then its full pass slice by slice in time
+(``static/app.js``): each tile's coarse pass (the full pass's own pixels of every 4th row and column run
+ahead, ``&from=``, until it first shows), then its full pass slice by slice in time
 (the fractions of t_max the server's ``/api/config`` lists, the same slice again when a
 request stopped at ``--slice-seconds``), until every pass is final; at most 6 requests at once
 (Chromium's connections per host).  :func:`measure` serves a fresh explorer in this process for
@@ -29,11 +30,11 @@ import numpy as np
 
 
 async def _pass(session, url: str, z: int, x: int, y: int, res: int, query: str, t_max: float, fractions, stats,
-                first_only: bool = False):
+                first_only: bool = False, of: int | None = None):
     s, last = 0, -1.0
     while True:
         t = fractions[s] * t_max
-        ahead = "&ahead=0" if first_only else ""
+        ahead = ("&ahead=0" if first_only else "") + (f"&from={of}" if of else "")
         async with session.get(f"{url}tile/{z}/{x}/{y}.png?{query}&res={res}&t={t!r}{ahead}") as r:
             await r.read()
             if r.status != 200:
@@ -62,7 +63,7 @@ async def _view(url: str, z: int, xs, ys, query: str, coarse: int, full: int, t_
     marks = {}
 
     async def tile(session, x, y):
-        await _pass(session, url, z, x, y, coarse, query, t_max, fractions, stats, first_only=True)
+        await _pass(session, url, z, x, y, coarse, query, t_max, fractions, stats, first_only=True, of=full)
         marks.setdefault("first_coarse_s", time.perf_counter() - t0)
         await _pass(session, url, z, x, y, full, query, t_max, fractions, stats)
 

@@ -59,7 +59,7 @@ from ..kernels.ensemble import make_advance_kernel, make_energy_kernel
 __all__ = [
     "COLORMAPS", "DeviceError", "MAP_KINDS", "MODELS", "PRECISIONS", "ColorScale", "MapOptions",
     "ParamError", "RunParams", "PassData", "TileCancelled", "TileData", "TileRun", "TileTimeout", "assemble", "bands",
-    "band_of_final",
+    "band_of_final", "first_of_final", "first_of_pass", "first_pixels", "sample_offset",
     "blank_png", "catalogue", "check", "compute_tile", "load_final", "mirror_partner", "partial_mode", "pass_png",
     "save_final",
     "ensure_compiled", "legend", "scale_from_overview", "resolve_devices", "tile_png", "trajectory",
@@ -487,6 +487,41 @@ class BandSnapshot:
     device: str = ""
     target: int = 0
 
+    @property
+    def undecided_fraction(self) -> float:
+        """Fraction of the band's pixels still ACTIVE (1.0 while the status is not shown, 0.0
+        once finished): how much of its work is left, for the scheduler's order."""
+        if self.finished:
+            return 0.0
+        if self.status is None:
+            return 1.0
+        return float(np.mean(self.status == int(Status.ACTIVE)))
+
+
+#: the status a pixel is set aside with while the other pixels of its band run (never a code of a
+#: kernel: the driver integrates ACTIVE pixels only and leaves every other pixel's state as it is)
+PARKED = -2
+
+
+def sample_offset(sample: int) -> int:
+    """Row and column (mod ``sample``) of the pixels a tile's first picture shows: the pixel of each
+    ``sample`` × ``sample`` block nearest its centre from above and left (1 for blocks of 4)."""
+    return (sample - 1) // 2
+
+
+def first_pixels(band: Tile, sample: int) -> tuple[np.ndarray, np.ndarray, Tile | None]:
+    """``(rows, cols, tile)``: the band's rows and columns (int arrays, band-local) of the first
+    picture of blocks ``sample`` × ``sample`` (:func:`sample_offset`), and where they sit in that
+    picture (None when the band holds no such row)."""
+    o = sample_offset(sample)
+    rows = np.nonzero((np.arange(band.rows) + band.row0) % sample == o)[0]
+    cols = np.nonzero((np.arange(band.cols) + band.col0) % sample == o)[0]
+    if not (rows.size and cols.size):
+        return rows, cols, None
+    tile = Tile(band.index, (band.row0 + int(rows[0])) // sample, (band.col0 + int(cols[0])) // sample,
+                rows.size, cols.size)
+    return rows, cols, tile
+
 
 class TileRun:
     """One band (a rectangle of rows) of a tile pass, advanced in slices on one device.
@@ -497,6 +532,16 @@ class TileRun:
     its step index, so a band advanced in any number of slices, spilled to disk and restored
     between them, ends bit for bit as the one-shot run (the driver's launches may be cut
     anywhere: a pixel's arithmetic does not depend on where a launch ends).
+
+    **The first picture at no cost** (:meth:`advance_first`): before the band's first slice,
+    its pixels of every ``sample``-th row and column (:func:`sample_offset`) can run ahead
+    alone, the others *parked* (status :data:`PARKED`, which the driver does not integrate):
+    those pixels are a coarse picture of the tile, ``sample``² times fewer, that are the full
+    pass's own pixels.  When the full pass is asked for, the first pixels are parked in turn at
+    the step they reached (``first_step``), the others run from step 0 to it, and the band goes
+    on whole (:meth:`advance`).  No pixel is integrated twice and each one's arithmetic is its
+    own, so the pass ends bit for bit as the one-shot tile with the same pendulum-steps.
+    ``phase`` is None (the whole band), ``"first"`` or ``"rest"`` (the others catching up).
     """
 
     def __init__(self, kind: str, params: RunParams, options: MapOptions, band: Tile, device: str, start: bool = True):
@@ -507,6 +552,13 @@ class TileRun:
         self.align = step_alignment(self.job)
         self.finished = False
         self.chunk = 16
+        self.phase: str | None = None
+        self.sample = 0  # rows and columns of a block of the first picture (phases "first" and "rest")
+        self.first_step = 0  # the step the first pixels reached (phase "rest")
+        self.first_ended = False  # no first pixel is active any more (phase "first")
+        self._held: list[np.ndarray] | None = None  # each observer run's statuses of its parked pixels (host)
+        self._first_steps: list[int] = []  # each observer run's step index where the first pixels stopped
+        self._first_picture: tuple | None = None  # (values, status) of the band when the first pixels stopped
         if start:
             self.job.start()
 
@@ -520,13 +572,17 @@ class TileRun:
 
     @property
     def nbytes(self) -> int:
-        """Bytes of the device state kept between slices."""
+        """Bytes of the state kept between slices (device arrays, and the host arrays of a first picture)."""
         total = 0
         for o in _observer_tiles(self.job):
             for name in _STATE_FIELDS:
                 a = getattr(o.state, name, None)
                 if a is not None:
                     total += a.capacity
+        for a in (self._held or []):
+            total += a.nbytes
+        for a in (self._first_picture or ()):
+            total += 0 if a is None else a.nbytes
         return total
 
     def target_step(self, t: float) -> int:
@@ -538,17 +594,13 @@ class TileRun:
             k = min(n, -(-k // self.align) * self.align)
         return k
 
-    def advance(self, target: int, cancel: threading.Event, limit_s: float) -> tuple[int, float]:
-        """Advance toward global step ``target`` in launches of about :data:`LAUNCH_SECONDS`
-        until it is reached, every pixel is decided, or ``limit_s`` seconds have passed (the
-        state stays where it got: the next call continues).  Raises :class:`TileCancelled`
-        when ``cancel`` is set (after the launch in flight; the state is kept).  Returns the
-        pendulum-steps integrated and the seconds taken."""
+    # ---- launches ----------------------------------------------------------------------
+
+    def _launches(self, target: int, cancel: threading.Event, t0: float, limit_s: float) -> bool:
+        """Launches toward global step ``target`` until it is reached or ``limit_s`` seconds have
+        passed since ``t0``; True when the run has ended (no pixel active, or n_total reached)."""
         job = self.job
-        t0 = time.perf_counter()
-        before = self._pendulum_steps()
-        target = min(int(target), self.n_total)
-        while not self.finished and job.steps_done < target:
+        while job.steps_done < target:
             if cancel.is_set():
                 raise TileCancelled()
             n = min(self.chunk, target - job.steps_done)
@@ -560,18 +612,142 @@ class TileRun:
             active = job.step(n)
             dt = time.perf_counter() - t
             if active == 0 or job.steps_done >= self.n_total:
-                self.finished = True
-                break
+                return True
             self.chunk = int(max(1, min(1 << 20, self.chunk * min(4.0, LAUNCH_SECONDS / max(dt, 1e-6)))))
             if time.perf_counter() - t0 > limit_s:
                 break
+        return False
+
+    def advance(self, target: int, cancel: threading.Event, limit_s: float) -> tuple[int, float]:
+        """Advance toward global step ``target`` in launches of about :data:`LAUNCH_SECONDS`
+        until it is reached, every pixel is decided, or ``limit_s`` seconds have passed (the
+        state stays where it got: the next call continues).  A band whose first pixels ran
+        ahead (:meth:`advance_first`) first brings the others to them.  Raises
+        :class:`TileCancelled` when ``cancel`` is set (after the launch in flight; the state is
+        kept).  Returns the pendulum-steps integrated and the seconds taken."""
+        t0 = time.perf_counter()
+        before = self._pendulum_steps()
+        target = min(int(target), self.n_total)
+        if self.phase == "first":
+            self._to_rest()
+        if self.phase == "rest":
+            caught_up = self._launches(self.first_step, cancel, t0, limit_s) or self.steps_done >= self.first_step
+            if not caught_up:  # the limit came first: the next call goes on
+                return self._pendulum_steps() - before, time.perf_counter() - t0
+            self._merge()
+            if self.finished or time.perf_counter() - t0 > limit_s:
+                return self._pendulum_steps() - before, time.perf_counter() - t0
+        if not self.finished and self._launches(target, cancel, t0, limit_s):
+            self.finished = True
         return self._pendulum_steps() - before, time.perf_counter() - t0
+
+    # ---- the first picture ---------------------------------------------------------------
+
+    def first_mask(self, sample: int) -> np.ndarray:
+        """bool (rows, cols): the band's pixels in the first picture of blocks ``sample`` × ``sample``
+        (global rows and columns ≡ :func:`sample_offset` mod ``sample``)."""
+        o, b = sample_offset(sample), self.band
+        r = (np.arange(b.rows) + b.row0) % sample == o
+        c = (np.arange(b.cols) + b.col0) % sample == o
+        return r[:, None] & c[None, :]
+
+    def has_first(self, sample: int) -> bool:
+        """Whether the band holds pixels of the first picture (a row ≡ offset mod ``sample``)."""
+        return bool(self.first_mask(sample).any())
+
+    def advance_first(self, sample: int, target: int, cancel: threading.Event, limit_s: float) -> tuple[int, float]:
+        """Advance the band's first pixels (blocks ``sample`` × ``sample``) toward ``target``, the
+        others parked, as :meth:`advance` does the band.  A band already past its start (its full
+        pass began without a first picture) advances whole: its first pixels are among its own; in
+        phase ``"rest"`` the first pixels are where they stopped (nothing to do).  Returns the
+        pendulum-steps integrated and the seconds taken."""
+        target = min(int(target), self.n_total)
+        if self.phase is None and not self.finished and self.steps_done == 0:
+            self._park(self.first_mask(sample))
+            self.phase, self.sample, self.first_ended = "first", sample, False
+        if self.phase == "first":
+            t0 = time.perf_counter()
+            before = self._pendulum_steps()
+            if not self.first_ended and self._launches(target, cancel, t0, limit_s):
+                self.first_ended = True
+            return self._pendulum_steps() - before, time.perf_counter() - t0
+        if self.phase == "rest":
+            return 0, 0.0
+        return self.advance(target, cancel, limit_s)
+
+    def _park(self, run: np.ndarray) -> None:
+        """Set aside every pixel outside ``run`` (bool (rows, cols)): its status goes to the host
+        and PARKED takes its place on the device."""
+        self._held = []
+        for o in _observer_tiles(self.job):
+            st = o.state.status.numpy().copy()
+            self._held.append(st)
+            o.state.status.assign(np.where(run, st, PARKED).astype(np.int32))
+            o._active = None  # the launch sizes of the refilling kernels follow the pixels active
+
+    def _to_rest(self) -> None:
+        """Phase "first" → "rest": the first pixels' picture kept, they are parked where they stopped,
+        the others get their statuses back and their runs start again at step 0."""
+        first = self.first_mask(self.sample)
+        self._first_picture = self._first_values()
+        self.first_step = self.steps_done
+        obs = _observer_tiles(self.job)
+        self._first_steps = [o.steps_done for o in obs]
+        held = []
+        for o, h in zip(obs, self._held):
+            st = o.state.status.numpy().copy()
+            held.append(st)
+            o.state.status.assign(np.where(first, PARKED, h).astype(np.int32))
+            o._step0, o._active = 0, None
+        self._held = held
+        self.phase = "rest"
+
+    def _merge(self) -> None:
+        """Phase "rest" → whole: the first pixels get their statuses back; every pixel is at
+        ``first_step`` (or decided)."""
+        first = self.first_mask(self.sample)
+        for o, h, k in zip(_observer_tiles(self.job), self._held, self._first_steps):
+            st = o.state.status.numpy()
+            o.state.status.assign(np.where(first, h, st).astype(np.int32))
+            o._step0, o._active = k, None
+        self._held, self._first_picture, self._first_steps = None, None, []
+        self.phase, self.sample, self.first_ended = None, 0, False
+        if self.steps_done >= self.n_total or not any(
+                (o.state.status.numpy() == int(Status.ACTIVE)).any() for o in _observer_tiles(self.job)):
+            self.finished = True
+
+    def _first_values(self) -> tuple:
+        """``(values, status)`` of the band as it stands (as :meth:`snapshot`), with the values of
+        a map without a partial meaning once its first pixels have all ended (phase "first")."""
+        if self.phase == "first" and self.first_ended and self.partial is None:
+            r = self.job.result()
+            return r.values, r.status
+        snap = self.snapshot()
+        return snap.values, snap.status
+
+    def first_snapshot(self, sample: int, steps_now: int = 0, seconds_now: float = 0.0) -> BandSnapshot:
+        """The band's pixels of the first picture (blocks ``sample`` × ``sample``) as a
+        :class:`BandSnapshot` of the ``res/sample`` picture (its ``tile`` in that picture's rows and
+        columns): where they stopped in phase "rest", as they stand otherwise."""
+        if self.phase == "rest":
+            values, status = self._first_picture
+            k, finished = self.first_step, self.first_step >= self.n_total or self.first_ended
+        else:
+            values, status = self._first_values()
+            k = self.steps_done
+            finished = self.finished or (self.phase == "first" and self.first_ended)
+        rows, cols, tile = first_pixels(self.band, sample)
+        if values is not None:
+            values, status = values[rows][:, cols], status[rows][:, cols]
+        return BandSnapshot(tile, values, status, k, self.n_total, bool(finished), self._pendulum_steps(),
+                            steps_now, seconds_now, self.partial, self.device)
 
     def _pendulum_steps(self) -> int:
         return sum(int(o.state.steps.numpy().astype(np.int64).sum()) for o in _observer_tiles(self.job))
 
     def snapshot(self, steps_now: int = 0, seconds_now: float = 0.0) -> BandSnapshot:
-        """The band as it stands (see :class:`BandSnapshot`)."""
+        """The band as it stands (see :class:`BandSnapshot`); in phase "rest" its first pixels as
+        they stopped."""
         job = self.job
         values = status = None
         if self.finished:
@@ -589,6 +765,11 @@ class TileRun:
                 else:
                     so_far = job.value(ov)
                 values = np.where(active, so_far, values)
+            if self.phase == "rest" and self._first_picture[0] is not None:
+                first = self.first_mask(self.sample)
+                fv, fs = self._first_picture
+                values = np.where(first[(...,) + (None,) * (values.ndim - 2)], fv, values)
+                status = np.where(first, fs, status)
         return BandSnapshot(self.band, values, status, job.steps_done, self.n_total, self.finished,
                             self._pendulum_steps(), steps_now, seconds_now, self.partial, self.device)
 
@@ -597,7 +778,14 @@ class TileRun:
     def save(self, path: Path, key_text: str) -> None:
         """Write the state to ``path`` (.npz, atomically: a temporary file renamed into place),
         with ``key_text`` to check on :meth:`restore`."""
-        arrays = {"key": np.array(key_text), "finished": np.array(self.finished), "chunk": np.array(self.chunk)}
+        arrays = {"key": np.array(key_text), "finished": np.array(self.finished), "chunk": np.array(self.chunk),
+                  "phase": np.array(self.phase or ""), "sample": np.array(self.sample),
+                  "first_step": np.array(self.first_step), "first_ended": np.array(self.first_ended),
+                  "first_steps": np.array(self._first_steps, dtype=np.int64)}
+        for i, h in enumerate(self._held or []):
+            arrays[f"held.{i}"] = h
+        if self._first_picture is not None and self._first_picture[0] is not None:
+            arrays["first_values"], arrays["first_status"] = self._first_picture
         for i, o in enumerate(_observer_tiles(self.job)):
             arrays[f"{i}.step0"] = np.array(o._step0, dtype=np.int64)
             arrays[f"{i}.active"] = np.array(-1 if o._active is None else o._active, dtype=np.int64)
@@ -625,7 +813,17 @@ class TileRun:
                 raise ValueError(f"{path} holds the state of another tile")
             run.finished = bool(d["finished"])
             run.chunk = int(d["chunk"])
-            for i, o in enumerate(_observer_tiles(run.job)):
+            run.phase = str(d["phase"]) or None
+            run.sample, run.first_step = int(d["sample"]), int(d["first_step"])
+            run.first_ended = bool(d["first_ended"])
+            run._first_steps = [int(k) for k in d["first_steps"]]
+            obs = _observer_tiles(run.job)
+            if run.phase is not None:
+                run._held = [d[f"held.{i}"] for i in range(len(obs))]
+            if run.phase == "rest":
+                run._first_picture = ((d["first_values"], d["first_status"]) if "first_values" in d.files
+                                      else (None, None))
+            for i, o in enumerate(obs):
                 o._step0 = int(d[f"{i}.step0"])
                 active = int(d[f"{i}.active"])
                 o._active = None if active < 0 else active
@@ -655,6 +853,23 @@ def band_of_final(final: "PassData", band: Tile, n_total: int) -> BandSnapshot:
     rs, cs = band.slices
     return BandSnapshot(band, final.values[rs, cs], final.status[rs, cs], n_total, n_total, True, 0, 0, 0.0,
                         final.partial, final.device, n_total)
+
+
+def first_of_final(final: "PassData", band: Tile, sample: int, n_total: int) -> BandSnapshot:
+    """The first-picture pixels (blocks ``sample`` × ``sample``) of ``band`` in a finished pass
+    ``final`` as a finished :class:`BandSnapshot` of that picture (nothing computed)."""
+    rows, cols, tile = first_pixels(band, sample)
+    rs, cs = band.slices
+    v, st = final.values[rs, cs][rows][:, cols], final.status[rs, cs][rows][:, cols]
+    return BandSnapshot(tile, v, st, n_total, n_total, True, 0, 0, 0.0, final.partial, final.device, n_total)
+
+
+def first_of_pass(final: "PassData", sample: int) -> "PassData":
+    """The first picture (blocks ``sample`` × ``sample``, :func:`sample_offset`) of a finished pass:
+    its pixels of every ``sample``-th row and column, final."""
+    o = sample_offset(sample)
+    return dataclasses.replace(final, values=final.values[o::sample, o::sample].copy(),
+                               status=final.status[o::sample, o::sample].copy(), steps_now=0, seconds_now=0.0)
 
 
 @dataclasses.dataclass

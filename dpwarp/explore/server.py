@@ -48,11 +48,25 @@ from .view import (DEFAULTS, LAYER_KEYS, OPTION_FIELDS, WORLD_HALF, Layer, Limit
                    view_command)
 
 STATIC = Path(__file__).parent / "static"
-TILE_KEYS = LAYER_KEYS + ("res", "lo", "hi", "t", "ahead")
+TILE_KEYS = LAYER_KEYS + ("res", "lo", "hi", "t", "ahead", "from")
 
 #: the time slices of a tile, as fractions of t_max: the page asks for each in turn (each
 #: request also stops after ``--slice-seconds``; the page then asks for the same slice again)
 SLICE_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+
+#: how far a band's share of undecided pixels (0 … 1) moves it up the queue within its slice: less
+#: than the gap between two slices' priorities (0.5 × the smallest step of SLICE_FRACTIONS), so that
+#: it orders the bands of one slice and never puts a later slice first
+_BAND_ORDER = 0.4 * 0.5 * min(b - a for a, b in zip(SLICE_FRACTIONS, SLICE_FRACTIONS[1:]))
+
+def band_priority(res: int, fraction: float, undecided: float) -> float:
+    """The scheduler's priority (lower first) of a band's job: a pass of ``res``² pixels advanced
+    to ``fraction`` of t_max, the band's share ``undecided`` (0 … 1) of pixels still undecided at
+    its last answer (1 before it has one).  Coarse passes before full ones, earlier slices first,
+    and within a slice the bands with the most work left first, so that the last slice's bands end
+    together on all workers instead of one long band running alone at the end."""
+    return res + 0.5 * fraction - _BAND_ORDER * min(1.0, max(0.0, undecided))
+
 
 #: seconds a band that reached its slice quickly goes on into the next slices within one request
 #: (a cheap tile is not asked for slice by slice, which would cost more in requests than in work)
@@ -110,6 +124,7 @@ class Explorer:
         n_workers = sum(workers or default_workers(d) for d in self.devices)
         self.bands = 4 * n_workers if all(d == "cpu" for d in self.devices) else 1
         self._ahead: dict[tuple, set] = {}  # jobs queued ahead for a pass (dropped with its request)
+        self._band_work: dict[tuple, dict] = {}  # a pass's bands: their share of undecided pixels, last seen
         self.log = log or (lambda msg: None)
         self.computed: collections.deque = collections.deque(maxlen=2000)  # recent tiles: dicts
         self.app = web.Application(middlewares=[_errors])
@@ -169,13 +184,15 @@ class Explorer:
         return [f * t_max for f in SLICE_FRACTIONS]
 
     async def _tile_data(self, layer: Layer, z: int, x: int, y: int, res: int, t: float | None = None,
-                         ahead: bool = True):
+                         ahead: bool = True, of: int | None = None):
         """The pass (z, x, y, res) advanced toward time ``t`` (default t_max) for at most
         ``--slice-seconds``: a :class:`~dpwarp.explore.compute.PassData`.  A finished pass comes
         from memory or the disk cache; a tile whose point mirror is the same map bit for bit
         is served from the mirror's pass (one of each pair is computed).  ``ahead``: work past
         ``t`` while the page draws (see :meth:`_advance`); off for a pass that the page asks
-        for once (the coarse pass's first slice)."""
+        for once (the coarse pass's first slice).  ``of``: the ``res``² picture is the first
+        picture of the ``of``² pass, its pixels of every (of/res)-th row and column run ahead of
+        the others (:meth:`_advance_first`): they cost the full pass nothing."""
         p = layer.params
         t = p.t_max if t is None else min(t, p.t_max)
         ck = layer.compute_key()
@@ -183,6 +200,12 @@ class Explorer:
         partner = compute.mirror_partner(layer.kind, p, layer.options, z, x, y)
         if partner is not None and (partner[1], partner[0]) < (y, x):
             cx, cy, mirrored = partner[0], partner[1], True
+        if of is not None:
+            d = await self._first_picture(layer, ck, z, cx, cy, res, of, t)
+            if mirrored:
+                d = d.reflected()
+            self.scheduler.cache.put(("tile", ck, z, x, y, res), d)  # as it stands: what the probe reads
+            return d
         params = layer.tile_params(z, cx, cy, res)
         fkey = ("final", ck, z, cx, cy, res)
         d = self.scheduler.cache.get(fkey)
@@ -222,8 +245,11 @@ class Explorer:
         kind, options = layer.kind, layer.options
         fkey = ("final", ck, z, x, y, res)
 
-        def priority(tt):  # lower first: coarse passes before full ones, earlier slices first
-            return res + 0.5 * tt / t_max
+        pkey = (ck, z, x, y, res)
+        weights = self._band_work.setdefault(pkey, {})
+
+        def priority(tt, band):
+            return band_priority(res, tt / t_max, weights.get(band.index, 1.0))
 
         def job(band, tt):
             skey = ("state", ck, z, x, y, res, band.index)
@@ -258,21 +284,22 @@ class Explorer:
 
         async def one(band):
             key, fn = job(band, t)
-            snap = await self.scheduler.run(key, priority(t), fn, cache=False)
+            snap = await self.scheduler.run(key, priority(t, band), fn, cache=False)
+            weights[band.index] = snap.undecided_fraction
             if ahead and not snap.finished:  # its next slice (the same one when the limit stopped it short)
                 reached = snap.steps_done * params.h
                 nxt = next((u for u in times if u > reached * (1 + 1e-9)), None)
                 if nxt is not None:
                     k2, f2 = job(band, nxt)
-                    if self.scheduler.submit(k2, priority(nxt), f2):
+                    if self.scheduler.submit(k2, priority(nxt, band), f2):
                         self._ahead.setdefault(pkey, set()).add(k2)
             return snap
 
-        pkey = (ck, z, x, y, res)
         tile_bands = compute.bands(res, self.bands)
         try:
             parts = await asyncio.gather(*(one(b) for b in tile_bands))
         except asyncio.CancelledError:  # the page let the tile go: so does the work queued ahead for it
+            self._band_work.pop(pkey, None)
             for k in self._ahead.pop(pkey, ()):
                 self.scheduler.cancel_unwaited(k)
             raise
@@ -289,11 +316,64 @@ class Explorer:
             # that comes later is served from it (a band started again would integrate it all again);
             # the work still queued ahead for it is dropped
             self.scheduler.cache.put(fkey, d)
+            self._band_work.pop(pkey, None)
             for k in self._ahead.pop(pkey, ()):
                 self.scheduler.cancel_unwaited(k)
             loop = asyncio.get_running_loop()
             for b in tile_bands:
                 await loop.run_in_executor(None, self.states.discard, ("state", ck, z, x, y, res, b.index))
+        return d
+
+    async def _first_picture(self, layer: Layer, ck, z: int, x: int, y: int, res: int, of: int, t: float):
+        """The ``res``² first picture of pass (z, x, y, ``of``) advanced toward ``t`` for at most
+        ``--slice-seconds``: its pixels of every k-th row and column (k = of/res,
+        :func:`~dpwarp.explore.compute.sample_offset`), which run ahead of the others in the
+        pass's own band states (:meth:`~dpwarp.explore.compute.TileRun.advance_first`), so the
+        full pass later integrates each pixel once; from the finished pass when there is one."""
+        sample = of // res
+        fkey = ("final", ck, z, x, y, res, of)
+        d = self.scheduler.cache.get(fkey)
+        if d is not None:
+            return dataclasses.replace(d, steps_now=0, seconds_now=0.0)
+        params = layer.tile_params(z, x, y, of)
+        full_key = ("final", ck, z, x, y, of)
+        full = self.scheduler.cache.get(full_key)
+        if full is None and self.cache_dir is not None:
+            full = await asyncio.get_running_loop().run_in_executor(
+                None, compute.load_final, self.cache_dir, layer.kind, params, layer.options)
+            if full is not None:
+                self.scheduler.cache.put(full_key, full)
+        if full is not None:
+            d = compute.first_of_pass(full, sample)
+            self.scheduler.cache.put(fkey, d)
+            return d
+        kind, options, limit, t_max = layer.kind, layer.options, self.limits.slice_seconds, params.t_max
+
+        def job(band):
+            skey = ("state", ck, z, x, y, of, band.index)
+
+            def fn(device, cancel):
+                final = self.scheduler.cache.get(full_key)
+                if final is not None:  # the pass finished meanwhile: its pixels
+                    return compute.first_of_final(final, band, sample, params.n_steps)
+                with self.states.lease(skey, lambda: compute.TileRun(kind, params, options, band, device),
+                                       lambda path, text: compute.TileRun.restore(path, text, kind, params, options,
+                                                                                  band, device)) as lease:
+                    run = lease.state
+                    steps, seconds = run.advance_first(sample, run.target_step(t), cancel, limit)
+                    return run.first_snapshot(sample, steps, seconds)
+
+            return ("first", ck, z, x, y, of, band.index, t), fn
+
+        async def one(band):
+            key, fn = job(band)
+            return await self.scheduler.run(key, band_priority(res, t / t_max, 1.0), fn, cache=False)
+
+        tile_bands = [b for b in compute.bands(of, self.bands) if compute.first_pixels(b, sample)[2] is not None]
+        parts = await asyncio.gather(*(one(b) for b in tile_bands))
+        d = compute.assemble(list(parts), layer.tile_params(z, x, y, res), parts[0].device)
+        if d.done:
+            self.scheduler.cache.put(fkey, d)
         return d
 
     async def _overview(self, layer: Layer):
@@ -346,7 +426,9 @@ class Explorer:
         partial meaning (trust) is not finished (the PNG is then not the map), ``X-Tile-Steps``
         / ``X-Tile-Seconds`` this request's pendulum-steps and seconds, ``X-Tile-Total-Steps``,
         ``X-Tile-Mirrored``, ``X-Tile-Device``.  ``ahead=0``: no work past ``t`` for this pass
-        (the page's coarse pass, of which it draws the first slice only)."""
+        (the page's coarse pass, of which it draws the first slice only).  ``from=N``: the
+        ``res``² picture is the first picture of the N² pass (its pixels of every (N/res)-th row
+        and column, run ahead of the others: the page's coarse pass, at no cost to the full one)."""
         layer = self._layer(request, TILE_KEYS)
         z, x, y = self._tile_coords(request, layer)
         res = integer(request.query, "res", 1, self.limits.max_res, default=str(self.limits.tile_px))
@@ -356,8 +438,13 @@ class Explorer:
             if not t > 0:
                 raise ParamError("t", f"must be a time > 0 (time units), got {t:g}")
         ahead = integer(request.query, "ahead", 0, 1, default="1") == 1
+        of = None
+        if "from" in request.query:
+            of = integer(request.query, "from", 2, self.limits.max_res)
+            if of % res or of // res < 2:
+                raise ParamError("from", f"must be a multiple (2 or more) of res {res}, got {of}")
         sc = (await self._scale(request, layer))[0] if layer.render == "log" else None
-        d = await self._tile_data(layer, z, x, y, res, t, ahead)
+        d = await self._tile_data(layer, z, x, y, res, t, ahead, of)
         png = compute.pass_png(layer.kind, d, sc, layer.render) if d.shown else compute.blank_png(res)
         headers = {"Cache-Control": "no-store", "X-Tile-Seconds": f"{d.seconds_now:.4f}",
                    "X-Tile-Steps": str(d.steps_now), "X-Tile-Total-Steps": str(d.steps), "X-Tile-Device": d.device,

@@ -243,7 +243,9 @@
   }
 
   async function fetchTile(coords, res, q, t, signal) {
-    const ahead = res === cfg.coarse_res ? '&ahead=0' : '';   // the coarse pass: only its first slice is drawn
+    // the coarse pass: the full pass's own pixels of every (T/res)-th row and column, run ahead of the
+    // others (they cost the full pass nothing); only its first slice is drawn
+    const ahead = res === cfg.coarse_res ? `&ahead=0&from=${T}` : '';
     const r = await fetch(`/tile/${coords.z}/${coords.x}/${coords.y}.png?${q}&res=${res}&t=${t}${ahead}`, { signal });
     if (!r.ok) {
       let msg = r.statusText;
