@@ -105,6 +105,7 @@ def test_quick_explore_suite_times_the_page_and_flipmap_on_the_same_pixels(tmp_p
     # CPU seconds: the workers' jobs are part of the process's time during the view; flipmap used some
     assert 0 < rep0["worker_cpu_s"] <= rep0["explorer_cpu_s"] * 1.01 and rep0["flipmap_cpu_s"] > 0
     assert row["explorer_cpu_over_flipmap"] > 0
+    assert row["explorer_steps_over_flipmap"] == 1.0  # the coarse pictures are the full passes' own pixels
     assert "explore cpu" in r.stdout
 
 

@@ -105,9 +105,11 @@ def measure(device: str, view: int, tile_px: int, t_max: float, repeats: int, lo
             sc = json.loads(urllib.request.urlopen(st.url + "api/scale?" + query, timeout=600).read())
             tq = query + f"&lo={sc['lo']!r}&hi={sc['hi']!r}"
             busy0, cpu0, c0 = ex.scheduler.busy_s, ex.scheduler.busy_cpu_s, time.process_time()
+            steps0 = ex.pendulum_steps
             r = page_view(st.url, z, range(n), range(n), tq, limits.coarse_res, tile_px, t_max, cfg["slice_fractions"])
             r["explorer_cpu_s"] = time.process_time() - c0
             r["worker_busy_s"] = ex.scheduler.busy_s - busy0
+            r["integrated_steps"] = ex.pendulum_steps - steps0  # each job once (``steps``: as the answers said)
             r["worker_cpu_s"] = ex.scheduler.busy_cpu_s - cpu0
             r["jobs"] = dict(ex.scheduler.counts)
             ck = layer.compute_key()
@@ -119,12 +121,14 @@ def measure(device: str, view: int, tile_px: int, t_max: float, repeats: int, lo
         m = compute_map("flip", whole, layer.options, device=device, symmetry=True)
         flipmap_s.append(time.perf_counter() - t)
         r["flipmap_cpu_s"] = time.process_time() - c0
+        r["flipmap_steps"] = int(m.pendulum_steps)
         for (x, y), d in tiles.items():
             part = m.values[y * tile_px:(y + 1) * tile_px, x * tile_px:(x + 1) * tile_px]
             same = same and d is not None and d.done and part.tobytes() == d.values.tobytes()
         rows.append(dict(r, flipmap_s=flipmap_s[-1]))
         log(f"explore {device} repeat {k + 1}: whole plane {view}² in the explorer {r['view_s']:.1f} s "
-            f"({r['requests']} requests, {r['partial']} partial, workers busy {r['worker_busy_s']:.1f} s, "
+            f"({r['requests']} requests, {r['partial']} partial, {r['integrated_steps']:.4g} pendulum-steps against flipmap's "
+            f"{r['flipmap_steps']:.4g}, workers busy {r['worker_busy_s']:.1f} s, "
             f"CPU {r['explorer_cpu_s']:.1f} s of which the workers' jobs {r['worker_cpu_s']:.1f} s), "
             f"compute_map (flipmap, mirrored) {flipmap_s[-1]:.1f} s (CPU {r['flipmap_cpu_s']:.1f} s)")
     ratio = float(np.median(explorer_s) / np.median(flipmap_s))
@@ -132,4 +136,6 @@ def measure(device: str, view: int, tile_px: int, t_max: float, repeats: int, lo
     return {"view_px": view, "tile_px": tile_px, "zoom": z, "t_max": t_max, "map": "flip", "repeats": rows,
             "explorer_median_s": float(np.median(explorer_s)), "flipmap_median_s": float(np.median(flipmap_s)),
             "explorer_over_flipmap": ratio, "explorer_cpu_over_flipmap": cpu_ratio, "same_pixels": bool(same),
+            "explorer_steps_over_flipmap": float(sum(r["integrated_steps"] for r in rows)
+                                                 / max(1, sum(r["flipmap_steps"] for r in rows))),
             "slice_seconds": limits.slice_seconds}

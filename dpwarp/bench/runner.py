@@ -858,7 +858,8 @@ def table(rep: dict) -> str:
         lines.append(f"explore {e['device']:7s} whole plane {e['view_px']}² ({e['tile_px']}² tiles) flip map t_max {e['t_max']:g}: "
                      f"explorer {e['explorer_median_s']:.1f} s to every tile final, flipmap {e['flipmap_median_s']:.1f} s "
                      f"(explorer/flipmap {e['explorer_over_flipmap']:.2f}, CPU "
-                     f"{e['explorer_cpu_over_flipmap']:.2f}), same pixels {e['same_pixels']}")
+                     f"{e['explorer_cpu_over_flipmap']:.2f}, pendulum-steps {e.get('explorer_steps_over_flipmap', float('nan')):.4f}), "
+                     f"same pixels {e['same_pixels']}")
     for s in rep["skipped"]:
         lines.append(f"skipped {s.get('impl', s.get('what', s.get('device', '?')))}: {s['reason'][:110]}")
     return "\n".join(lines)

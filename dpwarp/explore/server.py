@@ -125,6 +125,8 @@ class Explorer:
         self.bands = 4 * n_workers if all(d == "cpu" for d in self.devices) else 1
         self._ahead: dict[tuple, set] = {}  # jobs queued ahead for a pass (dropped with its request)
         self._band_work: dict[tuple, dict] = {}  # a pass's bands: their share of undecided pixels, last seen
+        self.pendulum_steps = 0  # integrated by the tiles' band jobs, each counted once (shared jobs too)
+        self._steps_lock = threading.Lock()
         self.log = log or (lambda msg: None)
         self.computed: collections.deque = collections.deque(maxlen=2000)  # recent tiles: dicts
         self.app = web.Application(middlewares=[_errors])
@@ -275,6 +277,7 @@ class Explorer:
                         target = run.target_step(t_next)
                         more, sec = run.advance(target, cancel, min(limit, QUICK_SLICE_SECONDS) - seconds)
                         steps, seconds = steps + more, seconds + sec
+                    self._integrated(steps)
                     snap = run.snapshot(steps, seconds)
                     snap.target = target
                 # (a finished band's state is kept until every band of the tile is: see below)
@@ -361,6 +364,7 @@ class Explorer:
                                                                                   band, device)) as lease:
                     run = lease.state
                     steps, seconds = run.advance_first(sample, run.target_step(t), cancel, limit)
+                    self._integrated(steps)
                     return run.first_snapshot(sample, steps, seconds)
 
             return ("first", ck, z, x, y, of, band.index, t), fn
@@ -375,6 +379,10 @@ class Explorer:
         if d.done:
             self.scheduler.cache.put(fkey, d)
         return d
+
+    def _integrated(self, steps: int) -> None:
+        with self._steps_lock:
+            self.pendulum_steps += int(steps)
 
     async def _overview(self, layer: Layer):
         p = layer.params
@@ -554,6 +562,7 @@ class Explorer:
         s = self.scheduler
         st = self.states
         return web.json_response({"pending": s.pending(), "running": s.running, "counts": dict(s.counts),
+                                  "pendulum_steps": self.pendulum_steps,
                                   "cache_entries": len(s.cache), "cache_bytes": s.cache.nbytes,
                                   "states": {"in_memory": len(st), "bytes": st.nbytes, "files": st.files(),
                                              "disk_bytes": st.disk_bytes,
