@@ -45,5 +45,9 @@ for prec in ('float32', 'float64'):
         r = compute_flip_map(p, sys.argv[1], progress=False)
         print(f'Wikipedia rod 1024² t_max 1e4 {prec}: {r.elapsed_s:.3f} s, {r.steps_per_second:.3e} needed pixel-steps/s', flush=True)
 " $D
+# Poincaré section: ORB orbits (default 10⁶) × 1000 crossings, rk4 dt 0.01 (target: about a minute on an H100)
+run section ${LIM_SECTION:-200} python -m dpwarp section --orbits ${ORB:-1000000} --per-orbit 1000 --device $D \
+    --out "$O/section" --quiet
+[ -f "$O/section.json" ] && python -c "import json; d=json.load(open('$O/section.json')); print('section', {k: d.get(k) for k in ('orbits', 'crossings', 'orbits_complete', 'elapsed_s', 'pendulum_steps_per_s', 'crossings_per_s')})" 2>&1
 run bench_systems 200 python -m dpwarp bench --suite systems --device $D --budget 150 --out "$O/bench_systems"
 run bench_main 200 python -m dpwarp bench --suite main --device $D --budget 150 --out "$O/bench_main"
