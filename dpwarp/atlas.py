@@ -47,7 +47,7 @@ DATA_SUFFIX = ".atlas"
 _FLOAT_PARAMS = ("m1", "m2", "l1", "l2", "g", "omega1", "omega2", "dt", "t_max")
 #: the map options that take numbers (every kind's), by name: their OptionSpec
 _OPTION_NUMBERS = {f.name: spec_of(f) for f in dataclasses.fields(MapOptions) if spec_of(f).number}
-_OPTION_KEYS = (tuple(k for k, s in _OPTION_NUMBERS.items() if s.number == "float")
+_OPTION_KEYS = (tuple(k for k, s in _OPTION_NUMBERS.items() if s.number in ("float", "float0"))
                 + tuple(k for k, s in _OPTION_NUMBERS.items() if s.number == "int"))
 _CHOICES = {"model": tuple(MODELS), "integrator": tuple(SOLVERS), "precision": PRECISIONS}
 SWEEP_KEYS = ("m2/m1", "l2/l1") + tuple(_CHOICES) + _FLOAT_PARAMS + _OPTION_KEYS

@@ -328,22 +328,38 @@ class FTLETile(_MapTile):
         return ov[..., 0] / (self.n_total * self.h)
 
 
+def transient_start(h: float, renorm: int, transient: float) -> int:
+    """The step after which a spectrum with a ``transient`` (time units) sums its QRs: the QR
+    step nearest it, ``renorm · round(transient / (renorm · h))`` (``h`` the step, time units).
+    A run at ``h/2`` with ``2 renorm`` (the trust map's reference: the same QR times) starts
+    at the same time, at twice the step."""
+    return int(renorm) * int(round(float(transient) / (int(renorm) * float(h))))
+
+
 class LyapunovTile(ObserverTile):
     """The Lyapunov spectrum: values (rows, cols, 2n) float64, λ_j = (sum of ln r_jj) / T
-    (1/time unit, T = n_total·h, or t_max for adaptive steps) where ``DONE``, NaN elsewhere;
-    the QR every ``options.renorm`` steps (:mod:`~dpwarp.kernels.lyapunov`); ``run`` as
-    :class:`FTLETile`'s."""
+    (1/time unit, T = (n_total − start)·h, or t_max for adaptive steps) where ``DONE``, NaN
+    elsewhere; the QR every ``options.renorm`` steps, summed after step ``start`` =
+    :func:`transient_start` of ``options.transient`` (0: from the first;
+    :mod:`~dpwarp.kernels.lyapunov`); ``run`` as :class:`FTLETile`'s."""
 
     def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions(), **run):
         self.options = options
         op = LyapunovParams()
         op.renorm = options.renorm
         super().__init__(params, tile, device, spectrum_observer(device_model(params).dim), op, kernel, **run)
+        transient = getattr(options, "transient", 0.0)
+        if transient and self.adaptive:
+            raise ValueError("a transient needs fixed steps")
+        self.start_step = transient_start(self.h, options.renorm, transient) if transient else 0
+        if self.start_step >= self.n_total:
+            raise ValueError(f"the transient {transient:g} leaves no step to sum")
+        op.start = self.start_step
 
     def result(self) -> TileResult:
         status, ov, steps = self.arrays()
         rejected, rhs = self.costs()
-        span = self.params.t_max if self.adaptive else self.n_total * self.h
+        span = self.params.t_max if self.adaptive else (self.n_total - self.start_step) * self.h
         done = (status == int(MapStatus.DONE))[..., None]
         return TileResult(np.where(done, ov / span, np.nan), status, steps, rejected=rejected, rhs_evaluations=rhs)
 

@@ -17,7 +17,16 @@ state's precision::
 
 and the ``v_j`` are replaced by the ``q_j``.  The per-pixel values (float64) are the m sums;
 the exponents are ``λ_j = sum_j / T`` (1/time unit), T the integrated time (the host divides:
-:class:`dpwarp.map_jobs.LyapunovTile`).  The norm is the Euclidean norm of
+:class:`dpwarp.map_jobs.LyapunovTile`).
+
+Transient.  A QR at a global step ``index_end ≤ start`` (``LyapunovParams.start``, a multiple
+of ``renorm``; 0: none) re-orthonormalises the basis but adds nothing to the sums, so the sums
+are those of the steps ``start … n_total`` only, taken from the basis the transient has turned
+towards the Lyapunov vectors, and ``T = (n_total − start) h``.  Started from the unit vectors,
+column j's sum carries ``ln`` of the projection of ``e_j`` on the expanding directions, a
+constant that makes ``λ_j + λ_{2n+1−j}`` an O(1)/T term no longer T removes; after the
+transient ``q_{2n}`` is the symplectic partner of ``q_1`` and that term is gone
+(docs/lyapunov.md: the measurement).  With ``start = 0`` every QR adds, as before, bit for bit.  The norm is the Euclidean norm of
 (δθ1, …, δω_n) in integration units, that of the FTLE map: ``v_1`` is renormalised exactly
 as the FTLE map's tangent vector (the same start e_1, the same arithmetic in float64), so
 λ1 is the FTLE map's λ for the same T and ``renorm``.
@@ -47,9 +56,12 @@ from .status import ACTIVE, DONE, NONFINITE
 
 @wp.struct
 class LyapunovParams:
-    """Parameters of the spectrum observer: ``renorm`` the QR period (global accepted steps ≥ 1)."""
+    """Parameters of the spectrum observer: ``renorm`` the QR period (global accepted steps ≥ 1);
+    ``start`` the global step (a multiple of ``renorm``, ≥ 0) after which the ln r_jj are summed
+    (the transient: QRs at steps ≤ start add nothing)."""
 
     renorm: wp.int32
+    start: wp.int64
 
 
 @wp.func
@@ -106,6 +118,7 @@ class LyapunovSpectrum(Observer):
                     w[j, i] = wp.float64(z[wp.static(d) + j * wp.static(d) + i])
             o = ov
             ok = bool(True)
+            add = index > op.start  # (the transient's QRs turn the basis and sum nothing)
             for j in range(wp.static(m)):
                 r2 = wp.float64(0.0)
                 for i in range(wp.static(d)):
@@ -113,7 +126,8 @@ class LyapunovSpectrum(Observer):
                 r = wp.sqrt(r2)
                 if not (wp.isfinite(r) and r > wp.float64(0.0)):
                     ok = False
-                o[j] = o[j] + wp.log(r)
+                if add:
+                    o[j] = o[j] + wp.log(r)
                 inv = wp.float64(1.0) / r  # (a product with 1/r, as the FTLE map's renormalisation)
                 for i in range(wp.static(d)):
                     w[j, i] = w[j, i] * inv

@@ -115,6 +115,69 @@ def test_exponents_pair_on_chaotic_starts_at_T_1000(device):
     assert np.median(res[1000]) < np.median(res[100]) / 4
 
 
+def test_a_transient_brings_the_pairing_within_1e_3_at_T_1000(device):
+    """Summed over T = 10³ after a transient of 100, every chaotic start of the 4×4 grid pairs
+    within 1e-3 [max 5.5e-4], where summed from t = 0 several do not [4 of 12 above, max
+    2.3e-3]: the transient removes the O(1) term of the unit vectors' start, not a fitted one
+    (T × residual drops, median 0.9 → 0.2 here; docs/lyapunov.md: 0.6 on 62 starts)."""
+    plain = spectrum(RunParams(model="point", res=4, t_max=1000, dt=0.01), device)
+    after = spectrum(RunParams(model="point", res=4, t_max=1100, dt=0.01), device, transient=100.0)
+    chaotic = (plain[..., 0] > 0.1) & (after[..., 0] > 0.1)
+    assert chaotic.sum() >= 6
+    r0, r1 = pairing_residual(plain)[chaotic], pairing_residual(after)[chaotic]
+    assert (r0 > 1e-3).sum() >= 2
+    assert r1.max() < 1e-3
+    assert np.median(r1) < np.median(r0) / 2
+    assert np.abs(after.sum(axis=-1)).max() < 1e-3  # the volume part (ln det M at the window's ends) stays
+
+
+def test_a_transient_sums_the_window_after_it(device):
+    """With a transient t_s the sums are those of the QRs after t_s: T λ_j(transient t_s) =
+    t_max λ_j(t_max) − t_s λ_j(t_s) for every exponent, to rounding (the basis at t_s is the
+    same in both runs); so λ1 is the FTLE map's growth over the same window."""
+    p = RunParams(model="point", res=4, t_max=30, dt=0.01)
+    whole, head = spectrum(p, device), spectrum(p.replace(t_max=10.0), device)
+    after = spectrum(p, device, transient=10.0)
+    assert np.abs(after * 20.0 - (whole * 30.0 - head * 10.0)).max() < 1e-12
+    ftle = [compute_map("ftle", p.replace(t_max=t), MapOptions(), device).values for t in (30.0, 10.0)]
+    assert np.abs(after[..., 0] * 20.0 - (ftle[0] * 30.0 - ftle[1] * 10.0)).max() < 1e-12
+    assert not np.allclose(after, whole, rtol=0, atol=1e-3)  # (the window is another one)
+
+
+def test_a_transient_of_zero_is_no_transient(device):
+    """``transient=0`` is the map without one bit for bit (λ1 the FTLE map's), and keeps the tile
+    store's key (a map made before the option resumes); a transient rounds to the nearest QR time."""
+    p = RunParams(model="point", res=4, t_max=30, dt=0.01)
+    plain = spectrum(p, device)
+    assert spectrum(p, device, transient=0.0).tobytes() == plain.tobytes()
+    assert np.array_equal(plain[..., 0], compute_map("ftle", p, MapOptions(), device).values)
+    mk = MAP_KINDS["lyapunov"]
+    assert "transient" not in mk.store_key(p, MapOptions(transient=0.0))["options"]
+    assert mk.store_key(p, MapOptions(transient=10.0))["options"]["transient"] == 10.0
+    from dpwarp.map_jobs import transient_start
+
+    assert transient_start(0.01, 10, 10.04) == 1000 and transient_start(0.01, 10, 10.06) == 1010
+    assert transient_start(0.005, 20, 10.04) == 2000  # dt/2 with renorm doubled: the same time
+
+
+def test_a_bad_transient_is_one_param_error():
+    from dpwarp.kinds import check_options
+
+    for bad in (-1.0, float("nan"), float("inf"), True):
+        with pytest.raises(ParamError, match="--transient"):
+            MapOptions(transient=bad)
+    with pytest.raises(ParamError, match="--transient.*no QR period"):
+        check_options("lyapunov", RunParams(t_max=100), MapOptions(transient=100.0))
+    with pytest.raises(ParamError, match="--transient.*fixed steps"):
+        check_options("lyapunov", RunParams(t_max=100, integrator="dop853"), MapOptions(transient=10.0))
+    check_options("lyapunov", RunParams(t_max=100, integrator="dop853"), MapOptions())
+    # the trust map's renorm reference (QR every 2 renorm) must meet the transient's start
+    with pytest.raises(ParamError, match="--trust-ref.*transient"):
+        check_options("trust", RunParams(t_max=100), MapOptions(trust_on="lyapunov", trust_ref="renorm", transient=10.1))
+    check_options("trust", RunParams(t_max=100), MapOptions(trust_on="lyapunov", trust_ref="renorm", transient=10.2))
+    check_options("trust", RunParams(t_max=100), MapOptions(trust_on="lyapunov", trust_ref="halfdt", transient=10.1))
+
+
 def test_a_small_oscillation_has_every_exponent_going_to_zero(device):
     ts = np.array([50.0, 200.0, 800.0])
     lams = np.array([np.abs(spectrum(one_pixel(0.05, 0.05, model="point", t_max=t, dt=0.01), device)[0, 0]).max()
@@ -225,6 +288,22 @@ def test_flipmap_writes_the_spectrum_its_images_and_the_pairing_residual(tmp_pat
     assert cv2.imread(f"{out}.figure.png") is not None
     again = _flipmap(args, tmp_path)  # resumed from the tiles: nothing computed, the same map
     assert again.returncode == 0 and np.array_equal(np.load(f"{out}.npy"), lam)
+
+
+def test_flipmap_writes_the_transient_and_its_window(tmp_path):
+    out = tmp_path / "tr"
+    r = _flipmap(["--map", "lyapunov", "--model", "point", "--res", "4", "--t-max", "30", "--dt", "0.01",
+                  "--transient", "10", "--device", "cpu", "--out", str(out), "--quiet"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    ref = compute_map("lyapunov", RunParams(model="point", res=4, t_max=30, dt=0.01), MapOptions(transient=10.0), "cpu")
+    assert np.array_equal(np.load(f"{out}.npy"), ref.values)
+    meta = json.loads((tmp_path / "tr.json").read_text())
+    assert meta["transient"] == 10.0
+    assert meta["accumulation"]["start"] == pytest.approx(10.0) and meta["accumulation"]["span"] == pytest.approx(20.0)
+    bad = _flipmap(["--map", "lyapunov", "--transient", "-1", "--out", str(tmp_path / "x")], tmp_path)
+    assert bad.returncode == 2 and "--transient" in bad.stderr and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 or "usage" in bad.stderr
+    assert not (tmp_path / "x.json").exists()
 
 
 def test_flipmap_refuses_a_bad_renorm_in_one_line(tmp_path):

@@ -35,7 +35,8 @@ class OptionSpec:
 
     ``help``: the command-line help (argparse's ``%(default)s`` may appear); ``choices``:
     the names it may take, or else ``number``: ``"float"`` (a finite number > 0, stored as
-    float) or ``"int"`` (a whole number ≥ 1 and below 2**30, in ``unit``s).  The flag is
+    float), ``"float0"`` (a finite number ≥ 0, stored as float: a time that may be none) or
+    ``"int"`` (a whole number ≥ 1 and below 2**30, in ``unit``s).  The flag is
     ``--`` + the field name with ``-`` for ``_``.
     """
 
@@ -45,7 +46,7 @@ class OptionSpec:
     unit: str = ""
 
     def __post_init__(self):
-        if bool(self.choices) == bool(self.number) or self.number not in ("", "float", "int"):
+        if bool(self.choices) == bool(self.number) or self.number not in ("", "float", "float0", "int"):
             raise ValueError("an option takes either choices or a number (float or int)")
 
     def checked(self, name: str, x):
@@ -59,6 +60,10 @@ class OptionSpec:
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0:
                 raise ParamError(flag, f"must be a finite number > 0, got {x!r}")
             return float(x)
+        if self.number == "float0":
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
+                raise ParamError(flag, f"must be a finite number ≥ 0, got {x!r}")
+            return float(x)
         unit = f" of {self.unit}" if self.unit else ""
         if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < 1:
             raise ParamError(flag, f"must be a whole number{unit} ≥ 1, got {x!r}")
@@ -68,7 +73,7 @@ class OptionSpec:
 
     def add_to(self, group, name: str, default) -> None:
         """Add this option (``--name``, default ``default``) to an argparse parser or group."""
-        kw = {"choices": self.choices} if self.choices else {"type": finite_float if self.number == "float" else int}
+        kw = {"choices": self.choices} if self.choices else {"type": int if self.number == "int" else finite_float}
         group.add_argument(flag_of(name), dest=name, default=default, help=self.help, **kw)
 
 

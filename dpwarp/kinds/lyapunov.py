@@ -2,7 +2,8 @@
 (a tangent basis re-orthonormalised by QR every ``renorm`` steps), and their pairing residual.
 
 Values (H, W, 2n) float64 in 1/time unit, λ_j = (1/T) Σ ln r_jj over the QR steps (T =
-t_max; :mod:`dpwarp.kernels.lyapunov`), in the order of the QR's columns (for long T the
+t_max, or t_max − t_s with a ``transient``: the sums start at the QR time t_s nearest it;
+:mod:`dpwarp.kernels.lyapunov`), in the order of the QR's columns (for long T the
 descending order).  The map is drawn by λ1 (the headline channel; it is the FTLE map's λ for
 the same T and ``renorm``); the commands write the image of λ2 beside it and the pairing
 residual ``max_j |λ_j + λ_{2n+1−j}|`` (j = 1 … n) as a map, an image and statistics in the
@@ -20,18 +21,34 @@ import numpy as np
 
 from ..kernels.status import MapStatus, Status
 from ..kernels.pixel_state import has_tangent_equations
-from ..map_jobs import LyapunovTile, device_model
+from ..map_jobs import LyapunovTile, device_model, transient_start
 from ..output import encode_png
 from ..params import ParamError
-from .base import ColorScale, KindOptions, MapKind, always_mirrored, check_renorm, renorm_option, scalar_image, time_label
+from .base import (ColorScale, KindOptions, MapKind, always_mirrored, check_renorm, option, renorm_option, scalar_image,
+                   time_label)
 from .ftle import _fit, _fit_range
 
 
 @dataclasses.dataclass(frozen=True)
 class LyapunovOptions(KindOptions):
-    """``renorm``: the QR period, steps (≥ 1; the FTLE map's ``--renorm``, shared)."""
+    """``renorm``: the QR period, steps (≥ 1; the FTLE map's ``--renorm``, shared);
+    ``transient``: time units (≥ 0) integrated before the exponents are summed — the tangent
+    basis is advanced and re-orthonormalised but its growth not counted, so λ_j are averages
+    over [t_s, t_max], t_s the QR time nearest ``transient`` (:func:`~dpwarp.map_jobs.transient_start`);
+    fixed steps only; 0 (the default) sums from the start, bit for bit as without it."""
 
     renorm: int = renorm_option()
+    transient: float = option(0.0, "lyapunov: time units integrated before the exponents are summed (the tangent "
+                              "basis turns towards the Lyapunov vectors, its growth not counted; rounded to the "
+                              "nearest QR time, renorm x dt; fixed steps only). 100 brings the pairing residual of "
+                              "chaotic starts to about 0.6/T (T = t_max - transient) from about 1.2/T; default "
+                              "%(default)g: summed from t = 0, lambda1 the FTLE map's", number="float0")
+
+    def store_key(self) -> dict:
+        d = self.to_dict()
+        if not self.transient:
+            del d["transient"]  # (a map without one has the key it had before the option existed)
+        return d
 
 
 def _job(options: LyapunovOptions):
@@ -48,6 +65,14 @@ def _check(params, options: LyapunovOptions) -> None:
         raise ParamError("--map", f"the lyapunov map needs the tangent equations of the system; {params.model} "
                          f"({params.system.n} links{', generated' if params.generated else ''}) has none yet")
     check_renorm(params, options.renorm)
+    if options.transient:
+        if params.solver.adaptive:
+            raise ParamError("--transient", f"needs fixed steps: {params.integrator} counts its QR periods in accepted "
+                             "steps, which end at different times on each pixel")
+        start = transient_start(params.h, options.renorm, options.transient)
+        if start >= params.n_steps:
+            raise ParamError("--transient", f"{options.transient:g} leaves no QR period of the run to sum (t_max "
+                             f"{params.t_max:g}, QR every {options.renorm * params.h:g} time units)")
 
 
 def pairing_residual(values: np.ndarray) -> np.ndarray:
@@ -110,23 +135,45 @@ def _extras(values, status, params, options, scale, name: str) -> tuple[dict, di
     return files, meta
 
 
+def _window(params, options: LyapunovOptions) -> tuple[float, float]:
+    """``(t_s, T)``: the time the sums start and the time they cover (time units)."""
+    if not options.transient:
+        return 0.0, float(params.t_max)
+    start = transient_start(params.h, options.renorm, options.transient)
+    return start * params.h, (params.n_steps - start) * params.h
+
+
 def _details(params, options: LyapunovOptions) -> dict:
     n2 = _channels(params)
-    return {
+    t_s, span = _window(params, options)
+    if options.transient:
+        window = (f"T = t_max - t_s, the ln R_jj of the QRs after t_s = {t_s!r} (the QR time nearest the transient; "
+                  "the basis is advanced and re-orthonormalised before it, its growth not counted)")
+    else:
+        window = "T = t_max"
+    d = {
         "definition": (f"Lyapunov spectrum lambda_1..lambda_{n2} = (1/T) sum ln R_jj of the QR (modified Gram-Schmidt, "
                        f"float64) of {n2} tangent vectors started as the unit vectors, every renorm steps and after "
-                       "the last, T = t_max; Euclidean norm of (d theta, d omega) in integration units (the FTLE "
-                       "map's: lambda_1 is its lambda)"),
+                       f"the last, {window}; Euclidean norm of (d theta, d omega) in integration units (the FTLE "
+                       "map's: lambda_1 is its lambda" + (")" if not options.transient else
+                                                          " from t = 0 only without a transient)")),
         "channels": [f"lambda{j + 1}" for j in range(n2)],
         # a square map says it as it always has; a W × H one gives its numbers
         "map_shape": "(res, res, %d)" % n2 if params.square else "(%d, %d, %d)" % (params.height, params.width, n2),
         "renorm_steps": options.renorm,
+        "transient": options.transient,
         "image": "NAME.png draws lambda1",
     }
+    if options.transient:
+        d["accumulation"] = {"start": t_s, "span": span, "units": time_label(params)}
+    return d
 
 
 def _subtitle(options: LyapunovOptions) -> list:
-    return [("renorm", f"QR every {options.renorm} steps")]
+    out = [("renorm", f"QR every {options.renorm} steps")]
+    if options.transient:
+        out.append(("transient", f"summed after t = {options.transient:g}"))
+    return out
 
 
 LYAPUNOV = MapKind(

@@ -56,13 +56,13 @@ import numpy as np
 
 from ..kernels.options import KernelOptions
 from ..kernels.status import MapStatus, Status
-from ..map_jobs import PairTile, TrustTile, is_adaptive
+from ..map_jobs import PairTile, TrustTile, is_adaptive, transient_start
 from ..params import ParamError
 from ..tile_job import TileResult
 from ..typeset import number
 from .base import KindOptions, MapKind, always_mirrored, categorical_image, check_renorm, option, time_label
 from .ftle import FTLE, FTLEOptions
-from .lyapunov import LYAPUNOV
+from .lyapunov import LYAPUNOV, LyapunovOptions
 from .megno import MEGNO, MEGNOOptions
 
 TRUSTED_CODES = (int(MapStatus.TRUSTED), int(MapStatus.TRUSTED_NO_FLIP), int(Status.LOW_ENERGY))
@@ -145,7 +145,7 @@ class TrustOptions(KindOptions):
     (state), 1/time unit (ftle, lyapunov), dimensionless (megno).  The judged value map's
     own options follow (read only where ``trust_on`` names that map): ``renorm`` (steps),
     ``ftle_method``, ``delta0`` (rad), ``twin_offset``, ``megno_value``,
-    ``megno_threshold`` (dimensionless)."""
+    ``megno_threshold`` (dimensionless), ``transient`` (lyapunov, time units)."""
 
     trust_on: str = option("flip", "compare the flip times, the final state, or the values of the ftle, lyapunov or "
                            "megno map (default %(default)s)", choices=TRUST_ON)
@@ -161,6 +161,7 @@ class TrustOptions(KindOptions):
     twin_offset: str = _shared(FTLEOptions, "twin_offset")
     megno_value: str = _shared(MEGNOOptions, "megno_value")
     megno_threshold: float = _shared(MEGNOOptions, "megno_threshold")
+    transient: float = _shared(LyapunovOptions, "transient")
 
     def store_key(self) -> dict:
         """The comparison and, for a value map, beside it that map's own store key and the
@@ -264,6 +265,11 @@ def _check(params, options: TrustOptions) -> None:
         except ParamError as e:
             raise ParamError("--trust-ref", f"renorm runs the reference with --renorm {2 * options.renorm}: "
                              f"{e.message}") from None
+        start = transient_start(params.h, options.renorm, options.transient)
+        if options.trust_on == "lyapunov" and options.transient and start % (2 * options.renorm):
+            raise ParamError("--trust-ref", f"renorm runs the reference with --renorm {2 * options.renorm}, whose QR "
+                             f"times miss the transient's start t = {start * params.h:g}: give a --transient that is "
+                             f"a multiple of {2 * options.renorm * params.h:g}")
 
 
 #: the legend's labels where they depend on what is compared (else :data:`TRUST_PALETTE`'s)
