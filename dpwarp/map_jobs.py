@@ -30,7 +30,7 @@ from .kernels.grid import start_plane
 from .kernels.layout import active_flags, active_order
 from .kernels.options import KernelOptions, device_kind
 from .kernels.flip import FLIP, FlipParams
-from .kernels.lyapunov import LyapunovParams, spectrum_observer
+from .kernels.lyapunov import NORM_CANONICAL, NORM_OMEGA, LyapunovParams, spectrum_observer
 from .kernels.models import MODELS, PendulumParams
 from .kernels.sensitivity import FINAL, FTLE, HORIZON, TWIN_FTLE, TWIN_OUTWARD, TWIN_PLUS, SensitivityParams, energy_observer
 from .kernels.status import MapStatus, Status
@@ -339,9 +339,10 @@ def transient_start(h: float, renorm: int, transient: float) -> int:
 class LyapunovTile(ObserverTile):
     """The Lyapunov spectrum: values (rows, cols, 2n) float64, λ_j = (sum of ln r_jj) / T
     (1/time unit, T = (n_total − start)·h, or t_max for adaptive steps) where ``DONE``, NaN
-    elsewhere; the QR every ``options.renorm`` steps, summed after step ``start`` =
-    :func:`transient_start` of ``options.transient`` (0: from the first;
-    :mod:`~dpwarp.kernels.lyapunov`); ``run`` as :class:`FTLETile`'s."""
+    elsewhere; the QR every ``options.renorm`` steps in the norm ``options.spectrum_norm``
+    (``omega`` or ``canonical``), summed after step ``start`` = :func:`transient_start` of
+    ``options.transient`` (0: from the first; :mod:`~dpwarp.kernels.lyapunov`); ``run`` as
+    :class:`FTLETile`'s."""
 
     def __init__(self, params, tile, device, options, kernel: KernelOptions = KernelOptions(), **run):
         self.options = options
@@ -355,6 +356,13 @@ class LyapunovTile(ObserverTile):
         if self.start_step >= self.n_total:
             raise ValueError(f"the transient {transient:g} leaves no step to sum")
         op.start = self.start_step
+        if getattr(options, "spectrum_norm", "omega") == "canonical":
+            if not (params.two_link and not params.generated):
+                raise ValueError("the canonical norm needs a two-link system's mass matrix")
+            op.norm = NORM_CANONICAL
+            op.a, op.b, op.c, _, _ = MODELS[params.model].host_coefficients(*params.physical_constants())
+        else:
+            op.norm = NORM_OMEGA
 
     def result(self) -> TileResult:
         status, ov, steps = self.arrays()

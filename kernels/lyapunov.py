@@ -19,6 +19,15 @@ and the ``v_j`` are replaced by the ``q_j``.  The per-pixel values (float64) are
 the exponents are ``λ_j = sum_j / T`` (1/time unit), T the integrated time (the host divides:
 :class:`dpwarp.map_jobs.LyapunovTile`).
 
+Norm.  ``NORM_OMEGA`` (the default) orthonormalises in the Euclidean norm of (δθ, δω), the
+FTLE map's.  ``NORM_CANONICAL`` (two-link systems) in that of (δθ, δp), p = M(θ) ω the
+canonical momenta: at each QR every vector is mapped to (δθ, δp) by P = ∂(θ, p)/∂(θ, ω),
+orthonormalised there, and mapped back by P⁻¹.  The flow in (θ, p) is symplectic, so its
+backward Lyapunov vectors come in symplectic pairs (q_{2n} = ±J q_1) in that Euclidean norm
+and Σ λ_j = 0 with no metric term; with the (δθ, δω) norm the sums carry the bounded
+end-point terms ln(‖q1‖/‖Ω q1‖) (Ω = PᵀJP) and ln det M(θ), O(1)/T in the residual for
+any T.  The exponents are the same for T → ∞ in either norm.
+
 Transient.  A QR at a global step ``index_end ≤ start`` (``LyapunovParams.start``, a multiple
 of ``renorm``; 0: none) re-orthonormalises the basis but adds nothing to the sums, so the sums
 are those of the steps ``start … n_total`` only, taken from the basis the transient has turned
@@ -54,14 +63,62 @@ from .observer import Observer, ObserverHooks
 from .status import ACTIVE, DONE, NONFINITE
 
 
+#: ``LyapunovParams.norm``: the Euclidean norm of (δθ, δω), the FTLE map's
+NORM_OMEGA = 0
+#: ``LyapunovParams.norm``: the Euclidean norm of (δθ, δp), p = M(θ) ω the canonical momenta (n = 2)
+NORM_CANONICAL = 1
+
+
 @wp.struct
 class LyapunovParams:
     """Parameters of the spectrum observer: ``renorm`` the QR period (global accepted steps ≥ 1);
     ``start`` the global step (a multiple of ``renorm``, ≥ 0) after which the ln r_jj are summed
-    (the transient: QRs at steps ≤ start add nothing)."""
+    (the transient: QRs at steps ≤ start add nothing); ``norm`` :data:`NORM_OMEGA` or
+    :data:`NORM_CANONICAL`, with ``a, b, c`` (float64, integration units) the two-link mass
+    matrix's coefficients M = [[a, c cos Δ], [c cos Δ, b]] that the canonical norm reads."""
 
     renorm: wp.int32
     start: wp.int64
+    norm: wp.int32
+    a: wp.float64
+    b: wp.float64
+    c: wp.float64
+
+
+@wp.func
+def _to_canonical(op: LyapunovParams, y: Any, w: Any, j: int):
+    """Row ``j`` of ``w`` (a tangent vector (δθ1, δθ2, δω1, δω2), float64) as (δθ, δp):
+    δp = M δω + (∂(M ω)/∂θ) δθ, with ∂p1/∂θ = −c sin Δ ω2 (1, −1), ∂p2/∂θ = −c sin Δ ω1 (1, −1)."""
+    delta = wp.float64(y[0]) - wp.float64(y[1])
+    cc = op.c * wp.cos(delta)
+    sn = op.c * wp.sin(delta)
+    dd = w[j, 0] - w[j, 1]
+    dw1 = w[j, 2]
+    dw2 = w[j, 3]
+    w[j, 2] = op.a * dw1 + cc * dw2 - sn * wp.float64(y[3]) * dd
+    w[j, 3] = cc * dw1 + op.b * dw2 - sn * wp.float64(y[2]) * dd
+    return w
+
+
+@wp.func
+def _from_canonical(op: LyapunovParams, y: Any, w: Any, j: int):
+    """The inverse of :func:`_to_canonical`: δω = M⁻¹ (δp − (∂(M ω)/∂θ) δθ) (Cramer's rule)."""
+    delta = wp.float64(y[0]) - wp.float64(y[1])
+    cc = op.c * wp.cos(delta)
+    sn = op.c * wp.sin(delta)
+    dd = w[j, 0] - w[j, 1]
+    r1 = w[j, 2] + sn * wp.float64(y[3]) * dd
+    r2 = w[j, 3] + sn * wp.float64(y[2]) * dd
+    inv = wp.float64(1.0) / (op.a * op.b - cc * cc)
+    w[j, 2] = (op.b * r1 - cc * r2) * inv
+    w[j, 3] = (op.a * r2 - cc * r1) * inv
+    return w
+
+
+@wp.func
+def _keep(op: LyapunovParams, y: Any, w: Any, j: int):
+    """The canonical transforms of a system other than two-link: none (the host refuses the norm)."""
+    return w
 
 
 @wp.func
@@ -98,6 +155,8 @@ class LyapunovSpectrum(Observer):
         ovec = wp.types.vector(m, wp.float64)
         basis = wp.types.matrix((m, d), wp.float64)
         finite = finite_flag_of(D)
+        # the canonical norm's transforms exist for the two-link systems (2n = 4) only
+        to_canonical, from_canonical = (_to_canonical, _from_canonical) if d == 4 else (_keep, _keep)
 
         @wp.func
         def start(op: LyapunovParams, p: Any, y0: Any):
@@ -116,6 +175,10 @@ class LyapunovSpectrum(Observer):
             for j in range(wp.static(m)):
                 for i in range(wp.static(d)):
                     w[j, i] = wp.float64(z[wp.static(d) + j * wp.static(d) + i])
+            canonical = op.norm == NORM_CANONICAL
+            if canonical:
+                for j in range(wp.static(m)):
+                    w = to_canonical(op, z, w, j)
             o = ov
             ok = bool(True)
             add = index > op.start  # (the transient's QRs turn the basis and sum nothing)
@@ -139,6 +202,9 @@ class LyapunovSpectrum(Observer):
                         w[k, i] = w[k, i] - dot * w[j, i]
             if not ok:
                 return ov, z, NONFINITE
+            if canonical:
+                for j in range(wp.static(m)):
+                    w = from_canonical(op, z, w, j)
             zn = vec()
             for i in range(wp.static(d)):
                 zn[i] = z[i]

@@ -26,6 +26,17 @@ def symbolic_variational(model):
 
 
 @functools.lru_cache(maxsize=None)
+def momentum_jacobian(model):
+    """``P(q1, q2, w1, w2, m1, m2, l1, l2, g) -> (4, 4)``: the Jacobian ∂(θ1, θ2, p1, p2)/∂(θ1,
+    θ2, ω1, ω2) of ``model``'s canonical momenta p_i = ∂T/∂ω_i (= ∂E/∂ω_i: V has no ω), from
+    the symbolic energy."""
+    args, _, energy = equations(model)
+    q1, q2, w1, w2 = args[:4]
+    coords = sp.Matrix([q1, q2, sp.diff(energy, w1), sp.diff(energy, w2)])
+    return sp.lambdify(args, coords.jacobian(sp.Matrix(args[:4])), "numpy", cse=True)
+
+
+@functools.lru_cache(maxsize=None)
 def equations(model):
     """``(args, (α1, α2), energy)``: the symbols ``(q1, q2, w1, w2, m1, m2, l1, l2, g)`` and the
     sympy expressions of the accelerations and the energy of ``model``."""

@@ -10,9 +10,16 @@ One kernel variant in the default suite (point model, rk4, float64, the tangent 
   5e-6 on a chaotic start, 1e-8 on a regular one, T = 20 [4.5e-7, 4e-10];
 * pairing residual max_j |λ_j + λ_{5−j}| at T = 10³ on the chaotic starts of a 4×4 grid
   (λ1 > 0.1): < 5e-3 each, median < 2e-3 [point: max 2.3e-3, median 0.9e-3; rod: 1.9e-3,
-  1.0e-3]; T × residual stays bounded (the finite-time fluctuation of the exponents, O(1/T):
-  the same with a canonical (θ, p) norm, checked with SciPy), so the median falls ≥ 4× from
-  T = 100 to 10³ [15×]; |Σ λ_j| < 1e-3 [4e-4] (phase volume);
+  1.0e-3]; T × residual stays bounded (end-point terms, O(1/T): the unit vectors' start and
+  the (δθ, δω) norm; docs/lyapunov.md), so the median falls ≥ 4× from T = 100 to 10³ [15×];
+  |Σ λ_j| < 1e-3 [4e-4] (phase volume: ln det M(θ) at the two ends);
+* with ``transient=100`` (summed over T = 10³ after it): every chaotic start of the 4×4 grid
+  within 1e-3 [max 5.5e-4] where without it several are not [4 of 12]; the sums are those of
+  the window, T λ_j = t_max λ_j(t_max) − t_s λ_j(t_s) to 1e-12 (λ1 the FTLE map's growth over
+  it); ``transient=0`` is the map without one, bit for bit;
+* ``spectrum_norm="canonical"`` (the QR in (δθ, δp)) against SciPy's: |Δλ| < 5e-6 [3.8e-7]
+  (point), 2e-5 [4.1e-6] (rod), T = 20; with the transient the pairing at T = 10³ is rk4's
+  error: max < 1e-3 [1.2e-4], median < 1e-6 [1.2e-8], falling > 8× at dt/2 [11×];
 * a small oscillation (0.05, 0.05) rad: max_j |λ_j| < 1e-3 at T = 800 [6.9e-4] and T ×
   max_j |λ_j| constant within 1.5× over T = 50, 200, 800 [0.63, 0.63, 0.55]: → 0 like 1/T;
 * renorm 1, 10 and 50 steps: the same spectrum to 1e-9 relative (QR every step or every 50
@@ -35,7 +42,7 @@ from dpwarp.kinds import MAP_KINDS, pairing_residual
 from dpwarp.maps import MapOptions, compute_map
 from dpwarp.params import ParamError, RunParams
 from dpwarp.tilestore import TileStore
-from physics_reference import reference_variational_rhs
+from physics_reference import momentum_jacobian, reference_variational_rhs
 
 
 def one_pixel(theta1, theta2, **kw):
@@ -50,19 +57,22 @@ def spectrum(params, device, **opts):
     return r.values
 
 
-def scipy_spectrum(model, constants, y0, t_max, every):
+def scipy_spectrum(model, constants, y0, t_max, every, canonical=False):
     """The spectrum by SciPy alone: DOP853 on the 4 + 16 variational equations, QR every ``every``
-    (time units of the integration: the run's ``constants`` (m1, m2, l1, l2, g))."""
+    (time units of the integration: the run's ``constants`` (m1, m2, l1, l2, g)); ``canonical``:
+    the QR of the vectors mapped to (δθ, δp) by the symbolic ∂(θ, p)/∂(θ, ω), mapped back after."""
     rhs = reference_variational_rhs(model, constants)
+    jac = momentum_jacobian(model)
     z = np.concatenate([y0, np.eye(4).ravel()])
     sums = np.zeros(4)
     n = int(round(t_max / every))
     for k in range(n):
         sol = solve_ivp(rhs, (k * every, (k + 1) * every), z, method="DOP853", rtol=1e-12, atol=1e-12)
         z = sol.y[:, -1]
-        q, r = np.linalg.qr(z[4:].reshape(4, 4))
+        P = np.array(jac(*z[:4], *constants), float) if canonical else np.eye(4)
+        q, r = np.linalg.qr(P @ z[4:].reshape(4, 4))
         sums += np.log(np.abs(np.diag(r)))
-        z = np.concatenate([z[:4], (q * np.sign(np.diag(r))).ravel()])
+        z = np.concatenate([z[:4], np.linalg.solve(P, q * np.sign(np.diag(r))).ravel()])
     return sums / t_max
 
 
@@ -75,6 +85,21 @@ def test_spectrum_matches_an_independent_scipy_run(device, start, tol):
     ours = spectrum(p, device, renorm=50)[0, 0]
     ref = scipy_spectrum("point", p.physical_constants(), np.array([start[0], start[1], 0.0, 0.0]), 20.0, 0.5)
     assert np.abs(ours - ref).max() < tol
+
+
+def test_the_canonical_norm_matches_an_independent_scipy_run(device):
+    """``spectrum_norm="canonical"``: the QR in (δθ, δp) against SciPy's, its ∂(θ, p)/∂(θ, ω)
+    from the symbolic energy (the rod's other mass matrix too); T = 20, |Δλ| < 5e-6 [3.8e-7]
+    (point), 2e-5 [4.1e-6] (rod: rk4's error at dt = 0.01 on its faster swing); the (δθ, δω)
+    norm's spectrum differs by far more [2.7e-2, 5.9e-2]."""
+    for model, tol in (("point", 5e-6), ("rod", 2e-5)):
+        p = one_pixel(2.0, 2.0, model=model, t_max=20, dt=0.01)
+        ours = spectrum(p, device, renorm=50, spectrum_norm="canonical")[0, 0]
+        y0 = np.array([2.0, 2.0, 0.0, 0.0])
+        ref = scipy_spectrum(model, p.physical_constants(), y0, 20.0, 0.5, canonical=True)
+        assert np.abs(ours - ref).max() < tol
+        other = scipy_spectrum(model, p.physical_constants(), y0, 20.0, 0.5)
+        assert np.abs(ref - other).max() > 1e-3  # (the norms give other finite-time values)
 
 
 def test_largest_exponent_is_the_ftle_map_bit_for_bit(device):
@@ -131,6 +156,27 @@ def test_a_transient_brings_the_pairing_within_1e_3_at_T_1000(device):
     assert np.abs(after.sum(axis=-1)).max() < 1e-3  # the volume part (ln det M at the window's ends) stays
 
 
+def test_in_the_canonical_norm_the_pairing_is_the_integration_error(device):
+    """With ``spectrum_norm="canonical"`` and a transient the end-point terms of the (δθ, δω)
+    norm are gone: at T = 10³ every chaotic start pairs within 1e-3 by far [max 1.2e-4, median
+    1.2e-8], Σ λ_j within 1e-6 [3e-8], and what is left is rk4's error, falling with dt: the
+    median below 1/8 at dt/2 [1/11 here; 1/33 on the 62 starts of docs/lyapunov.md] (rk4 is
+    not symplectic); the exponents are those of the (δθ, δω) norm to the O(1)/T of the ends
+    [max |Δλ| 8.7e-4]."""
+    opts = dict(transient=100.0, spectrum_norm="canonical")
+    p = RunParams(model="point", res=4, t_max=1100, dt=0.01)
+    canon = spectrum(p, device, **opts)
+    omega = spectrum(p, device, transient=100.0)
+    chaotic = omega[..., 0] > 0.1
+    assert chaotic.sum() >= 6
+    r = pairing_residual(canon)[chaotic]
+    assert r.max() < 1e-3 and np.median(r) < 1e-6
+    assert np.abs(canon.sum(axis=-1))[chaotic].max() < 1e-6
+    assert np.abs(canon - omega)[chaotic].max() < 3e-3
+    half = pairing_residual(spectrum(p.replace(dt=0.005), device, renorm=20, **opts))[chaotic]
+    assert np.median(half) < np.median(r) / 8
+
+
 def test_a_transient_sums_the_window_after_it(device):
     """With a transient t_s the sums are those of the QRs after t_s: T λ_j(transient t_s) =
     t_max λ_j(t_max) − t_s λ_j(t_s) for every exponent, to rounding (the basis at t_s is the
@@ -152,7 +198,8 @@ def test_a_transient_of_zero_is_no_transient(device):
     assert spectrum(p, device, transient=0.0).tobytes() == plain.tobytes()
     assert np.array_equal(plain[..., 0], compute_map("ftle", p, MapOptions(), device).values)
     mk = MAP_KINDS["lyapunov"]
-    assert "transient" not in mk.store_key(p, MapOptions(transient=0.0))["options"]
+    assert mk.store_key(p, MapOptions(transient=0.0, spectrum_norm="omega"))["options"] == {"renorm": 10}
+    assert mk.store_key(p, MapOptions(spectrum_norm="canonical"))["options"]["spectrum_norm"] == "canonical"
     assert mk.store_key(p, MapOptions(transient=10.0))["options"]["transient"] == 10.0
     from dpwarp.map_jobs import transient_start
 
@@ -171,6 +218,11 @@ def test_a_bad_transient_is_one_param_error():
     with pytest.raises(ParamError, match="--transient.*fixed steps"):
         check_options("lyapunov", RunParams(t_max=100, integrator="dop853"), MapOptions(transient=10.0))
     check_options("lyapunov", RunParams(t_max=100, integrator="dop853"), MapOptions())
+    with pytest.raises(ParamError, match="--spectrum-norm"):
+        MapOptions(spectrum_norm="theta-p")
+    for model, generated in (("triple", False), ("point", True)):
+        with pytest.raises(ParamError, match="--spectrum-norm.*two-link"):
+            check_options("lyapunov", RunParams(model=model, generated=generated), MapOptions(spectrum_norm="canonical"))
     # the trust map's renorm reference (QR every 2 renorm) must meet the transient's start
     with pytest.raises(ParamError, match="--trust-ref.*transient"):
         check_options("trust", RunParams(t_max=100), MapOptions(trust_on="lyapunov", trust_ref="renorm", transient=10.1))
@@ -188,10 +240,13 @@ def test_a_small_oscillation_has_every_exponent_going_to_zero(device):
     assert growth.max() < 1.5 * growth.min()
 
 
-def test_the_spectrum_map_is_mirror_symmetric_bit_for_bit(device):
+@pytest.mark.parametrize("norm", ["omega", "canonical"])
+def test_the_spectrum_map_is_mirror_symmetric_bit_for_bit(device, norm):
+    """(The canonical map ∂(θ, p)/∂(θ, ω) is even in y too: cos Δ, and sin Δ times ω.)"""
     p = RunParams(model="point", res=6, t_max=20, dt=0.01)
-    full = compute_map("lyapunov", p, MapOptions(), device)
-    half = compute_map("lyapunov", p, MapOptions(), device, symmetry=True)
+    o = MapOptions(spectrum_norm=norm, transient=5.0 if norm == "canonical" else 0.0)
+    full = compute_map("lyapunov", p, o, device)
+    half = compute_map("lyapunov", p, o, device, symmetry=True)
     assert half.mirrored and not full.mirrored
     assert np.array_equal(full.values, full.values[::-1, ::-1])
     assert full.values.tobytes() == half.values.tobytes()

@@ -29,25 +29,40 @@ from .base import (ColorScale, KindOptions, MapKind, always_mirrored, check_reno
 from .ftle import _fit, _fit_range
 
 
+#: the norms the spectrum's tangent basis is orthonormalised in (``--spectrum-norm``)
+SPECTRUM_NORMS = ("omega", "canonical")
+
+
 @dataclasses.dataclass(frozen=True)
 class LyapunovOptions(KindOptions):
     """``renorm``: the QR period, steps (≥ 1; the FTLE map's ``--renorm``, shared);
+    ``spectrum_norm``: ``omega`` (the Euclidean norm of (δθ, δω), the FTLE map's) or
+    ``canonical`` (of (δθ, δp), p = M(θ) ω; the two-link systems);
     ``transient``: time units (≥ 0) integrated before the exponents are summed — the tangent
     basis is advanced and re-orthonormalised but its growth not counted, so λ_j are averages
     over [t_s, t_max], t_s the QR time nearest ``transient`` (:func:`~dpwarp.map_jobs.transient_start`);
     fixed steps only; 0 (the default) sums from the start, bit for bit as without it."""
 
     renorm: int = renorm_option()
+    spectrum_norm: str = option("omega", "lyapunov: the norm the tangent basis is orthonormalised in: omega = the "
+                                "Euclidean norm of (d theta, d omega), the FTLE map's (lambda1 is its lambda); "
+                                "canonical = that of (d theta, d p), p = M(theta) omega the canonical momenta (point, "
+                                "rod): with --transient the exponents then pair to the integration's error (default "
+                                "%(default)s)", choices=SPECTRUM_NORMS)
     transient: float = option(0.0, "lyapunov: time units integrated before the exponents are summed (the tangent "
                               "basis turns towards the Lyapunov vectors, its growth not counted; rounded to the "
-                              "nearest QR time, renorm x dt; fixed steps only). 100 brings the pairing residual of "
-                              "chaotic starts to about 0.6/T (T = t_max - transient) from about 1.2/T; default "
+                              "nearest QR time, renorm x dt; fixed steps only). 100 takes the pairing residual of "
+                              "chaotic starts from about 1.2/T to 0.6/T (T = t_max - transient), and with "
+                              "--spectrum-norm canonical to rk4's error (about 1e-8 at dt 0.01); default "
                               "%(default)g: summed from t = 0, lambda1 the FTLE map's", number="float0")
 
     def store_key(self) -> dict:
         d = self.to_dict()
+        # (a map of the defaults has the key it had before these options existed)
         if not self.transient:
-            del d["transient"]  # (a map without one has the key it had before the option existed)
+            del d["transient"]
+        if self.spectrum_norm == "omega":
+            del d["spectrum_norm"]
         return d
 
 
@@ -65,6 +80,9 @@ def _check(params, options: LyapunovOptions) -> None:
         raise ParamError("--map", f"the lyapunov map needs the tangent equations of the system; {params.model} "
                          f"({params.system.n} links{', generated' if params.generated else ''}) has none yet")
     check_renorm(params, options.renorm)
+    if options.spectrum_norm == "canonical" and not (params.two_link and not params.generated):
+        raise ParamError("--spectrum-norm", f"canonical reads the mass matrix of the two-link systems (point, rod); "
+                         f"{params.model}{' (generated)' if params.generated else ''} has none here")
     if options.transient:
         if params.solver.adaptive:
             raise ParamError("--transient", f"needs fixed steps: {params.integrator} counts its QR periods in accepted "
@@ -154,13 +172,20 @@ def _details(params, options: LyapunovOptions) -> dict:
     d = {
         "definition": (f"Lyapunov spectrum lambda_1..lambda_{n2} = (1/T) sum ln R_jj of the QR (modified Gram-Schmidt, "
                        f"float64) of {n2} tangent vectors started as the unit vectors, every renorm steps and after "
-                       f"the last, {window}; Euclidean norm of (d theta, d omega) in integration units (the FTLE "
-                       "map's: lambda_1 is its lambda" + (")" if not options.transient else
-                                                          " from t = 0 only without a transient)")),
+                       f"the last, {window}; " + ("Euclidean norm of (d theta, d omega) in integration units (the "
+                                                  "FTLE map's: lambda_1 is its lambda" +
+                                                  (")" if not options.transient else
+                                                   " from t = 0 only without a transient)")
+                                                  if options.spectrum_norm == "omega" else
+                                                  "Euclidean norm of (d theta, d p) in integration units, p = M(theta) "
+                                                  "omega, the vectors mapped there and back at each QR")),
         "channels": [f"lambda{j + 1}" for j in range(n2)],
         # a square map says it as it always has; a W × H one gives its numbers
         "map_shape": "(res, res, %d)" % n2 if params.square else "(%d, %d, %d)" % (params.height, params.width, n2),
         "renorm_steps": options.renorm,
+        "spectrum_norm": options.spectrum_norm,
+        "norm": ("Euclidean norm of (d theta, d omega), integration units" if options.spectrum_norm == "omega" else
+                 "Euclidean norm of (d theta, d p), p = M(theta) omega the canonical momenta, integration units"),
         "transient": options.transient,
         "image": "NAME.png draws lambda1",
     }
@@ -171,6 +196,8 @@ def _details(params, options: LyapunovOptions) -> dict:
 
 def _subtitle(options: LyapunovOptions) -> list:
     out = [("renorm", f"QR every {options.renorm} steps")]
+    if options.spectrum_norm != "omega":
+        out.append(("spectrum_norm", f"{options.spectrum_norm} norm"))
     if options.transient:
         out.append(("transient", f"summed after t = {options.transient:g}"))
     return out

@@ -145,7 +145,8 @@ class TrustOptions(KindOptions):
     (state), 1/time unit (ftle, lyapunov), dimensionless (megno).  The judged value map's
     own options follow (read only where ``trust_on`` names that map): ``renorm`` (steps),
     ``ftle_method``, ``delta0`` (rad), ``twin_offset``, ``megno_value``,
-    ``megno_threshold`` (dimensionless), ``transient`` (lyapunov, time units)."""
+    ``megno_threshold`` (dimensionless), ``spectrum_norm`` and ``transient`` (lyapunov, time
+    units)."""
 
     trust_on: str = option("flip", "compare the flip times, the final state, or the values of the ftle, lyapunov or "
                            "megno map (default %(default)s)", choices=TRUST_ON)
@@ -161,6 +162,7 @@ class TrustOptions(KindOptions):
     twin_offset: str = _shared(FTLEOptions, "twin_offset")
     megno_value: str = _shared(MEGNOOptions, "megno_value")
     megno_threshold: float = _shared(MEGNOOptions, "megno_threshold")
+    spectrum_norm: str = _shared(LyapunovOptions, "spectrum_norm")
     transient: float = _shared(LyapunovOptions, "transient")
 
     def store_key(self) -> dict:
