@@ -230,6 +230,17 @@ def test_a_bad_transient_is_one_param_error():
     check_options("trust", RunParams(t_max=100), MapOptions(trust_on="lyapunov", trust_ref="halfdt", transient=10.1))
 
 
+def test_the_trust_map_judges_the_spectrum_with_its_transient_and_norm(device):
+    """Its references sum from the same QR: at dt/2 (renorm doubled, the same QR times) every
+    exponent within 1e-4 [1.5e-5], with the QR half as often within 1e-9 [8e-14]; a reference
+    summing from one QR later would differ by up to 1.2e-2 here (measured)."""
+    p = RunParams(model="point", res=4, t_max=30, dt=0.01)
+    for ref, tol in (("halfdt", 1e-4), ("renorm", 1e-9)):
+        o = MapOptions(trust_on="lyapunov", trust_ref=ref, trust_tol=tol, transient=10.0, spectrum_norm="canonical")
+        r = compute_map("trust", p, o, device)
+        assert (r.status == MapStatus.TRUSTED).all() and np.nanmax(r.values) < tol
+
+
 def test_a_small_oscillation_has_every_exponent_going_to_zero(device):
     ts = np.array([50.0, 200.0, 800.0])
     lams = np.array([np.abs(spectrum(one_pixel(0.05, 0.05, model="point", t_max=t, dt=0.01), device)[0, 0]).max()
