@@ -87,19 +87,20 @@ def test_spectrum_matches_an_independent_scipy_run(device, start, tol):
     assert np.abs(ours - ref).max() < tol
 
 
-def test_the_canonical_norm_matches_an_independent_scipy_run(device):
+@pytest.mark.parametrize("model, tol", [("point", 5e-6), pytest.param("rod", 2e-5, marks=pytest.mark.slow)])
+def test_the_canonical_norm_matches_an_independent_scipy_run(device, model, tol):
     """``spectrum_norm="canonical"``: the QR in (δθ, δp) against SciPy's, its ∂(θ, p)/∂(θ, ω)
-    from the symbolic energy (the rod's other mass matrix too); T = 20, |Δλ| < 5e-6 [3.8e-7]
-    (point), 2e-5 [4.1e-6] (rod: rk4's error at dt = 0.01 on its faster swing); the (δθ, δω)
-    norm's spectrum differs by far more [2.7e-2, 5.9e-2]."""
-    for model, tol in (("point", 5e-6), ("rod", 2e-5)):
-        p = one_pixel(2.0, 2.0, model=model, t_max=20, dt=0.01)
-        ours = spectrum(p, device, renorm=50, spectrum_norm="canonical")[0, 0]
-        y0 = np.array([2.0, 2.0, 0.0, 0.0])
-        ref = scipy_spectrum(model, p.physical_constants(), y0, 20.0, 0.5, canonical=True)
-        assert np.abs(ours - ref).max() < tol
-        other = scipy_spectrum(model, p.physical_constants(), y0, 20.0, 0.5)
-        assert np.abs(ref - other).max() > 1e-3  # (the norms give other finite-time values)
+    from the symbolic energy (the rod's other mass matrix too: slow, SymPy takes 8 s to derive
+    the rod); T = 20, |Δλ| < 5e-6 [3.8e-7] (point), 2e-5 [4.1e-6] (rod: rk4's error at dt =
+    0.01 on its faster swing); the (δθ, δω) norm's spectrum differs by far more [2.7e-2,
+    5.9e-2]."""
+    p = one_pixel(2.0, 2.0, model=model, t_max=20, dt=0.01)
+    ours = spectrum(p, device, renorm=50, spectrum_norm="canonical")[0, 0]
+    y0 = np.array([2.0, 2.0, 0.0, 0.0])
+    ref = scipy_spectrum(model, p.physical_constants(), y0, 20.0, 0.5, canonical=True)
+    assert np.abs(ours - ref).max() < tol
+    other = spectrum(p, device, renorm=50)[0, 0]
+    assert np.abs(ours - other).max() > 1e-3  # (the norms give other finite-time values)
 
 
 def test_largest_exponent_is_the_ftle_map_bit_for_bit(device):
