@@ -550,7 +550,9 @@ def _key_of(kind: str, scale: ColorScale, pd: PanelData) -> tuple:
     own = _saved_options(mk, pd)
     title = mk.key_title(pd.meta.get("map_units", ""), own)
     if mk.legend is not None:
-        return ("legend", tuple((tuple(int(c) for c in color), label) for _, color, label in mk.legend(own)), title)
+        # the panel's own run: a swept integrator changes the codes it can give
+        entries = mk.legend(RunParams.from_dict(pd.meta["params"]), own)
+        return ("legend", tuple((tuple(int(c) for c in color), label) for _, color, label in entries), title)
     return ("bar", figure.BarSpec(scale.lo, scale.hi, scale.log, scale.colormap, title))
 
 

@@ -446,12 +446,14 @@ def bands_side(t_max: float, units: str, height: int, never_color=NEVER_COLOR, b
 
 def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: str, height: int,
              missing_color=None, render: str = "log", options=None, t_max: float | None = None,
-             show_missing: bool = True) -> tuple[np.ndarray, Box]:
+             show_missing: bool = True, params=None) -> tuple[np.ndarray, Box]:
     """The key beside a map of ``kind``: a colourbar from ``lo`` to ``hi`` titled with the
     kind's :meth:`~dpwarp.kinds.base.MapKind.key_title` for ``units`` (dpwarp's ASCII unit
     name) and, where ``show_missing`` (the map has NaN pixels), a swatch for them in
-    ``missing_color`` (BGR); for a categorical kind the legend of its status codes
-    (:attr:`MapKind.legend` of ``options``, the map's MapOptions or the kind's own); for a
+    ``missing_color`` (BGR); for a categorical kind the legend of the status codes a map of
+    run ``params`` (the map's :class:`~dpwarp.params.RunParams`, needed there) can give
+    (:attr:`MapKind.legend` of ``params`` and ``options``, the map's MapOptions or the
+    kind's own); for a
     map drawn with ``render="bands"`` the legend of the bands a flip by ``t_max`` can reach
     (:func:`bands_side`)."""
     mk = MAP_KINDS[kind]
@@ -459,7 +461,9 @@ def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: s
     miss = default if missing_color is None else tuple(int(c) for c in missing_color)
     own = mk.options_of(options)
     if mk.legend is not None:
-        entries = [(color, label) for _, color, label in mk.legend(own)]
+        if params is None:
+            raise ValueError(f"the legend of the {kind} map needs the run's params")
+        entries = [(color, label) for _, color, label in mk.legend(params, own)]
         return legend(entries, height, mk.key_title(units, own))
     if render == "bands":
         if t_max is None:

@@ -591,14 +591,16 @@ def adaptive_trust_status(tol: float, sa, ta, sb, tb) -> tuple[np.ndarray, np.nd
     """``(status, diff)`` of the flip-mode trust map of two adaptive runs (statuses ``sa``,
     ``sb``, flip times ``ta``, ``tb``): both flipped within ``tol`` of each other →
     ``TRUSTED`` (diff = |ta − tb|), farther apart → ``UNTRUSTED``, neither by t_max →
-    ``TRUSTED_NO_FLIP``, only one → ``UNTRUSTED_ONE_FLIP``; ``STEP_LIMIT`` where either run
-    hit the minimum step, ``LOW_ENERGY`` as in the flip map.  (The runs' steps have no common
-    clock, so unlike :func:`trust_status` both are compared at their ends.)"""
+    ``TRUSTED_NO_FLIP``, only one → ``UNTRUSTED_ONE_FLIP``; ``NONFINITE`` where either run's
+    state became non-finite (such a run has no flip time to compare; as with fixed steps), ``STEP_LIMIT`` where either run hit the minimum step (over ``NONFINITE``, as in
+    the state and value comparisons), ``LOW_ENERGY`` as in the flip map.  (The runs' steps have
+    no common clock, so unlike :func:`trust_status` both are compared at their ends.)"""
     fa, fb = sa == Status.FLIPPED, sb == Status.FLIPPED
     diff = np.abs(ta - tb)
     st = np.full(sa.shape, int(MapStatus.UNTRUSTED_ONE_FLIP), dtype=np.int32)
     st[fa & fb] = np.where(diff[fa & fb] <= tol, int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED))
     st[(sa == Status.NO_FLIP) & (sb == Status.NO_FLIP)] = int(MapStatus.TRUSTED_NO_FLIP)
+    st[(sa == Status.NONFINITE) | (sb == Status.NONFINITE)] = int(Status.NONFINITE)
     st[(sa == Status.STEP_LIMIT) | (sb == Status.STEP_LIMIT)] = int(Status.STEP_LIMIT)
     st[sa == Status.LOW_ENERGY] = int(Status.LOW_ENERGY)
     return st, diff

@@ -66,7 +66,8 @@ class MapResult(RunResult):
         display = figure.display_size(self.params.res, size)
         side = figure.map_side(kind, scale.lo, scale.hi, scale.log, scale.colormap, mk.units(self.params, options),
                                figure.display_dims(display)[1], render=render, options=options,
-                               t_max=self.params.t_max, show_missing=bool(np.isnan(self.values).any()))
+                               t_max=self.params.t_max, show_missing=bool(np.isnan(self.values).any()),
+                               params=self.params)
         return figure.map_figure(img, figure.map_title(kind, self.params.model),
                                  figure.figure_subtitle(self.params, kind, options),
                                  self.params.theta1_edges(), self.params.theta2_edges(), side, display,

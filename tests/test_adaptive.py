@@ -478,6 +478,37 @@ def test_adaptive_trust_state_compares_rtol_with_rtol_over_10(device):
     assert r7.rejected_steps > 0 and r7.rhs_evaluations > r9.rhs_evaluations / 10
 
 
+@pytest.mark.parametrize("on", ["flip", "ftle"])
+def test_an_adaptive_trust_map_past_its_step_limit_keys_the_code(tmp_path, on):
+    """A pixel whose tolerance asks for a step below the maps' minimum h_min = 1e-12 · t_max
+    (the one bound on an adaptive map's steps) ends with STEP_LIMIT.  At t_max = 1e11 (h_min =
+    0.1 time units) every start the rod's dopri54 run at rtol 1e-8 integrates asks for a
+    shorter step after its first.  The flipmap run counts the code, its JSON palette keys it
+    and its figure's legend has a swatch in its colour (an 11 × 11 square inside the swatch's
+    frame; the map's pixels are blocks of 64 × 64 screen pixels)."""
+    import cv2
+
+    from dpwarp.cli.flipmap import entry
+    from dpwarp.kinds.trust import TRUST_PALETTE
+
+    out = tmp_path / "t"
+    assert entry(["--map", "trust", "--trust-on", on, "--system", "rod", "--res", "8", "--span", "2.9",
+                  "--integrator", "dopri54", "--rtol", "1e-8", "--t-max", "1e11", "--dt", "1e11", "--device", "cpu",
+                  "--figure", "--quiet", "--out", str(out)]) == 0
+    status = np.load(out.with_suffix(".status.npy"))
+    meta = json.loads(out.with_suffix(".json").read_text())
+    limited = int((status == Status.STEP_LIMIT).sum())
+    assert limited >= 48 and meta["status_counts"]["step_limit"] == limited
+    code, color, label = next(e for e in TRUST_PALETTE if e[0] == Status.STEP_LIMIT)
+    assert meta["palette_bgr"][label] == list(color)
+    fig = cv2.imread(str(tmp_path / "t.figure.png"))
+    mask = np.all(fig == np.array(color, np.uint8), axis=-1).astype(np.uint8)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
+    sizes = sorted((int(w), int(h)) for _, _, w, h, _ in stats[1:])
+    assert (11, 11) in sizes, sizes  # the legend's swatch
+    assert all(w >= 64 and h >= 64 for w, h in sizes if (w, h) != (11, 11))  # and the map's pixels
+
+
 def test_adaptive_resume_reuses_tiles_and_counts(tmp_path, python_exe):
     """An adaptive FTLE map resumed from its tile store (half its tiles deleted) writes the
     same bytes and the same accepted / rejected / rhs counts as the uninterrupted run."""

@@ -21,6 +21,7 @@ from dpwarp.atlas import (
     render_atlas,
 )
 from dpwarp.cli.atlas import entry
+from dpwarp.kernels.status import Status
 from dpwarp.maps import TRUST_PALETTE, ColorScale, MapOptions, compute_map, map_image
 from dpwarp.params import ParamError, RunParams
 from dpwarp.render import colormap_lut
@@ -169,8 +170,10 @@ def test_trust_atlas_has_a_legend(tmp_path, device):
     img, lay = render_atlas(data)
     assert all("bar" not in pl for pl in lay["panels"])  # the same legend for both: drawn once
     bx, by, bw, bh = lay["bar"]
-    line = bh // len(TRUST_PALETTE)
-    for k, (_, color, _) in enumerate(TRUST_PALETTE):
+    # every code of the palette a fixed-step flip comparison can give (all but the step limit)
+    entries = [e for e in TRUST_PALETTE if e[0] != Status.STEP_LIMIT]
+    line = bh // len(entries)
+    for k, (_, color, _) in enumerate(entries):
         # the centre of each swatch is its palette colour, with its label to the right
         yc = by + k * line + 6
         assert tuple(img[yc, bx + 6]) == color
@@ -193,7 +196,7 @@ def test_trust_atlas_of_the_ftle_sweeps_the_tolerance(tmp_path, device):
     assert 0 < tight < loose
     assert panel_title("trust", [("trust_tol", 1e-3)], base, options) == "tol = 0.001 √(g/l₁)"  # 1/time unit
     img, lay = render_atlas(data)
-    entries = MAP_KINDS["trust"].legend(MAP_KINDS["trust"].options_of(options))
+    entries = MAP_KINDS["trust"].legend(base, MAP_KINDS["trust"].options_of(options))
     assert [c for c, _, _ in entries] == [8, 10, 4]
     for pl in lay["panels"]:  # a legend a panel: its title names the panel's tolerance
         bx, by, bw, bh = pl["bar"]

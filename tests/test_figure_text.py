@@ -158,7 +158,8 @@ def _atlas(kind, sweeps, render_settings, options=MapOptions()):
     out = []
     for k, pl in enumerate(panels):
         values = np.linspace(0.1, 1.0 + k, 100).reshape(10, 10)
-        status = np.full((10, 10), int(mk.legend(mk.options_of(pl.options))[k % 2][0]) if mk.legend else 0, np.int32)
+        code = int(mk.legend(pl.params, mk.options_of(pl.options))[k % 2][0]) if mk.legend else 0
+        status = np.full((10, 10), code, np.int32)
         meta = {"panel": k, "label": pl.label, "combo": [[a, v] for a, v in pl.combo], "params": pl.params.to_dict(),
                 "options": pl.options.to_dict(), "map_units": mk.units(pl.params, mk.options_of(pl.options)),
                 "theta1_range": list(pl.params.theta1_edges()), "theta2_range": list(pl.params.theta2_edges())}
@@ -232,6 +233,12 @@ def test_an_atlas_with_a_scale_per_panel_has_a_bar_per_panel():
     # a legend that differs between panels (the tolerance is swept) is drawn per panel too
     img, lay = render_atlas(_atlas("trust", ["trust_tol=0.001,0.01"], RenderSettings(panel=100)))
     assert lay["bar"] is None and all("bar" in pl for pl in lay["panels"])
+    # and where the solver is swept: each panel keys the codes of its own run (a step limit
+    # only for the adaptive one), one swatch a line
+    img, lay = render_atlas(_atlas("trust", ["integrator=rk4,dopri54"], RenderSettings(panel=100)))
+    assert lay["bar"] is None
+    fixed, adaptive = (pl["bar"][3] for pl in lay["panels"])
+    assert adaptive == fixed * 7 // 6
 
 
 @pytest.fixture

@@ -46,7 +46,7 @@ def test_every_kind_provides_every_part(name):
         assert img.shape == (2, 2, 3) and img.dtype == np.uint8
     assert mk.scale_values(values[np.isfinite(values)]).ndim == 1
     if mk.categorical:
-        entries = mk.legend(own)
+        entries = mk.legend(PARAMS, own)
         assert entries and all(code in codes and len(color) == 3 and _ascii(label) for code, color, label in entries)
     else:
         assert mk.legend is None and mk.colormap

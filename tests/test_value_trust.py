@@ -23,7 +23,7 @@ import pytest
 from dpwarp.cli.flipmap import entry as flipmap_entry
 from dpwarp.kernels.status import MapStatus, Status
 from dpwarp.kinds import MAP_KINDS, mirror_refusal
-from dpwarp.kinds.trust import VALUE_TRUST, legend, value_trust_status
+from dpwarp.kinds.trust import TRUST_ON, TRUST_PALETTE, VALUE_TRUST, legend, value_trust_status
 from dpwarp.maps import MapOptions, compute_map, describe
 from dpwarp.params import RunParams
 
@@ -239,7 +239,7 @@ def test_the_json_defines_the_comparison_and_the_legend_only_its_codes():
         assert d["map_units"] == d["trust_tol_units"] == unit and d["compared_map"] == on
         assert d["run"]["dt"] == 0.02 and d["reference"]["dt"] == 0.01
         assert d["reference"]["renorm_steps"] == 2 * d["run"]["renorm_steps"] == 20
-        codes = {c for c, _, _ in legend(MAP_KINDS["trust"].options_of(o))}
+        codes = {c for c, _, _ in legend(p, MAP_KINDS["trust"].options_of(o))}
         assert codes == {TRUSTED, UNTRUSTED, int(Status.NONFINITE)}
         assert len(d["palette_bgr"]) == 3
     d = describe("trust", p, MapOptions(trust_on="megno", trust_ref="renorm", megno_threshold=4.0))
@@ -251,6 +251,48 @@ def test_the_json_defines_the_comparison_and_the_legend_only_its_codes():
                    "megno_threshold": 4.0}
     flip = MAP_KINDS["trust"].store_key(p, MapOptions(renorm=7, megno_threshold=4.0))["options"]
     assert flip == {"trust_on": "flip", "trust_ref": "halfdt", "trust_tol": 1e-3}
+
+
+def test_the_legend_lists_exactly_the_codes_the_run_can_give():
+    """A step limit only with adaptive steps (a fixed-step run has no step to fall below a
+    minimum), low energy only where the flip comparison skips the starts below the flip
+    energy; the JSON's palette is the legend's, for every comparison."""
+    sl, le, nf = int(Status.STEP_LIMIT), int(Status.LOW_ENERGY), int(Status.NONFINITE)
+    flip_codes = [TRUSTED, int(MapStatus.TRUSTED_NO_FLIP), le, UNTRUSTED, int(MapStatus.UNTRUSTED_ONE_FLIP), nf]
+    fixed = RunParams(model="point", res=6, t_max=20, dt=0.02)
+    for integrator in ("dopri54", "dop853"):
+        adaptive = fixed.replace(integrator=integrator)
+        for on in TRUST_ON:
+            o = MapOptions(trust_on=on)
+            own = MAP_KINDS["trust"].options_of(o)
+            f, a = ([c for c, _, _ in legend(p, own)] for p in (fixed, adaptive))
+            assert f == (flip_codes if on == "flip" else [TRUSTED, UNTRUSTED, nf]), on
+            assert a == f + [sl], on
+            for p in (fixed, adaptive):
+                assert describe("trust", p, o)["palette_bgr"] == {lbl: list(c) for _, c, lbl in legend(p, own)}
+    own = MAP_KINDS["trust"].options_of(MapOptions())
+    assert le not in [c for c, _, _ in legend(fixed.replace(energy_skip=False), own)]
+    # the step limit's swatch is its own colour, which the image draws it in
+    color = dict((c, col) for c, col, _ in legend(fixed.replace(integrator="dopri54"), own))[sl]
+    img = MAP_KINDS["trust"].image(np.zeros((1, 1)), np.full((1, 1), sl, np.int32), None, (0, 0, 0))
+    assert tuple(img[0, 0]) == color and len(set(dict((c, col) for c, col, _ in TRUST_PALETTE).values())) == 7
+
+
+def test_the_adaptive_flip_comparison_on_hand_made_runs():
+    """Two adaptive runs compared at their ends: a non-finite run gives NONFINITE (it has no
+    flip time), a step limit wins over it, low energy over both."""
+    from dpwarp.map_jobs import adaptive_trust_status
+
+    fl, nof, nf, sl, le = (int(Status.FLIPPED), int(Status.NO_FLIP), int(Status.NONFINITE), int(Status.STEP_LIMIT),
+                           int(Status.LOW_ENERGY))
+    sa = np.array([fl, fl, nof, fl, nf, nf, sl, le])
+    sb = np.array([fl, fl, nof, nof, fl, sl, nf, le])
+    ta = np.array([1.0, 1.0, np.nan, 2.0, np.nan, np.nan, np.nan, np.nan])
+    tb = np.array([1.0 + 1e-4, 1.5, np.nan, np.nan, 3.0, np.nan, np.nan, np.nan])
+    st, diff = adaptive_trust_status(1e-3, sa, ta, sb, tb)
+    assert st.tolist() == [TRUSTED, UNTRUSTED, int(MapStatus.TRUSTED_NO_FLIP), int(MapStatus.UNTRUSTED_ONE_FLIP),
+                           nf, sl, sl, le]
+    assert diff[:2] == pytest.approx([1e-4, 0.5])
 
 
 @pytest.mark.parametrize("argv, flag", [

@@ -237,7 +237,7 @@ def figure_writer(run, params: RunParams, render, kind: str, lo: float, hi: floa
         shown_w, shown_h = figure.display_dims(display)
         values, status = run.preview(2 * max(shown_w, shown_h))
         side = figure.map_side(kind, lo, hi, log, colormap, units, shown_h, missing, render=mode, options=options,
-                               t_max=params.t_max, show_missing=bool(np.isnan(values).any()))
+                               t_max=params.t_max, show_missing=bool(np.isnan(values).any()), params=params)
         fig = figure.map_figure(render(values, status), figure.map_title(kind, params.model),
                                 figure.figure_subtitle(params, kind, options), params.theta1_edges(),
                                 params.theta2_edges(), side, display, figure.axis_labels(params))

@@ -220,7 +220,7 @@ def legend(kind: str, params: RunParams, options: MapOptions, scale: ColorScale)
          "lo": scale.lo, "hi": scale.hi, "colormap": scale.colormap,
          "missing_rgb": _rgb(mk.missing_color), "missing_label": mk.missing_label or mk.nan_means}
     if mk.legend is not None:
-        d["categories"] = [{"rgb": _rgb(c), "label": label} for _, c, label in mk.legend(own)]
+        d["categories"] = [{"rgb": _rgb(c), "label": label} for _, c, label in mk.legend(params, own)]
     else:
         d["lut_rgb"] = [_rgb(c) for c in colormap_lut(scale.colormap)]
     return d

@@ -254,10 +254,12 @@ class MapKind:
     ``fit_range(lo, hi, params, cmap)`` give the :class:`ColorScale` from all finite values
     / from their range only, and ``scale_values(finite)`` picks the values a range is taken
     over (e.g. positive only for a log scale of errors); ``image(values, status, scale,
-    missing_color)`` the BGR uint8 image; ``legend(options)``: for a categorical map the
-    ``(code, bgr, label)`` entries of its key (what figures and the explorer draw beside
-    it), else None (a colourbar); ``renders``: the image modes it can be drawn in (``log``:
-    through the scale; ``bands``: Wikipedia's flip-time bands).
+    missing_color)`` the BGR uint8 image; ``legend(params, options)``: for a categorical
+    map the ``(code, bgr, label)`` entries of its key (what figures, the JSON and the
+    explorer draw beside it), exactly the codes a map of run ``params`` with these options
+    can give (e.g. a step limit only with adaptive steps), else None (a colourbar);
+    ``renders``: the image modes it can be drawn in (``log``: through the scale;
+    ``bands``: Wikipedia's flip-time bands).
 
     Describing it: ``details(params, options)`` its own JSON fields; ``subtitle(options)``
     the settings a figure's subtitle lists, as ``(option name, typeset text)`` pairs (an

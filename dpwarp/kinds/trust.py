@@ -56,7 +56,7 @@ import numpy as np
 
 from ..kernels.options import KernelOptions
 from ..kernels.status import MapStatus, Status
-from ..map_jobs import PairTile, TrustTile, is_adaptive, transient_start
+from ..map_jobs import PairTile, TrustTile, flip_energy_bound, is_adaptive, transient_start
 from ..params import ParamError
 from ..tile_job import TileResult
 from ..typeset import number
@@ -67,7 +67,7 @@ from .megno import MEGNO, MEGNOOptions
 
 TRUSTED_CODES = (int(MapStatus.TRUSTED), int(MapStatus.TRUSTED_NO_FLIP), int(Status.LOW_ENERGY))
 #: the codes a trust map compared on the final state (``trust_on="state"``) or on a value
-#: map's values can take (and STEP_LIMIT with adaptive steps)
+#: map's values can take with fixed steps (adaptive steps add STEP_LIMIT: :func:`legend_codes`)
 TRUST_STATE_CODES = (int(MapStatus.TRUSTED), int(MapStatus.UNTRUSTED), int(Status.NONFINITE))
 
 #: Categorical colours of the trust mask (BGR) and their labels (ASCII: the JSON beside a map keys
@@ -79,6 +79,7 @@ TRUST_PALETTE = (
     (int(MapStatus.UNTRUSTED), (60, 40, 215), "untrusted: results differ"),
     (int(MapStatus.UNTRUSTED_ONE_FLIP), (0, 150, 255), "untrusted: only one run flipped"),
     (int(Status.NONFINITE), (0, 0, 0), "non-finite state"),
+    (int(Status.STEP_LIMIT), (170, 60, 150), "step limit: an adaptive step fell below its minimum"),
 )
 
 
@@ -289,13 +290,35 @@ _LABELS = {
 }
 
 
-def legend(options: TrustOptions) -> tuple:
-    """The ``(code, bgr, label)`` entries of the trust mask's key: every code of
-    :data:`TRUST_PALETTE`, or those a comparison of final states or of a value map's values
-    can give, each labelled for the comparison made."""
+def legend_codes(params, options: TrustOptions) -> tuple[int, ...]:
+    """The status codes a trust map of run ``params`` with ``options`` can give, in
+    :data:`TRUST_PALETTE`'s order.
+
+    Flip times (``trust_on="flip"``): trusted, trusted without a flip, untrusted, only one
+    run flipped, non-finite, and ``LOW_ENERGY`` only where the run skips starts below the
+    flip energy (``params.energy_skip`` and a system with a flip bound:
+    :func:`~dpwarp.map_jobs.flip_energy_bound` > −inf).  Final states and value maps:
+    trusted, untrusted, non-finite.  Either, with an adaptive solver: ``STEP_LIMIT`` (a
+    fixed-step run has no step to fall below a minimum)."""
+    if options.trust_on == "flip":
+        codes = {int(MapStatus.TRUSTED), int(MapStatus.TRUSTED_NO_FLIP), int(MapStatus.UNTRUSTED),
+                 int(MapStatus.UNTRUSTED_ONE_FLIP), int(Status.NONFINITE)}
+        if flip_energy_bound(params) > float("-inf"):
+            codes.add(int(Status.LOW_ENERGY))
+    else:
+        codes = set(TRUST_STATE_CODES)
+    if is_adaptive(params):
+        codes.add(int(Status.STEP_LIMIT))
+    return tuple(c for c, _, _ in TRUST_PALETTE if c in codes)
+
+
+def legend(params, options: TrustOptions) -> tuple:
+    """The ``(code, bgr, label)`` entries of the trust mask's key: the codes
+    :func:`legend_codes` says a run of ``params`` with ``options`` can give, each labelled
+    for the comparison made."""
     labels = _LABELS[options.trust_on]
-    return tuple((c, color, labels.get(c, label)) for c, color, label in TRUST_PALETTE
-                 if options.trust_on == "flip" or c in TRUST_STATE_CODES)
+    codes = legend_codes(params, options)
+    return tuple((c, color, labels.get(c, label)) for c, color, label in TRUST_PALETTE if c in codes)
 
 
 def _key_head(unit: str, options: TrustOptions) -> str:
@@ -353,7 +376,7 @@ def _value_details(params, options: TrustOptions) -> dict:
             "compared_options": {**judged_options(options).store_key(), **{k: getattr(options, k) for k in vt.reads}},
             "run": run, "reference": ref,
             "trusted_codes": [int(MapStatus.TRUSTED)],
-            "palette_bgr": {label: list(color) for _, color, label in legend(options)}}
+            "palette_bgr": {label: list(color) for _, color, label in legend(params, options)}}
 
 
 def _details(params, options: TrustOptions) -> dict:
@@ -370,7 +393,7 @@ def _details(params, options: TrustOptions) -> dict:
                               ": torus distance of the final (theta1, theta2)")),
             "trust_on": options.trust_on, "trust_ref": options.trust_ref, "trust_tol": options.trust_tol,
             "trusted_codes": list(TRUSTED_CODES),
-            "palette_bgr": {label: list(color) for _, color, label in TRUST_PALETTE}}
+            "palette_bgr": {label: list(color) for _, color, label in legend(params, options)}}
 
 
 def _mirror(options: TrustOptions) -> str | None:
