@@ -53,6 +53,49 @@ def test_config_lists_systems_solvers_renderings_and_option_specs(server):
         assert key in cfg["layer_keys"]
 
 
+def test_the_trust_maps_options_follow_trust_on(server):
+    """The catalogue says which options a trust map reads for each trust_on (the comparison's,
+    then the judged map's own); the server refuses one it does not read, in one line naming
+    it, and the view's command holds only those it reads."""
+    from dpwarp.kinds.trust import TRUST_ON
+
+    by = json.loads(get(server, "api/config")[1])["maps"]["trust"]["fields_by"]
+    comparison = ["trust_on", "trust_ref", "trust_tol"]
+    assert by["option"] == "trust_on" and list(by["fields"]) == list(TRUST_ON)
+    assert by["fields"] == {"flip": comparison, "state": comparison,
+                            "ftle": comparison + ["renorm", "ftle_method", "delta0", "twin_offset"],
+                            "lyapunov": comparison + ["renorm"],
+                            "megno": comparison + ["renorm", "megno_value", "megno_threshold"]}
+    assert json.loads(get(server, "api/config")[1])["maps"]["ftle"]["fields_by"] is None
+    for query, key in (("map=trust&renorm=10", "renorm"), ("map=trust&trust_on=state&delta0=1e-9", "delta0"),
+                       ("map=trust&trust_on=lyapunov&ftle_method=twin", "ftle_method"),
+                       ("map=trust&trust_on=ftle&megno_threshold=3", "megno_threshold")):
+        status, body = get(server, f"api/scale?{FAST}&{query}")
+        msg = json.loads(body)["error"]
+        assert status == 400 and msg.startswith(key + ": the trust map reads it only with trust_on=") and \
+            "\n" not in msg, msg
+    # what another kind reads passes (the page sends the twin's delta0 and tol whatever the map)
+    assert get(server, f"api/command?{FAST}&map=trust&tol=0.05&z=2&c1=0.5&c2=0.5&s1=0.1&s2=0.1")[0] == 200
+    assert get(server, f"api/command?{FAST}&trust_on=state&renorm=5&z=2&c1=0.5&c2=0.5&s1=0.1&s2=0.1")[0] == 200
+    argv = json.loads(get(server, f"api/command?{FAST}&map=trust&trust_on=lyapunov&renorm=5&z=2&c1=0.5&c2=0.5"
+                                  "&s1=0.1&s2=0.1")[1])["argv"]
+    flags = {w.split("=")[0] for w in argv}
+    assert {"--trust-on", "--trust-ref", "--trust-tol", "--renorm"} <= flags
+    assert not flags & {"--ftle-method", "--delta0", "--twin-offset", "--megno-value", "--megno-threshold"}
+
+
+def test_the_trust_legend_keys_the_step_limit_of_an_adaptive_run():
+    """The page's legend of a trust map lists the step limit only where the solver is
+    adaptive (the explorer's legend is the figures' and the JSON's)."""
+    from dpwarp.kinds import MAP_KINDS
+
+    for integrator, keyed in (("rk4", False), ("dopri54", True)):
+        layer = parse_layer({"map": "trust", "integrator": integrator, "t_max": "2"}, Limits())
+        lg = compute.legend("trust", layer.params, layer.options, MAP_KINDS["trust"].fit_range(None, None, None, ""))
+        labels = [c["label"] for c in lg["categories"]]
+        assert any(lbl.startswith("step limit") for lbl in labels) == keyed and len(labels) == 6 + keyed
+
+
 def test_fit_spans_the_percentiles_of_the_views_computed_pixels(server):
     z = 2
     # nothing computed yet at this zoom for this parameter set: said, not guessed

@@ -112,6 +112,14 @@ def test_a_kind_must_be_whole():
         MapKind("x", "x", "x", NoOptions, job, lambda p, o: "", "", "bright", "viridis", (0, 0, 0), (1,))
     with pytest.raises(ValueError, match="KindOptions"):
         MapKind("x", "x", "x", dict, job, lambda p, o: "", "", "linear", "viridis", (0, 0, 0), (1,))
+    # explore_by: an option with choices, the fields of every choice, each holding the option
+    trust = MAP_KINDS["trust"]
+    whole = dict(trust.explore_by[1])
+    for bad in (("trust_tol", trust.explore_by[1]), ("trust_on", tuple(whole.items())[:-1]),
+                ("trust_on", tuple({**whole, "flip": ("trust_ref",)}.items())),
+                ("trust_on", tuple({**whole, "flip": ("trust_on", "tol")}.items()))):
+        with pytest.raises(ValueError, match="explore_by"):
+            dataclasses.replace(trust, explore_by=bad)
 
 
 def test_store_keys_hold_the_kinds_own_options():
@@ -164,13 +172,17 @@ def test_the_explorer_offers_each_kinds_fields():
     assert list(cat) == KINDS
     for name, mk in MAP_KINDS.items():
         assert cat[name]["fields"] == list(mk.explore_fields) and cat[name]["scale"] == mk.scale
+        assert (cat[name]["fields_by"] is None) == (not mk.explore_by)
         assert set(mk.explore_fields) <= set(view.LAYER_KEYS)
-        layer = view.parse_layer({"map": name, "delta0": "2e-9", "tol": "0.02"}, view.Limits())
+        # (the twin's delta0 and tol pass whatever the map, unless the kind's own options leave it unread)
+        unread = set(mk.explore_fields) - set(mk.explore_fields_of(None))
+        query = {"map": name, **{k: v for k, v in (("delta0", "2e-9"), ("tol", "0.02")) if k not in unread}}
+        layer = view.parse_layer(query, view.Limits())
         args = layer.flipmap_args()
         assert all(a.startswith("--") and "=" in a for a in args)  # one word each: --option=value
         flags = [a.split("=", 1)[0] for a in args]
         offered = [f for f in flags if f.replace("-", "_")[2:] in view.OPTION_FIELDS]
-        assert offered == [flag_of(f) for f in mk.explore_fields]
+        assert offered == [flag_of(f) for f in mk.explore_fields_of(layer.options)]
         assert ("--colormap" in flags) != mk.categorical
     with pytest.raises(ParamError, match="tol"):
         view.parse_layer({"map": "horizon", "tol": "4"}, view.Limits())

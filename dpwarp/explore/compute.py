@@ -226,11 +226,23 @@ def legend(kind: str, params: RunParams, options: MapOptions, scale: ColorScale)
     return d
 
 
+def _fields_by(mk) -> dict | None:
+    """A kind's :attr:`~dpwarp.kinds.base.MapKind.explore_by` for the page: ``{"option":
+    name, "fields": {value: [fields]}}``, or None where its fields depend on no option."""
+    if not mk.explore_by:
+        return None
+    name, table = mk.explore_by
+    return {"option": name, "fields": {v: list(f) for v, f in table}}
+
+
 def catalogue() -> dict:
-    """The choices the page offers: map kinds, models, every solver (``integrators``: name →
-    ``{"description", "adaptive"}``), precisions, colour maps."""
+    """The choices the page offers: map kinds (each with its ``fields``, the options it may
+    read, and ``fields_by``, which of them a map reads for the value of one of them, or
+    None), models, every solver (``integrators``: name → ``{"description", "adaptive"}``),
+    precisions, colour maps."""
     return {
-        "maps": {k: {"title": m.title, "colormap": m.colormap, "scale": m.scale, "fields": list(m.explore_fields)}
+        "maps": {k: {"title": m.title, "colormap": m.colormap, "scale": m.scale, "fields": list(m.explore_fields),
+                     "fields_by": _fields_by(m)}
                  for k, m in MAP_KINDS.items()},
         "models": list(MODELS),
         "integrators": {k: {"description": v.description, "adaptive": v.adaptive} for k, v in SOLVERS.items()},

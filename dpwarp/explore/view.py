@@ -127,7 +127,8 @@ class Layer:
     def flipmap_args(self) -> list[str]:
         """The ``dpwarp flipmap`` options of this parameter set (window, scale and output excluded):
         the run's, the colour map (unless the kind is categorical) and the kind's options the
-        explorer offers.  Each is one ``--option=value`` word (a value may start with '-') and
+        explorer offers for these options (:meth:`~dpwarp.kinds.base.MapKind.explore_fields_of`:
+        a trust map's judged options only where its ``trust_on`` reads them).  Each is one ``--option=value`` word (a value may start with '-') and
         every number is written in full (``repr``: it reads back as the same double)."""
         p, mk = self.params, MAP_KINDS[self.kind]
         args = [f"--map={self.kind}", f"--system={p.model}", f"--m2={_num(p.m2 / p.m1)}", f"--l2={_num(p.l2 / p.l1)}"]
@@ -146,7 +147,7 @@ class Layer:
         elif not mk.categorical:
             args.append(f"--colormap={self.colormap}")
         own = mk.options_of(self.options)
-        for name in mk.explore_fields:
+        for name in mk.explore_fields_of(own):
             v = getattr(own, name)
             args.append(f"{flag_of(name)}={_num(v) if isinstance(v, float) else v}")
         return args
@@ -249,8 +250,10 @@ def locate(z: int, res: int, theta1: float, theta2: float) -> tuple[int, int, in
 # ------------------------------------------------------------------------------------------
 # query parsing: every value from the page is checked here, with a message naming it
 
-#: the map options the explorer offers: every kind's ``explore_fields`` (the page shows a
-#: kind's own and sends them all: the clicked start's twin reads delta0 and tol whatever the map)
+#: the map options the explorer offers: every kind's ``explore_fields`` (the page shows those the
+#: kind reads, :meth:`~dpwarp.kinds.base.MapKind.explore_fields_of`, and sends them all but the
+#: kind's own that its options make unread, which :func:`parse_layer` refuses: the clicked start's
+#: twin reads delta0 and tol whatever the map)
 OPTION_FIELDS = tuple(f.name for f in dataclasses.fields(MapOptions)
                       if any(f.name in mk.explore_fields for mk in MAP_KINDS.values()))
 LAYER_KEYS = ("map", "model", "m2", "l2", "omega1", "omega2", "plane", "fixed", "t_max", "dt", "integrator",
@@ -351,12 +354,32 @@ def parse_layer(query: Mapping[str, str], limits: Limits) -> Layer:
         check(kind, params, options)
     except ParamError as e:
         raise query_error(e.option, e.message) from None
+    _refuse_unread(query, kind, options)
     steps = float(limits.max_res) ** 2 * params.n_steps
     if steps > limits.max_tile_steps:
         per_pixel = limits.max_tile_steps / limits.max_res ** 2
         raise ParamError("t_max", f"{params.n_steps} steps per pixel is over this server's limit of {per_pixel:.0f} "
                          "(--max-tile-steps); lower t_max or raise dt")
     return Layer(kind, params, options, cmap, render)
+
+
+def _refuse_unread(query: Mapping[str, str], kind: str, options) -> None:
+    """A 400 naming an option of ``kind``'s own that the query gives although the map's
+    options make it unread (:attr:`~dpwarp.kinds.base.MapKind.explore_by`: a trust map's
+    ``renorm`` with ``trust_on=flip``).  Other kinds' options pass: the page sends them for
+    the clicked start's twin."""
+    mk = MAP_KINDS[kind]
+    if not mk.explore_by:
+        return
+    read = mk.explore_fields_of(options)
+    by = mk.explore_by[0]
+    value = getattr(mk.options_of(options), by)
+    for name in mk.explore_fields:
+        if name in query and name not in read:
+            readers = [v for v, fields in mk.explore_by[1] if name in fields]
+            only = ", ".join(readers[:-1]) + " or " + readers[-1] if len(readers) > 1 else readers[0]
+            raise ParamError(name, f"the {kind} map reads it only with {by}={only}, not with {by}={value} "
+                             f"(which reads {', '.join(read)}); leave it out")
 
 
 def _numbers(query: Mapping[str, str], key: str, kind) -> tuple:

@@ -265,7 +265,11 @@ class MapKind:
     the settings a figure's subtitle lists, as ``(option name, typeset text)`` pairs (an
     atlas leaves out those whose option is swept); ``check(params, options)`` its
     cross-checks against a run (raises ParamError); ``explore_fields``: the options the
-    explorer offers for it (query keys).
+    explorer offers for it (query keys); ``explore_by``, where one of them decides which of
+    the others a map reads: ``(name, ((value, fields), ...))``, the fields (of
+    ``explore_fields``, ``name`` among them) a map with option ``name`` at ``value`` reads,
+    one entry for each of the option's choices (:meth:`explore_fields_of`: the explorer
+    shows and takes only those).
 
     Values a pixel: ``channels(params)`` (default 1): a map of C > 1 values a pixel is
     (H, W, C) float64 (NAME.npy too); it is scaled and drawn by its channel 0 (the
@@ -310,6 +314,7 @@ class MapKind:
     subtitle: Callable = _no_subtitle
     check: Callable = _no_check
     explore_fields: tuple = ()
+    explore_by: tuple = ()
     #: whether it is built for every system (False: for the two-link systems only, a kind
     #: that needs what only their hand-written kernels have)
     any_system: bool = True
@@ -329,6 +334,14 @@ class MapKind:
             raise ValueError(f"{self.name}: a categorical map, and only one, has a legend")
         if not (isinstance(self.options, type) and issubclass(self.options, KindOptions)):
             raise ValueError(f"{self.name}: options must be a KindOptions subclass")
+        if self.explore_by:
+            name, table = self.explore_by[0], dict(self.explore_by[1])
+            spec = next((spec_of(f) for f in self.option_fields() if f.name == name), None)
+            if spec is None or not spec.choices or set(table) != set(spec.choices):
+                raise ValueError(f"{self.name}: explore_by needs an option with choices and the fields of each choice")
+            for fields in table.values():
+                if name not in fields or not set(fields) <= set(self.explore_fields):
+                    raise ValueError(f"{self.name}: explore_by's fields must hold {name} and be explore_fields")
 
     @property
     def categorical(self) -> bool:
@@ -343,6 +356,16 @@ class MapKind:
             return self.key_head(unit, self.options_of(options))
         name = self.symbol or self.quantity
         return f"{name} [{unit}]" if unit else name
+
+    def explore_fields_of(self, options=None) -> tuple:
+        """The options the explorer offers for a map of this kind with ``options`` (read as
+        :meth:`options_of` reads them): ``explore_fields``, or those ``explore_by`` gives
+        for the deciding option's value, in ``explore_fields``' order."""
+        if not self.explore_by:
+            return self.explore_fields
+        name, table = self.explore_by
+        read = dict(table)[getattr(self.options_of(options), name)]
+        return tuple(f for f in self.explore_fields if f in read)
 
     def options_of(self, options=None) -> KindOptions:
         """This kind's own options read from ``options`` (see :meth:`KindOptions.of`)."""

@@ -32,7 +32,10 @@ The comparison and its tolerance ``--trust-tol`` (absolute) are in the value's u
 
 Codes: ``TRUSTED`` / ``UNTRUSTED`` where both runs reached t_max (``DONE``), the value
 being the difference compared; ``NONFINITE`` where either run's state or tangent became
-non-finite; ``STEP_LIMIT`` where either adaptive run hit its minimum step.
+non-finite; ``STEP_LIMIT`` where either adaptive run hit its minimum step.  The key (figure,
+atlas, explorer, the JSON's palette) lists the codes the run can give (:func:`legend_codes`:
+the step limit with adaptive steps only).  The explorer offers the judged map's options only
+where ``trust_on`` names that map (the kind's ``explore_by``).
 
 Why trust_on values of the one trust kind and not a kind of their own: the question, the
 codes, the palette, the reference runs and the option names (``--trust-ref``,
@@ -407,6 +410,20 @@ def _mirror(options: TrustOptions) -> str | None:
     return None if why is None else f"the compared {vt.kind.name} map is not: {why}"
 
 
+#: the options the explorer offers for the trust map: the comparison's, then the judged value
+#: maps' own (the fields of their options and those the comparison reads)
+_EXPLORE_FIELDS = ("trust_on", "trust_ref", "trust_tol", "renorm", "ftle_method", "delta0", "twin_offset",
+                   "megno_value", "megno_threshold")
+
+
+def _read_by(on: str) -> tuple:
+    """The options a trust map with ``trust_on=on`` reads: the comparison's three, and for a
+    value map that map's own options and those the comparison reads (``megno_threshold``)."""
+    vt = VALUE_TRUST.get(on)
+    judged = () if vt is None else {f.name for f in vt.kind.option_fields()} | set(vt.reads)
+    return tuple(f for f in _EXPLORE_FIELDS if f in ("trust_on", "trust_ref", "trust_tol") or f in judged)
+
+
 TRUST = MapKind(
     "trust", "numerical trust", "trust", TrustOptions, _job, _units,
     nan_means="not compared (no flip in one or both runs, low energy, non-finite, or a step limit)",
@@ -415,7 +432,6 @@ TRUST = MapKind(
                   MapStatus.TRUSTED_NO_FLIP, MapStatus.UNTRUSTED, MapStatus.UNTRUSTED_ONE_FLIP),
     image=_image, legend=legend, details=_details, check=_check,
     key_head=_key_head, subtitle=_subtitle,
-    explore_fields=("trust_on", "trust_ref", "trust_tol", "renorm", "ftle_method", "delta0", "twin_offset",
-                    "megno_value", "megno_threshold"),
+    explore_fields=_EXPLORE_FIELDS, explore_by=("trust_on", tuple((on, _read_by(on)) for on in TRUST_ON)),
     mirror=_mirror,
 )

@@ -136,12 +136,21 @@
   }
   buildLinks();
 
-  // the parameters of a layer as the form gives them (lo/hi as typed: one without the other is refused)
+  // the options the chosen kind reads: its fields, or, where one of them decides (the trust map's
+  // trust_on), the catalogue's fields for that option's value in the form
+  function kindFields() {
+    const kind = cfg.maps[form.elements.map.value];
+    const by = kind.fields_by;
+    return by ? by.fields[form.elements[by.option].value] || kind.fields : kind.fields;
+  }
+  // the parameters of a layer as the form gives them (lo/hi as typed: one without the other is refused);
+  // the kind's own options that it does not read with these settings are left out (the server refuses them)
   function formQuery() {
     const q = new URLSearchParams();
+    const read = kindFields(), unread = cfg.maps[form.elements.map.value].fields.filter((f) => !read.includes(f));
     for (const k of LAYER_KEYS) {
       const v = form.elements[k].value.trim();
-      if (v !== '') q.set(k, v);
+      if (v !== '' && !unread.includes(k)) q.set(k, v);
     }
     for (const k of ['lo', 'hi']) {
       const v = form.elements[k].value.trim();
@@ -151,8 +160,8 @@
   }
   // the fields of the chosen kind, solver, rendering and system are shown, the others hidden
   function showKindFields() {
-    const kind = cfg.maps[form.elements.map.value];
-    for (const el of form.querySelectorAll('label.option')) el.classList.toggle('hidden', !kind.fields.includes(el.dataset.option));
+    const kind = cfg.maps[form.elements.map.value], read = kindFields();
+    for (const el of form.querySelectorAll('label.option')) el.classList.toggle('hidden', !read.includes(el.dataset.option));
     const adaptive = (cfg.integrators[form.elements.integrator.value] || {}).adaptive;
     for (const el of form.querySelectorAll('label.adaptive')) el.classList.toggle('hidden', !adaptive);
     const renders = cfg.renders[form.elements.map.value], was = form.elements.render.value;
