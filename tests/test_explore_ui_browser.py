@@ -327,9 +327,9 @@ def test_controls_reach_the_server_and_an_error_says_what_is_still_shown(st, bro
     # the trust map's options are offered; one that does not fit is refused in one line, naming what is shown
     page.select_option("select[name=map]", "trust")
     page.wait_for_function("dpExplore.legend() && dpExplore.legend().map === 'trust'", timeout=60_000)
-    for name in ("trust_on", "trust_ref", "trust_tol", "renorm"):  # (and the options of the value maps it judges)
+    for name in ("trust_on", "trust_ref", "trust_tol"):  # (a value map's own with its trust_on: the next test)
         assert page.is_visible(f"[name={name}]")
-    assert page.is_hidden("[name=energy_scale]")
+    assert page.is_hidden("[name=energy_scale]") and page.is_hidden("[name=renorm]")
     page.select_option("select[name=trust_ref]", "fp64")
     page.wait_for_function("document.getElementById('message').textContent.startsWith('trust_ref:')", timeout=30_000)
     msg = page.inner_text("#message")
@@ -341,6 +341,50 @@ def test_controls_reach_the_server_and_an_error_says_what_is_still_shown(st, bro
         assert page.is_visible(f"[name={name}]")
     assert page.inner_text("#message") == ""
     _clean(page, 1)
+
+
+#: the trust map's own options, and those it reads for each trust_on (the comparison's, then the judged map's)
+TRUST_FIELDS = ("trust_on", "trust_ref", "trust_tol", "renorm", "ftle_method", "delta0", "twin_offset", "megno_value",
+                "megno_threshold")
+TRUST_READS = {"flip": (), "state": (), "ftle": ("renorm", "ftle_method", "delta0", "twin_offset"),
+               "lyapunov": ("renorm",), "megno": ("renorm", "megno_value", "megno_threshold")}
+
+
+def test_the_trust_maps_options_follow_trust_on(st, browser_page):
+    """The trust map shows the comparison's options and those of the map it judges, no others:
+    for each trust_on the fields shown, the trust map's options in the query the page sends
+    (the one the map shows, its tiles' and the URL's) and the copied command's flags are the
+    same set; a value typed for the FTLE's renorm is kept, unsent, while the flip comparison is
+    chosen, and sent again with the spectrum.  (The point model: the suite's own kernels of its
+    five observers.)"""
+    page = browser_page
+    tiles = _requests(page, "/tile/")
+    _open(page, st, "?map=trust&model=point&t_max=2&c=0,0&z=0", size=(900, 700))
+    for on in ("ftle", "flip", "lyapunov", "state", "megno"):
+        want = ("trust_on", "trust_ref", "trust_tol") + TRUST_READS[on]
+        page.select_option("select[name=trust_on]", on)
+        page.wait_for_function(f"(dpExplore.shown() || '').includes('trust_on={on}')", timeout=120_000)
+        if on == "ftle":  # a renorm of its own, for the spectrum later
+            page.fill("input[name=renorm]", "7")
+            page.press("input[name=renorm]", "Enter")
+            page.wait_for_function("(dpExplore.shown() || '').includes('renorm=7')", timeout=120_000)
+        shown = [name for name in TRUST_FIELDS if page.is_visible(f"[name={name}]")]
+        assert shown == list(want), (on, shown)
+        sent = dict(urllib.parse.parse_qsl(page.evaluate("dpExplore.shown()")))
+        assert [k for k in TRUST_FIELDS if k in sent] == list(want), (on, sent)
+        assert ("renorm=7" in page.evaluate("dpExplore.shown()")) == ("renorm" in want), on
+        url = dict(urllib.parse.parse_qsl(urllib.parse.urlparse(page.url).query))
+        assert [k for k in TRUST_FIELDS if k in url] == list(want), (on, url)
+        page.click("#copy")
+        page.wait_for_function(f"document.getElementById('cmd').value.includes('--trust-on={on}')", timeout=60_000)
+        flags = {w.split("=")[0] for w in page.input_value("#cmd").split()}
+        assert [k for k in TRUST_FIELDS if "--" + k.replace("_", "-") in flags] == list(want), (on, flags)
+    # every tile request the page made carried only the options of its trust_on
+    for u in tiles:
+        q = dict(urllib.parse.parse_qsl(u.query))
+        assert {k for k in TRUST_FIELDS if k in q} == {"trust_on", "trust_ref", "trust_tol", *TRUST_READS[q["trust_on"]]}
+    assert tiles and page.inner_text("#message") in ("", "command copied")  # (no error line)
+    _clean(page)
 
 
 def test_a_system_of_three_links_offers_its_plane_and_a_slider_for_the_fixed_angle(st, browser_page):
