@@ -453,9 +453,8 @@ def map_side(kind: str, lo: float, hi: float, log: bool, colormap: str, units: s
     ``missing_color`` (BGR); for a categorical kind the legend of the status codes a map of
     run ``params`` (the map's :class:`~dpwarp.params.RunParams`, needed there) can give
     (:attr:`MapKind.legend` of ``params`` and ``options``, the map's MapOptions or the
-    kind's own); for a
-    map drawn with ``render="bands"`` the legend of the bands a flip by ``t_max`` can reach
-    (:func:`bands_side`)."""
+    kind's own); for a map drawn with ``render="bands"`` the legend of the bands a flip by
+    ``t_max`` can reach (:func:`bands_side`)."""
     mk = MAP_KINDS[kind]
     default = NEVER_COLOR if render == "bands" else mk.missing_color
     miss = default if missing_color is None else tuple(int(c) for c in missing_color)

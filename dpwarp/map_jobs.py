@@ -592,9 +592,10 @@ def adaptive_trust_status(tol: float, sa, ta, sb, tb) -> tuple[np.ndarray, np.nd
     ``sb``, flip times ``ta``, ``tb``): both flipped within ``tol`` of each other →
     ``TRUSTED`` (diff = |ta − tb|), farther apart → ``UNTRUSTED``, neither by t_max →
     ``TRUSTED_NO_FLIP``, only one → ``UNTRUSTED_ONE_FLIP``; ``NONFINITE`` where either run's
-    state became non-finite (such a run has no flip time to compare; as with fixed steps), ``STEP_LIMIT`` where either run hit the minimum step (over ``NONFINITE``, as in
-    the state and value comparisons), ``LOW_ENERGY`` as in the flip map.  (The runs' steps have
-    no common clock, so unlike :func:`trust_status` both are compared at their ends.)"""
+    state became non-finite (such a run has no flip time to compare; as with fixed steps),
+    ``STEP_LIMIT`` where either run hit the minimum step (over ``NONFINITE``, as in the state
+    and value comparisons), ``LOW_ENERGY`` as in the flip map.  (The runs' steps have no
+    common clock, so unlike :func:`trust_status` both are compared at their ends.)"""
     fa, fb = sa == Status.FLIPPED, sb == Status.FLIPPED
     diff = np.abs(ta - tb)
     st = np.full(sa.shape, int(MapStatus.UNTRUSTED_ONE_FLIP), dtype=np.int32)

@@ -128,8 +128,9 @@ class Layer:
         """The ``dpwarp flipmap`` options of this parameter set (window, scale and output excluded):
         the run's, the colour map (unless the kind is categorical) and the kind's options the
         explorer offers for these options (:meth:`~dpwarp.kinds.base.MapKind.explore_fields_of`:
-        a trust map's judged options only where its ``trust_on`` reads them).  Each is one ``--option=value`` word (a value may start with '-') and
-        every number is written in full (``repr``: it reads back as the same double)."""
+        a trust map's judged options only where its ``trust_on`` reads them).  Each is one
+        ``--option=value`` word (a value may start with '-') and every number is written in
+        full (``repr``: it reads back as the same double)."""
         p, mk = self.params, MAP_KINDS[self.kind]
         args = [f"--map={self.kind}", f"--system={p.model}", f"--m2={_num(p.m2 / p.m1)}", f"--l2={_num(p.l2 / p.l1)}"]
         if p.omega1 or p.omega2:
