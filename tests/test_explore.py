@@ -89,6 +89,25 @@ def test_tile_png_is_the_map_api_output_for_that_window(server):
     assert float(headers["X-Tile-Seconds"]) > 0 and int(headers["X-Tile-Steps"]) == ref.pendulum_steps
 
 
+def test_a_spectrum_tile_with_a_transient_in_the_canonical_norm_is_that_map(server):
+    """The spectrum's own options reach the tile: a transient and the canonical norm give the
+    lyapunov map of those options over the tile's window, bit for bit; a transient that leaves
+    nothing to sum is one 400 line naming it."""
+    q = "map=lyapunov&t_max=3&spectrum_norm=canonical&transient=1"
+    status, _, headers = get(server, f"tile/2/0/0.png?{q}&res=16&lo=0&hi=1")
+    assert status == 200 and headers["X-Tile-Done"] == "1"
+    layer = parse_layer({"map": "lyapunov", "t_max": "3", "spectrum_norm": "canonical", "transient": "1"},
+                        Limits(tile_px=16))
+    assert (layer.options.spectrum_norm, layer.options.transient) == ("canonical", 1.0)
+    ref = compute_map("lyapunov", layer.tile_params(2, 0, 0, 16), layer.options, device="cpu")
+    plain = compute_map("lyapunov", layer.tile_params(2, 0, 0, 16), MapOptions(), device="cpu")
+    assert not np.array_equal(ref.values, plain.values, equal_nan=True)  # the options changed the map
+    cached = server.explorer.scheduler.cache.get(("tile", layer.compute_key(), 2, 0, 0, 16))
+    np.testing.assert_array_equal(cached.values, ref.values)
+    status, body, _ = get(server, "tile/2/0/0.png?map=lyapunov&t_max=3&transient=5&res=16&lo=0&hi=1")
+    assert status == 400 and json.loads(body)["error"].startswith("transient")
+
+
 def test_compute_tile_is_compute_map_on_each_device(device):
     layer = parse_layer({"t_max": "2"}, Limits(tile_px=16))
     p = layer.tile_params(2, 0, 0, 16)

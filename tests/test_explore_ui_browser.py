@@ -345,9 +345,9 @@ def test_controls_reach_the_server_and_an_error_says_what_is_still_shown(st, bro
 
 #: the trust map's own options, and those it reads for each trust_on (the comparison's, then the judged map's)
 TRUST_FIELDS = ("trust_on", "trust_ref", "trust_tol", "renorm", "ftle_method", "delta0", "twin_offset", "megno_value",
-                "megno_threshold")
+                "megno_threshold", "spectrum_norm", "transient")
 TRUST_READS = {"flip": (), "state": (), "ftle": ("renorm", "ftle_method", "delta0", "twin_offset"),
-               "lyapunov": ("renorm",), "megno": ("renorm", "megno_value", "megno_threshold")}
+               "lyapunov": ("renorm", "spectrum_norm", "transient"), "megno": ("renorm", "megno_value", "megno_threshold")}
 
 
 def test_the_trust_maps_options_follow_trust_on(st, browser_page):

@@ -64,7 +64,7 @@ def test_the_trust_maps_options_follow_trust_on(server):
     assert by["option"] == "trust_on" and list(by["fields"]) == list(TRUST_ON)
     assert by["fields"] == {"flip": comparison, "state": comparison,
                             "ftle": comparison + ["renorm", "ftle_method", "delta0", "twin_offset"],
-                            "lyapunov": comparison + ["renorm"],
+                            "lyapunov": comparison + ["renorm", "spectrum_norm", "transient"],
                             "megno": comparison + ["renorm", "megno_value", "megno_threshold"]}
     assert json.loads(get(server, "api/config")[1])["maps"]["ftle"]["fields_by"] is None
     for query, key in (("map=trust&renorm=10", "renorm"), ("map=trust&trust_on=state&delta0=1e-9", "delta0"),

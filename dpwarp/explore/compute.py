@@ -39,6 +39,7 @@ import warp as wp
 
 from .. import devices
 from ..devices import DeviceError
+from ..engine import warm_up
 from ..grid import Tile
 from ..kernels.status import MapStatus, Status
 from ..kernels.models import MODELS
@@ -142,15 +143,16 @@ def _variant(kind: str, params: RunParams, options: MapOptions, device: str) -> 
 
 
 def ensure_compiled(kind: str, params: RunParams, options: MapOptions, device: str) -> None:
-    """Compile and load ``kind``'s kernels for ``params`` on ``device`` once (a one-pixel run)."""
+    """Compile and load ``kind``'s kernels for ``params`` on ``device`` once (a one-pixel job, one step)."""
     v = _variant(kind, params, options, device)
     if v in _compiled:
         return
     with _compile_lock:
         if v in _compiled:
             return
-        one = params.replace(res=1, t_max=params.h, dt=params.h)
-        compute_map(kind, one, options, device=device, workers=1)
+        # the engine's own warm-up: a one-pixel job of these params and options, one step (a run of
+        # t_max = one step would be refused by an option that needs a longer run, a transient)
+        warm_up(job_factory(kind, options), params, device)
         _compiled.add(v)
 
 

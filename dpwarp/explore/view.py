@@ -317,7 +317,7 @@ def _option_value(query: Mapping[str, str], name: str):
     """Map option ``name`` from the query as its kind declares it: a number or one of its names
     (checked in full when the options are built)."""
     spec = spec_of(next(f for f in dataclasses.fields(MapOptions) if f.name == name))
-    if spec.number == "float":
+    if spec.number in ("float", "float0"):  # (> 0, ≥ 0: checked when the options are built)
         return number(query, name)
     if spec.number == "int":
         return integer(query, name, 1, 2**30 - 1)

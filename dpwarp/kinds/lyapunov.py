@@ -211,5 +211,5 @@ LYAPUNOV = MapKind(
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, details=_details, check=_check, symbol="λ₁", subtitle=_subtitle,
     mirror=always_mirrored, channels=_channels, extras=_extras,
-    extra_files=(".lambda2.png", ".pairing.npy", ".pairing.png"), explore_fields=("renorm",),
+    extra_files=(".lambda2.png", ".pairing.npy", ".pairing.png"), explore_fields=("renorm", "spectrum_norm", "transient"),
 )

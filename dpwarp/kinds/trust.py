@@ -413,7 +413,7 @@ def _mirror(options: TrustOptions) -> str | None:
 #: the options the explorer offers for the trust map: the comparison's, then the judged value
 #: maps' own (the fields of their options and those the comparison reads)
 _EXPLORE_FIELDS = ("trust_on", "trust_ref", "trust_tol", "renorm", "ftle_method", "delta0", "twin_offset",
-                   "megno_value", "megno_threshold")
+                   "megno_value", "megno_threshold", "spectrum_norm", "transient")
 
 
 def _read_by(on: str) -> tuple:
