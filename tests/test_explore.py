@@ -5,6 +5,7 @@ messages, cancellation of tiles nobody waits for, the disk cache, and the comman
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -377,10 +378,11 @@ def test_a_request_that_goes_away_stops_its_tile(server):
     assert server.explorer.scheduler.pending() == 0
 
 
-def _advance_in_slices(store, key, kind, p, options, band, t, limit_s):
+def _advance_in_slices(store, key, kind, p, options, band, t, limit_s, sample=None):
     """Advance the band's state in ``store`` (a StateStore) to time ``t``, each call stopped after
     ``limit_s`` and made through a lease (between calls the store may spill the state to disk and
-    read it back).  Returns the last snapshot."""
+    read it back).  Returns the last snapshot.  ``sample``: advance the band's first pixels
+    (blocks ``sample`` × ``sample``) instead, and return their snapshot."""
     def create():
         return compute.TileRun(kind, p, options, band, "cpu")
 
@@ -391,8 +393,12 @@ def _advance_in_slices(store, key, kind, p, options, band, t, limit_s):
         with store.lease(key, create, restore) as lease:
             run = lease.state
             target = run.target_step(t)
-            run.advance(target, threading.Event(), limit_s)
-            snap = run.snapshot()
+            if sample is None:
+                run.advance(target, threading.Event(), limit_s)
+                snap = run.snapshot()
+            else:
+                run.advance_first(sample, target, threading.Event(), limit_s)
+                snap = run.first_snapshot(sample)
             lease.finished = run.finished
         if snap.finished or snap.steps_done >= target:
             return snap
@@ -424,24 +430,6 @@ def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile
     assert store.files() == 0 and len(store) == 0  # a finished state leaves nothing behind
 
 
-def _advance_first_in_slices(store, key, kind, p, options, band, sample, t, limit_s):
-    """Like :func:`_advance_in_slices`, for the band's first pixels (blocks ``sample`` × ``sample``)."""
-    def create():
-        return compute.TileRun(kind, p, options, band, "cpu")
-
-    def restore(path, text):
-        return compute.TileRun.restore(path, text, kind, p, options, band, "cpu")
-
-    while True:
-        with store.lease(key, create, restore) as lease:
-            run = lease.state
-            target = run.target_step(t)
-            run.advance_first(sample, target, threading.Event(), limit_s)
-            snap = run.first_snapshot(sample)
-        if snap.finished or snap.steps_done >= target:
-            return snap
-
-
 @pytest.mark.parametrize("kind, query", [("flip", {}), ("ftle", {}), ("trust", {}), ("trust", {"trust_on": "ftle"})])
 def test_a_first_picture_costs_the_tile_nothing_and_the_tile_ends_as_the_one_shot_tile(kind, query, tmp_path):
     """The first picture of a tile is its own pixels of every 4th row and column run ahead, the
@@ -460,7 +448,7 @@ def test_a_first_picture_costs_the_tile_nothing_and_the_tile_ends_as_the_one_sho
     o = compute.sample_offset(4)
     t_first = p.t_max if compute.partial_mode(compute.TileRun(kind, p, layer.options, bands[0], "cpu").job) is None \
         else p.t_max / 4
-    firsts = [_advance_first_in_slices(store, ("state", i), kind, p, layer.options, b, 4, t_first, 0.002)
+    firsts = [_advance_in_slices(store, ("state", i), kind, p, layer.options, b, t_first, 0.002, sample=4)
               for i, b in enumerate(bands)]
     first = compute.assemble(firsts, p.replace(res=4), "cpu")
     sub_v, sub_s = ref.values[o::4, o::4], ref.status[o::4, o::4]
@@ -670,16 +658,25 @@ def test_vendored_viewer_is_present_with_its_licence():
 
 
 
+@contextlib.contextmanager
+def _two_band_explorer(tile_px: int):
+    """An explorer of one CPU worker whose passes are cut into two bands, served on a thread."""
+    ex = Explorer(Limits(tile_px=tile_px), device="cpu", workers=1)
+    ex.bands = 2
+    st = ServerThread(ex)
+    try:
+        yield ex, st
+    finally:
+        st.stop()
+
+
 def test_band_jobs_of_a_finished_pass_are_served_from_it_not_integrated_again():
     """Work for a pass that another request finished meanwhile (a slice queued ahead, the point
     mirror's request in flight) runs after the pass's band states are gone: it is served from the
     finished pass — no band state created, no step integrated — where it used to start the bands
     again from t = 0 and integrate them all over (measured on the 512² whole plane at t_max 100:
     4 to 13 of its 16 bands again, 12-85 % more pendulum-steps than flipmap's map)."""
-    ex = Explorer(Limits(tile_px=16), device="cpu", workers=1)
-    ex.bands = 2
-    st = ServerThread(ex)
-    try:
+    with _two_band_explorer(16) as (ex, st):
         q = "t_max=5&res=128&lo=0.5&hi=5"
         status, body, headers = get(st, f"tile/2/3/0.png?{q}")
         assert status == 200 and headers["X-Tile-Done"] == "1"
@@ -697,8 +694,6 @@ def test_band_jobs_of_a_finished_pass_are_served_from_it_not_integrated_again():
         band = compute.bands(128, 2)[1]
         snap = compute.band_of_final(final, band, params.n_steps)
         assert snap.finished and snap.steps_now == 0 and np.array_equal(snap.status, final.status[64:])
-    finally:
-        st.stop()
 
 
 def test_the_queue_runs_coarse_passes_first_then_slices_in_order_and_the_longest_bands_first():
@@ -719,10 +714,7 @@ def test_the_queue_runs_coarse_passes_first_then_slices_in_order_and_the_longest
 def test_a_finished_pass_forgets_its_bands_work_left():
     """The bands' shares of undecided pixels are kept per pass while it runs, and dropped when it is
     final (a long session visits many tiles)."""
-    ex = Explorer(Limits(tile_px=16), device="cpu", workers=1)
-    ex.bands = 2
-    st = ServerThread(ex)
-    try:
+    with _two_band_explorer(16) as (ex, st):
         q = "t_max=5&res=128&lo=0.5&hi=5"
         status, _, headers = get(st, f"tile/2/3/0.png?{q}&t=0.4&ahead=0")
         assert status == 200 and headers["X-Tile-Done"] == "0"
@@ -731,8 +723,6 @@ def test_a_finished_pass_forgets_its_bands_work_left():
         status, _, headers = get(st, f"tile/2/3/0.png?{q}")
         assert status == 200 and headers["X-Tile-Done"] == "1"
         assert ex._band_work == {}
-    finally:
-        st.stop()
 
 
 def test_a_views_coarse_pictures_are_its_own_pixels_and_cost_nothing():
@@ -740,10 +730,7 @@ def test_a_views_coarse_pictures_are_its_own_pixels_and_cost_nothing():
     ahead) shows pixels of the full map; then the full passes, slice by slice, end as flipmap's map of
     the same window bit for bit, and every request of the view together (coarse ones included)
     integrated exactly that map's pendulum-steps."""
-    ex = Explorer(Limits(tile_px=128), device="cpu", workers=1)
-    ex.bands = 2
-    st = ServerThread(ex)
-    try:
+    with _two_band_explorer(128) as (ex, st):
         q, t_max = "t_max=8&lo=0.5&hi=8", 8.0
         layer = parse_layer({"t_max": "8"}, Limits(tile_px=128))
         steps, o = 0, compute.sample_offset(4)
@@ -772,5 +759,3 @@ def test_a_views_coarse_pictures_are_its_own_pixels_and_cost_nothing():
         for bad in ("from=100", "from=32", "from=99999"):
             status, body, _ = get(st, f"tile/2/3/0.png?{q}&res=32&{bad}")
             assert status == 400 and b"from" in body
-    finally:
-        st.stop()

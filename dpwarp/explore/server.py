@@ -210,12 +210,7 @@ class Explorer:
             return d
         params = layer.tile_params(z, cx, cy, res)
         fkey = ("final", ck, z, cx, cy, res)
-        d = self.scheduler.cache.get(fkey)
-        if d is None and self.cache_dir is not None:
-            d = await asyncio.get_running_loop().run_in_executor(
-                None, compute.load_final, self.cache_dir, layer.kind, params, layer.options)
-            if d is not None:
-                self.scheduler.cache.put(fkey, d)
+        d = await self._final(layer, fkey, params)
         if d is not None:
             d = dataclasses.replace(d, steps_now=0, seconds_now=0.0)  # nothing computed for this request
         else:
@@ -327,6 +322,17 @@ class Explorer:
                 await loop.run_in_executor(None, self.states.discard, ("state", ck, z, x, y, res, b.index))
         return d
 
+    async def _final(self, layer: Layer, fkey, params):
+        """The finished pass ``fkey`` (a tile of ``params``) from memory, or from the disk cache
+        (then kept in memory too); None when it is not finished."""
+        d = self.scheduler.cache.get(fkey)
+        if d is None and self.cache_dir is not None:
+            d = await asyncio.get_running_loop().run_in_executor(
+                None, compute.load_final, self.cache_dir, layer.kind, params, layer.options)
+            if d is not None:
+                self.scheduler.cache.put(fkey, d)
+        return d
+
     async def _first_picture(self, layer: Layer, ck, z: int, x: int, y: int, res: int, of: int, t: float):
         """The ``res``² first picture of pass (z, x, y, ``of``) advanced toward ``t`` for at most
         ``--slice-seconds``: its pixels of every k-th row and column (k = of/res,
@@ -340,12 +346,7 @@ class Explorer:
             return dataclasses.replace(d, steps_now=0, seconds_now=0.0)
         params = layer.tile_params(z, x, y, of)
         full_key = ("final", ck, z, x, y, of)
-        full = self.scheduler.cache.get(full_key)
-        if full is None and self.cache_dir is not None:
-            full = await asyncio.get_running_loop().run_in_executor(
-                None, compute.load_final, self.cache_dir, layer.kind, params, layer.options)
-            if full is not None:
-                self.scheduler.cache.put(full_key, full)
+        full = await self._final(layer, full_key, params)
         if full is not None:
             d = compute.first_of_pass(full, sample)
             self.scheduler.cache.put(fkey, d)
