@@ -404,6 +404,18 @@ def _advance_in_slices(store, key, kind, p, options, band, t, limit_s, sample=No
             return snap
 
 
+def _assert_the_one_shot_tile(store, snaps, p, ref):
+    """The bands' last snapshots, spilled and read back on the way, are the one-shot map ``ref`` of
+    ``p`` bit for bit with its pendulum-steps, and leave nothing in the store."""
+    assert store.counts["spilled"] > 0 and store.counts["restored"] > 0
+    d = compute.assemble(snaps, p, "cpu")
+    assert d.done and d.t_reached == p.t_max and d.undecided == 0
+    np.testing.assert_array_equal(d.values, ref.values)
+    np.testing.assert_array_equal(d.status, ref.status)
+    assert d.steps == ref.pendulum_steps
+    assert store.files() == 0 and len(store) == 0  # a finished state leaves nothing behind
+
+
 @pytest.mark.parametrize("kind, query", [("flip", {}), ("ftle", {}), ("trust", {}), ("trust", {"trust_on": "ftle"})])
 def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile(kind, query, tmp_path):
     """A tile's bands advanced in time slices of a few milliseconds each, every state but the
@@ -421,13 +433,7 @@ def test_a_tile_advanced_in_slices_and_spilled_between_them_is_the_one_shot_tile
     for f in (0.25, 0.5, 1.0):  # the bands in turn, slice by slice, as the bands of two tiles share the workers
         for i, band in enumerate(bands):
             snaps[i] = _advance_in_slices(store, ("state", i), kind, p, layer.options, band, f * p.t_max, 0.002)
-    assert store.counts["spilled"] > 0 and store.counts["restored"] > 0
-    d = compute.assemble(snaps, p, "cpu")
-    assert d.done and d.t_reached == p.t_max and d.undecided == 0
-    np.testing.assert_array_equal(d.values, ref.values)
-    np.testing.assert_array_equal(d.status, ref.status)
-    assert d.steps == ref.pendulum_steps
-    assert store.files() == 0 and len(store) == 0  # a finished state leaves nothing behind
+    _assert_the_one_shot_tile(store, snaps, p, ref)
 
 
 @pytest.mark.parametrize("kind, query", [("flip", {}), ("ftle", {}), ("trust", {}), ("trust", {"trust_on": "ftle"})])
@@ -474,13 +480,7 @@ def test_a_first_picture_costs_the_tile_nothing_and_the_tile_ends_as_the_one_sho
                 dec = snaps[i].status[rows][:, cols] != 0
                 np.testing.assert_array_equal(snaps[i].values[rows][:, cols][dec],
                                               firsts[i].values[dec])
-    assert store.counts["spilled"] > 0 and store.counts["restored"] > 0
-    d = compute.assemble(snaps, p, "cpu")
-    assert d.done and d.t_reached == p.t_max and d.undecided == 0
-    np.testing.assert_array_equal(d.values, ref.values)
-    np.testing.assert_array_equal(d.status, ref.status)
-    assert d.steps == ref.pendulum_steps
-    assert store.files() == 0 and len(store) == 0
+    _assert_the_one_shot_tile(store, snaps, p, ref)
 
 
 def test_spilled_states_are_bounded_on_disk(tmp_path):
