@@ -552,7 +552,7 @@ def figure_subtitle(params, kind: str | None = None, options=None, skip: frozens
     groups = settings(params, skip)
     if kind is not None:
         mk = MAP_KINDS[kind]
-        words = [text for key, text in mk.subtitle(mk.options_of(options)) if key not in skip]
+        words = [text for key, text in mk.subtitle(params, mk.options_of(options)) if key not in skip]
         if words:
             groups.insert(len(groups) - 1 if "res" not in skip else len(groups), ", ".join(words))
     return "  |  ".join(groups)

@@ -55,7 +55,7 @@ def test_every_kind_provides_every_part(name):
     mk.check(PARAMS, own)  # the defaults fit the default run
     names = {f.name for f in mk.option_fields()}
     # the figure's words: (option name, text) pairs, and the key's title with a typeset unit
-    assert all(key in names and isinstance(text, str) and text for key, text in mk.subtitle(own))
+    assert all(key in names and isinstance(text, str) and text for key, text in mk.subtitle(PARAMS, own))
     head = mk.key_title(mk.units(PARAMS, own), own)
     assert head and "sqrt" not in head and "[]" not in head
     assert set(mk.explore_fields) <= names
@@ -188,3 +188,15 @@ def test_the_explorer_offers_each_kinds_fields():
         view.parse_layer({"map": "horizon", "tol": "4"}, view.Limits())
     with pytest.raises(ParamError, match="delta0"):
         view.parse_layer({"map": "horizon", "delta0": "x"}, view.Limits())
+
+
+def test_the_trust_figure_names_the_reference_the_run_had():
+    """dt/2 for fixed steps; for an adaptive pair the reference is the same pair at rtol/10."""
+    from dpwarp.kinds.trust import TrustOptions
+
+    mk = MAP_KINDS["trust"]
+    fixed = dict(mk.subtitle(PARAMS, TrustOptions()))
+    adaptive = dict(mk.subtitle(PARAMS.replace(integrator="dopri54"), TrustOptions()))
+    assert fixed["trust_ref"] == "reference: half the step" and adaptive["trust_ref"] == "reference: rtol/10"
+    assert dict(mk.subtitle(PARAMS.replace(integrator="dopri54"), TrustOptions(trust_ref="fp64")))["trust_ref"] == \
+        "reference: float64"

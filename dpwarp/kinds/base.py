@@ -171,7 +171,7 @@ def _no_details(params, options) -> dict:
     return {}
 
 
-def _no_subtitle(options) -> list:
+def _no_subtitle(params, options) -> list:
     return []
 
 
@@ -261,7 +261,7 @@ class MapKind:
     ``renders``: the image modes it can be drawn in (``log``: through the scale;
     ``bands``: Wikipedia's flip-time bands).
 
-    Describing it: ``details(params, options)`` its own JSON fields; ``subtitle(options)``
+    Describing it: ``details(params, options)`` its own JSON fields; ``subtitle(params, options)``
     the settings a figure's subtitle lists, as ``(option name, typeset text)`` pairs (an
     atlas leaves out those whose option is swept); ``check(params, options)`` its
     cross-checks against a run (raises ParamError); ``explore_fields``: the options the

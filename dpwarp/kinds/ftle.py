@@ -73,7 +73,7 @@ def _details(params, options: FTLEOptions) -> dict:
     return d
 
 
-def _subtitle(options: FTLEOptions) -> list:
+def _subtitle(params, options: FTLEOptions) -> list:
     out = [("ftle_method", "tangent equations" if options.ftle_method == "tangent" else "renormalised twin")]
     if options.ftle_method == "twin":
         out.append(("delta0", f"δ₀ = {number(options.delta0)} rad"))

@@ -55,7 +55,7 @@ HORIZON = MapKind(
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.SEPARATED, MapStatus.NOT_SEPARATED),
     missing_label="still within tol at tₘₐₓ", symbol="horizon time", fit=_fit, fit_range=_fit_range, details=_details,
     check=_check,
-    subtitle=lambda o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
+    subtitle=lambda params, o: [("delta0", f"δ₀ = {number(o.delta0)} rad"), ("tol", f"tol = {number(o.tol)} rad")],
     explore_fields=("delta0", "tol", "twin_offset"),
     mirror=lambda o: twin_mirror(o.twin_offset),
 )

@@ -194,7 +194,7 @@ def _details(params, options: LyapunovOptions) -> dict:
     return d
 
 
-def _subtitle(options: LyapunovOptions) -> list:
+def _subtitle(params, options: LyapunovOptions) -> list:
     out = [("renorm", f"QR every {options.renorm} steps")]
     if options.spectrum_norm != "omega":
         out.append(("spectrum_norm", f"{options.spectrum_norm} norm"))

@@ -147,7 +147,7 @@ MEGNO = MapKind(
     nan_means="state or tangent became non-finite", scale="linear", colormap="megno", missing_color=(255, 255, 255),
     status_codes=(Status.ACTIVE, Status.NONFINITE, Status.STEP_LIMIT, MapStatus.DONE), missing_label="non-finite",
     fit=_fit, fit_range=_fit_range, details=_details, check=_check, key_head=_key_head, summary=_summary,
-    subtitle=lambda o: [("renorm", f"renormalised every {o.renorm} steps")],
+    subtitle=lambda params, o: [("renorm", f"renormalised every {o.renorm} steps")],
     explore_fields=("megno_value",),
     # the tangent's start d(theta1) maps to -d(theta1) on the mirrored start: same growth
     mirror=always_mirrored,

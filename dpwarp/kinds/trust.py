@@ -337,10 +337,13 @@ _REF_TEXT = {"halfdt": "reference: half the step", "fp64": "reference: float64",
              "renorm": "reference: renormalised half as often"}
 
 
-def _subtitle(options: TrustOptions) -> list:
+def _subtitle(params, options: TrustOptions) -> list:
     vt = VALUE_TRUST.get(options.trust_on)
-    ref = [("trust_ref", _REF_TEXT[options.trust_ref])]
-    return ref if vt is None else ref + vt.kind.subtitle(judged_options(options))
+    text = _REF_TEXT[options.trust_ref]
+    if options.trust_ref == "halfdt" and is_adaptive(params):  # an adaptive pair's reference: the tolerance / 10
+        text = "reference: rtol/10"
+    ref = [("trust_ref", text)]
+    return ref if vt is None else ref + vt.kind.subtitle(params, judged_options(options))
 
 
 def _image(values, status, scale, miss):
