@@ -370,6 +370,9 @@ def test_the_trust_maps_options_follow_trust_on(st, browser_page):
             page.wait_for_function("(dpExplore.shown() || '').includes('renorm=7')", timeout=120_000)
         shown = [name for name in TRUST_FIELDS if page.is_visible(f"[name={name}]")]
         assert shown == list(want), (on, shown)
+        # the references this comparison can have: renorm only for a value map
+        refs = page.eval_on_selector_all("select[name=trust_ref] option", "os => os.map((o) => o.value)")
+        assert refs == (["halfdt", "fp64", "renorm"] if TRUST_READS[on] else ["halfdt", "fp64"]), (on, refs)
         sent = dict(urllib.parse.parse_qsl(page.evaluate("dpExplore.shown()")))
         assert [k for k in TRUST_FIELDS if k in sent] == list(want), (on, sent)
         assert ("renorm=7" in page.evaluate("dpExplore.shown()")) == ("renorm" in want), on

@@ -67,6 +67,14 @@ def test_the_trust_maps_options_follow_trust_on(server):
                             "lyapunov": comparison + ["renorm", "spectrum_norm", "transient"],
                             "megno": comparison + ["renorm", "megno_value", "megno_threshold"]}
     assert json.loads(get(server, "api/config")[1])["maps"]["ftle"]["fields_by"] is None
+    # the references each comparison can have (the page offers those; the server refuses the others)
+    cb = json.loads(get(server, "api/config")[1])["maps"]["trust"]["choices_by"]
+    assert (cb["option"], cb["field"]) == ("trust_on", "trust_ref")
+    assert cb["choices"] == {on: ["halfdt", "fp64"] + (["renorm"] if on not in ("flip", "state") else [])
+                             for on in TRUST_ON}
+    assert json.loads(get(server, "api/config")[1])["maps"]["ftle"]["choices_by"] is None
+    status, body = get(server, f"tile/1/0/0.png?{FAST}&map=trust&trust_on=flip&trust_ref=renorm&res=8")
+    assert status == 400 and json.loads(body)["error"].startswith("trust_ref")
     for query, key in (("map=trust&renorm=10", "renorm"), ("map=trust&trust_on=state&delta0=1e-9", "delta0"),
                        ("map=trust&trust_on=lyapunov&ftle_method=twin", "ftle_method"),
                        ("map=trust&trust_on=ftle&megno_threshold=3", "megno_threshold")):

@@ -120,6 +120,14 @@ def test_a_kind_must_be_whole():
                 ("trust_on", tuple({**whole, "flip": ("trust_on", "tol")}.items()))):
         with pytest.raises(ValueError, match="explore_by"):
             dataclasses.replace(trust, explore_by=bad)
+    # explore_choices_by: two options with choices, for every choice of the first some of the second's
+    name, field, table = trust.explore_choices_by
+    refs = dict(table)
+    for bad in (("trust_tol", field, table), (name, "trust_tol", table), (name, field, table[:-1]),
+                (name, field, tuple({**refs, "flip": ()}.items())),
+                (name, field, tuple({**refs, "flip": ("halfdt", "dt/4")}.items()))):
+        with pytest.raises(ValueError, match="explore_choices_by"):
+            dataclasses.replace(trust, explore_choices_by=bad)
 
 
 def test_store_keys_hold_the_kinds_own_options():
@@ -173,6 +181,7 @@ def test_the_explorer_offers_each_kinds_fields():
     for name, mk in MAP_KINDS.items():
         assert cat[name]["fields"] == list(mk.explore_fields) and cat[name]["scale"] == mk.scale
         assert (cat[name]["fields_by"] is None) == (not mk.explore_by)
+        assert (cat[name]["choices_by"] is None) == (not mk.explore_choices_by)
         assert set(mk.explore_fields) <= set(view.LAYER_KEYS)
         # (the twin's delta0 and tol pass whatever the map, unless the kind's own options leave it unread)
         unread = set(mk.explore_fields) - set(mk.explore_fields_of(None))

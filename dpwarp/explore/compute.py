@@ -237,6 +237,15 @@ def _fields_by(mk) -> dict | None:
     return {"option": name, "fields": {v: list(f) for v, f in table}}
 
 
+def _choices_by(mk) -> dict | None:
+    """``{"option", "field", "choices": {value: [choice, ...]}}``: the choices of ``field`` for each
+    value of ``option`` (:attr:`~dpwarp.kinds.base.MapKind.explore_choices_by`), or None."""
+    if not mk.explore_choices_by:
+        return None
+    name, field, table = mk.explore_choices_by
+    return {"option": name, "field": field, "choices": {v: list(c) for v, c in table}}
+
+
 def catalogue() -> dict:
     """The choices the page offers: map kinds (each with its ``fields``, the options it may
     read, and ``fields_by``, which of them a map reads for the value of one of them, or
@@ -244,7 +253,7 @@ def catalogue() -> dict:
     precisions, colour maps."""
     return {
         "maps": {k: {"title": m.title, "colormap": m.colormap, "scale": m.scale, "fields": list(m.explore_fields),
-                     "fields_by": _fields_by(m)}
+                     "fields_by": _fields_by(m), "choices_by": _choices_by(m)}
                  for k, m in MAP_KINDS.items()},
         "models": list(MODELS),
         "integrators": {k: {"description": v.description, "adaptive": v.adaptive} for k, v in SOLVERS.items()},

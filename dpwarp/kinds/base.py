@@ -315,6 +315,9 @@ class MapKind:
     check: Callable = _no_check
     explore_fields: tuple = ()
     explore_by: tuple = ()
+    #: ``(name, field, ((value, choices), ...))``: the choices of option ``field`` a map with
+    #: option ``name`` at ``value`` can take (the explorer offers only those), or ()
+    explore_choices_by: tuple = ()
     #: whether it is built for every system (False: for the two-link systems only, a kind
     #: that needs what only their hand-written kernels have)
     any_system: bool = True
@@ -342,6 +345,13 @@ class MapKind:
             for fields in table.values():
                 if name not in fields or not set(fields) <= set(self.explore_fields):
                     raise ValueError(f"{self.name}: explore_by's fields must hold {name} and be explore_fields")
+        if self.explore_choices_by:
+            name, field, table = self.explore_choices_by
+            specs = {f.name: spec_of(f) for f in self.option_fields()}
+            if name not in specs or field not in specs or set(dict(table)) != set(specs[name].choices) or \
+                    not all(c and set(c) <= set(specs[field].choices) for _, c in table):
+                raise ValueError(f"{self.name}: explore_choices_by needs two options with choices and, for each "
+                                 f"choice of the first, some of the second's")
 
     @property
     def categorical(self) -> bool:

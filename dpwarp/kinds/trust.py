@@ -132,6 +132,12 @@ TRUST_ON = ("flip", "state") + tuple(VALUE_TRUST)
 TRUST_REFS = ("halfdt", "fp64", "renorm")
 
 
+def trust_refs(on: str) -> tuple:
+    """The references a comparison ``on`` can have: ``renorm`` (the renormalisation period
+    doubled) only for a value map, which has one."""
+    return TRUST_REFS if on in VALUE_TRUST else tuple(r for r in TRUST_REFS if r != "renorm")
+
+
 def _shared(options: type, name: str):
     """Field ``name`` of another kind's options, declared again here (same default and spec:
     one flag for both kinds)."""
@@ -257,7 +263,7 @@ def _check(params, options: TrustOptions) -> None:
         raise ParamError("--trust-ref", "fp64 compares a float32 run with float64; it needs --precision float32")
     vt = VALUE_TRUST.get(options.trust_on)
     if vt is None:
-        if options.trust_ref == "renorm":
+        if options.trust_ref not in trust_refs(options.trust_on):
             raise ParamError("--trust-ref", f"renorm doubles the renormalisation period of a value map (--trust-on "
                              f"{', '.join(VALUE_TRUST)}); --trust-on {options.trust_on} has none")
         return
@@ -436,5 +442,6 @@ TRUST = MapKind(
     image=_image, legend=legend, details=_details, check=_check,
     key_head=_key_head, subtitle=_subtitle,
     explore_fields=_EXPLORE_FIELDS, explore_by=("trust_on", tuple((on, _read_by(on)) for on in TRUST_ON)),
+    explore_choices_by=("trust_on", "trust_ref", tuple((on, trust_refs(on)) for on in TRUST_ON)),
     mirror=_mirror,
 )

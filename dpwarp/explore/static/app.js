@@ -161,6 +161,11 @@
   // the fields of the chosen kind, solver, rendering and system are shown, the others hidden
   function showKindFields() {
     const kind = cfg.maps[form.elements.map.value], read = kindFields();
+    const cb = kind.choices_by;   // the choices of one option that the value of another allows (trust_ref by trust_on)
+    if (cb) {
+      const el = form.elements[cb.field], was = el.value, allowed = cb.choices[form.elements[cb.option].value] || [];
+      if (allowed.length) { fill(cb.field, allowed); el.value = allowed.includes(was) ? was : allowed[0]; }
+    }
     for (const el of form.querySelectorAll('label.option')) el.classList.toggle('hidden', !read.includes(el.dataset.option));
     const adaptive = (cfg.integrators[form.elements.integrator.value] || {}).adaptive;
     for (const el of form.querySelectorAll('label.adaptive')) el.classList.toggle('hidden', !adaptive);
