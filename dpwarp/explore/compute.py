@@ -668,15 +668,11 @@ class TileRun:
 
     def first_mask(self, sample: int) -> np.ndarray:
         """bool (rows, cols): the band's pixels in the first picture of blocks ``sample`` × ``sample``
-        (global rows and columns ≡ :func:`sample_offset` mod ``sample``)."""
-        o, b = sample_offset(sample), self.band
-        r = (np.arange(b.rows) + b.row0) % sample == o
-        c = (np.arange(b.cols) + b.col0) % sample == o
-        return r[:, None] & c[None, :]
-
-    def has_first(self, sample: int) -> bool:
-        """Whether the band holds pixels of the first picture (a row ≡ offset mod ``sample``)."""
-        return bool(self.first_mask(sample).any())
+        (:func:`first_pixels`)."""
+        rows, cols, _ = first_pixels(self.band, sample)
+        mask = np.zeros((self.band.rows, self.band.cols), dtype=bool)
+        mask[np.ix_(rows, cols)] = True
+        return mask
 
     def advance_first(self, sample: int, target: int, cancel: threading.Event, limit_s: float) -> tuple[int, float]:
         """Advance the band's first pixels (blocks ``sample`` × ``sample``) toward ``target``, the

@@ -194,7 +194,7 @@ class Explorer:
         ``t`` while the page draws (see :meth:`_advance`); off for a pass that the page asks
         for once (the coarse pass's first slice).  ``of``: the ``res``² picture is the first
         picture of the ``of``² pass, its pixels of every (of/res)-th row and column run ahead of
-        the others (:meth:`_advance_first`): they cost the full pass nothing."""
+        the others (:meth:`_first_picture`): they cost the full pass nothing."""
         p = layer.params
         t = p.t_max if t is None else min(t, p.t_max)
         ck = layer.compute_key()
@@ -204,22 +204,19 @@ class Explorer:
             cx, cy, mirrored = partner[0], partner[1], True
         if of is not None:
             d = await self._first_picture(layer, ck, z, cx, cy, res, of, t)
-            if mirrored:
-                d = d.reflected()
-            self.scheduler.cache.put(("tile", ck, z, x, y, res), d)  # as it stands: what the probe reads
-            return d
-        params = layer.tile_params(z, cx, cy, res)
-        fkey = ("final", ck, z, cx, cy, res)
-        d = await self._final(layer, fkey, params)
-        if d is not None:
-            d = dataclasses.replace(d, steps_now=0, seconds_now=0.0)  # nothing computed for this request
         else:
-            d = await self._advance(layer, ck, z, cx, cy, params, t, ahead)
-            if d.done:
-                self.scheduler.cache.put(fkey, d)
-                if self.cache_dir is not None:
-                    await asyncio.get_running_loop().run_in_executor(
-                        None, compute.save_final, self.cache_dir, layer.kind, params, layer.options, d)
+            params = layer.tile_params(z, cx, cy, res)
+            fkey = ("final", ck, z, cx, cy, res)
+            d = await self._final(layer, fkey, params)
+            if d is not None:
+                d = dataclasses.replace(d, steps_now=0, seconds_now=0.0)  # nothing computed for this request
+            else:
+                d = await self._advance(layer, ck, z, cx, cy, params, t, ahead)
+                if d.done:
+                    self.scheduler.cache.put(fkey, d)
+                    if self.cache_dir is not None:
+                        await asyncio.get_running_loop().run_in_executor(
+                            None, compute.save_final, self.cache_dir, layer.kind, params, layer.options, d)
         if mirrored:
             d = d.reflected()
         self.scheduler.cache.put(("tile", ck, z, x, y, res), d)  # as it stands: what the probe reads
@@ -255,14 +252,7 @@ class Explorer:
                 final = self.scheduler.cache.get(fkey)
                 if final is not None:  # finished by another request (work ahead, the mirror tile's): its rows
                     return compute.band_of_final(final, band, params.n_steps)
-
-                def create():
-                    return compute.TileRun(kind, params, options, band, device)
-
-                def restore(path, text):
-                    return compute.TileRun.restore(path, text, kind, params, options, band, device)
-
-                with self.states.lease(skey, create, restore) as lease:
+                with self._band_lease(skey, kind, params, options, band, device) as lease:
                     run = lease.state
                     target = run.target_step(tt)
                     steps, seconds = run.advance(target, cancel, limit)
@@ -322,6 +312,13 @@ class Explorer:
                 await loop.run_in_executor(None, self.states.discard, ("state", ck, z, x, y, res, b.index))
         return d
 
+    def _band_lease(self, skey, kind: str, params, options, band, device: str):
+        """The state store's lease of a band's :class:`~dpwarp.explore.compute.TileRun` (created,
+        or read back from its spilled file)."""
+        return self.states.lease(skey, lambda: compute.TileRun(kind, params, options, band, device),
+                                 lambda path, text: compute.TileRun.restore(path, text, kind, params, options, band,
+                                                                            device))
+
     async def _final(self, layer: Layer, fkey, params):
         """The finished pass ``fkey`` (a tile of ``params``) from memory, or from the disk cache
         (then kept in memory too); None when it is not finished."""
@@ -360,9 +357,7 @@ class Explorer:
                 final = self.scheduler.cache.get(full_key)
                 if final is not None:  # the pass finished meanwhile: its pixels
                     return compute.first_of_final(final, band, sample, params.n_steps)
-                with self.states.lease(skey, lambda: compute.TileRun(kind, params, options, band, device),
-                                       lambda path, text: compute.TileRun.restore(path, text, kind, params, options,
-                                                                                  band, device)) as lease:
+                with self._band_lease(skey, kind, params, options, band, device) as lease:
                     run = lease.state
                     steps, seconds = run.advance_first(sample, run.target_step(t), cancel, limit)
                     self._integrated(steps)
